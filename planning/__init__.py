@@ -1,0 +1,1 @@
+"""planning: FCL collision scenes of world models, robots, OMPL planning, benchmarks, previews."""

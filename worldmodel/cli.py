@@ -1,0 +1,222 @@
+"""The ``worldmodel`` command line.
+
+Exit codes: 0 success, 2 bad usage or bad input (one line on stderr naming the file and
+the problem), 1 internal error. This is the only module of ``worldmodel`` that imports
+``planning``; it does so inside the handlers that need it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import traceback
+from collections.abc import Sequence
+
+from .errors import InputError, NotAvailableError, WorldModelError
+from .progress import set_quiet
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse that reports usage errors in one line with exit code 2."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def _floats(text: str) -> list[float]:
+    try:
+        return [float(v) for v in text.replace(" ", "").split(",") if v != ""]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}") from None
+
+
+def _vec3(text: str) -> list[float]:
+    v = _floats(text)
+    if len(v) != 3:
+        raise argparse.ArgumentTypeError(f"expected three comma-separated numbers, got {text!r}")
+    return v
+
+
+def _print_json(obj: object) -> None:
+    print(json.dumps(obj, indent=1))
+
+
+# ---- handlers ---------------------------------------------------------------------------
+
+def _cmd_mesh(args: argparse.Namespace) -> int:
+    from .io import load_scan
+    from .mesh import save_mesh, triangulate_scan
+
+    scan = load_scan(args.scan)
+    vertices, faces = triangulate_scan(scan, max_edge_factor=args.max_edge_factor)
+    save_mesh(args.output, vertices, faces)
+    print(f"{args.output}: {len(vertices)} vertices, {len(faces)} triangles "
+          f"({scan.input_points} input points, {scan.dropped_points} non-finite dropped)")
+    return 0
+
+
+def _cmd_fit(args: argparse.Namespace) -> int:
+    from .build import run_fit_command
+
+    return run_fit_command(args)
+
+
+def _cmd_fit_segment(args: argparse.Namespace) -> int:
+    from .fit import fit_segment
+    from .io import load_scan
+
+    scan = load_scan(args.points)
+    prim = fit_segment(scan.points, kind=args.kind, seed=args.seed)
+    _print_json(prim.to_dict())
+    return 0
+
+
+def _cmd_plan(args: argparse.Namespace) -> int:
+    try:
+        from planning.cli import run_plan
+    except ModuleNotFoundError as e:
+        raise NotAvailableError("worldmodel plan: motion planning has not landed yet (issue 6)") from e
+    return run_plan(args)
+
+
+def _cmd_bench(args: argparse.Namespace) -> int:
+    try:
+        from planning.bench import run_bench
+    except ModuleNotFoundError as e:
+        raise NotAvailableError("worldmodel bench: the planning benchmark has not landed yet (issue 7)") from e
+    return run_bench(args)
+
+
+def _cmd_preview(args: argparse.Namespace) -> int:
+    try:
+        from planning.preview import run_preview
+    except ModuleNotFoundError as e:
+        raise NotAvailableError("worldmodel preview: meshcat previews have not landed yet (issue 8)") from e
+    return run_preview(args)
+
+
+def _cmd_hull(args: argparse.Namespace) -> int:
+    try:
+        from .convex.command import run_hull
+    except ModuleNotFoundError as e:
+        raise NotAvailableError("worldmodel hull: convex hulls have not landed yet (issue 5)") from e
+    return run_hull(args)
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    from .demo import run_demo
+
+    return run_demo(args)
+
+
+# ---- parser -----------------------------------------------------------------------------
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="worldmodel", description=(
+        "Range scans to compact world models of fitted primitives; FCL collision scenes, "
+        "OMPL planning, benchmarks against the raw triangulated scan, meshcat previews."))
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.add_argument("--version", action="version", version="worldmodel 0.1.0")
+    sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    sub.required = True
+
+    s = sub.add_parser("fit", help="scan -> world model (automatic segmentation unless --labels)")
+    s.add_argument("scan", metavar="SCAN")
+    s.add_argument("-o", "--output", required=True, metavar="MODEL.json")
+    s.add_argument("--labels", metavar="LABELS", help="per-point segment labels (NPY or text, -1 = unlabelled)")
+    s.add_argument("--point-labels", metavar="OUT.npy", help="write each input point's primitive id")
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--no-raw-mesh", action="store_true", help="skip counting the raw mesh triangles")
+    s.set_defaults(func=_cmd_fit)
+
+    s = sub.add_parser("fit-segment", help="fit one segmented set of points; print the primitive as JSON")
+    s.add_argument("points", metavar="POINTS")
+    s.add_argument("--kind", default="auto",
+                   choices=["auto", "plane", "quadric", "sphere", "cylinder", "cone", "ellipsoid"])
+    s.add_argument("--seed", type=int, default=0)
+    s.set_defaults(func=_cmd_fit_segment)
+
+    s = sub.add_parser("mesh", help="the raw triangulated scan (the baseline)")
+    s.add_argument("scan", metavar="SCAN")
+    s.add_argument("-o", "--output", required=True, metavar="RAW.ply", help=".ply (binary), .stl or .obj")
+    s.add_argument("--max-edge-factor", type=float, default=None,
+                   help="skip triangles with an edge longer than this many local point spacings")
+    s.set_defaults(func=_cmd_mesh)
+
+    s = sub.add_parser("plan", help="plan a motion around a world model")
+    s.add_argument("model", metavar="MODEL.json")
+    s.add_argument("--robot", required=True, help="sphere:R | box:X,Y,Z | urdf:PATH | panda")
+    s.add_argument("--start", required=True, type=_floats)
+    s.add_argument("--goal", required=True, type=_floats)
+    s.add_argument("-o", "--output", required=True, metavar="PATH.json")
+    s.add_argument("--planner", default="RRTConnect")
+    s.add_argument("--time", type=float, default=5.0, help="time limit, seconds")
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--margin", type=float, default=0.0, help="inflate primitives by this many rms")
+    s.add_argument("--against", choices=["model", "raw", "octree"], default="model")
+    s.add_argument("--scan", help="the scan the model came from (for raw/octree and validation)")
+    s.add_argument("--base", type=_floats, default=None, help="robot base pose x,y,z[,roll,pitch,yaw]")
+    s.set_defaults(func=_cmd_plan)
+
+    s = sub.add_parser("bench", help="planning and collision-cost benchmark: model vs raw scan")
+    s.add_argument("scene", nargs="?", default="corner", help="a scan file or a fixture scene name")
+    s.add_argument("-o", "--output", required=True, metavar="DIR")
+    s.add_argument("--robot", default="sphere:0.05")
+    s.add_argument("--planners", default="RRTConnect")
+    s.add_argument("--problems", type=int, default=5)
+    s.add_argument("--runs", type=int, default=3)
+    s.add_argument("--time", type=float, default=5.0)
+    s.add_argument("--seed", type=int, default=0)
+    s.set_defaults(func=_cmd_bench)
+
+    s = sub.add_parser("preview", help="self-contained meshcat scene (HTML) or a live viewer")
+    s.add_argument("model", metavar="MODEL.json")
+    s.add_argument("--scan")
+    s.add_argument("--path", metavar="PATH.json")
+    s.add_argument("--robot")
+    s.add_argument("-o", "--output", metavar="SCENE.html")
+    s.add_argument("--serve", action="store_true", help="live viewer on 127.0.0.1 until Ctrl-C")
+    s.set_defaults(func=_cmd_preview)
+
+    s = sub.add_parser("hull", help="convex hull and its Dobkin-Kirkpatrick hierarchy")
+    s.add_argument("points", metavar="POINTS")
+    s.add_argument("--method", default="qhull", choices=["qhull", "incremental", "gift_wrapping"])
+    s.add_argument("--extreme", type=_vec3, metavar="DX,DY,DZ")
+    s.add_argument("--contains", type=_vec3, metavar="X,Y,Z")
+    s.set_defaults(func=_cmd_hull)
+
+    s = sub.add_parser("demo", help="the whole pipeline on the bundled fixtures")
+    s.add_argument("-o", "--output", default="out", metavar="DIR")
+    s.set_defaults(func=_cmd_demo)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command line; return the exit code (tests call ``main([...])``)."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    set_quiet(args.quiet)
+    try:
+        return int(args.func(args) or 0)
+    except (InputError, NotAvailableError) as e:
+        print(f"worldmodel {args.command}: error: {e}", file=sys.stderr)
+        return 2
+    except WorldModelError as e:
+        print(f"worldmodel {args.command}: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"worldmodel {args.command}: interrupted", file=sys.stderr)
+        return 130
+    except BrokenPipeError:
+        return 0
+    except Exception as e:  # an internal error: one line unless debugging
+        if os.environ.get("WORLDMODEL_DEBUG"):
+            traceback.print_exc()
+        print(f"worldmodel {args.command}: internal error: {e.__class__.__name__}: {e}", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,540 @@
+"""Frozen primitive types of the world model: their fields, JSON form, distances and meshes.
+
+Every primitive carries the bookkeeping of its fit (``id``, ``inliers``, ``rms``,
+``max_residual``, ``quadric_class``) and its geometry as read-only float64 arrays. The JSON
+form is the one of ``interfaces.md`` (format "worldmodel", version 1); :func:`from_dict`
+validates it and names the offending field.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields, replace
+from typing import Any, ClassVar
+
+import numpy as np
+
+from .errors import InputError
+
+QUADRIC_CLASSES: tuple[str, ...] = (
+    "real_ellipsoid", "imaginary_ellipsoid", "hyperboloid_one_sheet", "hyperboloid_two_sheets",
+    "real_cone", "imaginary_cone", "elliptic_paraboloid", "hyperbolic_paraboloid",
+    "real_elliptic_cylinder", "imaginary_elliptic_cylinder", "hyperbolic_cylinder",
+    "real_intersecting_planes", "imaginary_intersecting_planes", "parabolic_cylinder",
+    "real_parallel_planes", "imaginary_parallel_planes", "coincident_planes",
+)
+
+# Display resolution: the seed paper shows its cylinder with a few tens of faces.
+DEFAULT_SECTIONS = 32
+
+
+def _arr(value: Any, shape: tuple[int | None, ...], name: str) -> np.ndarray:
+    try:
+        a = np.array(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise InputError(f"field {name!r} must be numeric, got {value!r:.60}") from None
+    if a.ndim != len(shape) or any(s is not None and s != d for s, d in zip(shape, a.shape)):
+        want = "(" + ", ".join("N" if s is None else str(s) for s in shape) + ")"
+        raise InputError(f"field {name!r} must have shape {want}, got {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise InputError(f"field {name!r} must be finite")
+    a.setflags(write=False)
+    return a
+
+
+def _unit(v: np.ndarray, name: str) -> np.ndarray:
+    n = float(np.linalg.norm(v))
+    if n < 1e-12:
+        raise InputError(f"field {name!r} must be a non-zero vector")
+    u = v / n
+    u.setflags(write=False)
+    return u
+
+
+def _rotation(value: Any, name: str) -> np.ndarray:
+    r = _arr(value, (3, 3), name)
+    if not np.allclose(r.T @ r, np.eye(3), atol=1e-6):
+        raise InputError(f"field {name!r} must be a rotation matrix (orthonormal columns)")
+    if np.linalg.det(r) < 0:
+        r = r.copy()
+        r[:, 2] *= -1
+        r.setflags(write=False)
+    return r
+
+
+def _positive(value: Any, name: str) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise InputError(f"field {name!r} must be a number, got {value!r:.60}") from None
+    if not (math.isfinite(v) and v > 0):
+        raise InputError(f"field {name!r} must be positive and finite, got {v}")
+    return v
+
+
+def orthonormal_frame(axis: np.ndarray) -> np.ndarray:
+    """(3, 3) rotation whose third column is the unit ``axis``."""
+    z = np.asarray(axis, float) / np.linalg.norm(axis)
+    helper = np.array([1.0, 0, 0]) if abs(z[0]) < 0.9 else np.array([0, 1.0, 0])
+    x = np.cross(helper, z)
+    x /= np.linalg.norm(x)
+    return np.column_stack([x, np.cross(z, x), z])
+
+
+def _points(points: np.ndarray) -> np.ndarray:
+    p = np.asarray(points, dtype=np.float64)
+    if p.ndim != 2 or p.shape[1] != 3:
+        raise InputError(f"points must have shape (N, 3), got {p.shape}")
+    return p
+
+
+@dataclass(frozen=True, eq=False)
+class Primitive:
+    """Fields common to every primitive.
+
+    Attributes
+    ----------
+    id : int
+        The primitive's id in its model (also the label of its inliers).
+    inliers : int
+        Points the primitive was fitted to.
+    rms, max_residual : float, metres
+        Orthogonal residuals of those inliers.
+    quadric_class : str or None
+        One of :data:`QUADRIC_CLASSES` where a quadric was fitted.
+    """
+
+    type: ClassVar[str] = ""
+    id: int = 0
+    inliers: int = 0
+    rms: float = 0.0
+    max_residual: float | None = None
+    quadric_class: str | None = None
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "id", int(self.id))
+        object.__setattr__(self, "inliers", int(self.inliers))
+        object.__setattr__(self, "rms", float(self.rms))
+        if self.max_residual is not None:
+            object.__setattr__(self, "max_residual", float(self.max_residual))
+        if self.quadric_class is not None and self.quadric_class not in QUADRIC_CLASSES:
+            raise InputError(f"unknown quadric_class {self.quadric_class!r}")
+        self._check()
+
+    def _check(self) -> None:  # geometry validation, per type
+        pass
+
+    # ---- JSON -------------------------------------------------------------------------
+    _geometry: ClassVar[tuple[str, ...]] = ()
+
+    def to_dict(self) -> dict:
+        """JSON-safe dict in the world-model schema (vectors as lists of floats)."""
+        d: dict[str, Any] = {"id": self.id, "type": self.type, "inliers": self.inliers, "rms": self.rms}
+        if self.max_residual is not None:
+            d["max_residual"] = self.max_residual
+        if self.quadric_class is not None:
+            d["quadric_class"] = self.quadric_class
+        for name in self._geometry:
+            v = getattr(self, name)
+            d[name] = v.tolist() if isinstance(v, np.ndarray) else float(v)
+        return d
+
+    @property
+    def parameters(self) -> int:
+        """Numbers needed to describe the geometry (the seed paper's data-reduction count)."""
+        return int(sum(np.size(getattr(self, n)) for n in self._geometry))
+
+    def with_fit(self, **changes: Any) -> "Primitive":
+        """A copy with some fields replaced (``id``, ``inliers``, ``rms``...)."""
+        return replace(self, **changes)
+
+    # ---- geometry ---------------------------------------------------------------------
+    def distance(self, points: np.ndarray) -> np.ndarray:
+        """Orthogonal distance from each point to the primitive's (unbounded) surface.
+
+        Parameters
+        ----------
+        points : (N, 3) float64, metres, model frame
+
+        Returns
+        -------
+        (N,) float64, metres
+        """
+        raise NotImplementedError
+
+    def to_mesh(self, sections: int = DEFAULT_SECTIONS):
+        """A display mesh (``trimesh.Trimesh``) of the bounded primitive."""
+        raise NotImplementedError
+
+
+@dataclass(frozen=True, eq=False)
+class Plane(Primitive):
+    """A bounded plane: ``normal . x = offset`` inside the polygon ``polygon``."""
+
+    type: ClassVar[str] = "plane"
+    _geometry: ClassVar[tuple[str, ...]] = ("normal", "offset", "polygon")
+    normal: np.ndarray = None  # type: ignore[assignment]
+    offset: float = 0.0
+    polygon: np.ndarray = None  # type: ignore[assignment]
+
+    def _check(self) -> None:
+        object.__setattr__(self, "normal", _unit(_arr(self.normal, (3,), "normal"), "normal"))
+        object.__setattr__(self, "offset", float(self.offset))
+        poly = np.zeros((0, 3)) if self.polygon is None else self.polygon
+        object.__setattr__(self, "polygon", _arr(np.reshape(poly, (-1, 3)), (None, 3), "polygon"))
+
+    def signed_distance(self, points: np.ndarray) -> np.ndarray:
+        return _points(points) @ self.normal - self.offset
+
+    def distance(self, points: np.ndarray) -> np.ndarray:
+        return np.abs(self.signed_distance(points))
+
+    def to_mesh(self, sections: int = DEFAULT_SECTIONS):
+        import trimesh
+
+        poly = self.polygon
+        k = len(poly)
+        if k < 3:
+            return trimesh.Trimesh(np.zeros((0, 3)), np.zeros((0, 3), int), process=False)
+        # The paper's display: a fan about the common centre vertex (the polygon is
+        # star-shaped about its centroid by construction of the deformable circle).
+        centre = poly.mean(axis=0)
+        verts = np.vstack([centre, poly])
+        i = np.arange(k)
+        faces = np.column_stack([np.zeros(k, int), 1 + i, 1 + (i + 1) % k])
+        return trimesh.Trimesh(verts, faces, process=False)
+
+
+@dataclass(frozen=True, eq=False)
+class Box(Primitive):
+    """A box: ``center``, ``rotation`` (columns = box axes), full edge lengths ``size``."""
+
+    type: ClassVar[str] = "box"
+    _geometry: ClassVar[tuple[str, ...]] = ("center", "rotation", "size")
+    center: np.ndarray = None  # type: ignore[assignment]
+    rotation: np.ndarray = None  # type: ignore[assignment]
+    size: np.ndarray = None  # type: ignore[assignment]
+
+    def _check(self) -> None:
+        object.__setattr__(self, "center", _arr(self.center, (3,), "center"))
+        object.__setattr__(self, "rotation", _rotation(np.eye(3) if self.rotation is None else self.rotation, "rotation"))
+        size = _arr(self.size, (3,), "size")
+        if np.any(size <= 0):
+            raise InputError("field 'size' must be positive")
+        object.__setattr__(self, "size", size)
+
+    def signed_distance(self, points: np.ndarray) -> np.ndarray:
+        local = (_points(points) - self.center) @ self.rotation
+        q = np.abs(local) - self.size / 2
+        outside = np.linalg.norm(np.maximum(q, 0), axis=1)
+        inside = np.minimum(q.max(axis=1), 0)
+        return outside + inside
+
+    def distance(self, points: np.ndarray) -> np.ndarray:
+        return np.abs(self.signed_distance(points))
+
+    def transform(self) -> np.ndarray:
+        t = np.eye(4)
+        t[:3, :3] = self.rotation
+        t[:3, 3] = self.center
+        return t
+
+    def to_mesh(self, sections: int = DEFAULT_SECTIONS):
+        import trimesh
+
+        return trimesh.creation.box(extents=self.size, transform=self.transform())
+
+
+@dataclass(frozen=True, eq=False)
+class Cylinder(Primitive):
+    """A finite circular cylinder about ``axis`` through ``center`` (the axis mid-point)."""
+
+    type: ClassVar[str] = "cylinder"
+    _geometry: ClassVar[tuple[str, ...]] = ("center", "axis", "radius", "height")
+    center: np.ndarray = None  # type: ignore[assignment]
+    axis: np.ndarray = None  # type: ignore[assignment]
+    radius: float = 1.0
+    height: float = 1.0
+
+    def _check(self) -> None:
+        object.__setattr__(self, "center", _arr(self.center, (3,), "center"))
+        object.__setattr__(self, "axis", _unit(_arr(self.axis, (3,), "axis"), "axis"))
+        object.__setattr__(self, "radius", _positive(self.radius, "radius"))
+        object.__setattr__(self, "height", _positive(self.height, "height"))
+
+    def radial_distance(self, points: np.ndarray) -> np.ndarray:
+        d = _points(points) - self.center
+        along = d @ self.axis
+        return np.linalg.norm(d - np.outer(along, self.axis), axis=1)
+
+    def distance(self, points: np.ndarray) -> np.ndarray:
+        return np.abs(self.radial_distance(points) - self.radius)
+
+    def transform(self) -> np.ndarray:
+        t = np.eye(4)
+        t[:3, :3] = orthonormal_frame(self.axis)
+        t[:3, 3] = self.center
+        return t
+
+    def to_mesh(self, sections: int = DEFAULT_SECTIONS):
+        import trimesh
+
+        return trimesh.creation.cylinder(
+            radius=self.radius, height=self.height, sections=sections, transform=self.transform()
+        )
+
+
+@dataclass(frozen=True, eq=False)
+class Sphere(Primitive):
+    """A sphere."""
+
+    type: ClassVar[str] = "sphere"
+    _geometry: ClassVar[tuple[str, ...]] = ("center", "radius")
+    center: np.ndarray = None  # type: ignore[assignment]
+    radius: float = 1.0
+
+    def _check(self) -> None:
+        object.__setattr__(self, "center", _arr(self.center, (3,), "center"))
+        object.__setattr__(self, "radius", _positive(self.radius, "radius"))
+
+    def distance(self, points: np.ndarray) -> np.ndarray:
+        return np.abs(np.linalg.norm(_points(points) - self.center, axis=1) - self.radius)
+
+    def to_mesh(self, sections: int = DEFAULT_SECTIONS):
+        import trimesh
+
+        m = trimesh.creation.icosphere(subdivisions=2, radius=self.radius)
+        m.apply_translation(self.center)
+        return m
+
+
+@dataclass(frozen=True, eq=False)
+class Ellipsoid(Primitive):
+    """An ellipsoid: ``center``, ``rotation`` (columns = principal axes), semi-axes ``radii``."""
+
+    type: ClassVar[str] = "ellipsoid"
+    _geometry: ClassVar[tuple[str, ...]] = ("center", "rotation", "radii")
+    center: np.ndarray = None  # type: ignore[assignment]
+    rotation: np.ndarray = None  # type: ignore[assignment]
+    radii: np.ndarray = None  # type: ignore[assignment]
+
+    def _check(self) -> None:
+        object.__setattr__(self, "center", _arr(self.center, (3,), "center"))
+        object.__setattr__(self, "rotation", _rotation(np.eye(3) if self.rotation is None else self.rotation, "rotation"))
+        radii = _arr(self.radii, (3,), "radii")
+        if np.any(radii <= 0):
+            raise InputError("field 'radii' must be positive")
+        object.__setattr__(self, "radii", radii)
+
+    def distance(self, points: np.ndarray) -> np.ndarray:
+        """Exact orthogonal distance (Eberly's root of the closest-point equation)."""
+        local = np.abs((_points(points) - self.center) @ self.rotation)
+        e = self.radii
+        y = local
+        # Closest point on the ellipsoid: x_i = e_i^2 y_i / (t + e_i^2) with
+        # sum (e_i y_i / (t + e_i^2))^2 = 1; bisection on t is monotone and robust.
+        emin2 = e.min() ** 2
+        # Points on a principal plane inside the ellipsoid are the degenerate case of
+        # this root; nudging lo keeps the bisection finite there.
+        lo = np.full(len(y), -emin2 * (1 - 1e-12))
+        hi = np.linalg.norm(e * y, axis=1) / e.min() + 1.0 + np.abs(lo)
+        for _ in range(80):
+            t = 0.5 * (lo + hi)
+            g = np.sum((e * y / (t[:, None] + e**2)) ** 2, axis=1) - 1.0
+            pos = g > 0
+            lo = np.where(pos, t, lo)
+            hi = np.where(pos, hi, t)
+        t = 0.5 * (lo + hi)
+        x = e**2 * y / (t[:, None] + e**2)
+        return np.linalg.norm(x - y, axis=1)
+
+    def to_mesh(self, sections: int = DEFAULT_SECTIONS):
+        import trimesh
+
+        m = trimesh.creation.icosphere(subdivisions=2, radius=1.0)
+        verts = (m.vertices * self.radii) @ self.rotation.T + self.center
+        return trimesh.Trimesh(verts, m.faces, process=False)
+
+
+@dataclass(frozen=True, eq=False)
+class Cone(Primitive):
+    """A circular cone with ``apex``, unit ``axis`` into the cone, ``half_angle`` (radians)
+    and the covered ``range`` ``[near, far]`` of distances from the apex along the axis."""
+
+    type: ClassVar[str] = "cone"
+    _geometry: ClassVar[tuple[str, ...]] = ("apex", "axis", "half_angle", "range")
+    apex: np.ndarray = None  # type: ignore[assignment]
+    axis: np.ndarray = None  # type: ignore[assignment]
+    half_angle: float = 0.5
+    range: np.ndarray = None  # type: ignore[assignment]
+
+    def _check(self) -> None:
+        object.__setattr__(self, "apex", _arr(self.apex, (3,), "apex"))
+        object.__setattr__(self, "axis", _unit(_arr(self.axis, (3,), "axis"), "axis"))
+        ha = _positive(self.half_angle, "half_angle")
+        if ha >= math.pi / 2:
+            raise InputError("field 'half_angle' must be below pi/2")
+        object.__setattr__(self, "half_angle", ha)
+        rng = _arr([0.0, 1.0] if self.range is None else self.range, (2,), "range")
+        if not (0 <= rng[0] < rng[1]):
+            raise InputError("field 'range' must be [near, far] with 0 <= near < far")
+        object.__setattr__(self, "range", rng)
+
+    def distance(self, points: np.ndarray) -> np.ndarray:
+        """Distance to the infinite one-sided cone surface (the nappe along ``axis``)."""
+        d = _points(points) - self.apex
+        h = d @ self.axis
+        rho = np.linalg.norm(d - np.outer(h, self.axis), axis=1)
+        s, c = math.sin(self.half_angle), math.cos(self.half_angle)
+        along = h * c + rho * s  # coordinate along the generator
+        perp = np.abs(rho * c - h * s)
+        return np.where(along >= 0, perp, np.hypot(h, rho))
+
+    def to_mesh(self, sections: int = DEFAULT_SECTIONS):
+        import trimesh
+
+        near, far = self.range
+        tan = math.tan(self.half_angle)
+        ang = np.linspace(0, 2 * np.pi, sections, endpoint=False)
+        ring = np.column_stack([np.cos(ang), np.sin(ang), np.zeros(sections)])
+        frame = orthonormal_frame(self.axis)
+        rings = []
+        for h in (near, far):
+            local = ring * (h * tan) + np.array([0, 0, h])
+            rings.append(local @ frame.T + self.apex)
+        verts = np.vstack(rings)
+        i = np.arange(sections)
+        j = (i + 1) % sections
+        faces = np.vstack([np.column_stack([i, j, sections + i]), np.column_stack([j, sections + j, sections + i])])
+        return trimesh.Trimesh(verts, faces, process=False)
+
+
+@dataclass(frozen=True, eq=False)
+class Convex(Primitive):
+    """A convex polyhedron: ``vertices`` and outward triangular ``faces``."""
+
+    type: ClassVar[str] = "convex"
+    _geometry: ClassVar[tuple[str, ...]] = ("vertices", "faces")
+    vertices: np.ndarray = None  # type: ignore[assignment]
+    faces: np.ndarray = None  # type: ignore[assignment]
+
+    def _check(self) -> None:
+        v = _arr(self.vertices, (None, 3), "vertices")
+        if len(v) < 4:
+            raise InputError("field 'vertices' needs at least 4 points")
+        try:
+            f = np.array(self.faces, dtype=np.int64)
+        except (TypeError, ValueError):
+            raise InputError("field 'faces' must be integer triples") from None
+        if f.ndim != 2 or f.shape[1] != 3 or len(f) < 4:
+            raise InputError(f"field 'faces' must have shape (F>=4, 3), got {f.shape}")
+        if f.min() < 0 or f.max() >= len(v):
+            raise InputError("field 'faces' indexes vertices that do not exist")
+        f.setflags(write=False)
+        object.__setattr__(self, "vertices", v)
+        object.__setattr__(self, "faces", f)
+
+    def to_dict(self) -> dict:
+        d = super().to_dict()
+        d["faces"] = self.faces.tolist()
+        return d
+
+    def face_planes(self) -> tuple[np.ndarray, np.ndarray]:
+        """Outward unit normals (F, 3) and offsets (F,) of the faces."""
+        a, b, c = (self.vertices[self.faces[:, k]] for k in range(3))
+        n = np.cross(b - a, c - a)
+        n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
+        return n, np.einsum("ij,ij->i", n, a)
+
+    def distance(self, points: np.ndarray) -> np.ndarray:
+        """Distance to the boundary: exact inside (nearest face plane); outside, the
+        distance to the nearest triangle (via trimesh)."""
+        import trimesh
+
+        p = _points(points)
+        n, off = self.face_planes()
+        signed = p @ n.T - off
+        worst = signed.max(axis=1)
+        out = np.abs(worst)
+        outside = worst > 0
+        if np.any(outside):
+            mesh = trimesh.Trimesh(self.vertices, self.faces, process=False)
+            _, dist, _ = trimesh.proximity.closest_point(mesh, p[outside])
+            out[outside] = dist
+        return out
+
+    def to_mesh(self, sections: int = DEFAULT_SECTIONS):
+        import trimesh
+
+        return trimesh.Trimesh(self.vertices, self.faces, process=False)
+
+
+@dataclass(frozen=True, eq=False)
+class Quadric(Primitive):
+    """A general quadric patch: 10 ``coefficients`` (a b c f g h u v w d) within ``bounds``."""
+
+    type: ClassVar[str] = "quadric"
+    _geometry: ClassVar[tuple[str, ...]] = ("coefficients", "bounds")
+    coefficients: np.ndarray = None  # type: ignore[assignment]
+    bounds: np.ndarray = None  # type: ignore[assignment]
+
+    def _check(self) -> None:
+        q = _arr(self.coefficients, (10,), "coefficients")
+        if not np.any(q[:9]):
+            raise InputError("field 'coefficients' must not be all zero")
+        object.__setattr__(self, "coefficients", q)
+        b = _arr(self.bounds, (2, 3), "bounds")
+        if np.any(b[0] > b[1]):
+            raise InputError("field 'bounds' must be [min xyz, max xyz]")
+        object.__setattr__(self, "bounds", b)
+
+    def value_and_gradient(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        a, b, c, f, g, h, u, v, w, d = self.coefficients
+        x, y, z = _points(points).T
+        val = a * x * x + b * y * y + c * z * z + 2 * (f * y * z + g * z * x + h * x * y + u * x + v * y + w * z) + d
+        grad = 2 * np.column_stack([a * x + h * y + g * z + u, h * x + b * y + f * z + v, g * x + f * y + c * z + w])
+        return val, grad
+
+    def distance(self, points: np.ndarray) -> np.ndarray:
+        """First-order (Sampson) orthogonal distance |f| / |grad f|."""
+        val, grad = self.value_and_gradient(points)
+        return np.abs(val) / np.maximum(np.linalg.norm(grad, axis=1), 1e-300)
+
+    def to_mesh(self, sections: int = DEFAULT_SECTIONS):
+        """Surface inside ``bounds`` by marching tetrahedra on a ``sections``^3 grid."""
+        from .quadric_mesh import quadric_patch_mesh
+
+        return quadric_patch_mesh(self.coefficients, self.bounds, sections)
+
+
+PRIMITIVE_TYPES: dict[str, type[Primitive]] = {
+    cls.type: cls for cls in (Plane, Box, Cylinder, Sphere, Ellipsoid, Cone, Convex, Quadric)
+}
+
+
+def from_dict(d: dict) -> Primitive:
+    """Build a primitive from its JSON dict, validating every field.
+
+    Raises
+    ------
+    InputError
+        On a missing field, an unknown type, or a field of the wrong shape or value.
+    """
+    if not isinstance(d, dict):
+        raise InputError(f"a primitive must be a JSON object, got {type(d).__name__}")
+    kind = d.get("type")
+    if kind not in PRIMITIVE_TYPES:
+        raise InputError(f"unknown primitive type {kind!r} (known: {', '.join(PRIMITIVE_TYPES)})")
+    cls = PRIMITIVE_TYPES[kind]
+    known = {f.name for f in fields(cls)}
+    kwargs = {}
+    for name in ("id", "inliers", "rms") + cls._geometry:
+        if name not in d:
+            raise InputError(f"{kind} primitive {d.get('id', '?')}: missing field {name!r}")
+    for name in known:
+        if name in d:
+            kwargs[name] = d[name]
+    try:
+        return cls(**kwargs)
+    except InputError as e:
+        raise InputError(f"{kind} primitive {d.get('id', '?')}: {e.reason}") from None

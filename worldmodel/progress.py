@@ -1,0 +1,26 @@
+"""Progress bars on stderr: shown on a terminal, silent otherwise or when asked."""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Iterable
+from typing import Any
+
+_QUIET = False
+
+
+def set_quiet(quiet: bool) -> None:
+    """Silence (or re-enable) every progress bar of this process (the CLI's ``--quiet``)."""
+    global _QUIET
+    _QUIET = bool(quiet)
+
+
+def enabled() -> bool:
+    return not _QUIET and sys.stderr.isatty()
+
+
+def progress(iterable: Iterable | None = None, *, total: int | None = None, desc: str = "", **kw: Any):
+    """A tqdm bar on stderr, disabled when stderr is not a TTY or ``--quiet`` was given."""
+    from tqdm.auto import tqdm
+
+    return tqdm(iterable, total=total, desc=desc, file=sys.stderr, disable=not enabled(), leave=False, **kw)
