@@ -46,7 +46,8 @@ def _unit(v: np.ndarray, name: str) -> np.ndarray:
     n = float(np.linalg.norm(v))
     if n < 1e-12:
         raise InputError(f"field {name!r} must be a non-zero vector")
-    u = v / n
+    # Leave already-unit vectors untouched so JSON round trips are bit-exact.
+    u = v if abs(n - 1.0) < 1e-14 else v / n
     u.setflags(write=False)
     return u
 

@@ -1,0 +1,129 @@
+"""``worldmodel demo``: the whole pipeline on the bundled fixtures, outputs under one folder.
+
+Every stage runs the real code; a stage whose capability has not landed is reported as
+skipped with its reason, never faked.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from .atomic import atomic_path
+from .errors import NotAvailableError
+
+
+class _Stages:
+    def __init__(self) -> None:
+        self.rows: list[tuple[str, str, str]] = []
+
+    def run(self, name: str, fn: Callable[[], str]) -> bool:
+        t0 = time.perf_counter()
+        try:
+            detail = fn()
+        except NotAvailableError as e:
+            self.rows.append((name, "skipped", str(e)))
+            print(f"  {name:<28} skipped: {e}", flush=True)
+            return False
+        dt = time.perf_counter() - t0
+        self.rows.append((name, "ok", detail))
+        print(f"  {name:<28} {dt:6.2f} s  {detail}", flush=True)
+        return True
+
+
+def _save_npy(path: Path, array: np.ndarray) -> None:
+    with atomic_path(path) as tmp:
+        np.save(tmp, array)
+
+
+def _scene_pipeline(st: _Stages, out: Path, name: str, scan, gt_labels, sim=None) -> None:
+    from .build import build_model
+    from .mesh import save_mesh, triangulate_scan
+
+    d = out / name
+    d.mkdir(parents=True, exist_ok=True)
+    state: dict = {}
+
+    def mesh() -> str:
+        v, f = triangulate_scan(scan)
+        save_mesh(d / "raw.ply", v, f)
+        state["raw_triangles"] = len(f)
+        return f"{d / 'raw.ply'}: {len(v)} vertices, {len(f)} triangles"
+
+    def fit() -> str:
+        model = build_model(scan, seed=0, raw_triangles=state.get("raw_triangles"))
+        model.save(d / "model.json")
+        state["model"] = model
+        s = model.stats
+        kinds: dict[str, int] = {}
+        for p in model.primitives:
+            kinds[p.type] = kinds.get(p.type, 0) + 1
+        return (f"{d / 'model.json'}: {len(model.primitives)} primitives "
+                f"({', '.join(f'{v} {k}' for k, v in sorted(kinds.items()))}), "
+                f"{s['parameters']} parameters, {s['model_triangles']} display triangles "
+                f"vs {s['raw_triangles']} raw")
+
+    def plan() -> str:
+        try:
+            from planning.demo import demo_plan
+        except ModuleNotFoundError as e:
+            raise NotAvailableError("planning has not landed yet (issue 6)") from e
+        return demo_plan(state["model"], scan, sim, d)
+
+    def preview() -> str:
+        try:
+            from planning.preview import preview
+        except ModuleNotFoundError as e:
+            raise NotAvailableError("previews have not landed yet (issue 8)") from e
+        from .atomic import write_text
+
+        path = d / "path.json"
+        html = preview(state["model"], scan=scan, path=str(path) if path.exists() else None)
+        write_text(d / "scene.html", html)
+        return f"{d / 'scene.html'} ({len(html) // 1024} KiB)"
+
+    st.run(f"{name}: raw mesh", mesh)
+    if st.run(f"{name}: fit", fit):
+        st.run(f"{name}: plan", plan)
+        st.run(f"{name}: preview", preview)
+
+
+def run_demo(args: argparse.Namespace) -> int:
+    """Run every stage on the corner scene and the real mug scan; print a summary."""
+    import fixtures
+    from fixtures.scenes import load_scene
+
+    from .io import load_scan
+
+    out = Path(args.output)
+    out.mkdir(parents=True, exist_ok=True)
+    st = _Stages()
+    print(f"worldmodel demo -> {out}/")
+    sim = load_scene("corner", seed=0)
+    _save_npy(out / "corner" / "scan.npy", sim.scan.points)
+    _save_npy(out / "corner" / "ground_truth_labels.npy", sim.labels)
+    _scene_pipeline(st, out, "corner", sim.scan, sim.labels, sim)
+    mug = load_scan(fixtures.MUG_SCAN)
+    _scene_pipeline(st, out, "mug", mug, None)
+
+    def hull() -> str:
+        from .convex import ConvexHierarchy, convex_hull
+
+        pts = np.load(out / "corner" / "scan.npy")
+        poly = convex_hull(pts)
+        h = ConvexHierarchy(poly)
+        return (f"hull of the corner scan: {len(poly.vertices)} vertices, "
+                f"{len(h.levels)} hierarchy levels ({' > '.join(str(len(p.vertices)) for p in h.levels)})")
+
+    st.run("convex hierarchy", hull)
+    summary = {"stages": [{"stage": a, "status": b, "detail": c} for a, b, c in st.rows]}
+    with atomic_path(out / "summary.json") as tmp:
+        tmp.write_text(json.dumps(summary, indent=1) + "\n")
+    ok = sum(r[1] == "ok" for r in st.rows)
+    print(f"{ok} of {len(st.rows)} stages ran; summary in {out / 'summary.json'}")
+    return 0
