@@ -41,7 +41,7 @@ def _save_npy(path: Path, array: np.ndarray) -> None:
         np.save(tmp, array)
 
 
-def _scene_pipeline(st: _Stages, out: Path, name: str, scan, gt_labels, sim=None) -> None:
+def _scene_pipeline(st: _Stages, out: Path, name: str, scan, sim, hooks: dict[str, Callable]) -> None:
     from .build import build_model
     from .mesh import save_mesh, triangulate_scan
 
@@ -69,21 +69,17 @@ def _scene_pipeline(st: _Stages, out: Path, name: str, scan, gt_labels, sim=None
                 f"vs {s['raw_triangles']} raw")
 
     def plan() -> str:
-        try:
-            from planning.demo import demo_plan
-        except ModuleNotFoundError as e:
-            raise NotAvailableError("planning has not landed yet (issue 6)") from e
-        return demo_plan(state["model"], scan, sim, d)
+        if "plan" not in hooks:
+            raise NotAvailableError("planning has not landed yet (issue 6)")
+        return hooks["plan"](state["model"], scan, sim, d)
 
     def preview() -> str:
-        try:
-            from planning.preview import preview
-        except ModuleNotFoundError as e:
-            raise NotAvailableError("previews have not landed yet (issue 8)") from e
+        if "preview" not in hooks:
+            raise NotAvailableError("previews have not landed yet (issue 8)")
         from .atomic import write_text
 
         path = d / "path.json"
-        html = preview(state["model"], scan=scan, path=str(path) if path.exists() else None)
+        html = hooks["preview"](state["model"], scan=scan, path=str(path) if path.exists() else None)
         write_text(d / "scene.html", html)
         return f"{d / 'scene.html'} ({len(html) // 1024} KiB)"
 
@@ -93,8 +89,13 @@ def _scene_pipeline(st: _Stages, out: Path, name: str, scan, gt_labels, sim=None
         st.run(f"{name}: preview", preview)
 
 
-def run_demo(args: argparse.Namespace) -> int:
-    """Run every stage on the corner scene and the real mug scan; print a summary."""
+def run_demo(args: argparse.Namespace, hooks: dict[str, Callable] | None = None) -> int:
+    """Run every stage on the corner scene and the real mug scan; print a summary.
+
+    ``hooks`` brings the planning layer in (``"plan"``, ``"preview"``): the CLI passes
+    them, so ``worldmodel`` itself never imports ``planning``.
+    """
+    hooks = hooks or {}
     import fixtures
     from fixtures.scenes import load_scene
 
@@ -107,9 +108,9 @@ def run_demo(args: argparse.Namespace) -> int:
     sim = load_scene("corner", seed=0)
     _save_npy(out / "corner" / "scan.npy", sim.scan.points)
     _save_npy(out / "corner" / "ground_truth_labels.npy", sim.labels)
-    _scene_pipeline(st, out, "corner", sim.scan, sim.labels, sim)
+    _scene_pipeline(st, out, "corner", sim.scan, sim, hooks)
     mug = load_scan(fixtures.MUG_SCAN)
-    _scene_pipeline(st, out, "mug", mug, None)
+    _scene_pipeline(st, out, "mug", mug, None, hooks)
 
     def hull() -> str:
         from .convex import ConvexHierarchy, convex_hull
