@@ -1,0 +1,70 @@
+"""NPY point arrays: (N, 3) (or (N, 3 + k)), organized (H, W, 3), or structured with x y z fields."""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+from ..errors import InputError
+from ..scan import Scan
+from ._common import RawCloud, finish, gather_attributes
+
+
+def load_array(path: str | os.PathLike) -> np.ndarray:
+    """``np.load`` without pickles, with every failure as an InputError naming the file."""
+    try:
+        with open(path, "rb") as fh:
+            if not fh.read(1):
+                raise InputError("empty file", path)
+        return np.load(path, allow_pickle=False)
+    except InputError:
+        raise
+    except FileNotFoundError:
+        raise InputError("no such file", path) from None
+    except IsADirectoryError:
+        raise InputError("is a directory, not an NPY file", path) from None
+    except Exception as e:  # a corrupt header can fail inside numpy's parser in many ways
+        msg = str(e).strip().splitlines()[0] if str(e).strip() else e.__class__.__name__
+        raise InputError(f"not a readable NPY file: {msg}", path) from None
+
+
+def read_npy(path: str | os.PathLike) -> Scan:
+    """Read an NPY point array into a Scan.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        Holding an (N, 3) array (extra columns kept as ``attributes["extra_columns"]``),
+        an (H, W, 3) organized grid (H > 1 gives ``grid_shape``), or a structured (N,)
+        array with fields ``x y z`` (other fields kept as attributes by name).
+
+    Returns
+    -------
+    Scan
+
+    Raises
+    ------
+    InputError
+        Unreadable file, object/complex/text dtype, or a shape that is not a point array.
+    """
+    return finish(parse_array(load_array(path), path), path)
+
+
+def parse_array(a: np.ndarray, path) -> RawCloud:
+    """An array from an NPY file -> :class:`RawCloud`."""
+    if a.dtype.names:
+        if a.ndim != 1 or not all(n in a.dtype.names for n in "xyz"):
+            raise InputError(f"a structured NPY array must be 1-D with fields x y z, got fields {a.dtype.names}", path)
+        points = np.column_stack([a[n].astype(np.float64) for n in "xyz"])
+        return RawCloud(points=points, attributes=gather_attributes({n: np.array(a[n]) for n in a.dtype.names}))
+    if a.dtype.kind not in "biuf":
+        raise InputError(f"NPY points must be numeric, got dtype {a.dtype}", path)
+    a = a.astype(np.float64, copy=False)
+    if a.ndim == 3 and a.shape[2] == 3:
+        h, w = a.shape[:2]
+        return RawCloud(points=a.reshape(-1, 3), grid_shape=(h, w) if h > 1 else None)
+    if a.ndim == 2 and a.shape[1] >= 3:
+        attributes = {"extra_columns": a[:, 3:]} if a.shape[1] > 3 else {}
+        return RawCloud(points=a[:, :3], attributes=attributes)
+    raise InputError(f"NPY points must have shape (N, 3) or (H, W, 3), got {a.shape}", path)
