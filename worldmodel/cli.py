@@ -47,8 +47,9 @@ def _print_json(obj: object) -> None:
 
 def _cmd_mesh(args: argparse.Namespace) -> int:
     from .io import load_scan
-    from .mesh import save_mesh, triangulate_scan
+    from .mesh import check_mesh_path, save_mesh, triangulate_scan
 
+    check_mesh_path(args.output, args.scan)
     scan = load_scan(args.scan)
     vertices, faces = triangulate_scan(scan, max_edge_factor=args.max_edge_factor)
     save_mesh(args.output, vertices, faces)
@@ -108,7 +109,17 @@ def _cmd_hull(args: argparse.Namespace) -> int:
 def _cmd_demo(args: argparse.Namespace) -> int:
     from .demo import run_demo
 
-    return run_demo(args)
+    hooks = {}
+    try:
+        from planning.demo import demo_plan
+
+        hooks["plan"] = demo_plan
+    except ModuleNotFoundError:
+        pass
+    from planning.preview import preview
+
+    hooks["preview"] = preview
+    return run_demo(args, hooks)
 
 
 # ---- parser -----------------------------------------------------------------------------
@@ -142,7 +153,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("scan", metavar="SCAN")
     s.add_argument("-o", "--output", required=True, metavar="RAW.ply", help=".ply (binary), .stl or .obj")
     s.add_argument("--max-edge-factor", type=float, default=None,
-                   help="skip triangles with an edge longer than this many local point spacings")
+                   help="skip triangles with an edge longer than this many local point spacings (default 5; inf keeps all)")
     s.set_defaults(func=_cmd_mesh)
 
     s = sub.add_parser("plan", help="plan a motion around a world model")
@@ -158,6 +169,12 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--against", choices=["model", "raw", "octree"], default="model")
     s.add_argument("--scan", help="the scan the model came from (for raw/octree and validation)")
     s.add_argument("--base", type=_floats, default=None, help="robot base pose x,y,z[,roll,pitch,yaw]")
+    s.add_argument("--checker", choices=["fast", "fcl"], default="fast",
+                   help="with --against model: the compiled closed-form checker or FCL")
+    s.add_argument("--octree-resolution", type=float, default=0.02, help="octree voxel size, m")
+    s.add_argument("--bounds", type=_floats, default=None,
+                   help="position bounds min x,y,z,max x,y,z for sphere/box robots (default: the scene's box)")
+    s.add_argument("--clearance", type=float, default=0.0, help="distance every checked state keeps, m")
     s.set_defaults(func=_cmd_plan)
 
     s = sub.add_parser("bench", help="planning and collision-cost benchmark: model vs raw scan")
@@ -173,11 +190,18 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("preview", help="self-contained meshcat scene (HTML) or a live viewer")
     s.add_argument("model", metavar="MODEL.json")
-    s.add_argument("--scan")
-    s.add_argument("--path", metavar="PATH.json")
-    s.add_argument("--robot")
+    s.add_argument("--scan", help="the scan the model came from (its points, sub-sampled)")
+    s.add_argument("--path", metavar="PATH.json", help="a planned path: drawn, with the robot animated along it")
+    s.add_argument("--robot", help="robot spec for the path (default: the path's own 'robot')")
     s.add_argument("-o", "--output", metavar="SCENE.html")
     s.add_argument("--serve", action="store_true", help="live viewer on 127.0.0.1 until Ctrl-C")
+    s.add_argument("--color", default="auto", choices=["auto", "segment", "residual", "rgb"],
+                   help="scan point colours (auto: the scan's rgb where it has colour, else segment)")
+    s.add_argument("--labels", metavar="LABELS", help="point labels (primitive ids, -1 unmodeled), NPY or text")
+    s.add_argument("--max-points", type=int, default=100_000, help="show at most this many scan points")
+    s.add_argument("--raw-mesh", action="store_true", help="add the raw triangulated scan as a layer")
+    s.add_argument("--no-lod", action="store_true", help="skip the convex hierarchy levels of detail")
+    s.add_argument("--seed", type=int, default=0, help="seed of the displayed point sample")
     s.set_defaults(func=_cmd_preview)
 
     s = sub.add_parser("hull", help="convex hull and its Dobkin-Kirkpatrick hierarchy")
@@ -185,6 +209,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--method", default="qhull", choices=["qhull", "incremental", "gift_wrapping"])
     s.add_argument("--extreme", type=_vec3, metavar="DX,DY,DZ")
     s.add_argument("--contains", type=_vec3, metavar="X,Y,Z")
+    s.add_argument("--json", action="store_true", help="print the statistics and answers as JSON")
     s.set_defaults(func=_cmd_hull)
 
     s = sub.add_parser("demo", help="the whole pipeline on the bundled fixtures")
