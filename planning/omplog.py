@@ -29,6 +29,9 @@ RUN_PROPERTIES: tuple[tuple[str, str], ...] = (
     ("collision check us", "REAL"),
     ("valid against raw", "BOOLEAN"),
     ("status", "ENUM"),
+    ("simplification time", "REAL"),
+    ("motion checks", "INTEGER"),
+    ("problem", "INTEGER"),
 )
 STATUS_ENUM = ("status", ("unknown status", "invalid start", "invalid goal", "unrecognized goal type",
                           "timeout", "approximate solution", "exact solution", "crash", "abort", "infeasible"))

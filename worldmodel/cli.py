@@ -186,6 +186,15 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--runs", type=int, default=3)
     s.add_argument("--time", type=float, default=5.0)
     s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--queries", type=int, default=1000,
+                   help="configurations per collision-timing set (near surfaces, free space)")
+    s.add_argument("--margin-k", type=float, default=3.0, help="model_margin: inflate primitives by k x rms")
+    s.add_argument("--octree-resolution", type=float, default=None,
+                   help="octree voxel size, m (default 1.5 x the median point spacing)")
+    s.add_argument("--clearance", type=float, default=0.02, help="starts and goals keep this distance, m")
+    s.add_argument("--rays", type=int, default=None, help="fixture scenes: scan with about this many rays")
+    s.add_argument("--base", type=_floats, default=None,
+                   help="robot base pose x,y,z[,roll,pitch,yaw] (arms default to the scene's robot base)")
     s.set_defaults(func=_cmd_bench)
 
     s = sub.add_parser("preview", help="self-contained meshcat scene (HTML) or a live viewer")

@@ -1,0 +1,123 @@
+"""The ``worldmodel plan`` handler: plan on the model (or the raw scan, or its octree), then
+re-check the path densely against the raw triangulated scan."""
+
+from __future__ import annotations
+
+import argparse
+import math
+from typing import Any
+
+import numpy as np
+
+from worldmodel.errors import InputError
+
+# Workspace padding around the scene when a sphere or rigid-body robot has no bounds, metres.
+WORKSPACE_PAD = 0.1
+DEFAULT_OCTREE_RESOLUTION = 0.02
+VALIDATION_STEP = 0.001
+
+
+def workspace_bounds(model: Any, points: np.ndarray | None, extra: list[np.ndarray], pad: float) -> tuple[np.ndarray, np.ndarray]:
+    """Axis-aligned box around the model's display meshes, the scan points and ``extra``
+    positions, grown by ``pad`` metres."""
+    chunks = [np.asarray(p.to_mesh().vertices, dtype=np.float64).reshape(-1, 3) for p in model.primitives]
+    if points is not None:
+        chunks.append(np.asarray(points, dtype=np.float64).reshape(-1, 3))
+    chunks.extend(np.asarray(e, dtype=np.float64).reshape(-1, 3) for e in extra)
+    allp = np.vstack([c for c in chunks if len(c)])
+    return allp.min(axis=0) - pad, allp.max(axis=0) + pad
+
+
+def _checker(kind: str, model: Any, margin: float, checker: str, scan: Any, resolution: float):
+    from .scene import model_scene, octree_scene, raw_mesh_scene
+
+    if kind == "model":
+        if checker == "fast":
+            from .checker import FastChecker
+
+            return FastChecker(model, margin=margin)
+        return model_scene(model, margin=margin)
+    if scan is None:
+        raise InputError(f"--against {kind} needs --scan (the scan the model came from)")
+    if kind == "raw":
+        from worldmodel.mesh import triangulate_scan
+
+        v, f = triangulate_scan(scan)
+        return raw_mesh_scene(v, f)
+    return octree_scene(scan.points, resolution)
+
+
+def run_plan(args: argparse.Namespace) -> int:
+    """Plan a motion around a world model and write the path JSON (interfaces.md).
+
+    Uses ``args``: model, robot, start, goal, output, planner, time, seed, margin, against
+    (model | raw | octree), scan, base, and the optional checker (fast | fcl),
+    octree_resolution, bounds, clearance.
+    """
+    from worldmodel.model import WorldModel
+
+    from .pathio import path_dict, write_path
+    from .planner import plan
+    from .robots import make_robot
+    from .validate import check_path
+
+    if not (math.isfinite(args.margin) and args.margin >= 0):
+        raise InputError(f"--margin must be a non-negative number of rms, got {args.margin}")
+    model = WorldModel.load(args.model)
+    robot = make_robot(args.robot, base=args.base)
+    scan = None
+    if args.scan:
+        from worldmodel.io import load_scan
+
+        scan = load_scan(args.scan)
+    start = robot.check_configuration(args.start, "--start")
+    goal = robot.check_configuration(args.goal, "--goal")
+    bounds = getattr(args, "bounds", None)
+    if bounds is not None:
+        if len(bounds) != 6:
+            raise InputError(f"--bounds needs 6 numbers (min x,y,z, max x,y,z), got {len(bounds)}")
+        robot = robot.with_bounds(bounds[:3], bounds[3:])
+    elif not (np.all(np.isfinite(robot.lower)) and np.all(np.isfinite(robot.upper))):
+        base = np.asarray(robot.base)
+        ends = [base[:3, :3] @ q[:3] + base[:3, 3] for q in (start, goal)]
+        lo, hi = workspace_bounds(model, None if scan is None else scan.points, ends, WORKSPACE_PAD)
+        # bounds are in the robot's base frame; the box is in the scene frame
+        corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+        local = (corners - base[:3, 3]) @ base[:3, :3]
+        robot = robot.with_bounds(local.min(axis=0), local.max(axis=0))
+
+    against = args.against
+    checker_kind = getattr(args, "checker", None) or "fast"
+    res = getattr(args, "octree_resolution", None) or DEFAULT_OCTREE_RESOLUTION
+    checker = _checker(against, model, float(args.margin), checker_kind, scan, res)
+    result = plan(robot, checker, start, goal, planner=args.planner, time_limit=args.time, seed=args.seed,
+                  clearance=float(getattr(args, "clearance", 0.0) or 0.0))
+
+    raw_check = None
+    if scan is not None and result.solved and result.states:
+        raw = checker if against == "raw" else _checker("raw", model, 0.0, "fcl", scan, res)
+        raw_check = check_path(robot, raw, result.states, step=VALIDATION_STEP)
+
+    extra = {"margin": float(args.margin), "against": against,
+             "checker": checker_kind if against == "model" else "fcl",
+             "valid_against_raw": None if raw_check is None else raw_check.valid}
+    if raw_check is not None:
+        extra["raw_check"] = raw_check.to_dict()
+    write_path(args.output, path_dict(result, robot.name, **extra))
+
+    verdict = "exact" if result.exact else ("approximate" if result.solved else "no")
+    print(f"solved: {verdict} ({result.status}) with {result.planner} on {against}"
+          f"{' (' + checker_kind + ')' if against == 'model' else ''}")
+    print(f"time: {result.seconds:.3f} s, validity checks: {result.validity_checks}, "
+          f"waypoints: {len(result.states)}, path length: {result.path_length:.4g}")
+    if raw_check is None:
+        why = "no --scan given" if scan is None else "no path"
+        print(f"raw-scan validation: not run ({why})")
+    elif raw_check.valid:
+        print(f"raw-scan validation: collision-free at {VALIDATION_STEP * 1000:g} mm steps "
+              f"({raw_check.checked} states, min distance {raw_check.min_distance:.4f} m)")
+    else:
+        print(f"raw-scan validation: COLLIDES in segment {raw_check.first_invalid} "
+              f"({raw_check.checked} states checked at {VALIDATION_STEP * 1000:g} mm steps)")
+    print(f"wrote {args.output}")
+    return 0

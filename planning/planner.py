@@ -1,0 +1,291 @@
+"""OMPL set-up: planners by name, state spaces from robots, motion validation by robot motion.
+
+Any checker with ``validity_checker(robot, clearance)`` and
+``motion_valid(robot, q1, q2, resolution, clearance)`` plans: a
+:class:`~planning.scene.CollisionScene` (model, raw mesh, octree) or a
+:class:`~planning.checker.FastChecker`.
+
+Motion validation. OMPL's default checks a motion at states 1 % of the space's extent apart
+(about 6 cm in a 4 m room), so a path may clip an obstacle between two checked states. Here
+the motion validator is a Python ``ob.MotionValidator`` that checks every motion at states
+so close that no point of the robot moves more than ``resolution`` metres between two of
+them (``robot.max_displacement``). The default resolution comes from the robot's size and
+the clearance it must keep:
+
+- with ``clearance > 0`` every checked state keeps that distance, and states are at most
+  ``clearance`` of robot motion apart, so the whole motion is collision-free;
+- otherwise, a robot feature of radius ``r`` (``robot.characteristic_length``, the
+  smallest radius of its capsule cover) moving ``d`` between two collision-free states can
+  cut into an obstacle edge by at most ``r - sqrt(r^2 - d^2 / 4)``; the resolution keeps
+  that below ``intrusion`` (0.5 mm by default): ``d = 2 sqrt(2 r delta - delta^2)``.
+
+Seeds: OMPL lets the global seed be set once per process, before any sampling
+(``ou.RNG.setSeed``); :func:`seed_ompl` does that on the first plan and leaves later
+plans of the same process on the same seeded stream, so a fixed sequence of plans in a fresh
+process is reproducible (one ``worldmodel plan`` run is fully determined by its seed).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from ompl import base as ob
+from ompl import geometric as og
+from ompl import util as ou
+
+from worldmodel.errors import InputError
+
+_CANDIDATES = ("RRTConnect", "RRT", "RRTstar", "PRM", "PRMstar", "BITstar", "KPIECE1", "BKPIECE1",
+               "LBKPIECE1", "EST", "BiEST", "SBL", "LazyPRM", "LazyPRMstar", "InformedRRTstar",
+               "SORRTstar", "AORRTC", "FMT", "BFMT", "TRRT", "LazyRRT", "ABITstar", "AITstar", "EITstar")
+DEFAULT_PLANNER = "RRTConnect"
+DEFAULT_INTRUSION = 5e-4
+# Time given to path simplification, as a fraction of the planning time limit.
+SIMPLIFY_FRACTION = 0.2
+
+
+#: Planner name -> ``ompl.geometric`` class, for the planners these bindings offer.
+PLANNERS: dict[str, Any] = {name: getattr(og, name) for name in _CANDIDATES if hasattr(og, name)}
+
+_SEEDED: list[int] = []
+
+
+def seed_ompl(seed: int) -> bool:
+    """Seed OMPL's global generator if this process has not sampled yet; True if it took."""
+    ou.setLogLevel(ou.LOG_WARN)
+    if _SEEDED:
+        return _SEEDED[0] == int(seed)
+    # OMPL rejects seed 0; seeds are shifted by one so that every int maps to a valid one
+    ou.RNG.setSeed((int(seed) & 0x3FFFFFFF) + 1)
+    _SEEDED.append(int(seed))
+    return True
+
+
+def default_resolution(robot: Any, clearance: float = 0.0, intrusion: float = DEFAULT_INTRUSION) -> float:
+    """Robot motion (metres) allowed between two checked states of a motion (module doc)."""
+    r = float(getattr(robot, "characteristic_length", 0.0) or 0.0)
+    d = math.inf
+    if clearance > 0:
+        d = float(clearance)
+    if r > 0:
+        delta = min(float(intrusion), r)
+        d = min(d, 2.0 * math.sqrt(max(2 * r * delta - delta * delta, 0.0)))
+    if not math.isfinite(d) or d <= 0:
+        raise InputError(f"robot {getattr(robot, 'name', '?')}: cannot derive a motion-check resolution; give one")
+    return d
+
+
+@dataclass
+class PlanResult:
+    """The outcome of :func:`plan`.
+
+    Attributes
+    ----------
+    solved : bool
+        OMPL found a path (exact, or approximate: ending near the goal).
+    exact : bool
+        The path reaches the goal.
+    states : list of list of float
+        Waypoints (after simplification), in the robot's configuration space.
+    seconds : float
+        Wall time of planning plus simplification.
+    validity_checks : int
+        States checked: one per state-validity call plus every state of every checked
+        motion.
+    planner : str
+    path_length : float
+        Length in OMPL's metric of the configuration space (0 when not solved).
+    status : str
+        OMPL's planner status ("Exact solution", "Invalid goal state", ...).
+    motion_checks : int
+        Motions checked by the motion validator.
+    resolution : float
+        Robot motion (metres) between checked states of a motion.
+    plan_seconds, simplify_seconds : float
+    """
+
+    solved: bool
+    exact: bool
+    states: list[list[float]]
+    seconds: float
+    validity_checks: int
+    planner: str
+    path_length: float
+    status: str = ""
+    motion_checks: int = 0
+    resolution: float = 0.0
+    plan_seconds: float = 0.0
+    simplify_seconds: float = 0.0
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+def _space(robot: Any):
+    lo = np.asarray(robot.lower, dtype=np.float64)
+    hi = np.asarray(robot.upper, dtype=np.float64)
+    if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
+        raise InputError(f"robot {robot.name}: planning needs finite bounds (give them with with_bounds)")
+    if robot.space == "se3":
+        space = ob.SE3StateSpace()
+        bounds = ob.RealVectorBounds(3)
+    else:
+        space = ob.RealVectorStateSpace(int(robot.dof))
+        bounds = ob.RealVectorBounds(int(robot.dof))
+    for i, (a, b) in enumerate(zip(lo, hi)):
+        bounds.setLow(i, float(a))
+        bounds.setHigh(i, float(b))
+    space.setBounds(bounds)
+    return space
+
+
+def _reader(robot: Any):
+    dof = int(robot.dof)
+    if robot.space == "se3":
+        def read(s) -> list[float]:
+            r = s.rotation()
+            return [s.getX(), s.getY(), s.getZ(), r.w, r.x, r.y, r.z]
+    else:
+        rng = range(dof)
+
+        def read(s) -> list[float]:
+            return [s[i] for i in rng]
+    return read
+
+
+def _write(robot: Any, s, q: np.ndarray) -> None:
+    if robot.space == "se3":
+        s.setXYZ(float(q[0]), float(q[1]), float(q[2]))
+        r = s.rotation()
+        r.w, r.x, r.y, r.z = (float(v) for v in q[3:7])
+    else:
+        for i, v in enumerate(q):
+            s[i] = float(v)
+
+
+def _configuration(robot: Any, q: Sequence[float], what: str) -> np.ndarray:
+    check = getattr(robot, "check_configuration", None)
+    if check is not None:
+        a = check(q, what)
+    else:
+        a = np.asarray(q, dtype=np.float64).ravel()
+        if a.shape != (int(robot.dof),) or not np.all(np.isfinite(a)):
+            raise InputError(f"{what}: robot {robot.name} needs {robot.dof} finite values, got {list(q)!r}")
+    lo = np.asarray(robot.lower, dtype=np.float64)
+    hi = np.asarray(robot.upper, dtype=np.float64)
+    x = a[: len(lo)]
+    if np.any(x < lo) or np.any(x > hi):
+        raise InputError(f"{what} {a.tolist()} is outside the robot's bounds {lo.tolist()} .. {hi.tolist()}")
+    return a
+
+
+def plan(robot: Any, checker: Any, start: Sequence[float], goal: Sequence[float], planner: str = DEFAULT_PLANNER,
+         time_limit: float = 5.0, seed: int = 0, simplify: bool = True, clearance: float = 0.0,
+         resolution: float | None = None, intrusion: float = DEFAULT_INTRUSION) -> PlanResult:
+    """Plan a collision-free motion with OMPL.
+
+    Parameters
+    ----------
+    robot : planning.robots.Robot
+        With finite bounds (``with_bounds`` for sphere and rigid-body robots).
+    checker : CollisionScene or FastChecker
+    start, goal : (dof,) float
+        Configurations (SE(3): x, y, z, qw, qx, qy, qz).
+    planner : str
+        A key of :data:`PLANNERS`.
+    time_limit : float, seconds
+        For planning; simplification gets a further ``SIMPLIFY_FRACTION`` of it.
+    seed : int
+        OMPL's seed (see the module doc on OMPL's once-per-process seeding).
+    simplify : bool
+        Shortcut and smooth the path (OMPL's ``simplifySolution``).
+    clearance : float, metres
+        Distance every checked state keeps from obstacles (0: contact-free only).
+    resolution : float, metres, optional
+        Robot motion between checked states of a motion; default
+        :func:`default_resolution`.
+    intrusion : float, metres
+        Tolerated cut into an obstacle edge between checked states (for the default
+        resolution).
+
+    Returns
+    -------
+    PlanResult
+
+    Raises
+    ------
+    InputError
+        Unknown planner, bad time limit, a start or goal of the wrong size or outside the
+        bounds, infinite bounds.
+    """
+    if planner not in PLANNERS:
+        raise InputError(f"unknown planner {planner!r} (available: {', '.join(sorted(PLANNERS))})")
+    if not (math.isfinite(time_limit) and time_limit > 0):
+        raise InputError(f"time limit must be positive, got {time_limit}")
+    if not (math.isfinite(clearance) and clearance >= 0):
+        raise InputError(f"clearance must be >= 0, got {clearance}")
+    q_start = _configuration(robot, start, "start")
+    q_goal = _configuration(robot, goal, "goal")
+    res = default_resolution(robot, clearance, intrusion) if resolution is None else float(resolution)
+    if not (math.isfinite(res) and res > 0):
+        raise InputError(f"resolution must be positive, got {resolution}")
+
+    seed_ompl(seed)
+    space = _space(robot)
+    si = ob.SpaceInformation(space)
+    read = _reader(robot)
+    valid_q = checker.validity_checker(robot, clearance)
+    motion_valid = checker.motion_valid
+    # the first query builds the checker's per-robot state (FCL bodies, ignored links,
+    # numba dispatch): do it before the clock starts
+    valid_q(q_start)
+    counts = {"states": 0, "motions": 0}
+
+    def is_valid(state) -> bool:
+        counts["states"] += 1
+        return bool(valid_q(read(state)))
+
+    class _MotionValidator(ob.MotionValidator):
+        def checkMotion(self, s1, s2) -> bool:  # noqa: N802 - OMPL's name
+            ok, n = motion_valid(robot, read(s1), read(s2), res, clearance)
+            counts["motions"] += 1
+            counts["states"] += int(n)
+            return bool(ok)
+
+    si.setStateValidityChecker(is_valid)
+    validator = _MotionValidator(si)
+    si.setMotionValidator(validator)
+    si.setup()
+    ss = og.SimpleSetup(si)
+    s0, s1 = space.allocState(), space.allocState()
+    _write(robot, s0, q_start)
+    _write(robot, s1, q_goal)
+    ss.setStartAndGoalStates(s0, s1)
+    ss.setPlanner(PLANNERS[planner](si))
+
+    t0 = time.perf_counter()
+    status = ss.solve(float(time_limit))
+    t1 = time.perf_counter()
+    status_text = status.asString() if hasattr(status, "asString") else str(status)
+    solved = bool(status) and ss.haveSolutionPath()
+    exact = bool(solved and ss.haveExactSolutionPath())
+    states: list[list[float]] = []
+    length = 0.0
+    if solved:
+        # a straight two-state path has nothing to shortcut
+        if simplify and exact and ss.getSolutionPath().getStateCount() > 2:
+            ss.simplifySolution(float(time_limit) * SIMPLIFY_FRACTION)
+        path = ss.getSolutionPath()
+        states = [read(path.getState(i)) for i in range(path.getStateCount())]
+        length = float(path.length())
+    t2 = time.perf_counter()
+    result = PlanResult(solved=solved, exact=exact, states=states, seconds=t2 - t0,
+                        validity_checks=counts["states"], planner=planner, path_length=length,
+                        status=status_text, motion_checks=counts["motions"], resolution=res,
+                        plan_seconds=t1 - t0, simplify_seconds=t2 - t1)
+    # release OMPL objects (and the Python validator they hold) before returning
+    del ss, validator, si
+    return result

@@ -1,0 +1,957 @@
+"""FCL collision scenes: the world model, the raw triangulated scan and an occupancy octree.
+
+Three representations of the same world behind one interface, :class:`CollisionScene`,
+because the benchmark compares them:
+
+- :func:`model_scene`: every primitive of a :class:`~worldmodel.model.WorldModel` as the
+  matching FCL geometry with its pose, all in one ``DynamicAABBTreeCollisionManager``;
+- :func:`raw_mesh_scene`: the raw triangulated scan as one ``BVHModel`` (OBBRSS);
+- :func:`octree_scene`: an occupancy octree of the scan points (``fcl.OcTree``), the way
+  MoveIt represents sensed geometry.
+
+A query poses the robot's FCL shapes (``robot.shapes`` at ``robot.shape_transforms(q)``) and
+makes ONE manager call (robot manager vs scene manager; object vs scene manager for a
+single-shape robot). python-fcl then calls back into Python once per broad-phase candidate
+pair; there is never a Python loop over the obstacles.
+
+The geometry of a primitive model is decomposed once, by :func:`model_pieces`, into convex
+*pieces* (and, for general quadric patches, triangle meshes) that both this module and the
+compiled fast path (:mod:`planning.checker`) use, so the two answer for the same solids.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from worldmodel.errors import InputError
+from worldmodel.primitives import (
+    Box, Cone, Convex, Cylinder, Ellipsoid, Plane, Primitive, Quadric, Sphere, orthonormal_frame,
+)
+
+# Sides of the polygon that stands for a cone's circular rims in FCL (circumscribed, so the
+# FCL solid contains the true frustum; the excess is r * (1/cos(pi/N) - 1) = 0.12 % of r).
+CONE_SECTIONS = 64
+# Relative tolerance of the convexity / degeneracy tests on plane polygons.
+_POLY_TOL = 1e-9
+
+# Rough sizes of FCL's data structures (bytes), for the ``memory_bytes`` estimate.
+_BV_NODE_OBBRSS = 264      # BVNode<OBBRSS>: OBB (15 doubles) + RSS (16 doubles) + 2 ints
+_AABB_TREE_NODE = 96       # DynamicAABBTree node: AABB (6 doubles) + parent/children/data
+_OCTREE_NODE = 16          # octomap OcTreeNode: float value + children pointer
+_OCTREE_CHILDREN = 64      # its 8-pointer child array (inner nodes only)
+_OCTREE_DEPTH = 16
+_OCTREE_MAX_KEY = 1 << (_OCTREE_DEPTH - 1)
+# Mounted-robot filter (see ignored_links): samples, seed, and the "always" fraction.
+MOUNT_SAMPLES = 100
+MOUNT_SEED = 0
+ALWAYS_FRACTION = 0.95
+
+
+# ---- geometry shared with the fast checker ---------------------------------------------
+
+@dataclass(frozen=True)
+class Piece:
+    """One solid of a model, in the form both FCL and the fast checker build from.
+
+    Attributes
+    ----------
+    kind : str
+        ``"sphere"`` (``center``, ``radius``), ``"box"`` (``center``, ``rotation``, ``half``),
+        ``"cylinder"`` (``center``, ``rotation`` with the axis as third column, ``radius``,
+        ``half_height``), ``"ellipsoid"`` (``center``, ``rotation``, ``radii``), ``"cone"``
+        (``apex``, ``rotation`` with the axis as third column, ``half_angle``, ``near``,
+        ``far``: the solid frustum), ``"prism"`` (``origin``, ``rotation`` = plane frame
+        with the normal as third column, ``polygon`` (K, 2) convex CCW, ``thickness``: the
+        solid ``polygon x [-thickness, 0]`` along the normal), ``"polytope"``
+        (``vertices`` (V, 3), ``faces`` (F, 3) outward), ``"halfspace"`` (``normal``,
+        ``offset``: ``normal . x <= offset``), ``"mesh"`` (``vertices``, ``faces``: a
+        surface, not a solid, as FCL treats a BVH).
+    primitive_id : int
+        The id of the primitive it comes from.
+    margin : float, metres
+        The inflation the piece must be given (k x rms of its primitive): the fast checker
+        subtracts it from the exact distance (a rounded Minkowski sum); FCL, which has no
+        rounded shapes, grows sizes and radii (a superset of that sum, see
+        :func:`fcl_geometry`).
+    params : dict
+        The fields listed under ``kind``, as float64 arrays or floats.
+    """
+
+    kind: str
+    primitive_id: int
+    margin: float
+    params: dict[str, Any] = field(default_factory=dict)
+
+
+def _polygon_area2(p: np.ndarray) -> float:
+    x, y = p[:, 0], p[:, 1]
+    return float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
+
+
+def _is_convex_ccw(p: np.ndarray, tol: float) -> bool:
+    e = np.roll(p, -1, axis=0) - p
+    cross = e[:, 0] * np.roll(e[:, 1], -1) - e[:, 1] * np.roll(e[:, 0], -1)
+    return bool(np.all(cross >= -tol))
+
+
+def _clean_polygon(p: np.ndarray, tol: float) -> np.ndarray:
+    """Drop repeated and collinear vertices of a closed 2-D polygon."""
+    keep = np.linalg.norm(p - np.roll(p, 1, axis=0), axis=1) > tol
+    p = p[keep]
+    changed = True
+    while changed and len(p) >= 3:
+        e0 = p - np.roll(p, 1, axis=0)
+        e1 = np.roll(p, -1, axis=0) - p
+        cross = e0[:, 0] * e1[:, 1] - e0[:, 1] * e1[:, 0]
+        scale = np.linalg.norm(e0, axis=1) * np.linalg.norm(e1, axis=1)
+        flat = np.abs(cross) <= tol * np.maximum(scale, tol)
+        changed = bool(np.any(flat))
+        if changed:
+            p = p[~flat]
+    return p
+
+
+def _ear_clip(p: np.ndarray) -> list[list[int]]:
+    """Triangulate a simple CCW polygon (K, 2) by ear clipping; index triples."""
+    idx = list(range(len(p)))
+    tris: list[list[int]] = []
+
+    def cross(o, a, b) -> float:
+        return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
+
+    guard = 0
+    while len(idx) > 3 and guard < 10 * len(p) ** 2:
+        guard += 1
+        n = len(idx)
+        for k in range(n):
+            i0, i1, i2 = idx[k - 1], idx[k], idx[(k + 1) % n]
+            a, b, c = p[i0], p[i1], p[i2]
+            if cross(a, b, c) <= 0:
+                continue
+            inside = False
+            for j in idx:
+                if j in (i0, i1, i2):
+                    continue
+                q = p[j]
+                if cross(a, b, q) >= 0 and cross(b, c, q) >= 0 and cross(c, a, q) >= 0:
+                    inside = True
+                    break
+            if not inside:
+                tris.append([i0, i1, i2])
+                idx.pop(k)
+                break
+        else:  # no ear: a self-intersecting polygon; fan the rest (best effort)
+            tris.extend([idx[0], idx[j], idx[j + 1]] for j in range(1, len(idx) - 1))
+            return tris
+    tris.append(idx[:3])
+    return tris
+
+
+def _merge_convex(p: np.ndarray, tris: list[list[int]], tol: float) -> list[list[int]]:
+    """Hertel-Mehlhorn: merge triangles across diagonals while the union stays convex."""
+    polys = [list(t) for t in tris]
+    merged = True
+    while merged:
+        merged = False
+        for a in range(len(polys)):
+            for b in range(a + 1, len(polys)):
+                pa, pb = polys[a], polys[b]
+                shared = None
+                for i in range(len(pa)):
+                    u, v = pa[i], pa[(i + 1) % len(pa)]
+                    for j in range(len(pb)):
+                        if pb[j] == v and pb[(j + 1) % len(pb)] == u:
+                            shared = (i, j)
+                            break
+                    if shared:
+                        break
+                if not shared:
+                    continue
+                i, j = shared
+                # pa from v (after u) round to u, then pb from u round to v, without repeats
+                ra = pa[i + 1:] + pa[:i + 1]          # starts at v, ends at u
+                rb = pb[j + 1:] + pb[:j + 1]          # starts at u, ends at v
+                union = ra[:-1] + rb[:-1]
+                if _is_convex_ccw(p[union], tol):
+                    polys[a] = union
+                    polys.pop(b)
+                    merged = True
+                    break
+            if merged:
+                break
+    return polys
+
+
+def convex_polygon_pieces(polygon2d: np.ndarray) -> list[np.ndarray]:
+    """Split a simple 2-D polygon into convex CCW pieces.
+
+    Parameters
+    ----------
+    polygon2d : (K, 2) float64
+        Vertices in order (either orientation).
+
+    Returns
+    -------
+    list of (M, 2) float64
+        Convex pieces, counter-clockwise; empty for a degenerate (zero-area) polygon.
+    """
+    p = np.asarray(polygon2d, dtype=np.float64)
+    scale = float(np.ptp(p, axis=0).max()) if len(p) else 0.0
+    if len(p) < 3 or scale <= 0:
+        return []
+    tol = _POLY_TOL * scale
+    p = _clean_polygon(p, tol)
+    if len(p) < 3 or abs(_polygon_area2(p)) <= tol * scale:
+        return []
+    if _polygon_area2(p) < 0:
+        p = p[::-1].copy()
+    if _is_convex_ccw(p, tol * scale):
+        return [p]
+    tris = _ear_clip(p)
+    return [p[poly] for poly in _merge_convex(p, tris, tol * scale) if abs(_polygon_area2(p[poly])) > tol * scale]
+
+
+def plane_frame(plane: Plane) -> tuple[np.ndarray, np.ndarray]:
+    """(origin (3,), rotation (3, 3)) of a plane: third column = normal, origin on the plane."""
+    r = orthonormal_frame(plane.normal)
+    return plane.normal * plane.offset, r
+
+
+def model_pieces(model_or_primitives: Any, margin: float = 0.0, plane_thickness: float = 0.01,
+                 quadric_sections: int | None = None) -> list[Piece]:
+    """Decompose a world model into :class:`Piece` solids.
+
+    Parameters
+    ----------
+    model_or_primitives : WorldModel or sequence of Primitive
+    margin : float
+        Inflate each primitive by ``margin x its rms`` (metres); 0 for the fitted surfaces.
+    plane_thickness : float, metres
+        A bounded plane becomes the prism of its extent polygon this thick, on the back
+        side of its normal (the side the scanner did not see).
+    quadric_sections : int, optional
+        Grid resolution of the patch mesh of a general quadric (its ``to_mesh`` default).
+
+    Returns
+    -------
+    list of Piece
+    """
+    prims = getattr(model_or_primitives, "primitives", model_or_primitives)
+    if not (math.isfinite(margin) and margin >= 0):
+        raise InputError(f"margin must be a non-negative number of rms, got {margin}")
+    if not (math.isfinite(plane_thickness) and plane_thickness > 0):
+        raise InputError(f"plane_thickness must be positive, got {plane_thickness}")
+    out: list[Piece] = []
+    for prim in prims:
+        m = float(margin) * float(prim.rms)
+        out.extend(_primitive_pieces(prim, m, plane_thickness, quadric_sections))
+    return out
+
+
+def _primitive_pieces(prim: Primitive, m: float, thickness: float, sections: int | None) -> list[Piece]:
+    pid = prim.id
+    if isinstance(prim, Plane):
+        origin, rot = plane_frame(prim)
+        if len(prim.polygon) < 3:
+            # no extent: the plane is unbounded; its solid is the half-space behind it
+            return [Piece("halfspace", pid, m, {"normal": prim.normal.copy(), "offset": prim.offset})]
+        local = (prim.polygon - origin) @ rot[:, :2]
+        return [Piece("prism", pid, m, {"origin": origin, "rotation": rot, "polygon": poly,
+                                         "thickness": float(thickness)})
+                for poly in convex_polygon_pieces(local)]
+    if isinstance(prim, Box):
+        return [Piece("box", pid, m, {"center": prim.center.copy(), "rotation": prim.rotation.copy(),
+                                       "half": prim.size / 2})]
+    if isinstance(prim, Cylinder):
+        return [Piece("cylinder", pid, m, {"center": prim.center.copy(), "rotation": orthonormal_frame(prim.axis),
+                                            "radius": prim.radius, "half_height": prim.height / 2})]
+    if isinstance(prim, Sphere):
+        return [Piece("sphere", pid, m, {"center": prim.center.copy(), "radius": prim.radius})]
+    if isinstance(prim, Ellipsoid):
+        return [Piece("ellipsoid", pid, m, {"center": prim.center.copy(), "rotation": prim.rotation.copy(),
+                                             "radii": prim.radii.copy()})]
+    if isinstance(prim, Cone):
+        return [Piece("cone", pid, m, {"apex": prim.apex.copy(), "rotation": orthonormal_frame(prim.axis),
+                                        "half_angle": prim.half_angle, "near": float(prim.range[0]),
+                                        "far": float(prim.range[1])})]
+    if isinstance(prim, Convex):
+        v, f = _hull(prim.vertices)
+        return [Piece("polytope", pid, m, {"vertices": v, "faces": f})]
+    if isinstance(prim, Quadric):
+        mesh = prim.to_mesh() if sections is None else prim.to_mesh(sections)
+        v = np.asarray(mesh.vertices, dtype=np.float64)
+        f = np.asarray(mesh.faces, dtype=np.int64)
+        if len(f) == 0:
+            return []
+        return [Piece("mesh", pid, m, {"vertices": v, "faces": f})]
+    raise InputError(f"primitive {pid}: unsupported type {type(prim).__name__}")
+
+
+def _hull(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Convex hull (vertices, outward triangles) of points; degenerate sets are joggled."""
+    from scipy.spatial import ConvexHull, QhullError
+
+    pts = np.asarray(points, dtype=np.float64)
+    try:
+        h = ConvexHull(pts)
+    except QhullError:
+        h = ConvexHull(pts, qhull_options="QJ")
+    used = np.unique(h.simplices)
+    remap = -np.ones(len(pts), np.int64)
+    remap[used] = np.arange(len(used))
+    v = pts[used]
+    f = remap[h.simplices]
+    # orient outward: the centroid is inside a convex hull
+    c = v.mean(axis=0)
+    a, b, d = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
+    flip = np.einsum("ij,ij->i", np.cross(b - a, d - a), a - c) < 0
+    f[flip] = f[flip][:, ::-1]
+    return v, f
+
+
+def piece_solid_vertices(piece: Piece, sections: int = CONE_SECTIONS) -> np.ndarray:
+    """Vertices (V, 3) of a polyhedral piece (prism, polytope, cone frustum) in world frame.
+
+    The cone's rims are circumscribed polygons, so the hull contains the true frustum.
+    """
+    p = piece.params
+    if piece.kind == "prism":
+        poly = p["polygon"]
+        rot, origin = p["rotation"], p["origin"]
+        top = origin + poly @ rot[:, :2].T
+        bottom = top - p["thickness"] * rot[:, 2]
+        return np.vstack([top, bottom])
+    if piece.kind == "polytope":
+        return p["vertices"]
+    if piece.kind == "cone":
+        tan = math.tan(p["half_angle"])
+        ang = np.linspace(0, 2 * np.pi, sections, endpoint=False)
+        ring = np.column_stack([np.cos(ang), np.sin(ang), np.zeros(sections)]) / math.cos(math.pi / sections)
+        rings = [ring * (h * tan) + np.array([0.0, 0.0, h]) for h in (p["near"], p["far"])]
+        if p["near"] <= 0:
+            rings[0] = np.zeros((1, 3))
+        local = np.vstack(rings)
+        return local @ p["rotation"].T + p["apex"]
+    raise ValueError(f"piece kind {piece.kind!r} is not polyhedral")
+
+
+def _icosahedron(radius: float) -> np.ndarray:
+    """Vertices of an icosahedron whose INSCRIBED sphere has ``radius``."""
+    g = (1 + math.sqrt(5)) / 2
+    v = np.array([[-1, g, 0], [1, g, 0], [-1, -g, 0], [1, -g, 0], [0, -1, g], [0, 1, g],
+                  [0, -1, -g], [0, 1, -g], [g, 0, -1], [g, 0, 1], [-g, 0, -1], [-g, 0, 1]], float)
+    v /= np.linalg.norm(v[0])
+    inradius = 0.7946544722917661  # of the unit-circumradius icosahedron
+    return v * (radius / inradius)
+
+
+# ---- FCL geometry ------------------------------------------------------------------------
+
+def _tf(rotation: np.ndarray | None, translation: np.ndarray):
+    import fcl
+
+    r = np.eye(3) if rotation is None else np.ascontiguousarray(rotation, dtype=np.float64)
+    return fcl.Transform(r, np.ascontiguousarray(translation, dtype=np.float64))
+
+
+def _fcl_convex(vertices: np.ndarray):
+    import fcl
+
+    v, f = _hull(vertices)
+    flat = np.column_stack([np.full(len(f), 3), f]).ravel()
+    return fcl.Convex(np.ascontiguousarray(v), len(f), flat), v, f
+
+
+def _fcl_bvh(vertices: np.ndarray, faces: np.ndarray):
+    import fcl
+
+    bvh = fcl.BVHModel()
+    bvh.beginModel(len(vertices), len(faces))
+    bvh.addSubModel(np.ascontiguousarray(vertices, dtype=np.float64), np.ascontiguousarray(faces, dtype=np.int64))
+    bvh.endModel()
+    return bvh
+
+
+def _mesh_bytes(n_vertices: int, n_faces: int) -> int:
+    return 24 * n_vertices + 12 * n_faces + _BV_NODE_OBBRSS * max(2 * n_faces - 1, 0)
+
+
+def fcl_geometry(piece: Piece) -> tuple[Any, Any, int, int]:
+    """The FCL collision geometry of a piece.
+
+    Inflation by ``piece.margin`` m (FCL has no rounded shapes, so each becomes a superset
+    of the rounded Minkowski sum): sphere radius + m (exact); box half sizes + m;
+    cylinder radius + m and half height + m; ellipsoid semi-axes + m (contains the offset
+    surface); polyhedra (plane prisms, convex, cone frusta) as the hull of their vertices
+    each expanded by an icosahedron circumscribing the m-ball (excess <= 0.26 m);
+    half-space offset + m; a quadric patch mesh is thickened into two offset sheets
+    +-m along the vertex normals.
+
+    Returns
+    -------
+    (geometry, transform, triangles, bytes)
+        ``fcl.CollisionGeometry``, its ``fcl.Transform``, the triangles it holds, and an
+        estimate of the memory FCL uses for it.
+    """
+    import fcl
+
+    p, m, k = piece.params, piece.margin, piece.kind
+    if k == "sphere":
+        return fcl.Sphere(p["radius"] + m), _tf(None, p["center"]), 0, 32
+    if k == "box":
+        s = 2 * (p["half"] + m)
+        return fcl.Box(*s), _tf(p["rotation"], p["center"]), 0, 48
+    if k == "cylinder":
+        return (fcl.Cylinder(p["radius"] + m, 2 * (p["half_height"] + m)),
+                _tf(p["rotation"], p["center"]), 0, 40)
+    if k == "ellipsoid":
+        r = p["radii"] + m
+        return fcl.Ellipsoid(*r), _tf(p["rotation"], p["center"]), 0, 48
+    if k == "halfspace":
+        return (fcl.Halfspace(np.asarray(p["normal"], dtype=np.float64), float(p["offset"] + m)),
+                _tf(None, np.zeros(3)), 0, 32)
+    if k in ("prism", "polytope", "cone"):
+        v = piece_solid_vertices(piece)
+        if m > 0:
+            v = (v[:, None, :] + _icosahedron(m)[None, :, :]).reshape(-1, 3)
+        geom, hv, hf = _fcl_convex(v)
+        return geom, _tf(None, np.zeros(3)), len(hf), 24 * len(hv) + 16 * len(hf)
+    if k == "mesh":
+        v, f = p["vertices"], p["faces"]
+        if m > 0:
+            n = _vertex_normals(v, f)
+            v = np.vstack([v + m * n, v - m * n])
+            f = np.vstack([f, f + len(p["vertices"])])
+        return _fcl_bvh(v, f), _tf(None, np.zeros(3)), len(f), _mesh_bytes(len(v), len(f))
+    raise ValueError(f"unknown piece kind {k!r}")
+
+
+def _vertex_normals(v: np.ndarray, f: np.ndarray) -> np.ndarray:
+    fn = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+    n = np.zeros_like(v)
+    for c in range(3):
+        np.add.at(n, f[:, c], fn)
+    length = np.linalg.norm(n, axis=1, keepdims=True)
+    return np.divide(n, length, out=np.zeros_like(n), where=length > 0)
+
+
+# ---- the robot in FCL -------------------------------------------------------------------
+
+class _RobotBody:
+    """The robot's shapes as FCL objects in their own manager, posed per query."""
+
+    def __init__(self, robot: Any, skip_links: np.ndarray | None = None) -> None:
+        import fcl
+
+        self.robot = robot
+        self.objects = []
+        self.rotates = []
+        skip = np.zeros(len(robot.link_names), dtype=bool) if skip_links is None else skip_links
+        self.index = np.array([i for i, shape in enumerate(robot.shapes) if not skip[shape.link]], dtype=np.int64)
+        for i in self.index:
+            shape = robot.shapes[i]
+            self.objects.append(fcl.CollisionObject(_robot_geometry(shape), fcl.Transform()))
+            self.rotates.append(shape.kind != "sphere")
+        self.all_shapes = len(self.index) == len(robot.shapes)
+        if not robot.shapes:
+            raise InputError(f"robot {getattr(robot, 'name', '?')!r} has no collision shapes")
+        self.manager = fcl.DynamicAABBTreeCollisionManager()
+        if self.objects:
+            self.manager.registerObjects(self.objects)
+        self.manager.setup()
+        self.single = self.objects[0] if len(self.objects) == 1 else None
+        self.empty = not self.objects
+
+    def pose(self, transforms: np.ndarray) -> None:
+        """Place every checked shape; ``transforms`` (S, 4, 4) float64 world-from-shape,
+        for all the robot's shapes."""
+        if not self.all_shapes:
+            transforms = transforms[self.index]
+        for obj, rot, t in zip(self.objects, self.rotates, transforms):
+            if rot:
+                obj.setRotation(np.ascontiguousarray(t[:3, :3]))
+            obj.setTranslation(np.ascontiguousarray(t[:3, 3]))
+        if self.single is None:
+            self.manager.update()
+
+
+def _robot_geometry(shape: Any):
+    import fcl
+
+    k = shape.kind
+    if k == "sphere":
+        return fcl.Sphere(float(shape.radius))
+    if k == "cylinder":
+        return fcl.Cylinder(float(shape.radius), float(shape.length))
+    if k == "capsule":
+        return fcl.Capsule(float(shape.radius), float(shape.length))
+    if k == "box":
+        return fcl.Box(*np.asarray(shape.size, dtype=np.float64))
+    if k == "mesh":
+        return _fcl_bvh(np.asarray(shape.vertices, dtype=np.float64), np.asarray(shape.faces, dtype=np.int64))
+    raise InputError(f"robot shape kind {k!r} is not supported")
+
+
+def moving_links(robot: Any) -> np.ndarray:
+    """(L,) bool: the links some joint moves (compared at a few configurations).
+
+    The links fixed to the base (the arm's ``panda_link0``) are not checked against the
+    environment: they rest on it by construction (the base stands on the floor), so they
+    would make every configuration invalid; MoveIt's setup assistant allows the same
+    contacts. Every robot that moves as a whole (sphere, rigid body) checks all its shapes.
+    """
+    cached = getattr(robot, "_worldmodel_moving_links", None)
+    if cached is not None:
+        return cached
+    rng = np.random.default_rng(0)
+    lo = np.asarray(robot.lower, dtype=np.float64)
+    hi = np.asarray(robot.upper, dtype=np.float64)
+    n = len(lo)
+    u = rng.uniform(0.0, 1.0, size=(4, n))
+    finite = np.isfinite(lo) & np.isfinite(hi)
+    pos = np.where(finite, np.where(finite, lo, 0.0) + u * np.where(finite, hi - lo, 0.0), u * 2.0 - 1.0)
+    if getattr(robot, "space", "realvector") == "se3":
+        quat = rng.normal(size=(4, 4))
+        quat /= np.linalg.norm(quat, axis=1, keepdims=True)
+        qs = np.hstack([pos, quat])
+    else:
+        qs = pos
+    t = np.asarray(robot.link_transforms_batch(qs))
+    moving = np.any(np.abs(t - t[:1]) > 1e-12, axis=(0, 2, 3))
+    if not np.any(moving):  # nothing moves (a zero-dof robot): check everything
+        moving[:] = True
+    moving.setflags(write=False)
+    try:
+        robot._worldmodel_moving_links = moving
+    except AttributeError:  # a robot type that refuses new attributes: recompute next time
+        pass
+    return moving
+
+
+def ignored_links(robot: Any, link_hits: Callable[[np.ndarray], np.ndarray]) -> np.ndarray:
+    """(L,) bool: the links of a mounted robot not checked against the environment.
+
+    A robot with a fixed base (an arm) stands on the scene: its base link does not move and
+    the lowest links may touch the mounting surface in every configuration (the Panda's
+    link 1 cylinder reaches its base plate, which rests on the floor). As MoveIt's setup
+    assistant marks link pairs that collide in nearly every sample as "always" colliding,
+    a link that touches the environment in at least ``ALWAYS_FRACTION`` of
+    ``MOUNT_SAMPLES`` seeded random configurations counts as mounted, and is skipped with
+    the static links. Robots that move as a whole (sphere, rigid body) skip nothing.
+
+    Parameters
+    ----------
+    link_hits : callable
+        ``qs (B, dof) -> (B, L) bool``: which links touch the environment.
+    """
+    moving = moving_links(robot)
+    if np.all(moving):
+        return np.zeros(len(moving), dtype=bool)
+    qs = robot.random_configurations(np.random.default_rng(MOUNT_SEED), MOUNT_SAMPLES)
+    always = np.asarray(link_hits(qs), dtype=bool).mean(axis=0) >= ALWAYS_FRACTION
+    return ~moving | always
+
+
+def within_bounds(robot: Any, q: np.ndarray) -> bool:
+    """Joint limits (or, for an SE(3) body, the position box) of ``robot`` hold at ``q``."""
+    lo = np.asarray(robot.lower, dtype=np.float64)
+    hi = np.asarray(robot.upper, dtype=np.float64)
+    n = len(lo)
+    x = q[:n]
+    return bool(np.all(x >= lo) and np.all(x <= hi))
+
+
+def has_self_collision(robot: Any) -> bool:
+    pairs = getattr(robot, "self_collision_pairs", None)
+    return pairs is not None and len(pairs) > 0
+
+
+# ---- the scene ----------------------------------------------------------------------------
+
+class _Hit:
+    __slots__ = ("hit",)
+
+    def __init__(self) -> None:
+        self.hit = False
+
+
+def _robot_first_distance(scene_obj, robot_obj, data):
+    """Distance callback for ``scene_manager.distance(robot)``: FCL passes the scene's
+    object first; the pair is evaluated robot first, because FCL's GJK distance is not
+    symmetric and far more accurate with the robot's primitive first (a sphere 0.96 m from
+    a plane prism: 2e-6 m error that way, 2 mm the other)."""
+    import fcl
+
+    if data.done:
+        return True, data.result.min_distance
+    fcl.distance(robot_obj, scene_obj, data.request, data.result)
+    dist = data.result.min_distance
+    return dist <= 0, dist
+
+
+class CollisionScene:
+    """A world as FCL geometry in one collision manager; the general checker for every
+    representation.
+
+    Attributes
+    ----------
+    name : str
+        ``"model"``, ``"raw_mesh"`` or ``"octree"`` (the benchmark's representation name).
+    primitives : int
+        World-model primitives it represents (0 for the scan-based scenes).
+    triangles : int
+        Triangles held in FCL geometry (BVH meshes and convex hulls).
+    objects : int
+        FCL collision objects in the manager.
+    memory_bytes : int
+        Estimate of the memory of FCL's geometry and its broad-phase tree.
+    build_seconds : float
+        Wall time to build the FCL structures from the input.
+    stats : dict
+        Further numbers of the representation (octree leaves, resolution, ...).
+    """
+
+    def __init__(self, name: str, objects: list, *, primitives: int, triangles: int, memory_bytes: int,
+                 build_seconds: float, stats: dict | None = None) -> None:
+        import fcl
+
+        self.name = name
+        self._fcl_objects = list(objects)
+        self.manager = fcl.DynamicAABBTreeCollisionManager()
+        if self._fcl_objects:
+            self.manager.registerObjects(self._fcl_objects)
+        self.manager.setup()
+        self.primitives = int(primitives)
+        self.triangles = int(triangles)
+        self.objects = len(self._fcl_objects)
+        self.memory_bytes = int(memory_bytes + _AABB_TREE_NODE * max(2 * self.objects - 1, 0))
+        self.build_seconds = float(build_seconds)
+        self.stats = dict(stats or {})
+        self._bodies: dict[int, _RobotBody] = {}
+        self._request = fcl.CollisionRequest()
+
+    def __repr__(self) -> str:
+        return (f"CollisionScene({self.name!r}, objects={self.objects}, primitives={self.primitives}, "
+                f"triangles={self.triangles})")
+
+    def size_stats(self) -> dict[str, Any]:
+        """primitives, triangles, objects, memory_bytes, build_seconds (and ``stats``)."""
+        d = {"name": self.name, "primitives": self.primitives, "triangles": self.triangles,
+             "objects": self.objects, "memory_bytes": self.memory_bytes, "build_seconds": self.build_seconds}
+        d.update(self.stats)
+        return d
+
+    def _body(self, robot: Any) -> _RobotBody:
+        body = self._bodies.get(id(robot))
+        if body is None or body.robot is not robot:
+            full = _RobotBody(robot)
+            body = _RobotBody(robot, ignored_links(robot, lambda qs: self._link_hits(full, qs)))
+            self._bodies[id(robot)] = body
+        return body
+
+    def _link_hits(self, full: _RobotBody, qs: np.ndarray) -> np.ndarray:
+        """(B, L) bool: links touching the scene, shape by shape (for :func:`ignored_links`)."""
+        import fcl
+
+        robot = full.robot
+        out = np.zeros((len(qs), len(robot.link_names)), dtype=bool)
+        if not self._fcl_objects:
+            return out
+        req = self._request
+
+        def callback(o1, o2, d):
+            if fcl.collide(o1, o2, req) > 0:
+                d.hit = True
+                return True
+            return False
+
+        for b, t in enumerate(robot.shape_transforms_batch(qs)):
+            full.pose(t)
+            for i, obj in zip(full.index, full.objects):
+                data = _Hit()
+                self.manager.collide(obj, data, callback)
+                out[b, robot.shapes[i].link] |= data.hit
+        return out
+
+    def ignored_links(self, robot: Any) -> list[str]:
+        """Names of the robot's links this scene does not check (see :func:`ignored_links`)."""
+        body = self._body(robot)
+        kept = {robot.shapes[i].link for i in body.index}
+        return [n for k, n in enumerate(robot.link_names) if k not in kept]
+
+    def _collide_posed(self, body: _RobotBody) -> bool:
+        if not self._fcl_objects or body.empty:
+            return False
+        import fcl
+
+        req = self._request
+        data = _Hit()
+
+        def callback(o1, o2, d):
+            if fcl.collide(o1, o2, req) > 0:
+                d.hit = True
+                return True
+            return False
+
+        if body.single is not None:
+            self.manager.collide(body.single, data, callback)
+        else:
+            self.manager.collide(body.manager, data, callback)
+        return data.hit
+
+    def collide(self, robot: Any, q: Sequence[float]) -> bool:
+        """Whether the robot at configuration ``q`` touches the scene (no bounds or
+        self-collision test; see :meth:`validity_checker`).
+
+        Parameters
+        ----------
+        robot : planning.robots.Robot
+        q : (dof,) float64
+        """
+        body = self._body(robot)
+        body.pose(robot.shape_transforms(np.asarray(q, dtype=np.float64)))
+        return self._collide_posed(body)
+
+    def collide_batch(self, robot: Any, qs: np.ndarray) -> np.ndarray:
+        """:meth:`collide` for many configurations (B, dof) -> (B,) bool.
+
+        FCL has no batched query: the shape poses come from one
+        ``shape_transforms_batch`` call, then one manager call per configuration.
+        """
+        qs = np.atleast_2d(np.asarray(qs, dtype=np.float64))
+        body = self._body(robot)
+        transforms = robot.shape_transforms_batch(qs)
+        out = np.zeros(len(qs), dtype=bool)
+        for i, t in enumerate(transforms):
+            body.pose(t)
+            out[i] = self._collide_posed(body)
+        return out
+
+    def prepare(self, robot: Any, qs: np.ndarray) -> np.ndarray:
+        """Pose data of many configurations for :meth:`collide_prepared`: the shape
+        transforms (B, S, 4, 4). With the same call on a :class:`~planning.checker.FastChecker`
+        this lets a benchmark time the collision query alone, per representation, on the
+        same configurations (the robot's kinematics excluded)."""
+        return robot.shape_transforms_batch(np.atleast_2d(np.asarray(qs, dtype=np.float64)))
+
+    def collide_prepared(self, robot: Any, prepared: np.ndarray, i: int) -> bool:
+        """:meth:`collide` for configuration ``i`` of :meth:`prepare`'s output: pose the
+        shapes, one manager call."""
+        body = self._body(robot)
+        body.pose(prepared[i])
+        return self._collide_posed(body)
+
+    def distance(self, robot: Any, q: Sequence[float]) -> float:
+        """Minimum distance (metres) between the robot at ``q`` and the scene.
+
+        Returns 0.0 when they touch or overlap (FCL's penetration depths are not reliable
+        across geometry types, so none is reported), ``inf`` for an empty scene.
+        """
+        if not self._fcl_objects:
+            return math.inf
+        import fcl
+
+        body = self._body(robot)
+        if body.empty:
+            return math.inf
+        body.pose(robot.shape_transforms(np.asarray(q, dtype=np.float64)))
+        if self._collide_posed(body):
+            return 0.0
+        data = fcl.DistanceData()
+        if body.single is not None:
+            self.manager.distance(body.single, data, _robot_first_distance)
+        else:
+            self.manager.distance(body.manager, data, _robot_first_distance)
+        return max(float(data.result.min_distance), 0.0)
+
+    def validity_checker(self, robot: Any, clearance: float = 0.0) -> Callable[[Sequence[float]], bool]:
+        """A ``q -> bool`` state validity test: joint bounds, self-collision, and the scene
+        at least ``clearance`` metres away (a distance query per state when > 0)."""
+        body = self._body(robot)
+        self_check = has_self_collision(robot)
+        shape_transforms = robot.shape_transforms
+        collide = self._collide_posed
+        c = float(clearance)
+
+        def valid(q: Sequence[float]) -> bool:
+            x = np.asarray(q, dtype=np.float64)
+            if not within_bounds(robot, x):
+                return False
+            if self_check and robot.in_self_collision(x):
+                return False
+            if c > 0:
+                return self.distance(robot, x) >= c
+            body.pose(shape_transforms(x))
+            return not collide(body)
+
+        return valid
+
+    def motion_valid(self, robot: Any, q1: Sequence[float], q2: Sequence[float], resolution: float,
+                     clearance: float = 0.0) -> tuple[bool, int]:
+        """Whether the straight motion ``q1 -> q2`` is valid, checked at states no more than
+        ``resolution`` metres of robot motion apart (``robot.max_displacement``), in
+        bisection order so that a collision is found early. ``q1`` is assumed valid.
+
+        Returns
+        -------
+        (valid, checked)
+            ``checked``: the states tested.
+        """
+        from .validate import bisection_order, interpolate_states, motion_parameters
+
+        valid = self.validity_checker(robot, clearance)
+        ts = motion_parameters(robot, q1, q2, resolution)
+        states = interpolate_states(robot, q1, q2, ts)
+        for n, i in enumerate(bisection_order(len(states)), start=1):
+            if not valid(states[i]):
+                return False, n
+        return True, len(states)
+
+
+def model_scene(model: Any, margin: float = 0.0, plane_thickness: float = 0.01,
+                quadric_sections: int | None = None) -> CollisionScene:
+    """The world model as FCL geometry, one object per convex piece, in one manager.
+
+    Parameters
+    ----------
+    model : WorldModel or sequence of Primitive
+    margin : float
+        Inflate every primitive by ``margin x its rms`` (see :func:`fcl_geometry`).
+    plane_thickness : float, metres
+        Thickness of the prism a bounded plane becomes, behind its normal.
+    quadric_sections : int, optional
+        Grid resolution of general quadric patch meshes.
+    """
+    import fcl
+
+    t0 = time.perf_counter()
+    pieces = model_pieces(model, margin, plane_thickness, quadric_sections)
+    objects, tris, mem = [], 0, 0
+    for piece in pieces:
+        geom, tf, nt, nb = fcl_geometry(piece)
+        objects.append(fcl.CollisionObject(geom, tf))
+        tris += nt
+        mem += nb
+    prims = getattr(model, "primitives", model)
+    scene = CollisionScene("model", objects, primitives=len(prims), triangles=tris, memory_bytes=mem,
+                           build_seconds=0.0, stats={"pieces": len(pieces), "margin": float(margin)})
+    scene.build_seconds = time.perf_counter() - t0
+    return scene
+
+
+def raw_mesh_scene(vertices: np.ndarray, faces: np.ndarray) -> CollisionScene:
+    """The raw triangulated scan as one FCL ``BVHModel`` (OBBRSS).
+
+    Parameters
+    ----------
+    vertices : (V, 3) float64, metres
+    faces : (F, 3) int
+    """
+    import fcl
+
+    v = np.asarray(vertices, dtype=np.float64)
+    f = np.asarray(faces, dtype=np.int64)
+    if v.ndim != 2 or v.shape[1] != 3:
+        raise InputError(f"mesh vertices must have shape (V, 3), got {v.shape}")
+    if f.ndim != 2 or f.shape[1] != 3 or (len(f) and (f.min() < 0 or f.max() >= len(v))):
+        raise InputError(f"mesh faces must be (F, 3) indices into the {len(v)} vertices")
+    t0 = time.perf_counter()
+    objects = [fcl.CollisionObject(_fcl_bvh(v, f), fcl.Transform())] if len(f) else []
+    scene = CollisionScene("raw_mesh", objects, primitives=0, triangles=len(f),
+                           memory_bytes=_mesh_bytes(len(v), len(f)), build_seconds=0.0,
+                           stats={"vertices": len(v)})
+    scene.build_seconds = time.perf_counter() - t0
+    return scene
+
+
+def octree_keys(points: np.ndarray, resolution: float) -> np.ndarray:
+    """Unique octomap voxel keys (M, 3) int64 of the cells that contain ``points``."""
+    keys = np.floor(np.asarray(points, dtype=np.float64) / resolution).astype(np.int64) + _OCTREE_MAX_KEY
+    if len(keys) and (keys.min() < 0 or keys.max() >= 2 * _OCTREE_MAX_KEY):
+        raise InputError(f"points lie outside the octree's reach of +-{_OCTREE_MAX_KEY * resolution:g} m "
+                         f"at resolution {resolution:g} m")
+    return np.unique(keys, axis=0)
+
+
+def octomap_binary(keys: np.ndarray) -> tuple[bytes, int]:
+    """Serialise occupied voxels as octomap's binary tree data (``readBinaryData`` format).
+
+    Every node writes two bytes, bits (2i, 2i+1) for child i (i = x bit + 2 y bit +
+    4 z bit): (0, 1) occupied leaf, (1, 1) inner node, (0, 0) unknown; the nodes in
+    depth-first order. Built level by level with numpy: the pre-order of a trie is the order of its
+    nodes' prefixes padded with zeros, ties broken by depth.
+
+    Returns
+    -------
+    (data, inner_nodes)
+    """
+    k = keys.astype(np.uint64)
+    code = np.zeros(len(k), dtype=np.uint64)
+    for b in range(_OCTREE_DEPTH):
+        for a in range(3):
+            code |= ((k[:, a] >> np.uint64(b)) & np.uint64(1)) << np.uint64(3 * b + a)
+    code = np.unique(code)
+    order_keys, masks, depths = [], [], []
+    for d in range(_OCTREE_DEPTH):
+        parents = np.unique(code >> np.uint64(3 * (_OCTREE_DEPTH - d)))
+        children = np.unique(code >> np.uint64(3 * (_OCTREE_DEPTH - d - 1)))
+        idx = (children & np.uint64(7)).astype(np.int64)
+        owner = np.searchsorted(parents, children >> np.uint64(3))
+        pattern = 0b10 if d == _OCTREE_DEPTH - 1 else 0b11
+        bits = np.zeros(len(parents), dtype=np.int64)
+        np.bitwise_or.at(bits, owner, pattern << (2 * idx))
+        masks.append(bits)
+        order_keys.append(parents << np.uint64(3 * (_OCTREE_DEPTH - d)))
+        depths.append(np.full(len(parents), d))
+    okey = np.concatenate(order_keys)
+    depth = np.concatenate(depths)
+    mask = np.concatenate(masks)
+    order = np.lexsort((depth, okey))
+    mask = mask[order]
+    data = np.empty(2 * len(mask), dtype=np.uint8)
+    data[0::2] = mask & 0xFF
+    data[1::2] = (mask >> 8) & 0xFF
+    return data.tobytes(), len(mask)
+
+
+def octree_scene(points: np.ndarray, resolution: float = 0.02) -> CollisionScene:
+    """An occupancy octree of scan points as one ``fcl.OcTree`` (MoveIt's representation
+    of sensed geometry): every voxel of side ``resolution`` that holds a point is
+    occupied, the rest unknown (FCL treats only occupied cells as obstacles).
+
+    python-fcl builds an ``OcTree`` only from octomap's binary data, so the tree is
+    serialised here (:func:`octomap_binary`); no octomap library is needed.
+
+    Parameters
+    ----------
+    points : (N, 3) float64, metres
+    resolution : float, metres
+        Leaf voxel size.
+    """
+    import fcl
+
+    if not (math.isfinite(resolution) and resolution > 0):
+        raise InputError(f"octree resolution must be positive, got {resolution}")
+    pts = np.asarray(points, dtype=np.float64)
+    if pts.ndim != 2 or pts.shape[1] != 3:
+        raise InputError(f"points must have shape (N, 3), got {pts.shape}")
+    pts = pts[np.all(np.isfinite(pts), axis=1)]
+    t0 = time.perf_counter()
+    keys = octree_keys(pts, resolution)
+    objects, inner = [], 0
+    if len(keys):
+        data, inner = octomap_binary(keys)
+        # python-fcl copies the bytes through a vector<char> (signed)
+        tree = fcl.OcTree(float(resolution), np.frombuffer(data, dtype=np.int8).tolist())
+        objects = [fcl.CollisionObject(tree, fcl.Transform())]
+    mem = inner * (_OCTREE_NODE + _OCTREE_CHILDREN) + len(keys) * _OCTREE_NODE
+    scene = CollisionScene("octree", objects, primitives=0, triangles=0, memory_bytes=mem, build_seconds=0.0,
+                           stats={"leaves": int(len(keys)), "resolution": float(resolution)})
+    scene.build_seconds = time.perf_counter() - t0
+    return scene
