@@ -82,6 +82,73 @@ def orthonormal_frame(axis: np.ndarray) -> np.ndarray:
     return np.column_stack([x, np.cross(z, x), z])
 
 
+def ellipsoid_signed_distance(local: np.ndarray, radii: np.ndarray) -> np.ndarray:
+    """Exact signed distance (negative inside) to the ellipsoid ``sum (x_i / e_i)^2 = 1``.
+
+    Parameters
+    ----------
+    local : (N, 3) float64
+        Points in the ellipsoid's principal frame (centre at the origin).
+    radii : (3,) float64
+        Semi-axes ``e``.
+
+    Notes
+    -----
+    The closest point is ``x_i = e_i^2 y_i / (t + e_i^2)`` with ``t`` the root of the
+    decreasing ``g(t) = sum (e_i y_i / (t + e_i^2))^2 - 1`` on ``t > -e_min^2`` (Eberly),
+    found by Newton's method from the left (monotone, as g is convex). For points on the
+    principal plane of the smallest axis (``y_min = 0``, e.g. the centre) that root may
+    not exist; then the closest point has
+    ``t = -e_min^2`` and a free component along the smallest axis,
+    ``x_j = e_j^2 y_j / (e_j^2 - e_min^2)`` elsewhere. Both candidates are points of the
+    ellipsoid, and the nearer one is the answer.
+    """
+    e = np.asarray(radii, dtype=np.float64)
+    order = np.argsort(e)
+    e = e[order]
+    y = np.abs(np.asarray(local, dtype=np.float64))[:, order]
+    e2 = e**2
+    ey = e * y
+    # g is convex and decreasing on t > -e_min^2, and g >= 0 at max_i(e_i y_i - e_i^2)
+    # (one term alone reaches 1 there): Newton from that point rises monotonically to the
+    # root, never overshooting.
+    t = np.maximum(np.max(ey - e2, axis=1), -e2[0])
+    for _ in range(40):
+        den = t[:, None] + e2
+        ok = den > 0
+        r = np.where(ok & (ey > 0), ey / np.where(ok, den, 1.0), 0.0)
+        g = np.sum(r * r, axis=1) - 1.0
+        dg = -2.0 * np.sum(np.where(ok, r * r / np.where(ok, den, 1.0), 0.0), axis=1)
+        step = np.where(dg < 0, -g / np.where(dg < 0, dg, -1.0), 0.0)
+        step = np.where(g > 0, step, 0.0)
+        t = t + step
+        if np.all(step <= 1e-15 * np.maximum(np.abs(t), 1e-300)):
+            break
+    den = t[:, None] + e2
+    # Rescale onto the surface (guards the last Newton step); a root that does not
+    # exist (y_min = 0 inside) leaves xa far from the surface and is discarded.
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        xa = np.where(y > 0, e2 * y / np.where(den > 0, den, 1e-300), 0.0)
+        level = np.sqrt(np.sum((xa / e) ** 2, axis=1))
+        xa /= np.maximum(level, 1e-300)[:, None]
+        dist = np.where(np.abs(level - 1.0) < 1e-3, np.linalg.norm(xa - y, axis=1), np.inf)
+    same = e2 - e2[0] <= 1e-12 * e2[0]
+    rest = ~same
+    xb = np.zeros_like(y)
+    xb[:, rest] = e2[rest] * y[:, rest] / (e2[rest] - e2[0])
+    rem = 1.0 - np.sum((xb[:, rest] / e[rest]) ** 2, axis=1)
+    ys = y[:, same]
+    ns = np.linalg.norm(ys, axis=1)
+    direction = np.where(ns[:, None] > 0, ys / np.maximum(ns, 1e-300)[:, None], 0.0)
+    direction[ns == 0, 0] = 1.0
+    xb[:, same] = e[0] * np.sqrt(np.maximum(rem, 0.0))[:, None] * direction
+    db = np.linalg.norm(xb - y, axis=1)
+    dist = np.where(rem >= 0, np.minimum(dist, db), dist)
+    dist = np.where(np.isfinite(dist), dist, db)
+    inside = np.sum((y / e) ** 2, axis=1) < 1.0
+    return np.where(inside, -dist, dist)
+
+
 def _points(points: np.ndarray) -> np.ndarray:
     p = np.asarray(points, dtype=np.float64)
     if p.ndim != 2 or p.shape[1] != 3:
@@ -328,26 +395,9 @@ class Ellipsoid(Primitive):
         object.__setattr__(self, "radii", radii)
 
     def distance(self, points: np.ndarray) -> np.ndarray:
-        """Exact orthogonal distance (Eberly's root of the closest-point equation)."""
-        local = np.abs((_points(points) - self.center) @ self.rotation)
-        e = self.radii
-        y = local
-        # Closest point on the ellipsoid: x_i = e_i^2 y_i / (t + e_i^2) with
-        # sum (e_i y_i / (t + e_i^2))^2 = 1; bisection on t is monotone and robust.
-        emin2 = e.min() ** 2
-        # Points on a principal plane inside the ellipsoid are the degenerate case of
-        # this root; nudging lo keeps the bisection finite there.
-        lo = np.full(len(y), -emin2 * (1 - 1e-12))
-        hi = np.linalg.norm(e * y, axis=1) / e.min() + 1.0 + np.abs(lo)
-        for _ in range(80):
-            t = 0.5 * (lo + hi)
-            g = np.sum((e * y / (t[:, None] + e**2)) ** 2, axis=1) - 1.0
-            pos = g > 0
-            lo = np.where(pos, t, lo)
-            hi = np.where(pos, hi, t)
-        t = 0.5 * (lo + hi)
-        x = e**2 * y / (t[:, None] + e**2)
-        return np.linalg.norm(x - y, axis=1)
+        """Exact orthogonal distance (see :func:`ellipsoid_signed_distance`)."""
+        local = (_points(points) - self.center) @ self.rotation
+        return np.abs(ellipsoid_signed_distance(local, self.radii))
 
     def to_mesh(self, sections: int = DEFAULT_SECTIONS):
         import trimesh

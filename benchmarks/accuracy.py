@@ -1,0 +1,291 @@
+"""Fitting accuracy study: class accuracy and parameter error of the quadric fits against
+noise level and outlier fraction, on partial patches as a scanner sees them; the confusion
+matrix; the seed paper's data-reduction figures for its corner scene (ground-truth labels).
+
+    python benchmarks/accuracy.py [-o out/benchmarks/accuracy] [--trials 8] [--points 500]
+
+Writes ``accuracy.json``, ``confusion.png`` and ``accuracy.png`` to the output directory.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from worldmodel.atomic import atomic_path, write_text
+from worldmodel.errors import FitError
+from worldmodel.fit import fit_quadric
+from worldmodel.primitives import Cone, Cylinder, Plane, Sphere
+from worldmodel.progress import progress
+
+CLASSES = [
+    "real_ellipsoid", "hyperboloid_one_sheet", "hyperboloid_two_sheets", "real_cone", "elliptic_paraboloid",
+    "hyperbolic_paraboloid", "real_elliptic_cylinder", "hyperbolic_cylinder", "real_intersecting_planes",
+    "parabolic_cylinder", "real_parallel_planes", "coincident_planes",
+]
+# Special shapes with ground-truth parameters (their class in brackets).
+SHAPES = {"sphere": "real_ellipsoid", "cylinder": "real_elliptic_cylinder", "cone": "real_cone",
+          "plane": "coincident_planes"}
+CONE_HALF_ANGLE = 0.4
+
+
+def patch(kind: str, rng: np.random.Generator, n: int) -> np.ndarray:
+    """Points on a partial patch (canonical frame, unit scale) of a class or shape."""
+    u, v = rng.uniform(size=n), rng.uniform(size=n)
+    if kind == "real_ellipsoid":
+        th, ph = 0.6 * np.pi * u, 2 * np.pi * v
+        return np.column_stack([np.sin(th) * np.cos(ph), 0.7 * np.sin(th) * np.sin(ph), 0.5 * np.cos(th)])
+    if kind == "sphere":  # a cap of 72 degrees half-width
+        th, ph = 0.4 * np.pi * u, 2 * np.pi * v
+        return np.column_stack([np.sin(th) * np.cos(ph), np.sin(th) * np.sin(ph), np.cos(th)])
+    if kind == "hyperboloid_one_sheet":
+        a, t = np.pi * u, 2 * v - 1
+        return np.column_stack([np.cosh(t) * np.cos(a), np.cosh(t) * np.sin(a), np.sinh(t)])
+    if kind == "hyperboloid_two_sheets":
+        a, t = 2 * np.pi * u, 1.3 * v
+        return np.column_stack([np.sinh(t) * np.cos(a), 0.8 * np.sinh(t) * np.sin(a), np.cosh(t)])
+    if kind in ("real_cone", "cone"):
+        a, h = 1.5 * np.pi * u, 0.4 + v
+        tan = math.tan(CONE_HALF_ANGLE)
+        return np.column_stack([h * tan * np.cos(a), h * tan * np.sin(a), h])
+    if kind == "elliptic_paraboloid":
+        r, a = np.sqrt(u), 2 * np.pi * v
+        x, y = r * np.cos(a), r * np.sin(a)
+        return np.column_stack([x, y, x * x + 2 * y * y])
+    if kind == "hyperbolic_paraboloid":
+        x, y = 2 * u - 1, 2 * v - 1
+        return np.column_stack([x, y, x * x - y * y])
+    if kind == "real_elliptic_cylinder":
+        a = np.pi * u
+        return np.column_stack([np.cos(a), 0.6 * np.sin(a), 3 * (v - 0.5)])
+    if kind == "cylinder":  # half a cylinder
+        a = np.pi * u
+        return np.column_stack([np.cos(a), np.sin(a), 3 * (v - 0.5)])
+    if kind == "hyperbolic_cylinder":
+        t = 3 * (u - 0.5)
+        return np.column_stack([np.cosh(t), 0.8 * np.sinh(t), 3 * (v - 0.5)])
+    if kind == "real_intersecting_planes":
+        s, t = np.where(u < 0.5, 1.0, -1.0), 3 * np.abs(u - 0.5)
+        return np.column_stack([t, 0.8 * s * t, 3 * (v - 0.5)])
+    if kind == "parabolic_cylinder":
+        x = 3 * (u - 0.5)
+        return np.column_stack([x, x * x / 2, 3 * (v - 0.5)])
+    if kind == "real_parallel_planes":
+        s = np.where(u < 0.5, 0.5, -0.5)
+        return np.column_stack([3 * (2 * (u % 0.5) - 0.5), 3 * (v - 0.5), s])
+    if kind in ("coincident_planes", "plane"):
+        return np.column_stack([3 * (u - 0.5), 3 * (v - 0.5), np.zeros(n)])
+    raise ValueError(kind)
+
+
+def sample(kind: str, rng: np.random.Generator, n: int, noise: float, outliers: float):
+    """Noisy patch (noise = fraction of its bounding-box diagonal) with gross outliers in a
+    box 20 % larger than the patch, moved by a random rigid motion and scale."""
+    local = patch(kind, rng, n)
+    size = float(np.linalg.norm(np.ptp(local, axis=0)))
+    local = local + rng.normal(size=local.shape) * noise * size
+    k = int(round(n * outliers / (1 - outliers))) if outliers > 0 else 0
+    if k:
+        lo, hi = local.min(axis=0), local.max(axis=0)
+        ext = np.maximum(hi - lo, 0.3 * size)
+        local = np.vstack([local, rng.uniform(lo - 0.2 * ext, hi + 0.2 * ext, (k, 3))])
+    r = Rotation.random(random_state=rng).as_matrix()
+    s, t = rng.uniform(0.2, 3.0), rng.uniform(-2, 2, 3)
+    return local @ r.T * s + t, r, s, t
+
+
+def _angle(a: np.ndarray, b: np.ndarray) -> float:
+    return math.degrees(math.acos(min(1.0, abs(float(np.dot(a, b))))))
+
+
+def parameter_errors(kind: str, prim, r: np.ndarray, s: float) -> dict:
+    """Errors of a special shape against the truth (None where the wrong type came back)."""
+    axis = r[:, 2]
+    if kind == "sphere" and isinstance(prim, Sphere):
+        return {"radius_rel": abs(prim.radius - s) / s}
+    if kind == "cylinder" and isinstance(prim, Cylinder):
+        return {"radius_rel": abs(prim.radius - s) / s, "axis_deg": _angle(prim.axis, axis)}
+    if kind == "cone" and isinstance(prim, Cone):
+        return {"half_angle_deg": abs(math.degrees(prim.half_angle - CONE_HALF_ANGLE)),
+                "axis_deg": _angle(prim.axis, axis)}
+    if kind == "plane" and isinstance(prim, Plane):
+        return {"normal_deg": _angle(prim.normal, axis)}
+    return {}
+
+
+def run_condition(kinds, noise: float, outliers: float, trials: int, n: int, seed: int):
+    rows = []
+    for kind in progress(kinds, desc=f"noise {noise:g} outliers {outliers:g}"):
+        truth = SHAPES.get(kind, kind)
+        rng = np.random.default_rng([seed, kinds.index(kind), int(noise * 1e5), int(outliers * 100)])
+        for _ in range(trials):
+            pts, r, s, _ = sample(kind, rng, n, noise, outliers)
+            t0 = time.perf_counter()
+            try:
+                fit = fit_quadric(pts, robust=outliers > 0)
+                got, prim = fit.quadric_class, fit.primitive
+            except FitError:
+                got, prim = "error", None
+            rows.append({"kind": kind, "truth": truth, "predicted": got, "noise": noise, "outliers": outliers,
+                         "seconds": time.perf_counter() - t0, **parameter_errors(kind, prim, r, s)})
+    return rows
+
+
+def summarise(rows: list[dict]) -> list[dict]:
+    out = []
+    keys = sorted({(r["kind"], r["noise"], r["outliers"]) for r in rows})
+    for kind, noise, outl in keys:
+        sel = [r for r in rows if (r["kind"], r["noise"], r["outliers"]) == (kind, noise, outl)]
+        s = {"kind": kind, "noise": noise, "outliers": outl, "trials": len(sel),
+             "class_accuracy": float(np.mean([r["predicted"] == r["truth"] for r in sel])),
+             "seconds_median": float(np.median([r["seconds"] for r in sel]))}
+        for p in ("radius_rel", "axis_deg", "half_angle_deg", "normal_deg"):
+            vals = [r[p] for r in sel if p in r]
+            if vals:
+                s[p + "_median"] = float(np.median(vals))
+                s[p + "_max"] = float(np.max(vals))
+        out.append(s)
+    return out
+
+
+def corner_reduction(seed: int) -> dict | None:
+    """The paper's corner scene with ground-truth labels: points -> primitives."""
+    try:
+        from fixtures.scenes import load_scene
+    except ImportError:
+        return None
+    from worldmodel.build import build_model
+    from worldmodel.mesh import raw_triangle_count
+
+    sim = load_scene("corner", seed)
+    raw = raw_triangle_count(sim.scan)
+    t0 = time.perf_counter()
+    model = build_model(sim.scan, sim.labels, seed=seed, raw_triangles=raw)
+    st = model.stats
+    truth = {p.id: p for p in sim.surfaces}
+    prims = []
+    for p in model.primitives:
+        g = truth.get(p.id)
+        d = {"id": p.id, "type": p.type, "truth_type": g.type if g else None, "inliers": p.inliers, "rms": p.rms}
+        if isinstance(p, Cylinder) and isinstance(g, Cylinder):
+            d["radius_error"] = abs(p.radius - g.radius)
+            d["axis_deg"] = _angle(p.axis, g.axis)
+        if isinstance(p, Plane) and isinstance(g, Plane):
+            d["normal_deg"] = _angle(p.normal, g.normal)
+        prims.append(d)
+    return {"points": st["input_points"], "finite_points": len(sim.scan), "raw_triangles": raw,
+            "model_triangles": st["model_triangles"], "parameters": st["parameters"],
+            "primitives": len(model.primitives), "unmodeled_points": model.unmodeled_points,
+            "triangle_reduction": st["triangle_reduction"], "seconds": time.perf_counter() - t0,
+            "per_primitive": prims}
+
+
+def plot(summary: list[dict], rows: list[dict], outdir: Path, noise0: float) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    labels = CLASSES + ["error"]
+    truths = CLASSES
+    mat = np.zeros((len(truths), len(labels)))
+    for r in rows:
+        if r["noise"] == noise0 and r["outliers"] == 0:
+            mat[truths.index(r["truth"]), labels.index(r["predicted"]) if r["predicted"] in labels else -1] += 1
+    mat = mat / np.maximum(mat.sum(axis=1, keepdims=True), 1)
+    fig, ax = plt.subplots(figsize=(9, 7.5))
+    im = ax.imshow(mat, cmap="Blues", vmin=0, vmax=1)
+    short = [c.replace("_", " ") for c in labels]
+    ax.set_xticks(range(len(labels)), short, rotation=60, ha="right", fontsize=8)
+    ax.set_yticks(range(len(truths)), short[:-1], fontsize=8)
+    for i in range(len(truths)):
+        for j in range(len(labels)):
+            if mat[i, j] > 0:
+                ax.text(j, i, f"{mat[i, j]:.2f}", ha="center", va="center", fontsize=6,
+                        color="white" if mat[i, j] > 0.5 else "black")
+    ax.set_xlabel("predicted class")
+    ax.set_ylabel("true class (partial patch)")
+    ax.set_title(f"Quadric class confusion, noise {noise0 * 100:g} % of size (sphere/cylinder/cone/plane pooled)")
+    fig.colorbar(im, fraction=0.04)
+    fig.tight_layout()
+    with atomic_path(outdir / "confusion.png") as tmp:
+        fig.savefig(tmp, dpi=120)
+    plt.close(fig)
+
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.5))
+    clean = [s for s in summary if s["outliers"] == 0]
+    noises = sorted({s["noise"] for s in clean})
+    for kind in sorted({s["kind"] for s in clean}):
+        acc = [next(s["class_accuracy"] for s in clean if s["kind"] == kind and s["noise"] == nz) for nz in noises]
+        axes[0].plot([nz * 100 for nz in noises], acc, marker="o", label=kind.replace("_", " "))
+    axes[0].set_xscale("log")
+    axes[0].set_xlabel("noise (% of object size)")
+    axes[0].set_ylabel("class accuracy")
+    axes[0].legend(fontsize=6, ncol=2)
+    for kind, key in (("sphere", "radius_rel"), ("cylinder", "radius_rel")):
+        pts = [(s["noise"] * 100, s.get(key + "_median")) for s in clean if s["kind"] == kind]
+        pts = [(a, b * 100) for a, b in pts if b is not None]
+        if pts:
+            axes[1].plot(*zip(*pts), marker="o", label=f"{kind} radius error (%)")
+    for kind, key in (("cylinder", "axis_deg"), ("cone", "half_angle_deg"), ("plane", "normal_deg")):
+        pts = [(s["noise"] * 100, s.get(key + "_median")) for s in clean if s["kind"] == kind]
+        pts = [(a, b) for a, b in pts if b is not None]
+        if pts:
+            axes[1].plot(*zip(*pts), marker="s", ls="--", label=f"{kind} {key.replace('_deg', '')} error (deg)")
+    axes[1].set_xscale("log")
+    axes[1].set_yscale("log")
+    axes[1].set_xlabel("noise (% of object size)")
+    axes[1].set_ylabel("median error")
+    axes[1].legend(fontsize=7)
+    fig.tight_layout()
+    with atomic_path(outdir / "accuracy.png") as tmp:
+        fig.savefig(tmp, dpi=120)
+    plt.close(fig)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("-o", "--output", default="out/benchmarks/accuracy")
+    ap.add_argument("--trials", type=int, default=8)
+    ap.add_argument("--points", type=int, default=500)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--noise", default="0.001,0.002,0.005,0.01", help="noise levels (fractions of size)")
+    ap.add_argument("--outliers", default="0.1,0.2", help="outlier fractions (at the second noise level)")
+    ap.add_argument("--no-corner", action="store_true")
+    args = ap.parse_args(argv)
+    outdir = Path(args.output)
+    outdir.mkdir(parents=True, exist_ok=True)
+    noises = [float(v) for v in args.noise.split(",")]
+    outls = [float(v) for v in args.outliers.split(",") if v]
+    noise0 = noises[1] if len(noises) > 1 else noises[0]
+    kinds = CLASSES + list(SHAPES)
+    t0 = time.perf_counter()
+    rows = []
+    for nz in noises:
+        rows += run_condition(kinds, nz, 0.0, args.trials, args.points, args.seed)
+    for of in outls:
+        rows += run_condition(kinds, noise0, of, args.trials, args.points, args.seed)
+    summary = summarise(rows)
+    corner = None if args.no_corner else corner_reduction(args.seed)
+    doc = {"format": "worldmodel-accuracy", "version": 1,
+           "command": " ".join(["python", "benchmarks/accuracy.py", *(argv if argv is not None else sys.argv[1:])]),
+           "machine": {"python": platform.python_version(), "platform": platform.platform(),
+                       "processor": platform.processor()},
+           "points_per_patch": args.points, "trials": args.trials, "seconds": time.perf_counter() - t0,
+           "summary": summary, "corner": corner}
+    write_text(outdir / "accuracy.json", json.dumps(doc, indent=1) + "\n")
+    plot(summary, rows, outdir, noise0)
+    print(f"{outdir}/accuracy.json, confusion.png, accuracy.png ({doc['seconds']:.0f} s)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,105 @@
+"""Robust fits: 10 % gross outliers must not change the class or the parameters much."""
+
+import math
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from worldmodel.errors import FitError
+from worldmodel.fit import fit_quadric, fit_segment, fit_segment_with_inliers
+from worldmodel.fit.robust import msac, noise_level
+from worldmodel.primitives import Cone, Cylinder, Plane, Sphere
+
+
+def shape(kind, rng, n=450, noise=0.005):
+    """(points with 10 % outliers, is_outlier mask, rotation, scale, translation)."""
+    u, v = rng.uniform(size=n), rng.uniform(size=n)
+    if kind == "sphere":
+        th, ph = 0.4 * np.pi * u, 2 * np.pi * v
+        local = np.column_stack([np.sin(th) * np.cos(ph), np.sin(th) * np.sin(ph), np.cos(th)])
+    elif kind == "cylinder":
+        a = np.pi * u
+        local = np.column_stack([np.cos(a), np.sin(a), 3 * (v - 0.5)])
+    elif kind == "cone":
+        a, h = 1.5 * np.pi * u, 0.4 + v
+        local = np.column_stack([h * math.tan(0.4) * np.cos(a), h * math.tan(0.4) * np.sin(a), h])
+    else:
+        local = np.column_stack([3 * (u - 0.5), 3 * (v - 0.5), np.zeros(n)])
+    size = float(np.linalg.norm(np.ptp(local, axis=0)))
+    local = local + rng.normal(size=local.shape) * noise * size
+    lo, hi = local.min(axis=0), local.max(axis=0)
+    k = n // 9  # 10 % of all points
+    ext = np.maximum(hi - lo, 0.3 * size)
+    bad = rng.uniform(lo - 0.2 * ext, hi + 0.2 * ext, (k, 3))
+    pts = np.vstack([local, bad])
+    r = Rotation.random(random_state=rng).as_matrix()
+    s, t = rng.uniform(0.3, 2.0), rng.uniform(-2, 2, 3)
+    return pts @ r.T * s + t, np.r_[np.zeros(n, bool), np.ones(k, bool)], r, s, t
+
+
+EXPECTED = {"sphere": Sphere, "cylinder": Cylinder, "cone": Cone, "plane": Plane}
+
+
+@pytest.mark.parametrize("kind", ["sphere", "cylinder", "cone", "plane"])
+def test_auto_with_ten_percent_outliers(kind):
+    rng = np.random.default_rng(sum(map(ord, kind)))
+    for _ in range(2):
+        pts, bad, r, s, t = shape(kind, rng)
+        prim, inl = fit_segment_with_inliers(pts, kind="auto", seed=1)
+        assert isinstance(prim, EXPECTED[kind])
+        if kind in ("sphere", "cylinder"):
+            assert abs(prim.radius - s) / s <= 0.02
+        if kind == "cone":
+            assert abs(math.degrees(prim.half_angle - 0.4)) <= 1.0
+        # Most outliers rejected, nearly every surface point kept.
+        assert inl[bad].mean() < 0.25
+        assert inl[~bad].mean() > 0.95
+        assert prim.inliers == inl.sum()
+
+
+@pytest.mark.parametrize("kind", ["sphere", "cylinder", "cone", "plane"])
+def test_msac_kinds_with_outliers(kind):
+    rng = np.random.default_rng(100 + len(kind))
+    pts, bad, r, s, t = shape(kind, rng)
+    prim, inl = fit_segment_with_inliers(pts, kind=kind, seed=3)
+    assert isinstance(prim, EXPECTED[kind])
+    assert inl[bad].mean() < 0.25 and inl[~bad].mean() > 0.9
+    axis = r[:, 2]
+    if kind == "sphere":
+        assert abs(prim.radius - s) / s <= 0.02
+    if kind == "cylinder":
+        assert abs(prim.radius - s) / s <= 0.02
+        assert math.degrees(math.acos(min(1, abs(prim.axis @ axis)))) < 1.5
+    if kind == "plane":
+        assert math.degrees(math.acos(min(1, abs(prim.normal @ axis)))) < 1.0
+    # Deterministic for a seed.
+    again = fit_segment(pts, kind=kind, seed=3)
+    assert again.to_dict() == prim.to_dict()
+
+
+def test_plain_least_squares_is_fooled_and_robust_is_not():
+    # The seed paper's observation: outliers can change the selected quadric.
+    rng = np.random.default_rng(4)
+    pts, bad, r, s, t = shape("cylinder", rng)
+    robust = fit_quadric(pts, robust=True)
+    assert robust.quadric_class == "real_elliptic_cylinder"
+    plain = fit_quadric(pts, robust=False)
+    assert plain.rms > 5 * robust.rms
+
+
+def test_noise_level_ignores_curvature_and_outliers():
+    rng = np.random.default_rng(6)
+    a, z = rng.uniform(0, np.pi, 3000), rng.uniform(-1, 1, 3000)
+    pts = np.column_stack([0.3 * np.cos(a), 0.3 * np.sin(a), z])
+    noisy = pts + rng.normal(size=pts.shape) * 0.002
+    # Normal noise of an isotropic perturbation is its per-axis sigma.
+    assert noise_level(noisy) == pytest.approx(0.002, rel=0.2)
+    with_outliers = np.vstack([noisy, rng.uniform(-1, 1, (300, 3))])
+    assert noise_level(with_outliers) == pytest.approx(0.002, rel=0.3)
+
+
+def test_msac_needs_enough_points():
+    with pytest.raises(FitError, match="at least"):
+        fit_segment(np.random.default_rng(0).normal(size=(3, 3)), kind="sphere")
+    assert msac(np.zeros((2, 3)), np.zeros((2, 3)), "plane", 0.1) is None

@@ -1,0 +1,200 @@
+"""Scan -> world model: fit every segment (given labels or automatic segmentation).
+
+``worldmodel fit`` is :func:`run_fit_command`; the Python entry point is
+:func:`build_model`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+import numpy as np
+
+from .atomic import atomic_path
+from .errors import FitError, InputError, NotAvailableError
+from .model import WorldModel
+from .primitives import Primitive
+from .progress import progress
+from .scan import Scan
+
+#: Segments smaller than this are not fitted (they count as unmodeled points).
+MIN_SEGMENT_POINTS = 9
+
+
+def fit_segments(scan: Scan, labels: np.ndarray, kinds: dict[int, str | None] | None = None,
+                 seed: int = 0) -> tuple[list[Primitive], np.ndarray, dict[int, str]]:
+    """Fit every segment ``label >= 0`` of a per-finite-point labelling.
+
+    Returns
+    -------
+    primitives : list of Primitive
+        Primitive id = segment label.
+    point_ids : (N,) int64
+        Per finite point: the id of the primitive it is an inlier of, -1 otherwise.
+    failures : dict of int to str
+        Segments that could not be fitted and why.
+    """
+    from .fit import fit_segment_with_inliers
+
+    labels = np.asarray(labels, dtype=np.int64)
+    if labels.shape != (len(scan),):
+        raise InputError(f"labels must have one entry per finite point ({len(scan)}), got {labels.shape}")
+    point_ids = np.full(len(scan), -1, dtype=np.int64)
+    prims: list[Primitive] = []
+    failures: dict[int, str] = {}
+    ids = np.unique(labels[labels >= 0])
+    for lab in progress(ids, total=len(ids), desc="fit"):
+        idx = np.flatnonzero(labels == lab)
+        if len(idx) < MIN_SEGMENT_POINTS:
+            failures[int(lab)] = f"{len(idx)} points"
+            continue
+        kind = (kinds or {}).get(int(lab)) or "auto"
+        try:
+            prim, inl = fit_segment_with_inliers(scan.points[idx], kind=kind, seed=seed + int(lab), id=int(lab))
+        except (FitError, InputError) as e:  # a degenerate segment (InputError: a shape field)
+            if kind == "auto":
+                failures[int(lab)] = str(e)
+                continue
+            try:  # the hint was wrong: let model selection decide
+                prim, inl = fit_segment_with_inliers(scan.points[idx], kind="auto", seed=seed + int(lab),
+                                                     id=int(lab))
+            except (FitError, InputError) as e2:
+                failures[int(lab)] = str(e2)
+                continue
+        prims.append(prim)
+        point_ids[idx[inl]] = int(lab)
+    return prims, point_ids, failures
+
+
+def _detected_primitives(scan: Scan, seg) -> tuple[list[Primitive], np.ndarray]:
+    """Bounded primitives of an automatic segmentation's detected shapes, and the per-point
+    ids of their points (-1 elsewhere)."""
+    from .segment import detected_primitive
+
+    ids = np.full(len(scan), -1, dtype=np.int64)
+    prims: list[Primitive] = []
+    for k, shape in seg.shapes.items():
+        idx = np.flatnonzero(seg.labels == k)
+        if len(idx) < MIN_SEGMENT_POINTS:
+            continue
+        try:
+            prims.append(detected_primitive(shape, scan.points[idx], id=int(k), viewpoint=scan.viewpoint[:3]))
+        except (FitError, InputError):  # degenerate extent: let the fitting core try
+            continue
+        ids[idx] = int(k)
+    return prims, ids
+
+
+def build_model_with_labels(scan: Scan, labels: np.ndarray | None = None, seed: int = 0, *,
+                            raw_triangles: int | None = None) -> tuple[WorldModel, np.ndarray]:
+    """:func:`build_model` that also returns the per-finite-point primitive ids (-1 none)."""
+    t0 = time.perf_counter()
+    kinds = None
+    extra: dict = {}
+    detected: list[Primitive] = []
+    detected_ids = None
+    if labels is None:
+        try:
+            from .segment import segment_scan
+        except ModuleNotFoundError:
+            raise NotAvailableError("automatic segmentation has not landed yet (issue 4); pass --labels") from None
+        seg = segment_scan(scan, seed=seed)
+        labels, kinds = seg.labels, seg.kinds
+        extra["segmentation"] = "automatic"
+        extra["segmentation_seconds"] = {k: round(v, 4) for k, v in seg.seconds.items()}
+        # Detected primitives pass through: the detector already fitted them robustly and
+        # refined them geometrically, so they are only bounded here. Segments of kind None
+        # (smooth regions that one quadric explains) go to the fitting core.
+        detected, detected_ids = _detected_primitives(scan, seg)
+        labels = np.where(detected_ids >= 0, -1, labels)
+    else:
+        labels = np.asarray(labels, dtype=np.int64)
+        if labels.shape == (scan.input_points,):
+            labels = labels[scan.source_index]  # file order -> finite points
+        elif labels.shape != (len(scan),):
+            raise InputError(f"labels must have one entry per input point ({scan.input_points}), "
+                             f"got {labels.shape}")
+        extra["segmentation"] = "labels"
+    prims, ids, failures = fit_segments(scan, labels, kinds, seed)
+    if detected:
+        prims = sorted(prims + detected, key=lambda p: p.id)
+        ids = np.where(detected_ids >= 0, detected_ids, ids)
+    if failures:
+        extra["unfitted_segments"] = {str(k): v for k, v in sorted(failures.items())}
+    model = WorldModel(
+        primitives=prims,
+        source={"path": scan.path or "", "points": int(scan.input_points), "finite_points": int(len(scan))},
+        unmodeled_points=int(np.sum(ids < 0)),
+        raw_triangles=int(raw_triangles or 0),
+        seconds=time.perf_counter() - t0,
+        extra_stats=extra,
+    )
+    return model, ids
+
+
+def build_model(scan: Scan, labels: np.ndarray | None = None, seed: int = 0, *,
+                raw_triangles: int | None = None) -> WorldModel:
+    """Build a world model from a scan.
+
+    Parameters
+    ----------
+    scan : Scan
+    labels : (N,) or (input_points,) int64, optional
+        Segment label per finite point (or per input point in file order, as
+        :func:`worldmodel.io.load_labels` returns); -1 = unlabelled. Each segment is fitted
+        with :func:`worldmodel.fit.fit_segment` (``kind="auto"``) and its primitive's id is
+        its label. Without labels the scan is segmented automatically
+        (:func:`worldmodel.segment.segment_scan`) and each segment fitted with its kind hint.
+    seed : int
+        Seeds segmentation and the robust fits.
+    raw_triangles : int, optional
+        Triangles of the raw triangulated scan (for the reduction statistics).
+
+    Returns
+    -------
+    WorldModel
+        Points of unlabelled or unfittable segments, and segment outliers, count as
+        ``unmodeled_points``.
+    """
+    return build_model_with_labels(scan, labels, seed, raw_triangles=raw_triangles)[0]
+
+
+def _table(model: WorldModel) -> str:
+    rows = [f"{'id':>5}  {'type':<10} {'class':<28} {'inliers':>8}  {'rms (m)':>10}"]
+    for p in model.primitives:
+        rows.append(f"{p.id:>5}  {p.type:<10} {p.quadric_class or '-':<28} {p.inliers:>8}  {p.rms:>10.5f}")
+    return "\n".join(rows)
+
+
+def run_fit_command(args: argparse.Namespace) -> int:
+    """The ``worldmodel fit`` handler: load, (segment,) fit, write the model (and labels)."""
+    from .io import load_labels, load_scan
+
+    scan = load_scan(args.scan)
+    labels = load_labels(args.labels, scan.input_points) if getattr(args, "labels", None) else None
+    raw = 0
+    if not getattr(args, "no_raw_mesh", False):
+        from .mesh import raw_triangle_count
+
+        raw = raw_triangle_count(scan)
+    model, ids = build_model_with_labels(scan, labels, seed=args.seed, raw_triangles=raw)
+    point_labels = getattr(args, "point_labels", None)
+    if point_labels:
+        out = scan.per_input_point(ids, fill=-2).astype(np.int64)
+        with atomic_path(point_labels, suffix=".npy") as tmp:
+            np.save(tmp, out)
+    model.save(args.output)
+    print(_table(model))
+    s = model.stats
+    tri = s.get("triangle_reduction")
+    par = s.get("point_to_parameter_reduction")
+    print(f"{args.output}: {len(model.primitives)} primitives, {model.unmodeled_points} unmodeled points; "
+          f"{s['input_points']} points -> {s['parameters']} parameters"
+          + (f" ({par:.0f}:1)" if par else "")
+          + f"; raw mesh {s['raw_triangles']} triangles -> model {s['model_triangles']}"
+          + (f" ({tri:.0f}:1)" if tri else ""))
+    if "unfitted_segments" in s:
+        print(f"not fitted: {len(s['unfitted_segments'])} segments", file=sys.stderr)
+    return 0

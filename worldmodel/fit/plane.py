@@ -1,0 +1,118 @@
+"""Plane fits: the seed paper's implicit least squares and total least squares, with extents."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import FitError, InputError
+from ..primitives import Plane, orthonormal_frame
+from ._common import check_points, check_spread
+from .extent import DEFAULT_SECTORS, polygon_extent
+
+PLANE_METHODS = ("tls", "paper")
+
+
+def plane_tls(points: np.ndarray, weights: np.ndarray | None = None) -> tuple[np.ndarray, float]:
+    """Total least squares plane: unit normal (smallest principal axis of the centred,
+    optionally weighted points) and offset ``normal . x = offset``."""
+    w = np.ones(len(points)) if weights is None else np.asarray(weights, float)
+    c = (w[:, None] * points).sum(axis=0) / w.sum()
+    _, _, vt = np.linalg.svd(np.sqrt(w)[:, None] * (points - c), full_matrices=False)
+    n = vt[-1]
+    return n, float(n @ c)
+
+
+def plane_paper(points: np.ndarray) -> tuple[np.ndarray, float]:
+    """The seed paper's fit of ``n . x = 1`` by its normal equations ``(sum x x^T) n = sum x``.
+
+    Raises
+    ------
+    FitError
+        When the plane passes through (or very near) the origin, which that form cannot
+        represent (its normal equations become singular).
+    """
+    a = points.T @ points
+    b = points.sum(axis=0)
+    sv = np.linalg.svd(a, compute_uv=False)
+    if sv[-1] <= 1e-12 * sv[0]:
+        raise FitError("the paper's plane form n.x = 1 cannot represent a plane through the origin; "
+                       "use method='tls'")
+    n = np.linalg.solve(a, b)
+    norm = float(np.linalg.norm(n))
+    return n / norm, 1.0 / norm
+
+
+def orient_normal(normal: np.ndarray, offset: float, toward: np.ndarray) -> tuple[np.ndarray, float]:
+    """Flip ``(normal, offset)`` so the normal points to the side of ``toward``."""
+    side = float(normal @ toward) - offset
+    if side < 0 or (side == 0 and normal[np.argmax(np.abs(normal))] < 0):
+        return -normal, -offset
+    return normal, offset
+
+
+def plane_polygon(points: np.ndarray, normal: np.ndarray, offset: float, extent: str = "circle",
+                  sectors: int = DEFAULT_SECTORS, alpha: float | None = None) -> np.ndarray:
+    """(K, 3) extent polygon of ``points`` projected onto the plane, CCW about ``normal``."""
+    proj = points - np.outer(points @ normal - offset, normal)
+    frame = orthonormal_frame(normal)
+    uv = proj @ frame[:, :2]
+    return proj[polygon_extent(uv, extent, sectors, alpha)]
+
+
+def fit_plane(points: np.ndarray, method: str = "tls", extent: str = "circle",
+              sectors: int = DEFAULT_SECTORS, *, alpha: float | None = None,
+              viewpoint: np.ndarray | None = None, id: int = 0) -> Plane:
+    """Fit a bounded plane to a segment of points.
+
+    Parameters
+    ----------
+    points : (N, 3) float64, metres
+        N >= 3 points, not all collinear.
+    method : {"tls", "paper"}
+        ``"tls"`` (default): total least squares on centred points (SVD), the orthogonal
+        optimum, valid for every plane. ``"paper"``: the seed paper's ``n . x = 1`` through
+        its normal equations, which fails for planes through the origin.
+    extent : {"circle", "hull", "concave"}
+        ``"circle"``: the paper's deformable circle of ``sectors`` sectors; ``"hull"``: the
+        2-D convex hull; ``"concave"``: an alpha-shape outline (L-shapes, notches).
+    sectors : int
+        The paper's m (number of angular sectors) for ``extent="circle"``.
+    alpha : float, optional
+        Circumradius limit of ``extent="concave"`` (metres); default 3 point spacings.
+    viewpoint : (3,) float64, optional
+        The normal is oriented toward this point (default: the origin, the sensor in a
+        scan's own frame).
+    id : int
+        The primitive id.
+
+    Returns
+    -------
+    Plane
+        Unit normal, offset, polygon (CCW about the normal), ``inliers`` = N, ``rms`` and
+        ``max_residual`` the orthogonal residuals.
+
+    Raises
+    ------
+    FitError
+        Fewer than 3 points, coincident or collinear points, or ``method="paper"`` for a
+        plane through the origin.
+    """
+    p = check_points(points, 3, "plane")
+    if method not in PLANE_METHODS:
+        raise InputError(f"unknown plane method {method!r} (choose from {', '.join(PLANE_METHODS)})")
+    check_spread(p, "plane", need=2)
+    normal, offset = plane_tls(p) if method == "tls" else plane_paper(p)
+    toward = np.zeros(3) if viewpoint is None else np.asarray(viewpoint, float).reshape(3)
+    normal, offset = orient_normal(normal, offset, toward)
+    return plane_primitive(p, normal, offset, extent, sectors, alpha, id=id)
+
+
+def plane_primitive(points: np.ndarray, normal: np.ndarray, offset: float, extent: str = "circle",
+                    sectors: int = DEFAULT_SECTORS, alpha: float | None = None, *, id: int = 0,
+                    quadric_class: str | None = None) -> Plane:
+    """A :class:`Plane` with extent and orthogonal residuals of ``points``."""
+    r = points @ normal - offset
+    return Plane(id=id, inliers=len(points), rms=float(np.sqrt(np.mean(r**2))),
+                 max_residual=float(np.abs(r).max()), quadric_class=quadric_class,
+                 normal=normal, offset=offset,
+                 polygon=plane_polygon(points, normal, offset, extent, sectors, alpha))
