@@ -43,8 +43,8 @@ def test_stats_count_parameters_and_triangles():
     s = m.stats
     # plane: normal 3 + offset 1 + 4 polygon vertices x 3; cylinder 3+3+1+1; sphere 3+1
     assert s["parameters"] == (4 + 12) + 8 + 4
-    # plane fan: 4 triangles; cylinder: trimesh's 32-section cylinder with caps (4 x 32)
-    assert s["model_triangles"] == 4 + 4 * 32 + len(m.primitives[2].to_mesh().faces)
+    # plane: 2 ear-clipped triangles; cylinder: trimesh's 32-section cylinder with caps (4 x 32)
+    assert s["model_triangles"] == 2 + 4 * 32 + len(m.primitives[2].to_mesh().faces)
     assert s["triangle_reduction"] == pytest.approx(3600 / s["model_triangles"])
     assert s["point_to_parameter_reduction"] == pytest.approx(2000 * 3 / s["parameters"])
 

@@ -260,16 +260,16 @@ class Plane(Primitive):
     def to_mesh(self, sections: int = DEFAULT_SECTIONS):
         import trimesh
 
+        from .polygon import triangulate_polygon
+
         poly = self.polygon
-        k = len(poly)
-        if k < 3:
+        if len(poly) < 3:
             return trimesh.Trimesh(np.zeros((0, 3)), np.zeros((0, 3), int), process=False)
-        # The paper's display: a fan about the common centre vertex (the polygon is
-        # star-shaped about its centroid by construction of the deformable circle).
-        centre = poly.mean(axis=0)
-        verts = np.vstack([centre, poly])
-        i = np.arange(k)
-        faces = np.column_stack([np.zeros(k, int), 1 + i, 1 + (i + 1) % k])
+        # Ear clipping in the plane's frame: the extent may be concave (L-shaped walls,
+        # notched tables), where a fan about the centroid would cover the notch.
+        frame = orthonormal_frame(self.normal)
+        faces = triangulate_polygon((poly - poly.mean(axis=0)) @ frame[:, :2])
+        verts = poly
         return trimesh.Trimesh(verts, faces, process=False)
 
 
