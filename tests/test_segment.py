@@ -1,0 +1,306 @@
+"""Automatic segmentation against the ground truth of simulated scenes and analytic clouds."""
+
+import math
+
+import numpy as np
+import pytest
+
+from worldmodel.errors import InputError
+from worldmodel.preprocess import preprocess
+from worldmodel.scan import Scan
+from worldmodel.segment import (
+    KINDS, DetectedShape, Segmentation, _signed_residual, detected_primitive, region_grow, segment_scan,
+)
+
+
+# ---- helpers: compare a segmentation with ground truth ----------------------------------
+
+def adjusted_rand_index(a: np.ndarray, b: np.ndarray) -> float:
+    """Hubert & Arabie's adjusted Rand index from the contingency table."""
+    _, ai = np.unique(a, return_inverse=True)
+    _, bi = np.unique(b, return_inverse=True)
+    table = np.zeros((ai.max() + 1, bi.max() + 1))
+    np.add.at(table, (ai, bi), 1)
+
+    def pairs(x):
+        return float(np.sum(x * (x - 1) / 2))
+
+    n = len(a)
+    s_ab, s_a, s_b = pairs(table), pairs(table.sum(axis=1)), pairs(table.sum(axis=0))
+    expected = s_a * s_b / (n * (n - 1) / 2)
+    return (s_ab - expected) / (0.5 * (s_a + s_b) - expected)
+
+
+def _angle_deg(u, v) -> float:
+    return math.degrees(math.acos(min(1.0, abs(float(np.dot(u, v))))))
+
+
+def match_surfaces(sim, seg: Segmentation, min_points: int):
+    """For every ground-truth surface with at least ``min_points`` points: the segment
+    holding most of them, its IoU and its detected shape."""
+    out = {}
+    for k, surf in enumerate(sim.surfaces):
+        on = sim.labels == k
+        if on.sum() < min_points:
+            continue
+        ids, counts = np.unique(seg.labels[on], return_counts=True)
+        keep = ids >= 0
+        if not np.any(keep):
+            out[k] = (None, 0.0, None)
+            continue
+        s = int(ids[keep][np.argmax(counts[keep])])
+        iou = np.sum(on & (seg.labels == s)) / np.sum(on | (seg.labels == s))
+        out[k] = (s, float(iou), seg.shapes.get(s))
+    return out
+
+
+def check_shape(surf, shape: DetectedShape) -> None:
+    """The issue's tolerances: planes 2 deg and 1 cm, cylinders and spheres 5 % radius and
+    3 deg axis, cones 3 deg axis and 2 deg half-angle."""
+    assert shape is not None and shape.kind == surf.type, (surf.type, shape)
+    p = shape.params
+    if surf.type == "plane":
+        assert _angle_deg(p[:3], surf.normal) < 2.0
+        assert abs(surf.polygon.mean(axis=0) @ p[:3] - p[3]) < 0.01
+    elif surf.type == "cylinder":
+        assert abs(p[6] - surf.radius) < 0.05 * surf.radius
+        assert _angle_deg(p[3:6], surf.axis) < 3.0
+        v = surf.center - p[:3]
+        assert np.linalg.norm(v - (v @ p[3:6]) * p[3:6]) < 0.05 * surf.radius + 0.005
+    elif surf.type == "sphere":
+        assert abs(p[3] - surf.radius) < 0.05 * surf.radius
+        assert np.linalg.norm(p[:3] - surf.center) < 0.05 * surf.radius
+    elif surf.type == "cone":
+        assert _angle_deg(p[3:6], surf.axis) < 3.0
+        assert abs(p[6] - surf.half_angle) < math.radians(2.0)
+
+
+def spurious(sim, seg: Segmentation) -> list[int]:
+    """Segments that are no ground-truth surface's best segment: mostly off every surface
+    (rough remainder, outliers) or a second piece of a surface."""
+    out = []
+    for s in seg.kinds:
+        sel = seg.labels == s
+        ids, counts = np.unique(sim.labels[sel], return_counts=True)
+        k = int(ids[np.argmax(counts)])
+        if k < 0:
+            out.append(s)
+            continue
+        on = sim.labels == k
+        segs, c2 = np.unique(seg.labels[on], return_counts=True)
+        keep = segs >= 0
+        if int(segs[keep][np.argmax(c2[keep])]) != s:
+            out.append(s)
+    return out
+
+
+def within(sim, seg: Segmentation, tol: float = 0.01) -> float:
+    """Share of the points on ground-truth primitives that are in a detected primitive and
+    within ``tol`` of it."""
+    d = np.full(len(seg.labels), np.inf)
+    for s, shape in seg.shapes.items():
+        sel = seg.labels == s
+        d[sel] = np.abs(_signed_residual(shape.kind, shape.params, sim.points[sel]))
+    on = sim.labels >= 0
+    return float(np.mean(d[on] < tol))
+
+
+def check_contract(seg: Segmentation, n: int) -> None:
+    assert seg.labels.shape == (n,) and seg.labels.dtype == np.int64
+    assert seg.labels.min() >= -1
+    assert set(np.unique(seg.labels[seg.labels >= 0]).tolist()) == set(seg.kinds)
+    assert all(k in KINDS or k is None for k in seg.kinds.values())
+    assert all(seg.kinds[s] == shape.kind for s, shape in seg.shapes.items())
+
+
+# ---- simulated scenes -------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def corner():
+    from fixtures.scenes import load_scene
+
+    sim = load_scene("corner")
+    return sim, segment_scan(sim.scan, seed=0)
+
+
+def test_corner_every_surface_found_with_its_type_and_accuracy(corner):
+    sim, seg = corner
+    check_contract(seg, len(sim.points))
+    matched = match_surfaces(sim, seg, min_points=150)
+    # floor, two walls, the drum's side and top, the box's two visible sides and top
+    assert len(matched) == 8
+    for k, (s, iou, shape) in matched.items():
+        assert s is not None, f"surface {k} missing"
+        assert iou > 0.9, (k, iou)
+        check_shape(sim.surfaces[k], shape)
+    segments = {s for s, _, _ in matched.values()}
+    assert len(segments) == len(matched)  # one segment per surface
+    assert len(spurious(sim, seg)) <= 2
+    assert within(sim, seg) >= 0.95
+    assert np.mean(seg.labels[sim.outliers] < 0) >= 0.9
+    assert adjusted_rand_index(seg.labels, sim.labels) > 0.95
+
+
+def test_corner_is_deterministic_for_a_seed_and_stable_across_seeds(corner):
+    sim, seg = corner
+    again = segment_scan(sim.scan, seed=0)
+    assert np.array_equal(again.labels, seg.labels)
+    other = segment_scan(sim.scan, seed=7)
+    assert adjusted_rand_index(other.labels, seg.labels) > 0.95
+
+
+def test_bowl_vermiculite_stays_unmodeled_and_the_primitives_are_found():
+    from fixtures.scenes import load_scene
+
+    sim = load_scene("bowl")
+    seg = segment_scan(sim.scan, seed=0)
+    check_contract(seg, len(sim.points))
+    matched = match_surfaces(sim, seg, min_points=500)
+    # floor, the bowl's wall, the lying cylinder, the two plates' tops
+    assert len(matched) == 5
+    for k, (s, iou, shape) in matched.items():
+        assert s is not None and iou > 0.8, (k, iou)
+        check_shape(sim.surfaces[k], shape)
+    assert len(spurious(sim, seg)) <= 2
+    rough = (sim.labels < 0) & ~sim.outliers
+    assert np.mean(seg.labels[rough] < 0) > 0.9  # the vermiculite is reported, not forced
+    assert within(sim, seg) >= 0.95
+
+
+def test_pipe_rack_pipes_are_cylinders_and_pieces_of_one_pipe_are_one_segment():
+    from fixtures.scenes import load_scene
+
+    sim = load_scene("pipe_rack")
+    seg = segment_scan(sim.scan, seed=0)
+    check_contract(seg, len(sim.points))
+    matched = match_surfaces(sim, seg, min_points=1000)
+    pipes = [k for k in matched if sim.surfaces[k].type == "cylinder"]
+    # the 3 cm pipe is 3 grid cells across at this resolution: too thin for normals
+    assert len(pipes) == 5
+    for k, (s, iou, shape) in matched.items():
+        assert s is not None and iou > 0.9, (k, iou)
+        check_shape(sim.surfaces[k], shape)
+    # the beams of the rack split the pipes in the image: still one segment each
+    for k in pipes:
+        on = sim.labels == k
+        assert np.mean(seg.labels[on] == matched[k][0]) > 0.9
+    assert len(spurious(sim, seg)) <= 2
+    assert within(sim, seg) >= 0.95
+
+
+def test_quadric_zoo_primitives_found_and_other_quadrics_left_whole_to_the_fitting_core():
+    from fixtures.scenes import load_scene
+
+    sim = load_scene("quadric_zoo")
+    seg = segment_scan(sim.scan, seed=0)
+    check_contract(seg, len(sim.points))
+    matched = match_surfaces(sim, seg, min_points=300)
+    for k, (s, iou, shape) in matched.items():
+        surf = sim.surfaces[k]
+        if surf.type in ("sphere", "cylinder", "cone", "plane"):
+            assert iou > 0.9, (k, surf.type, iou)
+            check_shape(surf, shape)
+    # general quadric patches mostly become one segment of kind None (fit auto)
+    whole = [k for k, (s, iou, _) in matched.items()
+             if sim.surfaces[k].type in ("quadric", "ellipsoid") and s is not None and iou > 0.9]
+    assert len(whole) >= 7
+    assert any(seg.kinds[matched[k][0]] is None for k in whole)
+
+
+# ---- analytic clouds (no grid) ----------------------------------------------------------
+
+def _four_shapes(rng, noise=0.002, n=4000):
+    parts, labels = [], []
+    xy = rng.uniform(-1, 1, (n, 2))
+    parts.append(np.column_stack([xy, np.zeros(n)]))
+    v = rng.normal(size=(n, 3))
+    v /= np.linalg.norm(v, axis=1)[:, None]
+    v[:, 2] = np.abs(v[:, 2])
+    parts.append(np.array([0.4, 0.4, 0.5]) + 0.3 * v)
+    t, a = rng.uniform(-0.5, 0.5, n), rng.uniform(0, 2 * np.pi, n)
+    parts.append(np.column_stack([t, -0.5 + 0.2 * np.cos(a), 0.5 + 0.2 * np.sin(a)]))
+    h, a = np.sqrt(rng.uniform(0.04, 0.64, n)), rng.uniform(0, 2 * np.pi, n)
+    r = h * math.tan(math.radians(25))
+    parts.append(np.column_stack([-0.5 + r * np.cos(a), 0.5 + r * np.sin(a), 1.2 - h]))
+    for i in range(4):
+        labels.append(np.full(n, i))
+    pts = np.concatenate(parts) + rng.normal(size=(4 * n, 3)) * noise
+    far = rng.uniform(-1, 1.3, (150, 3))
+    return np.vstack([pts, far]), np.concatenate(labels + [np.full(150, -1)])
+
+
+def test_unorganized_cloud_plane_sphere_cylinder_cone(rng):
+    pts, truth = _four_shapes(rng)
+    scan = Scan(points=pts, viewpoint=[0, 0, 5, 1, 0, 0, 0])
+    seg = segment_scan(scan, seed=1)
+    check_contract(seg, len(pts))
+    expect = {0: ("plane", np.array([0, 0, 1.0, 0])), 1: ("sphere", np.array([0.4, 0.4, 0.5, 0.3])),
+              2: ("cylinder", 0.2), 3: ("cone", math.radians(25))}
+    for k, (kind, ref) in expect.items():
+        ids, counts = np.unique(seg.labels[truth == k], return_counts=True)
+        s = int(ids[np.argmax(counts)])
+        assert s >= 0 and counts.max() > 0.9 * np.sum(truth == k)
+        shape = seg.shapes[s]
+        assert shape.kind == kind
+        if kind == "plane":
+            assert _angle_deg(shape.params[:3], ref[:3]) < 1.0 and abs(shape.params[3]) < 0.005
+        elif kind == "sphere":
+            assert np.allclose(shape.params, ref, atol=0.01)
+        elif kind == "cylinder":
+            assert abs(shape.params[6] - ref) < 0.01 and _angle_deg(shape.params[3:6], [1, 0, 0]) < 2
+        else:
+            assert abs(shape.params[6] - ref) < math.radians(2) and _angle_deg(shape.params[3:6], [0, 0, 1]) < 2
+            assert np.linalg.norm(shape.params[:3] - [-0.5, 0.5, 1.2]) < 0.03
+    assert np.mean(seg.labels[truth < 0] < 0) > 0.8
+
+
+def test_voxel_downsampling_labels_every_point(rng):
+    pts, truth = _four_shapes(rng, n=3000)
+    scan = Scan(points=pts, viewpoint=[0, 0, 5, 1, 0, 0, 0])
+    seg = segment_scan(scan, seed=0, voxel=0.03)
+    check_contract(seg, len(pts))
+    for k in range(4):
+        ids, counts = np.unique(seg.labels[truth == k], return_counts=True)
+        assert ids[np.argmax(counts)] >= 0 and counts.max() > 0.85 * np.sum(truth == k)
+
+
+def test_region_growing_splits_at_a_crease(rng):
+    # two planes at 90 degrees (an L profile), sampled densely and without a grid
+    n = 3000
+    a = np.column_stack([rng.uniform(0, 1, n), rng.uniform(0, 1, n), np.zeros(n)])
+    b = np.column_stack([rng.uniform(0, 1, n), np.zeros(n), rng.uniform(0.02, 1, n)])
+    scan = Scan(points=np.vstack([a, b]), viewpoint=[0.5, 2, 2, 1, 0, 0, 0])
+    regions = region_grow(scan, preprocess(scan), min_points=100)
+    ra, rb = regions[:n], regions[n:]
+    top_a = np.bincount(ra[ra >= 0]).argmax()
+    top_b = np.bincount(rb[rb >= 0]).argmax()
+    assert top_a != top_b
+    assert np.mean(ra == top_a) > 0.8 and np.mean(rb == top_b) > 0.8
+
+
+def test_detected_primitive_bounds_the_shape():
+    pts = np.column_stack([np.cos(np.linspace(0, 3, 200)) * 0.3, np.sin(np.linspace(0, 3, 200)) * 0.3,
+                           np.linspace(-0.2, 0.4, 200)])
+    shape = DetectedShape("cylinder", np.array([0, 0, 0, 0, 0, 1.0, 0.3]), 200, 0.0)
+    prim = detected_primitive(shape, pts, id=4)
+    assert prim.type == "cylinder" and prim.id == 4 and prim.inliers == 200
+    assert prim.height == pytest.approx(0.6) and prim.center[2] == pytest.approx(0.1)
+    assert prim.rms < 1e-12
+
+
+def test_empty_scan_and_bad_options():
+    empty = segment_scan(Scan(points=np.zeros((0, 3))))
+    assert empty.labels.shape == (0,) and empty.kinds == {}
+    scan = Scan(points=np.random.default_rng(0).uniform(size=(100, 3)))
+    with pytest.raises(InputError, match="kinds must be a non-empty subset"):
+        segment_scan(scan, kinds=("torus",))
+    with pytest.raises(InputError, match="p_miss must be in"):
+        segment_scan(scan, p_miss=1.5)
+    with pytest.raises(InputError, match="normal_angle must be in"):
+        segment_scan(scan, normal_angle=2.0)
+    with pytest.raises(InputError, match="epsilon must be positive"):
+        segment_scan(scan, epsilon=-0.01)
+    with pytest.raises(InputError, match="min_points must be at least 3"):
+        segment_scan(scan, min_points=2)
+    with pytest.raises(InputError, match="gap must be >= 0"):
+        segment_scan(scan, gap=-1)

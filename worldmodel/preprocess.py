@@ -1,0 +1,740 @@
+"""Preprocessing of a scan before segmentation: outliers, normals, curvature, scale.
+
+Non-finite points are already gone (the loaders drop them). This module estimates what
+the segmentation needs from the scan itself, so no threshold is tuned to one file:
+
+- the median point spacing and the extent of the scan,
+- statistical and radius outlier flags,
+- optional voxel down-sampling,
+- unit normals by PCA over a neighbourhood (the sensor grid on organized scans, the k
+  nearest neighbours from scipy's cKDTree otherwise), oriented toward the viewpoint,
+- the surface variation ``lambda0 / (lambda0 + lambda1 + lambda2)`` ("curvature"),
+- a noise model: the standard deviation along the normal in flat places, on organized
+  scans turned into range noise (divided by the cosine of incidence) and fitted as a
+  power of the range (constant for a laser, about quadratic for stereo).
+
+On organized scans the neighbourhood of a pixel is a square window of the grid whose sums
+come from integral images; windows that straddle a depth jump fall back to a smaller window
+gated in 3-D, so a discontinuity does not mix two surfaces. That is much cheaper than a k-d
+tree and needs no search; everything is vectorised numpy (no loops to compile).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import InputError
+from .scan import Scan
+
+__all__ = [
+    "Preprocessed", "preprocess", "point_spacing", "scan_extent", "statistical_outliers",
+    "radius_outliers", "voxel_downsample", "estimate_normals", "grid_image", "smallest_eigenvectors",
+]
+
+
+# ---- vectorised kernels -----------------------------------------------------------------
+
+def smallest_eigenvectors(cov: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Smallest eigenpair of many symmetric 3x3 matrices, in closed form.
+
+    The eigenvalues come from the trigonometric solution of the characteristic cubic;
+    the eigenvector of the smallest is the longest cross product of two rows of
+    ``C - l0 I`` (``numpy.linalg.eigh`` on (N, 3, 3) is several times slower).
+
+    Parameters
+    ----------
+    cov : (N, 6) float64
+        ``xx, xy, xz, yy, yz, zz`` entries.
+
+    Returns
+    -------
+    vectors : (N, 3) float64, unit
+    l0 : (N,) float64, smallest eigenvalue (>= 0)
+    trace : (N,) float64
+    """
+    cxx, cxy, cxz, cyy, cyz, czz = (cov[:, i] for i in range(6))
+    tr = cxx + cyy + czz
+    q = tr / 3.0
+    a11, a22, a33 = cxx - q, cyy - q, czz - q
+    p2 = a11 * a11 + a22 * a22 + a33 * a33 + 2.0 * (cxy * cxy + cxz * cxz + cyz * cyz)
+    p = np.sqrt(p2 / 6.0)
+    ps = np.where(p > 0, p, 1.0)
+    b11, b22, b33, b12, b13, b23 = a11 / ps, a22 / ps, a33 / ps, cxy / ps, cxz / ps, cyz / ps
+    detb = b11 * (b22 * b33 - b23 * b23) - b12 * (b12 * b33 - b23 * b13) + b13 * (b12 * b23 - b22 * b13)
+    phi = np.arccos(np.clip(detb / 2.0, -1.0, 1.0)) / 3.0
+    l0 = np.maximum(q + 2.0 * p * np.cos(phi + 2.0 * np.pi / 3.0), 0.0)
+    # Rows of C - l0 I and their three cross products, component by component.
+    d0, d1, d2 = cxx - l0, cyy - l0, czz - l0
+    ax, ay, az = cxy * cyz - cxz * d1, cxz * cxy - d0 * cyz, d0 * d1 - cxy * cxy       # r0 x r1
+    bx, by, bz = cxy * d2 - cxz * cyz, cxz * cxz - d0 * d2, d0 * cyz - cxy * cxz       # r0 x r2
+    cx, cy, cz = d1 * d2 - cyz * cyz, cyz * cxz - cxy * d2, cxy * cyz - d1 * cxz       # r1 x r2
+    na = ax * ax + ay * ay + az * az
+    nb = bx * bx + by * by + bz * bz
+    nc = cx * cx + cy * cy + cz * cz
+    use_a = (na >= nb) & (na >= nc)
+    use_b = ~use_a & (nb >= nc)
+    vx = np.where(use_a, ax, np.where(use_b, bx, cx))
+    vy = np.where(use_a, ay, np.where(use_b, by, cy))
+    vz = np.where(use_a, az, np.where(use_b, bz, cz))
+    nv = np.sqrt(np.where(use_a, na, np.where(use_b, nb, nc)))
+    bad = ~(nv > 0)
+    nv[bad] = 1.0
+    v = np.stack([vx / nv, vy / nv, vz / nv], axis=1)
+    v[bad] = (0.0, 0.0, 1.0)
+    return v, l0, tr
+
+
+def _integral(a: np.ndarray, pad: int) -> np.ndarray:
+    """Integral image of ``a`` (C, H, W) zero-padded by ``pad`` cells on every side:
+    (C, H + 2 pad + 1, W + 2 pad + 1). Channel first, so the cumulative sums run over
+    contiguous rows."""
+    c, h, w = a.shape
+    out = np.zeros((c, h + 2 * pad + 1, w + 2 * pad + 1))
+    out[:, pad + 1:pad + 1 + h, pad + 1:pad + 1 + w] = a
+    np.cumsum(out, axis=1, out=out)
+    np.cumsum(out, axis=2, out=out)
+    return out
+
+
+def _window_sum(integral: np.ndarray, pad: int, half: int, rows: np.ndarray | None = None,
+                cols: np.ndarray | None = None) -> np.ndarray:
+    """Sums over the (2 half + 1)^2 window (half <= pad) of every pixel, (C, H, W), or of
+    the pixels ``rows, cols`` only, (C, M), from an integral image of :func:`_integral`."""
+    if rows is None:
+        _, hp, wp = integral.shape
+        h, w = hp - 1 - 2 * pad, wp - 1 - 2 * pad
+        lo, k = pad - half, 2 * half + 1
+        top, left = slice(lo, lo + h), slice(lo, lo + w)
+        bottom, right = slice(lo + k, lo + k + h), slice(lo + k, lo + k + w)
+        return (integral[:, bottom, right] - integral[:, top, right]
+                - integral[:, bottom, left] + integral[:, top, left])
+    r0, r1 = rows + pad - half, rows + pad + half + 1
+    c0, c1 = cols + pad - half, cols + pad + half + 1
+    return integral[:, r1, c1] - integral[:, r0, c1] - integral[:, r1, c0] + integral[:, r0, c0]
+
+
+def _moments(d: np.ndarray, axis: int = -1) -> np.ndarray:
+    """Offsets with x, y, z along ``axis`` -> the 9 moments x, y, z, xx, xy, xz, yy, yz, zz
+    along the same axis."""
+    x, y, z = np.moveaxis(d, axis, 0)
+    return np.stack([x, y, z, x * x, x * y, x * z, y * y, y * z, z * z], axis=axis)
+
+
+def _cov_from_sums(s: np.ndarray, n: np.ndarray) -> np.ndarray:
+    """Window sums (M, 9) of offsets and counts (M,) -> covariance entries (M, 6)."""
+    n = np.maximum(n, 1)[:, None]
+    m = s[:, :3] / n
+    second = s[:, 3:] / n
+    mx, my, mz = m[:, 0], m[:, 1], m[:, 2]
+    return second - np.stack([mx * mx, mx * my, mx * mz, my * my, my * mz, mz * mz], axis=1)
+
+
+# Four forward offsets; the other four neighbours are their mirror images.
+_FORWARD4 = [(0, 1), (1, -1), (1, 0), (1, 1)]
+
+
+def _grid_neighbour_distances(img: np.ndarray) -> np.ndarray:
+    """(8, H, W) distances to the 8 grid neighbours (inf where either cell is empty).
+
+    ``img`` is (H, W, 3) with NaN in empty cells."""
+    h, w = img.shape[:2]
+    out = np.full((8, h, w), np.inf)
+    for t, (di, dj) in enumerate(_FORWARD4):
+        a = img[0:h - di, max(0, -dj):w - max(0, dj)]
+        b = img[di:h, max(0, dj):w - max(0, -dj)]
+        diff = b - a
+        d = np.sqrt(np.einsum("ijk,ijk->ij", diff, diff))
+        d[~np.isfinite(d)] = np.inf
+        out[t, 0:h - di, max(0, -dj):w - max(0, dj)] = d
+        out[7 - t, di:h, max(0, dj):w - max(0, -dj)] = d
+    return out
+
+
+def _neighbour_median(a: np.ndarray) -> np.ndarray:
+    """(H, W) lower median of the finite values among the 8 grid neighbours (NaN if none)."""
+    h, w = a.shape
+    pad = np.full((h + 2, w + 2), np.nan)
+    pad[1:-1, 1:-1] = a
+    nb = np.stack([pad[1 + di:1 + di + h, 1 + dj:1 + dj + w] for di in (-1, 0, 1) for dj in (-1, 0, 1)
+                   if di or dj])
+    cnt = np.sum(np.isfinite(nb), axis=0)
+    nb.sort(axis=0)  # NaN last
+    med = np.take_along_axis(nb, np.maximum((cnt - 1) // 2, 0)[None], axis=0)[0]
+    med[cnt == 0] = np.nan
+    return med
+
+
+def _mask_neighbours(dist: np.ndarray, drop: np.ndarray) -> np.ndarray:
+    """Set to inf the grid-neighbour distances (8, H, W) that involve a ``drop`` cell."""
+    h, w = drop.shape
+    out = dist.copy()
+    out[:, drop] = np.inf
+    for t, (di, dj) in enumerate(_FORWARD4):
+        # out[t, i, j] pairs (i, j) with (i + di, j + dj); out[7 - t] the mirror.
+        out[t, 0:h - di, max(0, -dj):w - max(0, dj)][drop[di:h, max(0, dj):w - max(0, -dj)]] = np.inf
+        out[7 - t, di:h, max(0, dj):w - max(0, -dj)][drop[0:h - di, max(0, -dj):w - max(0, dj)]] = np.inf
+    return out
+
+
+def _grid_normals(img: np.ndarray, good: np.ndarray, dist: np.ndarray, half: int, gate: np.ndarray,
+                  origin: np.ndarray, min_count: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """PCA normals over a (2 half + 1)^2 grid window, gated in 3-D near depth jumps.
+
+    Away from jumps the window sums come from integral images; pixels whose window holds
+    a pair of neighbours farther apart than ``gate / half`` are recomputed from the
+    neighbours within their ``gate`` only. ``dist`` holds the 8 grid-neighbour distances.
+
+    Returns normals (N_good, 3), curvature (N_good,), sigma (N_good,) (inf where unknown),
+    in the row-major order of ``good``.
+    """
+    h, w = good.shape
+    centre = img[good].mean(axis=0) if np.any(good) else np.zeros(3)
+    rel = np.where(good[..., None], img - centre, 0.0).transpose(2, 0, 1)
+    gf = good.astype(np.float64)
+    integral = _integral(np.concatenate([gf[None], _moments(rel, axis=0) * gf]), half)
+    sums = _window_sum(integral, half, half)
+    flat = good.ravel()
+    n_all = sums[0].ravel()[flat]
+    cov = _cov_from_sums(sums[1:].reshape(9, -1)[:, flat].T, n_all)
+    # A jump between grid neighbours taints every window that contains both sides. Those
+    # pixels fall back to a window of half-width ht <= 3 (its sums are cheap too) and,
+    # where even that one holds a jump, to the neighbours within their gate only.
+    jump = np.any(np.isfinite(dist) & (dist > (gate / half)[None]), axis=0) & good
+    jint = _integral(jump[None].astype(np.float64), half)
+    tainted = (_window_sum(jint, half, half)[0] > 0.5) & good
+    ht = min(half, 3)
+    pos = np.cumsum(flat) - 1
+    if ht < half and np.any(tainted):
+        ti, tj = np.nonzero(tainted)
+        small = _window_sum(integral, half, ht, ti, tj)
+        where = pos[ti * w + tj]
+        n_small = small[0]
+        cov[where] = _cov_from_sums(small[1:].T, n_small)
+        n_all[where] = n_small * ((2 * half + 1) / (2 * ht + 1)) ** 2
+        tainted[ti, tj] &= _window_sum(jint, half, ht, ti, tj)[0] > 0.5
+    ti, tj = np.nonzero(tainted)
+    if len(ti):
+        p0 = img[ti, tj]
+        g2 = (gate[ti, tj] * ht / half) ** 2
+        s_t = np.zeros((len(ti), 9))
+        n_t = np.zeros(len(ti))
+        for di in range(-ht, ht + 1):
+            a = ti + di
+            ok_a = (a >= 0) & (a < h)
+            a = np.clip(a, 0, h - 1)
+            for dj in range(-ht, ht + 1):
+                b = tj + dj
+                ok = ok_a & (b >= 0) & (b < w)
+                b = np.clip(b, 0, w - 1)
+                ok &= good[a, b]
+                d = img[a, b] - p0
+                ok &= np.einsum("ij,ij->i", d, d) <= g2
+                d[~ok] = 0.0
+                s_t += _moments(d)
+                n_t += ok
+        where = pos[ti * w + tj]
+        cov[where] = _cov_from_sums(s_t, n_t)
+        # compare the smaller window's count with the same share of its size
+        n_all[where] = n_t * ((2 * half + 1) / (2 * ht + 1)) ** 2
+    vec, l0, tr = smallest_eigenvectors(cov)
+    flip = np.einsum("ij,ij->i", vec, origin - img[good]) < 0
+    vec[flip] *= -1
+    known = n_all >= min_count
+    vec[~known] = 0.0
+    curv = np.where(known, l0 / np.where(tr > 0, tr, 1.0), 1.0)
+    sigma = np.where(known, np.sqrt(l0), np.inf)
+    return vec, curv, sigma
+
+
+def _knn_normals(points: np.ndarray, nbr: np.ndarray, origin: np.ndarray,
+                 chunk: int = 100_000) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """PCA normals from neighbour index lists (N, k), in chunks to bound memory."""
+    n = len(points)
+    normals = np.empty((n, 3))
+    curv = np.empty(n)
+    sigma = np.empty(n)
+    for s in range(0, n, chunk):
+        e = min(n, s + chunk)
+        d = points[nbr[s:e]] - points[s:e, None, :]
+        cov = _cov_from_sums(_moments(d).sum(axis=1), np.full(e - s, nbr.shape[1]))
+        vec, l0, tr = smallest_eigenvectors(cov)
+        flip = np.einsum("ij,ij->i", vec, origin - points[s:e]) < 0
+        vec[flip] *= -1
+        normals[s:e] = vec
+        curv[s:e] = l0 / np.where(tr > 0, tr, 1.0)
+        sigma[s:e] = np.sqrt(l0)
+    return normals, curv, sigma
+
+
+# ---- scale estimates --------------------------------------------------------------------
+
+def _check_points(points: np.ndarray) -> np.ndarray:
+    p = np.asarray(points, dtype=np.float64)
+    if p.ndim != 2 or p.shape[1] != 3:
+        raise InputError(f"points must have shape (N, 3), got {p.shape}")
+    return p
+
+
+def scan_extent(points: np.ndarray) -> float:
+    """Robust size of a point set: the diagonal of its 0.5-99.5 percentile box.
+
+    Parameters
+    ----------
+    points : (N, 3) float64, metres
+
+    Returns
+    -------
+    float, metres (0 for fewer than two points)
+    """
+    p = _check_points(points)
+    if len(p) < 2:
+        return 0.0
+    lo, hi = np.percentile(p, [0.5, 99.5], axis=0)
+    return float(np.linalg.norm(hi - lo))
+
+
+def point_spacing(points: np.ndarray, sample: int = 20000, seed: int = 0, tree=None) -> float:
+    """Median distance from a point to its nearest neighbour.
+
+    Parameters
+    ----------
+    points : (N, 3) float64, metres
+    sample : int
+        At most this many query points, drawn with ``seed`` (the median is stable).
+    tree : scipy.spatial.cKDTree, optional
+        A tree over ``points`` if the caller has one.
+
+    Returns
+    -------
+    float, metres (0 for fewer than two points)
+    """
+    from scipy.spatial import cKDTree
+
+    p = _check_points(points)
+    if len(p) < 2:
+        return 0.0
+    tree = cKDTree(p) if tree is None else tree
+    rng = np.random.default_rng(seed)
+    q = p if len(p) <= sample else p[rng.choice(len(p), sample, replace=False)]
+    d, _ = tree.query(q, k=2, workers=-1)
+    d = d[:, 1]
+    d = d[d > 0]
+    return float(np.median(d)) if len(d) else 0.0
+
+
+def grid_image(scan: Scan) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The organized scan as images.
+
+    Returns
+    -------
+    img : (H, W, 3) float64, metres (NaN where the grid has no finite point)
+    valid : (H, W) bool
+    index : (H, W) int64, the point index of each cell, -1 where empty
+    """
+    if scan.grid_shape is None:
+        raise InputError("the scan is not organized (no grid)", scan.path)
+    h, w = scan.grid_shape
+    img = np.full((h * w, 3), np.nan)
+    img[scan.grid_index] = scan.points
+    index = np.full(h * w, -1, np.int64)
+    index[scan.grid_index] = np.arange(len(scan))
+    return img.reshape(h, w, 3), (index >= 0).reshape(h, w), index.reshape(h, w)
+
+
+def _grid_spacing(img: np.ndarray, valid: np.ndarray, origin: np.ndarray) -> tuple[float, float]:
+    """Median distance between grid neighbours and the angular pitch (spacing / range).
+
+    Every fourth row and column is enough for a median and keeps this cheap."""
+    sub = img[::4]
+    d_h = np.linalg.norm(sub[:, 1:] - sub[:, :-1], axis=2)
+    r_h = np.linalg.norm(sub[:, 1:] - origin, axis=2)
+    sub = img[:, ::4]
+    d_v = np.linalg.norm(sub[1:] - sub[:-1], axis=2)
+    r_v = np.linalg.norm(sub[1:] - origin, axis=2)
+    d = np.concatenate([d_h.ravel(), d_v.ravel()])
+    r = np.concatenate([r_h.ravel(), r_v.ravel()])
+    keep = np.isfinite(d) & (d > 0) & (r > 0)
+    if not np.any(keep):
+        return 0.0, 0.0
+    return float(np.median(d[keep])), float(np.median(d[keep] / r[keep]))
+
+
+# ---- outliers ---------------------------------------------------------------------------
+
+def _robust_threshold(values: np.ndarray, std_ratio: float) -> float:
+    """median + std_ratio * sigma, sigma from the median absolute deviation (the outliers
+    themselves do not inflate it) but at least a fifth of the median (a regular grid's
+    statistic hardly varies, and its border must not look like outliers)."""
+    v = values[np.isfinite(values)]
+    if len(v) == 0:
+        return np.inf
+    med = float(np.median(v))
+    sigma = 1.4826 * float(np.median(np.abs(v - med)))
+    return med + std_ratio * max(sigma, 0.2 * med)
+
+
+def statistical_outliers(points: np.ndarray, k: int = 8, std_ratio: float = 3.0, tree=None) -> np.ndarray:
+    """Statistical outlier flags (PCL's filter with a robust threshold).
+
+    A point is an outlier when its mean distance to its ``k`` nearest neighbours exceeds
+    ``median + std_ratio * sigma`` of that statistic over the cloud, sigma from the median
+    absolute deviation (so the outliers do not widen the threshold themselves).
+
+    Parameters
+    ----------
+    points : (N, 3) float64, metres
+    k : int
+        Neighbours per point (>= 1).
+    std_ratio : float
+        Threshold in robust standard deviations (> 0).
+
+    Returns
+    -------
+    (N,) bool, True for outliers
+    """
+    from scipy.spatial import cKDTree
+
+    p = _check_points(points)
+    if k < 1:
+        raise InputError(f"k must be at least 1, got {k}")
+    if not std_ratio > 0:
+        raise InputError(f"std_ratio must be positive, got {std_ratio}")
+    if len(p) <= k:
+        return np.zeros(len(p), bool)
+    tree = cKDTree(p) if tree is None else tree
+    d, _ = tree.query(p, k=k + 1, workers=-1)
+    mean_d = d[:, 1:].mean(axis=1)
+    return mean_d > _robust_threshold(mean_d, std_ratio)
+
+
+def radius_outliers(points: np.ndarray, radius: float | None = None, min_neighbors: int = 2,
+                    tree=None) -> np.ndarray:
+    """Radius outlier flags: fewer than ``min_neighbors`` other points within ``radius``.
+
+    Parameters
+    ----------
+    points : (N, 3) float64, metres
+    radius : float, metres, optional
+        Default: four times the median point spacing.
+    min_neighbors : int
+
+    Returns
+    -------
+    (N,) bool, True for outliers
+    """
+    from scipy.spatial import cKDTree
+
+    p = _check_points(points)
+    if len(p) == 0:
+        return np.zeros(0, bool)
+    tree = cKDTree(p) if tree is None else tree
+    if radius is None:
+        radius = 4.0 * point_spacing(p, tree=tree)
+    if not radius > 0:
+        raise InputError(f"radius must be positive, got {radius}")
+    counts = tree.query_ball_point(p, r=radius, return_length=True, workers=-1) - 1
+    return counts < min_neighbors
+
+
+def voxel_downsample(points: np.ndarray, voxel: float) -> np.ndarray:
+    """One representative point per occupied voxel: the one nearest the voxel's centroid.
+
+    Parameters
+    ----------
+    points : (N, 3) float64, metres
+    voxel : float, metres, edge length (> 0)
+
+    Returns
+    -------
+    (M,) int64 indices into ``points``, sorted (so attributes can follow with ``Scan.subset``)
+    """
+    p = _check_points(points)
+    if not voxel > 0:
+        raise InputError(f"voxel must be positive, got {voxel}")
+    if len(p) == 0:
+        return np.zeros(0, np.int64)
+    keys = np.floor((p - p.min(axis=0)) / voxel).astype(np.int64)
+    _, inv, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
+    inv = inv.ravel()
+    cent = np.zeros((len(counts), 3))
+    np.add.at(cent, inv, p)
+    cent /= counts[:, None]
+    d = np.linalg.norm(p - cent[inv], axis=1)
+    order = np.lexsort((d, inv))
+    first = np.ones(len(order), bool)
+    first[1:] = inv[order][1:] != inv[order][:-1]
+    return np.sort(order[first])
+
+
+# ---- normals ----------------------------------------------------------------------------
+
+def estimate_normals(points: np.ndarray, k: int = 16, viewpoint: np.ndarray | None = None,
+                     tree=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Unit normals by PCA over the ``k`` nearest neighbours (cKDTree, all cores).
+
+    Parameters
+    ----------
+    points : (N, 3) float64, metres
+    k : int
+        Neighbourhood size including the point itself (>= 3).
+    viewpoint : (3,) float64, optional
+        Normals are flipped to face it (default: the origin).
+
+    Returns
+    -------
+    normals : (N, 3) float64, unit, facing the viewpoint
+    curvature : (N,) float64, surface variation in [0, 1/3]
+    sigma : (N,) float64, metres, standard deviation along the normal
+    """
+    from scipy.spatial import cKDTree
+
+    p = _check_points(points)
+    if k < 3:
+        raise InputError(f"k must be at least 3, got {k}")
+    vp = np.zeros(3) if viewpoint is None else np.asarray(viewpoint, float)[:3]
+    if len(p) == 0:
+        return np.zeros((0, 3)), np.zeros(0), np.zeros(0)
+    tree = cKDTree(p) if tree is None else tree
+    kk = min(k, len(p))
+    _, nbr = tree.query(p, k=kk, workers=-1)
+    nbr = np.asarray(nbr, np.int64).reshape(len(p), kk)
+    return _knn_normals(p, nbr, vp)
+
+
+# ---- the whole step ---------------------------------------------------------------------
+
+@dataclass(frozen=True, eq=False)
+class Preprocessed:
+    """What preprocessing learned about a scan (arrays aligned with ``scan.points``).
+
+    Attributes
+    ----------
+    normals : (N, 3) float64, unit, facing the viewpoint (zeros where unknown)
+    curvature : (N,) float64, surface variation lambda0 / trace (1 where unknown)
+    sigma : (N,) float64, metres: standard deviation along the normal in the neighbourhood
+    normal_valid : (N,) bool: enough neighbours for a normal
+    outliers : (N,) bool: statistical or radius outliers
+    spacing : float, metres: median distance between neighbouring points
+    extent : float, metres: robust diagonal of the scan
+    noise : float, metres: noise at the reference range ``noise_range``: the median of
+        ``sigma`` over the flattest half of the valid points (on organized scans divided by
+        the cosine of the incidence angle: range noise, along the ray)
+    pitch : float or None, radians: angular grid pitch of an organized scan (spacing / range)
+    noise_exponent : float: on organized scans noise grows as range ** noise_exponent
+        (fitted on the flattest half of the points, in [0, 2]: 0 for a constant range noise,
+        2 for stereo); 0 otherwise
+    noise_range : float, metres: reference range of ``noise``
+    window : int or None: half-width of the grid window used for the normals
+    kept : (M,) int64 or None: indices of the points kept by voxel down-sampling
+    seconds : dict of str to float: time per stage
+    """
+
+    normals: np.ndarray
+    curvature: np.ndarray
+    sigma: np.ndarray
+    normal_valid: np.ndarray
+    outliers: np.ndarray
+    spacing: float
+    extent: float
+    noise: float
+    pitch: float | None = None
+    noise_exponent: float = 0.0
+    noise_range: float = 1.0
+    window: int | None = None
+    kept: np.ndarray | None = None
+    seconds: dict[str, float] = field(default_factory=dict)
+
+    def noise_at(self, points: np.ndarray, origin: np.ndarray) -> np.ndarray:
+        """(M,) expected noise (metres, along the normal) at ``points`` (M, 3)."""
+        pts = np.asarray(points, float)
+        if self.noise_exponent == 0.0:
+            return np.full(len(pts), self.noise)
+        r = np.linalg.norm(pts - origin, axis=1)
+        return self.noise * (np.maximum(r, 1e-9) / self.noise_range) ** self.noise_exponent
+
+    def spacing_at(self, points: np.ndarray, origin: np.ndarray) -> np.ndarray | float:
+        """Expected point spacing at ``points`` (grows with range on organized scans)."""
+        if self.pitch is None:
+            return self.spacing
+        return np.maximum(self.pitch * np.linalg.norm(np.asarray(points) - origin, axis=-1), 1e-12)
+
+
+def _noise_model(sigma: np.ndarray, curvature: np.ndarray, ok: np.ndarray,
+                 ranges: np.ndarray | None) -> tuple[float, float, float]:
+    """Noise along the normal as ``noise * (range / noise_range) ** exponent``.
+
+    Taken over the flattest half of the points with a normal (curvature adds to ``sigma``
+    elsewhere); the exponent is the slope of log median sigma against log range over ten
+    range bins, clamped to [0, 2] (constant range noise to stereo's quadratic growth).
+    """
+    good = ok & np.isfinite(sigma)
+    if not np.any(good):
+        return 0.0, 0.0, 1.0
+    c = curvature[good]
+    flat = np.nonzero(good)[0][c <= np.median(c)]
+    s = sigma[flat]
+    if ranges is None or len(flat) < 200:
+        return float(np.median(s)), 0.0, 1.0
+    r = ranges[flat]
+    r_ref = float(np.median(r))
+    edges = np.quantile(r, np.linspace(0, 1, 11))
+    which = np.clip(np.searchsorted(edges, r, side="right") - 1, 0, 9)
+    lr, ls = [], []
+    for b in range(10):
+        sel = s[which == b]
+        if len(sel) >= 20 and np.median(sel) > 0:
+            lr.append(math.log(float(np.median(r[which == b]))))
+            ls.append(math.log(float(np.median(sel))))
+    if len(lr) < 3 or np.ptp(lr) < 1e-6:
+        return float(np.median(s)), 0.0, r_ref
+    slope, icpt = np.polyfit(lr, ls, 1)
+    alpha = float(np.clip(slope, 0.0, 2.0))
+    # the level at the reference range, robust to the clamp
+    level = float(np.median(s / (r / r_ref) ** alpha))
+    return level, alpha, r_ref
+
+
+def preprocess(scan: Scan, *, k: int = 16, window: int | None = None, std_ratio: float = 4.0,
+               outlier_k: int | None = None, radius_factor: float = 4.0, min_neighbors: int = 2,
+               voxel: float | None = None, jump_factor: float = 6.0,
+               seed: int = 0) -> Preprocessed:
+    """Outlier flags, oriented normals, curvature and scale estimates of a scan.
+
+    Parameters
+    ----------
+    scan : Scan
+        Finite points; organized scans use their grid.
+    k : int
+        Unorganized scans: neighbours for the PCA normals.
+    window : int, optional
+        Organized scans: half-width of the grid window for normals. Default: the window
+        about 1 % of the scan's extent across (in median spacings), half-width 2 to 8.
+    std_ratio : float
+        Statistical outlier threshold in robust standard deviations.
+    outlier_k : int, optional
+        Neighbours for the statistical outlier statistic (default: the 2 nearest of the
+        8 grid neighbours on organized scans, 8 nearest neighbours otherwise). On
+        organized scans a statistical outlier must also be off the median range of its
+        8 grid neighbours by more than the same robust threshold of that statistic.
+    radius_factor : float
+        Radius outlier test radius, in local point spacings.
+    min_neighbors : int
+        Radius outlier test: fewer neighbours than this within the radius is an outlier.
+    voxel : float, metres, optional
+        Unorganized scans: down-sample to one point per voxel first; the arrays then
+        describe the kept points ``kept`` only.
+    jump_factor : float
+        Organized scans: grid neighbours farther apart than this many local spacings
+        lie across a depth jump and are not mixed in one normal.
+    seed : int
+        For the sampled spacing estimate.
+
+    Returns
+    -------
+    Preprocessed
+    """
+    import time
+
+    times: dict[str, float] = {}
+    t0 = time.perf_counter()
+    origin = np.asarray(scan.viewpoint[:3], float)
+    if scan.is_organized and voxel is None:
+        img, valid, index = grid_image(scan)
+        spacing, pitch = _grid_spacing(img, valid, origin)
+        if window is None:
+            # about 1 % of the scan's extent across, from 5 x 5 to 17 x 17 cells
+            half = int(np.clip(round(0.01 * scan_extent(scan.points) / (2 * max(spacing, 1e-12))), 2, 8))
+        else:
+            half = int(window)
+        if half < 1:
+            raise InputError(f"window must be at least 1, got {half}")
+        rng_img = np.linalg.norm(np.where(valid[..., None], img, 0.0) - origin, axis=2)
+        rng_img[~valid] = 0.0
+        local = np.maximum(pitch * rng_img, 1e-12)
+        dist = _grid_neighbour_distances(img)
+        kk = min(2 if outlier_k is None else int(outlier_k), 8)
+        if kk < 1:
+            raise InputError(f"outlier_k must be at least 1, got {kk}")
+        # Distances grow with range on a depth image, so they are compared in local
+        # spacings. A gross outlier is both far from its kk nearest grid neighbours and
+        # off the median range of its 8 neighbours: a surface seen at a grazing angle
+        # passes the first (its neighbours along the other grid direction stay close),
+        # a pixel on a depth edge passes the second (most neighbours are on its side).
+        near = np.partition(dist, kk - 1, axis=0)[:kk]
+        with np.errstate(invalid="ignore"):
+            rel = near.mean(axis=0) / local
+            dev = np.abs(rng_img - _neighbour_median(np.where(valid, rng_img, np.nan))) / local
+        within = np.sum(dist <= radius_factor * local, axis=0)
+        far = rel > _robust_threshold(rel[valid], std_ratio)
+        off = dev > _robust_threshold(dev[valid], std_ratio)
+        outl = valid & ((far & off) | (within < min_neighbors))
+        times["outliers"] = time.perf_counter() - t0
+        t1 = time.perf_counter()
+        good = valid & ~outl
+        if np.any(outl):
+            img = np.where(good[..., None], img, np.nan)
+            dist = _mask_neighbours(dist, outl)
+        # Neighbours within ``jump_factor`` spacings per pixel of offset belong to the
+        # same surface (seen at up to ~80 degrees); farther ones lie across a jump.
+        gate = jump_factor * half * local
+        min_count = max(5, (2 * half + 1) ** 2 // 4)
+        n_g, c_g, s_g = _grid_normals(img, good, dist, half, gate, origin, min_count)
+        flat = index[good]
+        normals = np.zeros((len(scan), 3))
+        normals[flat] = n_g
+        curvature = np.ones(len(scan))
+        curvature[flat] = c_g
+        sigma = np.full(len(scan), np.inf)
+        sigma[flat] = s_g
+        outliers = np.zeros(len(scan), bool)
+        outliers[index[valid]] = outl[valid]
+        times["normals"] = time.perf_counter() - t1
+        kept = None
+        pts = scan.points
+    else:
+        from scipy.spatial import cKDTree
+
+        pitch = None
+        half = None
+        kept = None
+        pts = scan.points
+        if voxel is not None:
+            kept = voxel_downsample(pts, voxel)
+            pts = pts[kept]
+            times["voxel"] = time.perf_counter() - t0
+        t1 = time.perf_counter()
+        tree = cKDTree(pts)
+        spacing = point_spacing(pts, seed=seed, tree=tree)
+        outliers = statistical_outliers(pts, k=8 if outlier_k is None else outlier_k, std_ratio=std_ratio, tree=tree)
+        if spacing > 0:
+            outliers |= radius_outliers(pts, radius_factor * spacing, min_neighbors, tree=tree)
+        times["outliers"] = time.perf_counter() - t1
+        t1 = time.perf_counter()
+        good = ~outliers
+        normals = np.zeros((len(pts), 3))
+        curvature = np.ones(len(pts))
+        sigma = np.full(len(pts), np.inf)
+        gi = np.nonzero(good)[0]
+        if len(gi) >= 3:
+            n, c, s = estimate_normals(pts[gi], k=k, viewpoint=origin)
+            normals[gi], curvature[gi], sigma[gi] = n, c, s
+        times["normals"] = time.perf_counter() - t1
+    normal_valid = np.isfinite(sigma) & ~outliers
+    ranges = None
+    along = sigma
+    if pitch is not None:
+        # A range sensor's noise is along the ray; a window sees it along the normal,
+        # shrunk by the cosine of the incidence (points beyond 70 degrees are not used).
+        ray = pts - origin
+        ranges = np.linalg.norm(ray, axis=1)
+        cos = np.abs(np.einsum("ij,ij->i", normals, ray)) / np.maximum(ranges, 1e-12)
+        along = np.where(cos > 0.34, sigma / np.maximum(cos, 0.34), np.inf)
+    noise, alpha, r_ref = _noise_model(along, curvature, normal_valid, ranges)
+    return Preprocessed(
+        normals=normals, curvature=curvature, sigma=sigma, normal_valid=normal_valid,
+        outliers=outliers, spacing=float(spacing), extent=scan_extent(pts), noise=noise,
+        pitch=pitch, noise_exponent=alpha, noise_range=r_ref, window=half, kept=kept, seconds=times,
+    )
