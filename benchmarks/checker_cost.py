@@ -132,6 +132,12 @@ def main() -> None:
             g, v = r["geometry_us"], r["validity_us"]
             print(f"{name:<12} {g['median']:>8.2f} / {g['p90']:<8.2f} {v['median']:>9.2f} / {v['p90']:<9.2f}"
                   f" {r['collision_fraction']:>9.1%}")
+        raw = row["raw_mesh"]
+        for name in ("model-fast", "model-fcl"):
+            r = row[name]
+            print(f"raw_mesh / {name}: query {raw['geometry_us']['median'] / r['geometry_us']['median']:.1f}x, "
+                  f"validity {raw['validity_us']['median'] / r['validity_us']['median']:.1f}x (median), "
+                  f"{raw['validity_us']['p90'] / r['validity_us']['p90']:.1f}x (p90)")
     for name, s in res["representations"].items():
         print(f"{name}: {s['primitives']} primitives, {s['triangles']} triangles, "
               f"{s['memory_bytes'] / 1e6:.3f} MB, built in {s['build_seconds']:.3f} s")

@@ -31,9 +31,14 @@ golden-section search for the minimum of the piece's signed distance along the s
 the signed distance of a convex set is a convex function, so the search finds the global
 minimum (to ``0.618^40`` of the segment length).
 
-Compiled with ``cache=True`` (the first run in a fresh checkout compiles for a few
-seconds) and ``fastmath=False`` (no reassociation: answers are reproducible and agree with
-the FCL reference to rounding).
+The kernels live in :mod:`planning.kernels`, compiled with ``cache=True`` (the first run
+in a fresh checkout compiles for some seconds) and ``fastmath=False`` (no reassociation:
+answers are reproducible and agree with the FCL reference to rounding).
+
+The planner's checks (:meth:`FastChecker.validity_checker`, :meth:`FastChecker.motion_valid`)
+are one compiled call each (:func:`planning.kernels.fused_check`): bounds, the robot's
+kinematics and cover, self-collision and the distances, from a program of flat arrays built
+once per robot; they answer exactly as the chain of robot methods and queries they replace.
 """
 
 from __future__ import annotations
@@ -44,384 +49,25 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
-from numba import njit
 
 from worldmodel.errors import InputError
 
-from .scene import Piece, has_self_collision, ignored_links, model_pieces, piece_solid_vertices, within_bounds
+from .kernels import (
+    _BIG, COVER_CAPSULES, COVER_SPHERES, K_BOX, K_CONE, K_CYLINDER, K_ELLIPSOID, K_HALFSPACE, K_POLYTOPE, K_PRISM,
+    K_SPHERE, K_TRIANGLE, M_COVER, M_GEOMETRY, S_CV_A, S_CV_B, S_CV_LINKS, S_CV_OUTA, S_CV_OUTB, S_CV_R,
+    S_G_DATA, S_G_GEND, S_G_GHI, S_G_GLO, S_G_GSTART, S_G_HI, S_G_KINDS, S_G_LO, S_G_MARGINS, S_G_STARTS,
+    _capsules_batch, _capsules_min, _points_sdf, _spheres_batch, _spheres_min, fused_check,
+)
+from .robots import kernel_program
+from .scene import (
+    Piece, has_self_collision, ignored_links, model_pieces, piece_solid_vertices, state_array, within_bounds,
+)
 from .validate import bisection_order, interpolate_states, motion_parameters
 
-K_SPHERE, K_BOX, K_CYLINDER, K_ELLIPSOID, K_CONE, K_PRISM, K_POLYTOPE, K_HALFSPACE, K_TRIANGLE = range(9)
-_BIG = 1e300
-_GOLDEN_ITERATIONS = 40
-_NEWTON_ITERATIONS = 60
 _COVERS = ("spheres", "capsules")
-
-
-# ---- point distances (numba) -------------------------------------------------------------
-
-@njit(cache=True, fastmath=False)
-def _local(data, off, x):
-    """Coordinates of x in the frame (origin data[off:off+3], rotation data[off+3:off+12])."""
-    dx = x[0] - data[off]
-    dy = x[1] - data[off + 1]
-    dz = x[2] - data[off + 2]
-    r = off + 3
-    # rotation stored row-major; local = R^T (x - o)
-    lx = data[r + 0] * dx + data[r + 3] * dy + data[r + 6] * dz
-    ly = data[r + 1] * dx + data[r + 4] * dy + data[r + 7] * dz
-    lz = data[r + 2] * dx + data[r + 5] * dy + data[r + 8] * dz
-    return lx, ly, lz
-
-
-@njit(cache=True, fastmath=False)
-def _seg2(px, py, ax, ay, bx, by):
-    ex = bx - ax
-    ey = by - ay
-    ll = ex * ex + ey * ey
-    t = 0.0
-    if ll > 0.0:
-        t = ((px - ax) * ex + (py - ay) * ey) / ll
-        t = min(1.0, max(0.0, t))
-    dx = px - (ax + t * ex)
-    dy = py - (ay + t * ey)
-    return math.sqrt(dx * dx + dy * dy)
-
-
-@njit(cache=True, fastmath=False)
-def _poly2_sdf(data, off, k, px, py):
-    """Signed distance to a convex CCW polygon of k vertices at data[off:off+2k]."""
-    worst = -_BIG
-    for i in range(k):
-        j = (i + 1) % k
-        ax = data[off + 2 * i]
-        ay = data[off + 2 * i + 1]
-        bx = data[off + 2 * j]
-        by = data[off + 2 * j + 1]
-        ex = bx - ax
-        ey = by - ay
-        ln = math.sqrt(ex * ex + ey * ey)
-        if ln == 0.0:
-            continue
-        s = ((px - ax) * ey - (py - ay) * ex) / ln
-        if s > worst:
-            worst = s
-    if worst <= 0.0:
-        return worst
-    best = _BIG
-    for i in range(k):
-        j = (i + 1) % k
-        d = _seg2(px, py, data[off + 2 * i], data[off + 2 * i + 1], data[off + 2 * j], data[off + 2 * j + 1])
-        if d < best:
-            best = d
-    return best
-
-
-@njit(cache=True, fastmath=False)
-def _triangle_distance(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz):
-    """Distance from a point to a triangle (Ericson, Real-Time Collision Detection 5.1.5)."""
-    abx, aby, abz = bx - ax, by - ay, bz - az
-    acx, acy, acz = cx - ax, cy - ay, cz - az
-    apx, apy, apz = px - ax, py - ay, pz - az
-    d1 = abx * apx + aby * apy + abz * apz
-    d2 = acx * apx + acy * apy + acz * apz
-    if d1 <= 0.0 and d2 <= 0.0:
-        qx, qy, qz = ax, ay, az
-    else:
-        bpx, bpy, bpz = px - bx, py - by, pz - bz
-        d3 = abx * bpx + aby * bpy + abz * bpz
-        d4 = acx * bpx + acy * bpy + acz * bpz
-        cpx, cpy, cpz = px - cx, py - cy, pz - cz
-        d5 = abx * cpx + aby * cpy + abz * cpz
-        d6 = acx * cpx + acy * cpy + acz * cpz
-        vc = d1 * d4 - d3 * d2
-        vb = d5 * d2 - d1 * d6
-        va = d3 * d6 - d5 * d4
-        if d3 >= 0.0 and d4 <= d3:
-            qx, qy, qz = bx, by, bz
-        elif d6 >= 0.0 and d5 <= d6:
-            qx, qy, qz = cx, cy, cz
-        elif vc <= 0.0 and d1 >= 0.0 and d3 <= 0.0:
-            v = d1 / (d1 - d3)
-            qx, qy, qz = ax + v * abx, ay + v * aby, az + v * abz
-        elif vb <= 0.0 and d2 >= 0.0 and d6 <= 0.0:
-            w = d2 / (d2 - d6)
-            qx, qy, qz = ax + w * acx, ay + w * acy, az + w * acz
-        elif va <= 0.0 and (d4 - d3) >= 0.0 and (d5 - d6) >= 0.0:
-            w = (d4 - d3) / ((d4 - d3) + (d5 - d6))
-            qx, qy, qz = bx + w * (cx - bx), by + w * (cy - by), bz + w * (cz - bz)
-        else:
-            den = va + vb + vc
-            if den == 0.0:  # degenerate triangle: nearest of its vertices
-                qx, qy, qz = ax, ay, az
-            else:
-                v = vb / den
-                w = vc / den
-                qx = ax + abx * v + acx * w
-                qy = ay + aby * v + acy * w
-                qz = az + abz * v + acz * w
-    dx, dy, dz = px - qx, py - qy, pz - qz
-    return math.sqrt(dx * dx + dy * dy + dz * dz)
-
-
-@njit(cache=True, fastmath=False)
-def _ellipsoid_sdf(y0, y1, y2, e0, e1, e2):
-    y0 = abs(y0)
-    y1 = abs(y1)
-    y2 = abs(y2)
-    k2 = (y0 / e0) ** 2 + (y1 / e1) ** 2 + (y2 / e2) ** 2
-    if k2 <= 1.0:
-        return -(1.0 - math.sqrt(k2)) * min(e0, min(e1, e2))
-    # closest point x_i = e_i^2 y_i / (t + e_i^2), g(t) = sum (e_i y_i / (t + e_i^2))^2 - 1;
-    # g is convex and decreasing for t > -min e^2, so Newton from t = 0 (g > 0) climbs
-    # monotonically to the root without overshooting
-    a0, a1, a2 = e0 * e0, e1 * e1, e2 * e2
-    t = 0.0
-    for _ in range(_NEWTON_ITERATIONS):
-        r0 = e0 * y0 / (t + a0)
-        r1 = e1 * y1 / (t + a1)
-        r2 = e2 * y2 / (t + a2)
-        g = r0 * r0 + r1 * r1 + r2 * r2 - 1.0
-        dg = -2.0 * (r0 * r0 / (t + a0) + r1 * r1 / (t + a1) + r2 * r2 / (t + a2))
-        if dg == 0.0:
-            break
-        step = g / dg
-        t_new = t - step
-        if not (t_new > t):
-            break
-        converged = t_new - t <= 1e-15 * (1.0 + t_new)
-        t = t_new
-        if converged:
-            break
-    x0 = a0 * y0 / (t + a0) - y0
-    x1 = a1 * y1 / (t + a1) - y1
-    x2 = a2 * y2 / (t + a2) - y2
-    return math.sqrt(x0 * x0 + x1 * x1 + x2 * x2)
-
-
-@njit(cache=True, fastmath=False)
-def _sdf(kind, data, off, x):
-    """Signed distance from point x (3,) to the piece stored at data[off:]."""
-    if kind == K_SPHERE:
-        dx = x[0] - data[off]
-        dy = x[1] - data[off + 1]
-        dz = x[2] - data[off + 2]
-        return math.sqrt(dx * dx + dy * dy + dz * dz) - data[off + 3]
-    if kind == K_BOX:
-        lx, ly, lz = _local(data, off, x)
-        qx = abs(lx) - data[off + 12]
-        qy = abs(ly) - data[off + 13]
-        qz = abs(lz) - data[off + 14]
-        ox = max(qx, 0.0)
-        oy = max(qy, 0.0)
-        oz = max(qz, 0.0)
-        return math.sqrt(ox * ox + oy * oy + oz * oz) + min(max(qx, max(qy, qz)), 0.0)
-    if kind == K_CYLINDER:
-        lx, ly, lz = _local(data, off, x)
-        qr = math.sqrt(lx * lx + ly * ly) - data[off + 12]
-        qh = abs(lz) - data[off + 13]
-        orr = max(qr, 0.0)
-        oh = max(qh, 0.0)
-        return math.sqrt(orr * orr + oh * oh) + min(max(qr, qh), 0.0)
-    if kind == K_ELLIPSOID:
-        lx, ly, lz = _local(data, off, x)
-        return _ellipsoid_sdf(lx, ly, lz, data[off + 12], data[off + 13], data[off + 14])
-    if kind == K_CONE:
-        lx, ly, lz = _local(data, off, x)
-        rho = math.sqrt(lx * lx + ly * ly)
-        # mirrored trapezoid (4 vertices) stored after the frame
-        return _poly2_sdf(data, off + 12, 4, rho, lz)
-    if kind == K_PRISM:
-        lx, ly, lz = _local(data, off, x)
-        thickness = data[off + 12]
-        k = int(data[off + 13])
-        a = _poly2_sdf(data, off + 14, k, lx, ly)
-        b = max(lz, -thickness - lz)
-        oa = max(a, 0.0)
-        ob = max(b, 0.0)
-        return math.sqrt(oa * oa + ob * ob) + min(max(a, b), 0.0)
-    if kind == K_POLYTOPE:
-        nf = int(data[off])
-        nv = int(data[off + 1])
-        planes = off + 2
-        verts = planes + 4 * nf
-        faces = verts + 3 * nv
-        worst = -_BIG
-        for f in range(nf):
-            p = planes + 4 * f
-            s = data[p] * x[0] + data[p + 1] * x[1] + data[p + 2] * x[2] - data[p + 3]
-            if s > worst:
-                worst = s
-        if worst <= 0.0:
-            return worst
-        best = _BIG
-        for f in range(nf):
-            p = planes + 4 * f
-            s = data[p] * x[0] + data[p + 1] * x[1] + data[p + 2] * x[2] - data[p + 3]
-            if s <= 0.0 or s >= best:
-                continue
-            i = verts + 3 * int(data[faces + 3 * f])
-            j = verts + 3 * int(data[faces + 3 * f + 1])
-            m = verts + 3 * int(data[faces + 3 * f + 2])
-            d = _triangle_distance(x[0], x[1], x[2], data[i], data[i + 1], data[i + 2],
-                                   data[j], data[j + 1], data[j + 2], data[m], data[m + 1], data[m + 2])
-            if d < best:
-                best = d
-        return best
-    if kind == K_HALFSPACE:
-        return data[off] * x[0] + data[off + 1] * x[1] + data[off + 2] * x[2] - data[off + 3]
-    # K_TRIANGLE
-    return _triangle_distance(x[0], x[1], x[2], data[off], data[off + 1], data[off + 2],
-                              data[off + 3], data[off + 4], data[off + 5],
-                              data[off + 6], data[off + 7], data[off + 8])
-
-
-@njit(cache=True, fastmath=False)
-def _aabb_point(x, lo, hi):
-    d = 0.0
-    for a in range(3):
-        if x[a] < lo[a]:
-            d += (lo[a] - x[a]) ** 2
-        elif x[a] > hi[a]:
-            d += (x[a] - hi[a]) ** 2
-    return math.sqrt(d)
-
-
-@njit(cache=True, fastmath=False)
-def _aabb_segment(a, b, lo, hi):
-    """A lower bound of the distance between segment a-b and a box: box vs the segment's box."""
-    d = 0.0
-    for k in range(3):
-        smin = min(a[k], b[k])
-        smax = max(a[k], b[k])
-        if smax < lo[k]:
-            d += (lo[k] - smax) ** 2
-        elif smin > hi[k]:
-            d += (smin - hi[k]) ** 2
-    return math.sqrt(d)
-
-
-@njit(cache=True, fastmath=False)
-def _spheres_min(centres, radii, kinds, starts, margins, data, lo, hi, glo, ghi, gstart, gend, cap, stop_below):
-    """min over spheres and pieces of (signed distance - radius - margin), or ``cap`` if
-    none is below it.
-
-    Pieces whose box is at least ``best`` away are skipped; returns as soon as the minimum
-    drops below ``stop_below`` (a collision or clearance test)."""
-    best = cap
-    for s in range(centres.shape[0]):
-        c = centres[s]
-        r = radii[s]
-        for g in range(gstart.shape[0]):
-            if _aabb_point(c, glo[g], ghi[g]) - r >= best:
-                continue
-            for p in range(gstart[g], gend[g]):
-                if _aabb_point(c, lo[p], hi[p]) - r >= best:
-                    continue
-                v = _sdf(kinds[p], data, starts[p], c) - margins[p] - r
-                if v < best:
-                    best = v
-                    if best < stop_below:
-                        return best
-    return best
-
-
-@njit(cache=True, fastmath=False)
-def _segment_sdf_min(kind, data, off, a, b):
-    """min over t in [0, 1] of the piece's signed distance at a + t (b - a) (golden section,
-    exact for convex pieces)."""
-    x = np.empty(3)
-    invphi = 0.6180339887498949
-    lo_t = 0.0
-    hi_t = 1.0
-    t1 = hi_t - invphi * (hi_t - lo_t)
-    t2 = lo_t + invphi * (hi_t - lo_t)
-    for k in range(3):
-        x[k] = a[k] + t1 * (b[k] - a[k])
-    f1 = _sdf(kind, data, off, x)
-    for k in range(3):
-        x[k] = a[k] + t2 * (b[k] - a[k])
-    f2 = _sdf(kind, data, off, x)
-    for _ in range(_GOLDEN_ITERATIONS):
-        if f1 <= f2:
-            hi_t = t2
-            t2 = t1
-            f2 = f1
-            t1 = hi_t - invphi * (hi_t - lo_t)
-            for k in range(3):
-                x[k] = a[k] + t1 * (b[k] - a[k])
-            f1 = _sdf(kind, data, off, x)
-        else:
-            lo_t = t1
-            t1 = t2
-            f1 = f2
-            t2 = lo_t + invphi * (hi_t - lo_t)
-            for k in range(3):
-                x[k] = a[k] + t2 * (b[k] - a[k])
-            f2 = _sdf(kind, data, off, x)
-    best = min(f1, f2)
-    # the minimum may sit at an end point, which the open bracket only approaches
-    fa = _sdf(kind, data, off, a)
-    fb = _sdf(kind, data, off, b)
-    return min(best, min(fa, fb))
-
-
-@njit(cache=True, fastmath=False)
-def _capsules_min(a, b, radii, kinds, starts, margins, data, lo, hi, glo, ghi, gstart, gend, cap, stop_below):
-    best = cap
-    for s in range(a.shape[0]):
-        r = radii[s]
-        for g in range(gstart.shape[0]):
-            if _aabb_segment(a[s], b[s], glo[g], ghi[g]) - r >= best:
-                continue
-            for p in range(gstart[g], gend[g]):
-                if _aabb_segment(a[s], b[s], lo[p], hi[p]) - r >= best:
-                    continue
-                v = _segment_sdf_min(kinds[p], data, starts[p], a[s], b[s]) - margins[p] - r
-                if v < best:
-                    best = v
-                    if best < stop_below:
-                        return best
-    return best
-
-
-@njit(cache=True, fastmath=False)
-def _spheres_batch(centres, radii, order, kinds, starts, margins, data, lo, hi, glo, ghi, gstart, gend,
-                   cap, stop_below, first_only):
-    """Per configuration (B, K, 3) / (B, K): the capped minimum; with ``first_only`` stop at
-    the first configuration (in ``order``) below ``stop_below``."""
-    out = np.full(centres.shape[0], cap)
-    for i in order:
-        out[i] = _spheres_min(centres[i], radii[i], kinds, starts, margins, data, lo, hi, glo, ghi,
-                              gstart, gend, cap, stop_below)
-        if first_only and out[i] < stop_below:
-            break
-    return out
-
-
-@njit(cache=True, fastmath=False)
-def _capsules_batch(a, b, radii, order, kinds, starts, margins, data, lo, hi, glo, ghi, gstart, gend,
-                    cap, stop_below, first_only):
-    out = np.full(a.shape[0], cap)
-    for i in order:
-        out[i] = _capsules_min(a[i], b[i], radii[i], kinds, starts, margins, data, lo, hi, glo, ghi,
-                               gstart, gend, cap, stop_below)
-        if first_only and out[i] < stop_below:
-            break
-    return out
-
-
-@njit(cache=True, fastmath=False)
-def _points_sdf(points, kinds, starts, margins, data):
-    out = np.empty(points.shape[0])
-    for i in range(points.shape[0]):
-        best = _BIG
-        for p in range(kinds.shape[0]):
-            v = _sdf(kinds[p], data, starts[p], points[i]) - margins[p]
-            if v < best:
-                best = v
-        out[i] = best
-    return out
+# The program slots of the packed model, in the order of FastChecker._geometry.
+_GEOMETRY_SLOTS = (S_G_KINDS, S_G_STARTS, S_G_MARGINS, S_G_DATA, S_G_LO, S_G_HI, S_G_GLO, S_G_GHI, S_G_GSTART,
+                   S_G_GEND)
 
 
 # ---- packing the model -----------------------------------------------------------------
@@ -554,6 +200,7 @@ class FastChecker:
         self.build_seconds = time.perf_counter() - t0
         self.stats = {"pieces": len(self.pieces), "margin": self.margin, "cover": cover}
         self._masks: dict[tuple[int, str], tuple[Any, np.ndarray | None]] = {}
+        self._programs: dict[int, tuple[Any, tuple[np.ndarray, np.ndarray] | None]] = {}
 
     def __repr__(self) -> str:
         return f"FastChecker(pieces={len(self.pieces)}, cover={self.cover!r}, margin={self.margin})"
@@ -630,7 +277,9 @@ class FastChecker:
             out = robot.capsules(q)
         if idx is not None:
             out = tuple(np.asarray(x)[idx] for x in out)
-        return tuple(np.ascontiguousarray(x, dtype=np.float64) for x in out)
+        # writable copies (the radii are the robot's read-only array): the distance kernels
+        # then run under one compiled signature, the fused kernel's
+        return tuple(np.array(x, dtype=np.float64) for x in out)
 
     def _query(self, robot: Any, q: np.ndarray, cap: float, stop_below: float) -> float:
         if len(self._kinds) == 0:
@@ -703,9 +352,64 @@ class FastChecker:
         """As :meth:`CollisionScene.distance`: the minimum distance, 0.0 in contact."""
         return max(self.min_distance(robot, q), 0.0)
 
+    # ---- the planner's checks ----------------------------------------------------------
+    def _program(self, robot: Any) -> tuple[np.ndarray, np.ndarray] | None:
+        """The fused-kernel program of ``robot`` with this checker's cover and model
+        (:mod:`planning.kernels`), built once per robot; None for a robot type the fused
+        kernels do not know."""
+        key = id(robot)
+        hit = self._programs.get(key)
+        if hit is not None and hit[0] is robot:
+            return hit[1]
+        p = kernel_program(robot)
+        program = None
+        if p is not None:
+            idx = self._moving(robot)
+            if self.cover == "spheres":
+                links, a, b, r = robot.sphere_links, robot.sphere_centres_local, None, robot.sphere_radii
+            else:
+                links, a, b, r = robot.capsule_links, robot.capsule_a_local, robot.capsule_b_local, robot.capsule_radii
+            keep = np.arange(len(r)) if idx is None else idx
+            p.meta[M_COVER] = COVER_SPHERES if self.cover == "spheres" else COVER_CAPSULES
+            p.meta[M_GEOMETRY] = int(len(self._kinds) > 0)
+            p.ints(S_CV_LINKS, np.asarray(links)[keep])
+            p.floats(S_CV_A, np.asarray(a).reshape(-1, 3)[keep])
+            if b is not None:
+                p.floats(S_CV_B, np.asarray(b).reshape(-1, 3)[keep])
+            p.floats(S_CV_R, np.asarray(r)[keep])
+            p.scratch(S_CV_OUTA, (1, len(keep), 3))
+            p.scratch(S_CV_OUTB, (1, len(keep), 3))
+            for slot, value in zip(_GEOMETRY_SLOTS, self._geometry):
+                (p.ints if value.dtype.kind == "i" else p.floats)(slot, value)
+            program = p.build()
+        self._programs[key] = (robot, program)
+        return program
+
     def validity_checker(self, robot: Any, clearance: float = 0.0) -> Callable[[Sequence[float]], bool]:
         """A ``q -> bool`` state validity test: joint bounds, self-collision, and the model
-        at least ``clearance`` metres away (touching counts as invalid)."""
+        at least ``clearance`` metres away (touching counts as invalid).
+
+        One compiled call per state (:func:`planning.kernels.fused_check`: bounds,
+        kinematics, cover, self-collision, distances); a (dof,) float64 array goes in
+        without conversion."""
+        program = self._program(robot)
+        if program is None:
+            return self._validity_unfused(robot, clearance)
+        fb, ib = program
+        c = float(clearance)
+        kernel = fused_check
+        ndarray, f64, shape = np.ndarray, np.dtype(np.float64), (int(robot.dof),)
+
+        def valid(q: Sequence[float]) -> bool:
+            if q.__class__ is not ndarray or q.dtype is not f64 or q.shape != shape:
+                q = state_array(robot, q)
+            return kernel(q, q, 0.0, fb, ib, c, False)[0]
+
+        return valid
+
+    def _validity_unfused(self, robot: Any, clearance: float = 0.0) -> Callable[[Sequence[float]], bool]:
+        """:meth:`validity_checker` through the robot's methods (any robot type; the
+        reference the fused kernel is tested against)."""
         self_check = has_self_collision(robot)
         query = self._query
         c = float(clearance)
@@ -723,15 +427,29 @@ class FastChecker:
     def motion_valid(self, robot: Any, q1: Sequence[float], q2: Sequence[float], resolution: float,
                      clearance: float = 0.0) -> tuple[bool, int]:
         """Whether the motion ``q1 -> q2`` is valid at states no more than ``resolution``
-        metres of robot motion apart: one batched cover computation and one compiled call
-        over all states (bisection order, stopping at the first invalid one). ``q1`` is
-        assumed valid (the planner checked it).
+        metres of robot motion apart (:func:`planning.validate.motion_parameters`): one
+        compiled call (:func:`planning.kernels.fused_check`) interpolates, poses
+        and checks the states in bisection order, stopping at the first invalid one.
+        ``q1`` is assumed valid (the planner checked it).
 
         Returns
         -------
         (valid, states)
             ``states``: how many states the motion has (the validity checks it stands for).
         """
+        program = self._program(robot)
+        if program is None:
+            return self._motion_valid_unfused(robot, q1, q2, resolution, clearance)
+        if not (resolution > 0 and math.isfinite(resolution)):
+            raise InputError(f"motion-check resolution must be positive, got {resolution}")
+        ok, n = fused_check(state_array(robot, q1), state_array(robot, q2), float(resolution),
+                            program[0], program[1], float(clearance), True)
+        return bool(ok), int(n)
+
+    def _motion_valid_unfused(self, robot: Any, q1: Sequence[float], q2: Sequence[float], resolution: float,
+                              clearance: float = 0.0) -> tuple[bool, int]:
+        """:meth:`motion_valid` through the robot's methods and batched queries (any robot
+        type; the reference the fused kernel is tested against)."""
         ts = motion_parameters(robot, q1, q2, resolution)
         states = interpolate_states(robot, q1, q2, ts)
         if not within_bounds(robot, states[-1]):

@@ -19,6 +19,10 @@ the clearance it must keep:
   cut into an obstacle edge by at most ``r - sqrt(r^2 - d^2 / 4)``; the resolution keeps
   that below ``intrusion`` (0.5 mm by default): ``d = 2 sqrt(2 r delta - delta^2)``.
 
+State conversion. OMPL hands the callbacks its states; they are copied into numpy buffers
+with one ``serialize`` call each (:func:`_state_reader`) and passed to the checker as they are,
+which takes a (dof,) float64 array without conversion.
+
 Seeds: OMPL lets the global seed be set once per process, before any sampling
 (``ou.RNG.setSeed``); :func:`seed_ompl` does that on the first plan and leaves later
 plans of the same process on the same seeded stream, so a fixed sequence of plans in a fresh
@@ -53,6 +57,11 @@ SIMPLIFY_FRACTION = 0.2
 PLANNERS: dict[str, Any] = {name: getattr(og, name) for name in _CANDIDATES if hasattr(og, name)}
 
 _SEEDED: list[int] = []
+# nanobind passes ``void *`` as a capsule of this name (the bytes stay alive with the module)
+_NB_VOID_CAPSULE = b"nb_handle"
+# OMPL serialises an SE(3) state as x, y, z, qx, qy, qz, qw: these indices reorder it to
+# the robots' x, y, z, qw, qx, qy, qz
+_OMPL_SE3_ORDER = np.array([0, 1, 2, 6, 3, 4, 5])
 
 
 def seed_ompl(seed: int) -> bool:
@@ -142,18 +151,69 @@ def _space(robot: Any):
     return space
 
 
-def _reader(robot: Any):
+def _element_reader(robot: Any):
     dof = int(robot.dof)
     if robot.space == "se3":
-        def read(s) -> list[float]:
+        def read(s) -> np.ndarray:
             r = s.rotation()
-            return [s.getX(), s.getY(), s.getZ(), r.w, r.x, r.y, r.z]
+            return np.array([s.getX(), s.getY(), s.getZ(), r.w, r.x, r.y, r.z])
     else:
         rng = range(dof)
 
-        def read(s) -> list[float]:
-            return [s[i] for i in rng]
+        def read(s) -> np.ndarray:
+            return np.array([s[i] for i in rng])
     return read
+
+
+def _state_reader(robot: Any, space):
+    """A function ``state -> (dof,) float64 array`` for the planner's callbacks.
+
+    ``space.serialize`` copies a state's values into memory in one call (OMPL's own
+    layout: the real vector; for SE(3) x, y, z then the quaternion as x, y, z, w), here a
+    numpy buffer behind a capsule, which costs a fraction of reading the values one by one
+    through the bindings. The returned array is that same buffer on every call (copy it to
+    keep it). Bindings that do not take the capsule fall back to element reads.
+    """
+    dof = int(robot.dof)
+    se3 = robot.space == "se3"
+    raw = np.zeros(dof)
+    slow = _element_reader(robot)
+    try:
+        capsule = _capsule(raw)
+        probe = space.allocState()
+        values = np.array([0.5, -1.5, 2.5, 0.5, 0.5, -0.5, 0.5] if se3 else np.arange(1.0, dof + 1.0))
+        _write(robot, probe, values)
+        space.serialize(capsule, probe)
+        layout_ok = np.array_equal(raw[_OMPL_SE3_ORDER] if se3 else raw, values)
+    except (TypeError, ValueError, AttributeError, OSError):
+        layout_ok = False
+    if not layout_ok:
+        return slow
+    serialize = space.serialize
+    if not se3:
+        def read(s) -> np.ndarray:
+            serialize(capsule, s)
+            return raw
+        return read
+    out = np.zeros(dof)
+    take, order = np.take, _OMPL_SE3_ORDER
+
+    def read_se3(s) -> np.ndarray:
+        serialize(capsule, s)
+        return take(raw, order, out=out)
+
+    return read_se3
+
+
+def _capsule(buffer: np.ndarray):
+    """A PyCapsule holding the address of ``buffer`` under nanobind's name for ``void *``
+    arguments (the caller keeps ``buffer`` alive)."""
+    import ctypes
+
+    new = ctypes.pythonapi.PyCapsule_New
+    new.restype = ctypes.py_object
+    new.argtypes = [ctypes.c_void_p, ctypes.c_char_p, ctypes.c_void_p]
+    return new(buffer.ctypes.data, _NB_VOID_CAPSULE, None)
 
 
 def _write(robot: Any, s, q: np.ndarray) -> None:
@@ -236,12 +296,13 @@ def plan(robot: Any, checker: Any, start: Sequence[float], goal: Sequence[float]
     seed_ompl(seed)
     space = _space(robot)
     si = ob.SpaceInformation(space)
-    read = _reader(robot)
+    read, read_a, read_b = (_state_reader(robot, space) for _ in range(3))
     valid_q = checker.validity_checker(robot, clearance)
     motion_valid = checker.motion_valid
-    # the first query builds the checker's per-robot state (FCL bodies, ignored links,
-    # numba dispatch): do it before the clock starts
+    # the first queries build the checker's per-robot state (FCL bodies, ignored links,
+    # programs, numba dispatch): do them before the clock starts
     valid_q(q_start)
+    motion_valid(robot, q_start, q_start, res, clearance)
     counts = {"states": 0, "motions": 0}
 
     def is_valid(state) -> bool:
@@ -250,7 +311,7 @@ def plan(robot: Any, checker: Any, start: Sequence[float], goal: Sequence[float]
 
     class _MotionValidator(ob.MotionValidator):
         def checkMotion(self, s1, s2) -> bool:  # noqa: N802 - OMPL's name
-            ok, n = motion_valid(robot, read(s1), read(s2), res, clearance)
+            ok, n = motion_valid(robot, read_a(s1), read_b(s2), res, clearance)
             counts["motions"] += 1
             counts["states"] += int(n)
             return bool(ok)
@@ -279,7 +340,7 @@ def plan(robot: Any, checker: Any, start: Sequence[float], goal: Sequence[float]
         if simplify and exact and ss.getSolutionPath().getStateCount() > 2:
             ss.simplifySolution(float(time_limit) * SIMPLIFY_FRACTION)
         path = ss.getSolutionPath()
-        states = [read(path.getState(i)) for i in range(path.getStateCount())]
+        states = [read(path.getState(i)).tolist() for i in range(path.getStateCount())]
         length = float(path.length())
     t2 = time.perf_counter()
     result = PlanResult(solved=solved, exact=exact, states=states, seconds=t2 - t0,

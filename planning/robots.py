@@ -1,8 +1,8 @@
 """Robots for planning: a sphere in R^3, a rigid body in SE(3), a serial arm from URDF.
 
 Every robot exposes the same surface: forward kinematics (batched over configurations; the
-arithmetic runs in small numba kernels because single-state calls sit in the planner's inner
-loop), its collision shapes in their link frames, two conservative covers of
+arithmetic runs in small numba kernels, in :mod:`planning.kernels`, because single-state calls
+sit in the planner's inner loop), its collision shapes in their link frames, two conservative covers of
 those shapes (spheres, capsules) for the compiled checker, self-collision between
 non-adjacent links, and the metric, interpolation and displacement bound the planner needs.
 
@@ -32,10 +32,19 @@ from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
 
-import numba
 import numpy as np
 
 from worldmodel.errors import InputError
+
+from .kernels import (
+    M_ROBOT, M_SELF, ROBOT_ARM, ROBOT_SE3, ROBOT_SPHERE, S_ARM_A, S_ARM_AXIS, S_ARM_C,
+    S_ARM_JTYPE, S_ARM_ORIGIN, S_ARM_PARENT, S_BASE, S_BODY_RADIUS, S_D_ANCESTORS, S_D_CENTRES, S_D_DV,
+    S_D_JOINTS, S_D_LINKS, S_D_LOCAL, S_D_RADII, S_D_REACH, S_LINKS1, S_LINKS2, S_LOWER, S_Q1, S_Q2, S_QX,
+    S_SC_A, S_SC_B, S_SC_LINKS, S_SC_OUTA, S_SC_OUTB, S_SC_PAIRS, S_SC_R, S_UPPER, ProgramBuilder,
+    _arm_displacement_kernel, _arm_fk_kernel, _capsule_overlap_kernel, _capsule_pairs_kernel, _frames_kernel,
+    _points_kernel, _se3_fk_kernel,
+)
+from .kernels import segment_distance  # noqa: F401 - public here since before the kernels moved
 
 SHAPE_KINDS: tuple[str, ...] = ("sphere", "cylinder", "box", "capsule", "mesh")
 
@@ -223,221 +232,6 @@ def point_segment_distances(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.n
     t = np.clip(np.einsum("...i,...i->...", p - a, d) / np.where(dd > _EPS, dd, 1.0), 0.0, 1.0)
     return np.linalg.norm(p - (a + d * t[..., None]), axis=-1)
 
-
-# ---- compiled kernels -----------------------------------------------------------------------
-# The FCL checker poses the robot once per state, so single-configuration kinematics sits in
-# the planner's inner loop: numpy's per-call overhead on 4x4 matrices (~250 us for the
-# Panda's 13 links) would dwarf the collision query. These loops are the same arithmetic,
-# compiled; batches run through them too.
-
-@numba.njit(cache=True)
-def _arm_fk_kernel(q, A, c, parent, origin, jtype, axis, base, out):  # pragma: no cover - compiled
-    nb, nq = q.shape
-    nl = parent.shape[0]
-    p = np.empty((3, 4))
-    rot = np.empty((3, 3))
-    for b in range(nb):
-        for r in range(4):
-            for k in range(4):
-                out[b, 0, r, k] = base[r, k]
-        for i in range(1, nl):
-            par = parent[i]
-            for r in range(3):
-                for k in range(4):
-                    s = 0.0
-                    for m in range(4):
-                        s += out[b, par, r, m] * origin[i, m, k]
-                    p[r, k] = s
-            kind = jtype[i]
-            if kind == 0:
-                for r in range(3):
-                    for k in range(4):
-                        out[b, i, r, k] = p[r, k]
-            else:
-                v = c[i]
-                for k in range(nq):
-                    v += A[i, k] * q[b, k]
-                x, y, z = axis[i, 0], axis[i, 1], axis[i, 2]
-                if kind == 1:
-                    sn, cs = np.sin(v), np.cos(v)
-                    t = 1.0 - cs
-                    rot[0, 0] = cs + t * x * x
-                    rot[0, 1] = t * x * y - sn * z
-                    rot[0, 2] = t * x * z + sn * y
-                    rot[1, 0] = t * x * y + sn * z
-                    rot[1, 1] = cs + t * y * y
-                    rot[1, 2] = t * y * z - sn * x
-                    rot[2, 0] = t * x * z - sn * y
-                    rot[2, 1] = t * y * z + sn * x
-                    rot[2, 2] = cs + t * z * z
-                    for r in range(3):
-                        for k in range(3):
-                            out[b, i, r, k] = p[r, 0] * rot[0, k] + p[r, 1] * rot[1, k] + p[r, 2] * rot[2, k]
-                        out[b, i, r, 3] = p[r, 3]
-                else:
-                    for r in range(3):
-                        for k in range(3):
-                            out[b, i, r, k] = p[r, k]
-                        out[b, i, r, 3] = p[r, 3] + (p[r, 0] * x + p[r, 1] * y + p[r, 2] * z) * v
-            out[b, i, 3, 0] = 0.0
-            out[b, i, 3, 1] = 0.0
-            out[b, i, 3, 2] = 0.0
-            out[b, i, 3, 3] = 1.0
-
-
-@numba.njit(cache=True)
-def _se3_fk_kernel(q, base, out):  # pragma: no cover - compiled
-    m = np.empty((3, 4))
-    for b in range(q.shape[0]):
-        w, x, y, z = q[b, 3], q[b, 4], q[b, 5], q[b, 6]
-        n = np.sqrt(w * w + x * x + y * y + z * z)
-        if n > 1e-12:
-            w, x, y, z = w / n, x / n, y / n, z / n
-        else:
-            w, x, y, z = 1.0, 0.0, 0.0, 0.0
-        m[0, 0] = 1 - 2 * (y * y + z * z)
-        m[0, 1] = 2 * (x * y - w * z)
-        m[0, 2] = 2 * (x * z + w * y)
-        m[1, 0] = 2 * (x * y + w * z)
-        m[1, 1] = 1 - 2 * (x * x + z * z)
-        m[1, 2] = 2 * (y * z - w * x)
-        m[2, 0] = 2 * (x * z - w * y)
-        m[2, 1] = 2 * (y * z + w * x)
-        m[2, 2] = 1 - 2 * (x * x + y * y)
-        m[0, 3], m[1, 3], m[2, 3] = q[b, 0], q[b, 1], q[b, 2]
-        for r in range(3):
-            for k in range(4):
-                s = base[r, 3] if k == 3 else 0.0
-                for j in range(3):
-                    s += base[r, j] * m[j, k]
-                out[b, 0, r, k] = s
-        out[b, 0, 3, 0] = 0.0
-        out[b, 0, 3, 1] = 0.0
-        out[b, 0, 3, 2] = 0.0
-        out[b, 0, 3, 3] = 1.0
-
-
-@numba.njit(cache=True)
-def _points_kernel(links, index, local, out):  # pragma: no cover - compiled
-    for b in range(links.shape[0]):
-        for k in range(index.shape[0]):
-            li = index[k]
-            for r in range(3):
-                out[b, k, r] = (links[b, li, r, 0] * local[k, 0] + links[b, li, r, 1] * local[k, 1]
-                                + links[b, li, r, 2] * local[k, 2] + links[b, li, r, 3])
-
-
-@numba.njit(cache=True)
-def _frames_kernel(links, index, local, out):  # pragma: no cover - compiled
-    for b in range(links.shape[0]):
-        for k in range(index.shape[0]):
-            li = index[k]
-            for r in range(4):
-                for j in range(4):
-                    out[b, k, r, j] = (links[b, li, r, 0] * local[k, 0, j] + links[b, li, r, 1] * local[k, 1, j]
-                                       + links[b, li, r, 2] * local[k, 2, j] + links[b, li, r, 3] * local[k, 3, j])
-
-
-@numba.njit(cache=True, inline="always")
-def _segment_distance_xyz(p1x, p1y, p1z, q1x, q1y, q1z, p2x, p2y, p2z, q2x, q2y, q2z):  # pragma: no cover - compiled
-    # Scalars only: temporaries of 3-vectors would be heap allocations in the inner loop.
-    d1x, d1y, d1z = q1x - p1x, q1y - p1y, q1z - p1z
-    d2x, d2y, d2z = q2x - p2x, q2y - p2y, q2z - p2z
-    rx, ry, rz = p1x - p2x, p1y - p2y, p1z - p2z
-    a = d1x * d1x + d1y * d1y + d1z * d1z
-    e = d2x * d2x + d2y * d2y + d2z * d2z
-    f = d2x * rx + d2y * ry + d2z * rz
-    if a <= 1e-24 and e <= 1e-24:
-        s, t = 0.0, 0.0
-    elif a <= 1e-24:
-        s, t = 0.0, min(max(f / e, 0.0), 1.0)
-    else:
-        c = d1x * rx + d1y * ry + d1z * rz
-        if e <= 1e-24:
-            s, t = min(max(-c / a, 0.0), 1.0), 0.0
-        else:
-            b = d1x * d2x + d1y * d2y + d1z * d2z
-            denom = a * e - b * b
-            # Parallel segments: any s is as good; take 0 and let the clamps fix t.
-            s = min(max((b * f - c * e) / denom, 0.0), 1.0) if denom > 1e-12 * a * e else 0.0
-            t = (b * s + f) / e
-            if t < 0.0:
-                t, s = 0.0, min(max(-c / a, 0.0), 1.0)
-            elif t > 1.0:
-                t, s = 1.0, min(max((b - c) / a, 0.0), 1.0)
-    dx = p1x + d1x * s - p2x - d2x * t
-    dy = p1y + d1y * s - p2y - d2y * t
-    dz = p1z + d1z * s - p2z - d2z * t
-    return np.sqrt(dx * dx + dy * dy + dz * dz)
-
-
-@numba.njit(cache=True)
-def segment_distance(a1: np.ndarray, b1: np.ndarray, a2: np.ndarray, b2: np.ndarray) -> float:  # pragma: no cover - compiled
-    """Distance between segments ``[a1, b1]`` and ``[a2, b2]`` ((3,) float64 each, metres).
-
-    Closed form with clamped closest points (Ericson, *Real-Time Collision Detection*,
-    5.1.9); degenerate segments (points) included. Compiled with numba: callable from
-    Python and from other compiled code.
-    """
-    return _segment_distance_xyz(a1[0], a1[1], a1[2], b1[0], b1[1], b1[2],
-                                 a2[0], a2[1], a2[2], b2[0], b2[1], b2[2])
-
-
-@numba.njit(cache=True, inline="always")
-def _capsule_distance(a, b, n, i, j):  # pragma: no cover - compiled
-    return _segment_distance_xyz(a[n, i, 0], a[n, i, 1], a[n, i, 2], b[n, i, 0], b[n, i, 1], b[n, i, 2],
-                                 a[n, j, 0], a[n, j, 1], a[n, j, 2], b[n, j, 0], b[n, j, 1], b[n, j, 2])
-
-
-@numba.njit(cache=True)
-def _capsule_pairs_kernel(a, b, r, pairs, out):  # pragma: no cover - compiled
-    for n in range(a.shape[0]):
-        for p in range(pairs.shape[0]):
-            i, j = pairs[p, 0], pairs[p, 1]
-            out[n, p] = _capsule_distance(a, b, n, i, j) - r[i] - r[j]
-
-
-@numba.njit(cache=True)
-def _capsule_overlap_kernel(a, b, r, pairs, out):  # pragma: no cover - compiled
-    for n in range(a.shape[0]):
-        hit = False
-        for p in range(pairs.shape[0]):
-            i, j = pairs[p, 0], pairs[p, 1]
-            if _capsule_distance(a, b, n, i, j) < r[i] + r[j]:
-                hit = True
-                break
-        out[n] = hit
-
-
-@numba.njit(cache=True)
-def _arm_displacement_kernel(links, centres, radii, joint_links, jtype, axis, reach, ancestors, dv):  # pragma: no cover - compiled
-    # See ArmRobot.max_displacement: per sphere and reference end, a backward recursion
-    # over its joints; the smaller end per sphere, the largest sphere.
-    worst = 0.0
-    for k in range(centres.shape[1]):
-        best = np.inf
-        for n in range(2):
-            below = 0.0
-            for j in range(joint_links.shape[0] - 1, -1, -1):
-                if not ancestors[k, j]:
-                    continue
-                li = joint_links[j]
-                if jtype[li] == 2:
-                    lever = 1.0
-                else:
-                    ux = links[n, li, 0, 0] * axis[li, 0] + links[n, li, 0, 1] * axis[li, 1] + links[n, li, 0, 2] * axis[li, 2]
-                    uy = links[n, li, 1, 0] * axis[li, 0] + links[n, li, 1, 1] * axis[li, 1] + links[n, li, 1, 2] * axis[li, 2]
-                    uz = links[n, li, 2, 0] * axis[li, 0] + links[n, li, 2, 1] * axis[li, 1] + links[n, li, 2, 2] * axis[li, 2]
-                    rx = centres[n, k, 0] - links[n, li, 0, 3]
-                    ry = centres[n, k, 1] - links[n, li, 1, 3]
-                    rz = centres[n, k, 2] - links[n, li, 2, 3]
-                    t = rx * ux + ry * uy + rz * uz
-                    d = np.sqrt(max(rx * rx + ry * ry + rz * rz - t * t, 0.0)) + radii[k]
-                    lever = min(reach[li], d + below)
-                below += dv[j] * lever
-            best = min(best, below)
-        worst = max(worst, best)
-    return worst
 
 
 # ---- covers of single shapes (shape frame) ----------------------------------------------------
@@ -1525,6 +1319,60 @@ def _joint_motion(kind: int, axis: np.ndarray, value: float) -> np.ndarray:
     elif kind == 2:
         t[:3, 3] = axis * value
     return t
+
+
+# ---- fused-kernel programs --------------------------------------------------------------------
+
+def kernel_program(robot: Robot) -> ProgramBuilder | None:
+    """The robot's part of a fused-kernel program (see :mod:`planning.kernels`): bounds,
+    base, kinematics, the self-collision capsules and pairs, what the displacement bound
+    reads, and scratch space. Checkers add their own slots and build it.
+
+    Returns None for a robot of any other type than the three here (a subclass may change
+    the kinematics): the checkers then call the robot's methods instead.
+    """
+    kind = {SphereRobot: ROBOT_SPHERE, RigidBodyRobot: ROBOT_SE3, ArmRobot: ROBOT_ARM}.get(type(robot))
+    if kind is None:
+        return None
+    p = ProgramBuilder()
+    links, dof = len(robot.link_names), int(robot.dof)
+    pairs = robot.self_collision_capsule_pairs
+    p.meta[M_ROBOT] = kind
+    # Robot.in_self_collision tests the capsule pairs; the checkers skip it without shape pairs
+    p.meta[M_SELF] = int(len(robot.self_collision_pairs) > 0 and len(pairs) > 0)
+    p.floats(S_LOWER, robot.lower)
+    p.floats(S_UPPER, robot.upper)
+    p.floats(S_BASE, robot.base)
+    p.scratch(S_LINKS1, (1, links, 4, 4))
+    p.scratch(S_LINKS2, (2, links, 4, 4))
+    p.scratch(S_Q1, (1, dof))
+    p.scratch(S_Q2, (2, dof))
+    p.scratch(S_QX, (dof,))
+    p.ints(S_SC_LINKS, robot.capsule_links)
+    p.floats(S_SC_A, robot.capsule_a_local)
+    p.floats(S_SC_B, robot.capsule_b_local)
+    p.floats(S_SC_R, robot.capsule_radii)
+    p.ints(S_SC_PAIRS, np.asarray(pairs).reshape(-1, 2))
+    p.scratch(S_SC_OUTA, (1, len(robot.capsule_radii), 3))
+    p.scratch(S_SC_OUTB, (1, len(robot.capsule_radii), 3))
+    if kind == ROBOT_SE3:
+        p.floats(S_BODY_RADIUS, [robot.body_radius])
+    if kind == ROBOT_ARM:
+        p.floats(S_ARM_A, robot._A)
+        p.floats(S_ARM_C, robot._c)
+        p.ints(S_ARM_PARENT, robot._parent)
+        p.floats(S_ARM_ORIGIN, robot._origin)
+        p.ints(S_ARM_JTYPE, robot._jtype)
+        p.floats(S_ARM_AXIS, robot._axis)
+        p.ints(S_D_LINKS, robot.sphere_links)
+        p.floats(S_D_LOCAL, robot.sphere_centres_local)
+        p.floats(S_D_RADII, robot.sphere_radii)
+        p.ints(S_D_JOINTS, robot._joint_links)
+        p.floats(S_D_REACH, robot._reach)
+        p.ints(S_D_ANCESTORS, robot._sphere_ancestors)
+        p.scratch(S_D_CENTRES, (2, len(robot.sphere_radii), 3))
+        p.scratch(S_D_DV, (len(robot._joint_links),))
+    return p
 
 
 # ---- specs ----------------------------------------------------------------------------------

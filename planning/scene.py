@@ -11,8 +11,12 @@ because the benchmark compares them:
 
 A query poses the robot's FCL shapes (``robot.shapes`` at ``robot.shape_transforms(q)``) and
 makes ONE manager call (robot manager vs scene manager; object vs scene manager for a
-single-shape robot). python-fcl then calls back into Python once per broad-phase candidate
-pair; there is never a Python loop over the obstacles.
+single-shape robot; a plain ``fcl.collide`` when both sides are one object, as for a sphere
+robot against the raw mesh or the octree). python-fcl then calls back into Python once per
+broad-phase candidate pair; there is never a Python loop over the obstacles. In the planner's
+per-state check the robot half (bounds, kinematics, self-collision, the shape poses) is one
+compiled call (:func:`planning.kernels.fused_pose_state`), and only the moving links' shapes
+are posed.
 
 The geometry of a primitive model is decomposed once, by :func:`model_pieces`, into convex
 *pieces* (and, for general quadric patches, triangle meshes) that both this module and the
@@ -33,6 +37,12 @@ from worldmodel.errors import InputError
 from worldmodel.primitives import (
     Box, Cone, Convex, Cylinder, Ellipsoid, Plane, Primitive, Quadric, Sphere, orthonormal_frame,
 )
+
+from .kernels import (
+    S_P_LINKS, S_P_LOCAL, S_P_OUT, ProgramBuilder, fused_motion_states, fused_pose_state, poses_from_transforms,
+    program_view,
+)
+from .robots import kernel_program
 
 # Sides of the polygon that stands for a cone's circular rims in FCL (circumscribed, so the
 # FCL solid contains the true frustum; the excess is r * (1/cos(pi/N) - 1) = 0.12 % of r).
@@ -443,8 +453,35 @@ def _vertex_normals(v: np.ndarray, f: np.ndarray) -> np.ndarray:
 
 # ---- the robot in FCL -------------------------------------------------------------------
 
+class _FclVector:
+    """A 3-vector that python-fcl reads without a copy.
+
+    python-fcl converts a vector argument with ``arr.astype(numpy.float64)`` (a new array)
+    and then takes a typed memoryview of the result; for a numpy row that costs about as much
+    as the rest of ``setTranslation``. ``astype`` here returns a memoryview of the row
+    itself, which Cython reads in place (the row's current values: the buffer is updated in
+    place before every pose).
+    """
+
+    __slots__ = ("_view",)
+
+    def __init__(self, row: np.ndarray) -> None:
+        self._view = memoryview(row)
+
+    def astype(self, dtype: Any, *args: Any, **kwargs: Any) -> memoryview:
+        return self._view
+
+
 class _RobotBody:
-    """The robot's shapes as FCL objects in their own manager, posed per query."""
+    """The robot's shapes as FCL objects in their own manager, posed per query.
+
+    Poses go through a buffer ``poses`` (S', 7): translation and unit quaternion (w, x, y, z)
+    per checked shape, written by a compiled kernel and handed to python-fcl with one
+    ``setTranslation`` per shape and one ``setQuatRotation`` per non-spherical shape (a
+    quaternion is read element by element, far cheaper than a 3x3 matrix argument).
+    ``program`` is the fused-kernel program (:func:`planning.kernels.fused_pose_state`)
+    that fills the buffer from a configuration, or None for a robot type it does not know.
+    """
 
     def __init__(self, robot: Any, skip_links: np.ndarray | None = None) -> None:
         import fcl
@@ -458,7 +495,6 @@ class _RobotBody:
             shape = robot.shapes[i]
             self.objects.append(fcl.CollisionObject(_robot_geometry(shape), fcl.Transform()))
             self.rotates.append(shape.kind != "sphere")
-        self.all_shapes = len(self.index) == len(robot.shapes)
         if not robot.shapes:
             raise InputError(f"robot {getattr(robot, 'name', '?')!r} has no collision shapes")
         self.manager = fcl.DynamicAABBTreeCollisionManager()
@@ -467,18 +503,34 @@ class _RobotBody:
         self.manager.setup()
         self.single = self.objects[0] if len(self.objects) == 1 else None
         self.empty = not self.objects
+        builder = kernel_program(robot)
+        fused = builder is not None
+        if builder is None:
+            builder = ProgramBuilder()
+        builder.ints(S_P_LINKS, [robot.shapes[i].link for i in self.index])
+        builder.floats(S_P_LOCAL, np.array([robot.shapes[i].local for i in self.index]).reshape(-1, 4, 4))
+        builder.scratch(S_P_OUT, (len(self.index), 7))
+        fb, ib = builder.build()
+        self.program = (fb, ib) if fused else None
+        self.poses = program_view(fb, ib, S_P_OUT, 2)
+        self._translations = [(obj.setTranslation, _FclVector(self.poses[k, :3])) for k, obj in enumerate(self.objects)]
+        self._rotations = [(obj.setQuatRotation, memoryview(self.poses[k, 3:]))
+                           for k, (obj, rot) in enumerate(zip(self.objects, self.rotates)) if rot]
+
+    def place(self) -> None:
+        """Hand the poses in ``poses`` to FCL."""
+        for set_translation, t in self._translations:
+            set_translation(t)
+        for set_rotation, r in self._rotations:
+            set_rotation(r)
+        if self.single is None:
+            self.manager.update()
 
     def pose(self, transforms: np.ndarray) -> None:
         """Place every checked shape; ``transforms`` (S, 4, 4) float64 world-from-shape,
         for all the robot's shapes."""
-        if not self.all_shapes:
-            transforms = transforms[self.index]
-        for obj, rot, t in zip(self.objects, self.rotates, transforms):
-            if rot:
-                obj.setRotation(np.ascontiguousarray(t[:3, :3]))
-            obj.setTranslation(np.ascontiguousarray(t[:3, 3]))
-        if self.single is None:
-            self.manager.update()
+        poses_from_transforms(np.ascontiguousarray(transforms, dtype=np.float64), self.index, self.poses)
+        self.place()
 
 
 def _robot_geometry(shape: Any):
@@ -572,6 +624,21 @@ def has_self_collision(robot: Any) -> bool:
     return pairs is not None and len(pairs) > 0
 
 
+def state_array(robot: Any, q: Sequence[float]) -> np.ndarray:
+    """``q`` as a writable, C-contiguous (dof,) float64 array, the form the fused kernels
+    take (``q`` itself when it is one already).
+
+    Raises InputError for a configuration of another size.
+    """
+    x = np.asarray(q, dtype=np.float64)
+    if x.shape != (int(robot.dof),):
+        raise InputError(f"robot {getattr(robot, 'name', '?')}: a configuration needs {robot.dof} values, "
+                         f"got shape {x.shape}")
+    if not (x.flags.c_contiguous and x.flags.writeable):
+        x = x.copy()
+    return x
+
+
 # ---- the scene ----------------------------------------------------------------------------
 
 class _Hit:
@@ -634,7 +701,24 @@ class CollisionScene:
         self.build_seconds = float(build_seconds)
         self.stats = dict(stats or {})
         self._bodies: dict[int, _RobotBody] = {}
+        self._validity: dict[tuple[int, float], tuple[Any, Callable[[Sequence[float]], bool]]] = {}
         self._request = fcl.CollisionRequest()
+        # python-fcl builds a CollisionResult per call unless given one; the contacts it
+        # appends are cleared after each hit (only the call's return value is read)
+        self._result = fcl.CollisionResult()
+        self._fcl_collide = fcl.collide
+        self._hit = _Hit()
+        self._only = self._fcl_objects[0] if len(self._fcl_objects) == 1 else None
+        req, res, collide = self._request, self._result, fcl.collide
+
+        def callback(o1, o2, d):
+            if collide(o1, o2, req, res) > 0:
+                res.contacts.clear()
+                d.hit = True
+                return True
+            return False
+
+        self._callback = callback
 
     def __repr__(self) -> str:
         return (f"CollisionScene({self.name!r}, objects={self.objects}, primitives={self.primitives}, "
@@ -688,22 +772,34 @@ class CollisionScene:
     def _collide_posed(self, body: _RobotBody) -> bool:
         if not self._fcl_objects or body.empty:
             return False
-        import fcl
-
-        req = self._request
-        data = _Hit()
-
-        def callback(o1, o2, d):
-            if fcl.collide(o1, o2, req) > 0:
-                d.hit = True
+        if body.single is not None and self._only is not None:
+            # one object against one: the manager would only add its box test and a
+            # Python callback; FCL's narrow phase starts with the same test
+            if self._fcl_collide(self._only, body.single, self._request, self._result) > 0:
+                self._result.contacts.clear()
                 return True
             return False
-
+        data = self._hit
+        data.hit = False
         if body.single is not None:
-            self.manager.collide(body.single, data, callback)
+            self.manager.collide(body.single, data, self._callback)
         else:
-            self.manager.collide(body.manager, data, callback)
+            self.manager.collide(body.manager, data, self._callback)
         return data.hit
+
+    def _distance_posed(self, body: _RobotBody) -> float:
+        if not self._fcl_objects or body.empty:
+            return math.inf
+        if self._collide_posed(body):
+            return 0.0
+        import fcl
+
+        data = fcl.DistanceData()
+        if body.single is not None:
+            self.manager.distance(body.single, data, _robot_first_distance)
+        else:
+            self.manager.distance(body.manager, data, _robot_first_distance)
+        return max(float(data.result.min_distance), 0.0)
 
     def collide(self, robot: Any, q: Sequence[float]) -> bool:
         """Whether the robot at configuration ``q`` touches the scene (no bounds or
@@ -755,24 +851,43 @@ class CollisionScene:
         """
         if not self._fcl_objects:
             return math.inf
-        import fcl
-
         body = self._body(robot)
         if body.empty:
             return math.inf
         body.pose(robot.shape_transforms(np.asarray(q, dtype=np.float64)))
-        if self._collide_posed(body):
-            return 0.0
-        data = fcl.DistanceData()
-        if body.single is not None:
-            self.manager.distance(body.single, data, _robot_first_distance)
-        else:
-            self.manager.distance(body.manager, data, _robot_first_distance)
-        return max(float(data.result.min_distance), 0.0)
+        return self._distance_posed(body)
 
     def validity_checker(self, robot: Any, clearance: float = 0.0) -> Callable[[Sequence[float]], bool]:
         """A ``q -> bool`` state validity test: joint bounds, self-collision, and the scene
-        at least ``clearance`` metres away (a distance query per state when > 0)."""
+        at least ``clearance`` metres away (a distance query per state when > 0).
+
+        The robot half is one compiled call (:func:`planning.kernels.fused_pose_state`:
+        bounds, kinematics, self-collision, the shapes' poses), then the poses go to FCL and
+        one manager call answers; a (dof,) float64 array goes in without conversion."""
+        body = self._body(robot)
+        if body.program is None:
+            return self._validity_unfused(robot, clearance)
+        fb, ib = body.program
+        pose, place = fused_pose_state, body.place
+        collide, distance = self._collide_posed, self._distance_posed
+        c = float(clearance)
+        ndarray, f64, shape = np.ndarray, np.dtype(np.float64), (int(robot.dof),)
+
+        def valid(q: Sequence[float]) -> bool:
+            if q.__class__ is not ndarray or q.dtype is not f64 or q.shape != shape:
+                q = state_array(robot, q)
+            if not pose(q, fb, ib):
+                return False
+            place()
+            if c > 0:
+                return distance(body) >= c
+            return not collide(body)
+
+        return valid
+
+    def _validity_unfused(self, robot: Any, clearance: float = 0.0) -> Callable[[Sequence[float]], bool]:
+        """:meth:`validity_checker` through the robot's methods (any robot type; the
+        reference the fused path is tested against)."""
         body = self._body(robot)
         self_check = has_self_collision(robot)
         shape_transforms = robot.shape_transforms
@@ -792,20 +907,50 @@ class CollisionScene:
 
         return valid
 
+    def _cached_validity(self, robot: Any, clearance: float) -> Callable[[Sequence[float]], bool]:
+        key = (id(robot), float(clearance))
+        hit = self._validity.get(key)
+        if hit is None or hit[0] is not robot:
+            hit = (robot, self.validity_checker(robot, clearance))
+            self._validity[key] = hit
+        return hit[1]
+
     def motion_valid(self, robot: Any, q1: Sequence[float], q2: Sequence[float], resolution: float,
                      clearance: float = 0.0) -> tuple[bool, int]:
         """Whether the straight motion ``q1 -> q2`` is valid, checked at states no more than
         ``resolution`` metres of robot motion apart (``robot.max_displacement``), in
         bisection order so that a collision is found early. ``q1`` is assumed valid.
 
+        The states come from one compiled call (:func:`planning.kernels.fused_motion_states`,
+        the arithmetic of :func:`planning.validate.motion_parameters` and
+        :func:`~planning.validate.interpolate_states`), each is checked as by
+        :meth:`validity_checker`.
+
         Returns
         -------
         (valid, checked)
             ``checked``: the states tested.
         """
+        body = self._body(robot)
+        if body.program is None:
+            return self._motion_valid_unfused(robot, q1, q2, resolution, clearance)
+        if not (resolution > 0 and math.isfinite(resolution)):
+            raise InputError(f"motion-check resolution must be positive, got {resolution}")
+        valid = self._cached_validity(robot, clearance)
+        fb, ib = body.program
+        states = fused_motion_states(state_array(robot, q1), state_array(robot, q2), float(resolution), fb, ib)
+        for n, x in enumerate(states, start=1):
+            if not valid(x):
+                return False, n
+        return True, len(states)
+
+    def _motion_valid_unfused(self, robot: Any, q1: Sequence[float], q2: Sequence[float], resolution: float,
+                              clearance: float = 0.0) -> tuple[bool, int]:
+        """:meth:`motion_valid` through the robot's methods (any robot type; the reference
+        the fused path is tested against)."""
         from .validate import bisection_order, interpolate_states, motion_parameters
 
-        valid = self.validity_checker(robot, clearance)
+        valid = self._validity_unfused(robot, clearance)
         ts = motion_parameters(robot, q1, q2, resolution)
         states = interpolate_states(robot, q1, q2, ts)
         for n, i in enumerate(bisection_order(len(states)), start=1):

@@ -20,6 +20,8 @@ import numpy as np
 
 from worldmodel.errors import InputError
 
+from .kernels import bisection_order_kernel
+
 # States per collide_batch call while re-checking (bounds memory for long paths).
 _CHUNK = 4096
 
@@ -27,26 +29,8 @@ _CHUNK = 4096
 def bisection_order(n: int) -> np.ndarray:
     """Indices 0..n-1 in the order OMPL's discrete motion validator visits a motion's
     states (the end first, then midpoints of ever finer halves), so that a collision
-    is found early."""
-    if n <= 0:
-        return np.zeros(0, dtype=np.int64)
-    order = [n - 1]
-    seen = {n - 1}
-    intervals = [(0, n - 1)]
-    while intervals:
-        nxt = []
-        for a, b in intervals:
-            if b - a < 2:
-                continue
-            mid = (a + b) // 2
-            if mid not in seen:
-                order.append(mid)
-                seen.add(mid)
-            nxt.append((a, mid))
-            nxt.append((mid, b))
-        intervals = nxt
-    order.extend(i for i in range(n) if i not in seen)
-    return np.array(order, dtype=np.int64)
+    is found early. Compiled (:func:`planning.kernels.bisection_order_kernel`)."""
+    return bisection_order_kernel(int(n))
 
 
 def motion_parameters(robot: Any, q1: Sequence[float], q2: Sequence[float], resolution: float) -> np.ndarray:

@@ -1,0 +1,1126 @@
+"""The compiled (numba) kernels of the planning layer, in one module.
+
+Numba's on-disk cache (``cache=True``) checks only the source file a function is defined in:
+a cached kernel that calls a kernel of another file keeps a stale copy of it after that
+file changes. The fused validity kernels below call the robot kinematics and the
+closed-form distances, so every compiled function they reach lives here, and
+:mod:`planning.robots` and :mod:`planning.checker` import them.
+
+Three groups:
+
+- robot kinematics (batched forward kinematics, cover points, capsule distances,
+  self-collision, the arm's displacement bound), used by :mod:`planning.robots`;
+- closed-form signed distances from points, spheres and capsules to the pieces of a
+  primitive model, used by :mod:`planning.checker` (see its module doc);
+- *fused* kernels: a whole state-validity or motion-validity check in one compiled call,
+  reading everything from a *program*, two flat buffers built once per (robot, checker)
+  pair by :class:`ProgramBuilder` (see below). One call with four arguments costs well
+  under a microsecond to dispatch; the same check as a chain of numpy and numba calls
+  costs tens of microseconds.
+
+Every fused kernel performs the same floating-point operations, in the same order, as the
+unfused chain it replaces (it calls the same kernels), so the answers agree exactly;
+``fastmath`` is off throughout.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+from numba import njit
+
+# ---- robot kinematics -------------------------------------------------------------------------
+# The FCL checker poses the robot once per state, so single-configuration kinematics sits in
+# the planner's inner loop: numpy's per-call overhead on 4x4 matrices (~250 us for the
+# Panda's 13 links) would dwarf the collision query. These loops are the same arithmetic,
+# compiled; batches run through them too.
+
+@numba.njit(cache=True)
+def _arm_fk_kernel(q, A, c, parent, origin, jtype, axis, base, out):  # pragma: no cover - compiled
+    nb, nq = q.shape
+    nl = parent.shape[0]
+    p = np.empty((3, 4))
+    rot = np.empty((3, 3))
+    for b in range(nb):
+        for r in range(4):
+            for k in range(4):
+                out[b, 0, r, k] = base[r, k]
+        for i in range(1, nl):
+            par = parent[i]
+            for r in range(3):
+                for k in range(4):
+                    s = 0.0
+                    for m in range(4):
+                        s += out[b, par, r, m] * origin[i, m, k]
+                    p[r, k] = s
+            kind = jtype[i]
+            if kind == 0:
+                for r in range(3):
+                    for k in range(4):
+                        out[b, i, r, k] = p[r, k]
+            else:
+                v = c[i]
+                for k in range(nq):
+                    v += A[i, k] * q[b, k]
+                x, y, z = axis[i, 0], axis[i, 1], axis[i, 2]
+                if kind == 1:
+                    sn, cs = np.sin(v), np.cos(v)
+                    t = 1.0 - cs
+                    rot[0, 0] = cs + t * x * x
+                    rot[0, 1] = t * x * y - sn * z
+                    rot[0, 2] = t * x * z + sn * y
+                    rot[1, 0] = t * x * y + sn * z
+                    rot[1, 1] = cs + t * y * y
+                    rot[1, 2] = t * y * z - sn * x
+                    rot[2, 0] = t * x * z - sn * y
+                    rot[2, 1] = t * y * z + sn * x
+                    rot[2, 2] = cs + t * z * z
+                    for r in range(3):
+                        for k in range(3):
+                            out[b, i, r, k] = p[r, 0] * rot[0, k] + p[r, 1] * rot[1, k] + p[r, 2] * rot[2, k]
+                        out[b, i, r, 3] = p[r, 3]
+                else:
+                    for r in range(3):
+                        for k in range(3):
+                            out[b, i, r, k] = p[r, k]
+                        out[b, i, r, 3] = p[r, 3] + (p[r, 0] * x + p[r, 1] * y + p[r, 2] * z) * v
+            out[b, i, 3, 0] = 0.0
+            out[b, i, 3, 1] = 0.0
+            out[b, i, 3, 2] = 0.0
+            out[b, i, 3, 3] = 1.0
+
+
+@numba.njit(cache=True)
+def _se3_fk_kernel(q, base, out):  # pragma: no cover - compiled
+    m = np.empty((3, 4))
+    for b in range(q.shape[0]):
+        w, x, y, z = q[b, 3], q[b, 4], q[b, 5], q[b, 6]
+        n = np.sqrt(w * w + x * x + y * y + z * z)
+        if n > 1e-12:
+            w, x, y, z = w / n, x / n, y / n, z / n
+        else:
+            w, x, y, z = 1.0, 0.0, 0.0, 0.0
+        m[0, 0] = 1 - 2 * (y * y + z * z)
+        m[0, 1] = 2 * (x * y - w * z)
+        m[0, 2] = 2 * (x * z + w * y)
+        m[1, 0] = 2 * (x * y + w * z)
+        m[1, 1] = 1 - 2 * (x * x + z * z)
+        m[1, 2] = 2 * (y * z - w * x)
+        m[2, 0] = 2 * (x * z - w * y)
+        m[2, 1] = 2 * (y * z + w * x)
+        m[2, 2] = 1 - 2 * (x * x + y * y)
+        m[0, 3], m[1, 3], m[2, 3] = q[b, 0], q[b, 1], q[b, 2]
+        for r in range(3):
+            for k in range(4):
+                s = base[r, 3] if k == 3 else 0.0
+                for j in range(3):
+                    s += base[r, j] * m[j, k]
+                out[b, 0, r, k] = s
+        out[b, 0, 3, 0] = 0.0
+        out[b, 0, 3, 1] = 0.0
+        out[b, 0, 3, 2] = 0.0
+        out[b, 0, 3, 3] = 1.0
+
+
+@numba.njit(cache=True)
+def _points_kernel(links, index, local, out):  # pragma: no cover - compiled
+    for b in range(links.shape[0]):
+        for k in range(index.shape[0]):
+            li = index[k]
+            for r in range(3):
+                out[b, k, r] = (links[b, li, r, 0] * local[k, 0] + links[b, li, r, 1] * local[k, 1]
+                                + links[b, li, r, 2] * local[k, 2] + links[b, li, r, 3])
+
+
+@numba.njit(cache=True)
+def _frames_kernel(links, index, local, out):  # pragma: no cover - compiled
+    for b in range(links.shape[0]):
+        for k in range(index.shape[0]):
+            li = index[k]
+            for r in range(4):
+                for j in range(4):
+                    out[b, k, r, j] = (links[b, li, r, 0] * local[k, 0, j] + links[b, li, r, 1] * local[k, 1, j]
+                                       + links[b, li, r, 2] * local[k, 2, j] + links[b, li, r, 3] * local[k, 3, j])
+
+
+@numba.njit(cache=True, inline="always")
+def _segment_distance_xyz(p1x, p1y, p1z, q1x, q1y, q1z, p2x, p2y, p2z, q2x, q2y, q2z):  # pragma: no cover - compiled
+    # Scalars only: temporaries of 3-vectors would be heap allocations in the inner loop.
+    d1x, d1y, d1z = q1x - p1x, q1y - p1y, q1z - p1z
+    d2x, d2y, d2z = q2x - p2x, q2y - p2y, q2z - p2z
+    rx, ry, rz = p1x - p2x, p1y - p2y, p1z - p2z
+    a = d1x * d1x + d1y * d1y + d1z * d1z
+    e = d2x * d2x + d2y * d2y + d2z * d2z
+    f = d2x * rx + d2y * ry + d2z * rz
+    if a <= 1e-24 and e <= 1e-24:
+        s, t = 0.0, 0.0
+    elif a <= 1e-24:
+        s, t = 0.0, min(max(f / e, 0.0), 1.0)
+    else:
+        c = d1x * rx + d1y * ry + d1z * rz
+        if e <= 1e-24:
+            s, t = min(max(-c / a, 0.0), 1.0), 0.0
+        else:
+            b = d1x * d2x + d1y * d2y + d1z * d2z
+            denom = a * e - b * b
+            # Parallel segments: any s is as good; take 0 and let the clamps fix t.
+            s = min(max((b * f - c * e) / denom, 0.0), 1.0) if denom > 1e-12 * a * e else 0.0
+            t = (b * s + f) / e
+            if t < 0.0:
+                t, s = 0.0, min(max(-c / a, 0.0), 1.0)
+            elif t > 1.0:
+                t, s = 1.0, min(max((b - c) / a, 0.0), 1.0)
+    dx = p1x + d1x * s - p2x - d2x * t
+    dy = p1y + d1y * s - p2y - d2y * t
+    dz = p1z + d1z * s - p2z - d2z * t
+    return np.sqrt(dx * dx + dy * dy + dz * dz)
+
+
+@numba.njit(cache=True)
+def segment_distance(a1: np.ndarray, b1: np.ndarray, a2: np.ndarray, b2: np.ndarray) -> float:  # pragma: no cover - compiled
+    """Distance between segments ``[a1, b1]`` and ``[a2, b2]`` ((3,) float64 each, metres).
+
+    Closed form with clamped closest points (Ericson, *Real-Time Collision Detection*,
+    5.1.9); degenerate segments (points) included. Compiled with numba: callable from
+    Python and from other compiled code.
+    """
+    return _segment_distance_xyz(a1[0], a1[1], a1[2], b1[0], b1[1], b1[2],
+                                 a2[0], a2[1], a2[2], b2[0], b2[1], b2[2])
+
+
+@numba.njit(cache=True, inline="always")
+def _capsule_distance(a, b, n, i, j):  # pragma: no cover - compiled
+    return _segment_distance_xyz(a[n, i, 0], a[n, i, 1], a[n, i, 2], b[n, i, 0], b[n, i, 1], b[n, i, 2],
+                                 a[n, j, 0], a[n, j, 1], a[n, j, 2], b[n, j, 0], b[n, j, 1], b[n, j, 2])
+
+
+@numba.njit(cache=True)
+def _capsule_pairs_kernel(a, b, r, pairs, out):  # pragma: no cover - compiled
+    for n in range(a.shape[0]):
+        for p in range(pairs.shape[0]):
+            i, j = pairs[p, 0], pairs[p, 1]
+            out[n, p] = _capsule_distance(a, b, n, i, j) - r[i] - r[j]
+
+
+@numba.njit(cache=True)
+def _capsule_overlap_kernel(a, b, r, pairs, out):  # pragma: no cover - compiled
+    for n in range(a.shape[0]):
+        hit = False
+        for p in range(pairs.shape[0]):
+            i, j = pairs[p, 0], pairs[p, 1]
+            if _capsule_distance(a, b, n, i, j) < r[i] + r[j]:
+                hit = True
+                break
+        out[n] = hit
+
+
+@numba.njit(cache=True)
+def _arm_displacement_kernel(links, centres, radii, joint_links, jtype, axis, reach, ancestors, dv):  # pragma: no cover - compiled
+    # See ArmRobot.max_displacement: per sphere and reference end, a backward recursion
+    # over its joints; the smaller end per sphere, the largest sphere.
+    worst = 0.0
+    for k in range(centres.shape[1]):
+        best = np.inf
+        for n in range(2):
+            below = 0.0
+            for j in range(joint_links.shape[0] - 1, -1, -1):
+                if not ancestors[k, j]:
+                    continue
+                li = joint_links[j]
+                if jtype[li] == 2:
+                    lever = 1.0
+                else:
+                    ux = links[n, li, 0, 0] * axis[li, 0] + links[n, li, 0, 1] * axis[li, 1] + links[n, li, 0, 2] * axis[li, 2]
+                    uy = links[n, li, 1, 0] * axis[li, 0] + links[n, li, 1, 1] * axis[li, 1] + links[n, li, 1, 2] * axis[li, 2]
+                    uz = links[n, li, 2, 0] * axis[li, 0] + links[n, li, 2, 1] * axis[li, 1] + links[n, li, 2, 2] * axis[li, 2]
+                    rx = centres[n, k, 0] - links[n, li, 0, 3]
+                    ry = centres[n, k, 1] - links[n, li, 1, 3]
+                    rz = centres[n, k, 2] - links[n, li, 2, 3]
+                    t = rx * ux + ry * uy + rz * uz
+                    d = np.sqrt(max(rx * rx + ry * ry + rz * rz - t * t, 0.0)) + radii[k]
+                    lever = min(reach[li], d + below)
+                below += dv[j] * lever
+            best = min(best, below)
+        worst = max(worst, best)
+    return worst
+
+
+K_SPHERE, K_BOX, K_CYLINDER, K_ELLIPSOID, K_CONE, K_PRISM, K_POLYTOPE, K_HALFSPACE, K_TRIANGLE = range(9)
+_BIG = 1e300
+_GOLDEN_ITERATIONS = 40
+_NEWTON_ITERATIONS = 60
+
+
+# ---- closed-form distances to model pieces --------------------------------------------------
+
+@njit(cache=True, fastmath=False)
+def _local(data, off, x):
+    """Coordinates of x in the frame (origin data[off:off+3], rotation data[off+3:off+12])."""
+    dx = x[0] - data[off]
+    dy = x[1] - data[off + 1]
+    dz = x[2] - data[off + 2]
+    r = off + 3
+    # rotation stored row-major; local = R^T (x - o)
+    lx = data[r + 0] * dx + data[r + 3] * dy + data[r + 6] * dz
+    ly = data[r + 1] * dx + data[r + 4] * dy + data[r + 7] * dz
+    lz = data[r + 2] * dx + data[r + 5] * dy + data[r + 8] * dz
+    return lx, ly, lz
+
+
+@njit(cache=True, fastmath=False)
+def _seg2(px, py, ax, ay, bx, by):
+    ex = bx - ax
+    ey = by - ay
+    ll = ex * ex + ey * ey
+    t = 0.0
+    if ll > 0.0:
+        t = ((px - ax) * ex + (py - ay) * ey) / ll
+        t = min(1.0, max(0.0, t))
+    dx = px - (ax + t * ex)
+    dy = py - (ay + t * ey)
+    return math.sqrt(dx * dx + dy * dy)
+
+
+@njit(cache=True, fastmath=False)
+def _poly2_sdf(data, off, k, px, py):
+    """Signed distance to a convex CCW polygon of k vertices at data[off:off+2k]."""
+    worst = -_BIG
+    for i in range(k):
+        j = (i + 1) % k
+        ax = data[off + 2 * i]
+        ay = data[off + 2 * i + 1]
+        bx = data[off + 2 * j]
+        by = data[off + 2 * j + 1]
+        ex = bx - ax
+        ey = by - ay
+        ln = math.sqrt(ex * ex + ey * ey)
+        if ln == 0.0:
+            continue
+        s = ((px - ax) * ey - (py - ay) * ex) / ln
+        if s > worst:
+            worst = s
+    if worst <= 0.0:
+        return worst
+    best = _BIG
+    for i in range(k):
+        j = (i + 1) % k
+        d = _seg2(px, py, data[off + 2 * i], data[off + 2 * i + 1], data[off + 2 * j], data[off + 2 * j + 1])
+        if d < best:
+            best = d
+    return best
+
+
+@njit(cache=True, fastmath=False)
+def _triangle_distance(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz):
+    """Distance from a point to a triangle (Ericson, Real-Time Collision Detection 5.1.5)."""
+    abx, aby, abz = bx - ax, by - ay, bz - az
+    acx, acy, acz = cx - ax, cy - ay, cz - az
+    apx, apy, apz = px - ax, py - ay, pz - az
+    d1 = abx * apx + aby * apy + abz * apz
+    d2 = acx * apx + acy * apy + acz * apz
+    if d1 <= 0.0 and d2 <= 0.0:
+        qx, qy, qz = ax, ay, az
+    else:
+        bpx, bpy, bpz = px - bx, py - by, pz - bz
+        d3 = abx * bpx + aby * bpy + abz * bpz
+        d4 = acx * bpx + acy * bpy + acz * bpz
+        cpx, cpy, cpz = px - cx, py - cy, pz - cz
+        d5 = abx * cpx + aby * cpy + abz * cpz
+        d6 = acx * cpx + acy * cpy + acz * cpz
+        vc = d1 * d4 - d3 * d2
+        vb = d5 * d2 - d1 * d6
+        va = d3 * d6 - d5 * d4
+        if d3 >= 0.0 and d4 <= d3:
+            qx, qy, qz = bx, by, bz
+        elif d6 >= 0.0 and d5 <= d6:
+            qx, qy, qz = cx, cy, cz
+        elif vc <= 0.0 and d1 >= 0.0 and d3 <= 0.0:
+            v = d1 / (d1 - d3)
+            qx, qy, qz = ax + v * abx, ay + v * aby, az + v * abz
+        elif vb <= 0.0 and d2 >= 0.0 and d6 <= 0.0:
+            w = d2 / (d2 - d6)
+            qx, qy, qz = ax + w * acx, ay + w * acy, az + w * acz
+        elif va <= 0.0 and (d4 - d3) >= 0.0 and (d5 - d6) >= 0.0:
+            w = (d4 - d3) / ((d4 - d3) + (d5 - d6))
+            qx, qy, qz = bx + w * (cx - bx), by + w * (cy - by), bz + w * (cz - bz)
+        else:
+            den = va + vb + vc
+            if den == 0.0:  # degenerate triangle: nearest of its vertices
+                qx, qy, qz = ax, ay, az
+            else:
+                v = vb / den
+                w = vc / den
+                qx = ax + abx * v + acx * w
+                qy = ay + aby * v + acy * w
+                qz = az + abz * v + acz * w
+    dx, dy, dz = px - qx, py - qy, pz - qz
+    return math.sqrt(dx * dx + dy * dy + dz * dz)
+
+
+@njit(cache=True, fastmath=False)
+def _ellipsoid_sdf(y0, y1, y2, e0, e1, e2):
+    y0 = abs(y0)
+    y1 = abs(y1)
+    y2 = abs(y2)
+    k2 = (y0 / e0) ** 2 + (y1 / e1) ** 2 + (y2 / e2) ** 2
+    if k2 <= 1.0:
+        return -(1.0 - math.sqrt(k2)) * min(e0, min(e1, e2))
+    # closest point x_i = e_i^2 y_i / (t + e_i^2), g(t) = sum (e_i y_i / (t + e_i^2))^2 - 1;
+    # g is convex and decreasing for t > -min e^2, so Newton from t = 0 (g > 0) climbs
+    # monotonically to the root without overshooting
+    a0, a1, a2 = e0 * e0, e1 * e1, e2 * e2
+    t = 0.0
+    for _ in range(_NEWTON_ITERATIONS):
+        r0 = e0 * y0 / (t + a0)
+        r1 = e1 * y1 / (t + a1)
+        r2 = e2 * y2 / (t + a2)
+        g = r0 * r0 + r1 * r1 + r2 * r2 - 1.0
+        dg = -2.0 * (r0 * r0 / (t + a0) + r1 * r1 / (t + a1) + r2 * r2 / (t + a2))
+        if dg == 0.0:
+            break
+        step = g / dg
+        t_new = t - step
+        if not (t_new > t):
+            break
+        converged = t_new - t <= 1e-15 * (1.0 + t_new)
+        t = t_new
+        if converged:
+            break
+    x0 = a0 * y0 / (t + a0) - y0
+    x1 = a1 * y1 / (t + a1) - y1
+    x2 = a2 * y2 / (t + a2) - y2
+    return math.sqrt(x0 * x0 + x1 * x1 + x2 * x2)
+
+
+@njit(cache=True, fastmath=False)
+def _sdf(kind, data, off, x):
+    """Signed distance from point x (3,) to the piece stored at data[off:]."""
+    if kind == K_SPHERE:
+        dx = x[0] - data[off]
+        dy = x[1] - data[off + 1]
+        dz = x[2] - data[off + 2]
+        return math.sqrt(dx * dx + dy * dy + dz * dz) - data[off + 3]
+    if kind == K_BOX:
+        lx, ly, lz = _local(data, off, x)
+        qx = abs(lx) - data[off + 12]
+        qy = abs(ly) - data[off + 13]
+        qz = abs(lz) - data[off + 14]
+        ox = max(qx, 0.0)
+        oy = max(qy, 0.0)
+        oz = max(qz, 0.0)
+        return math.sqrt(ox * ox + oy * oy + oz * oz) + min(max(qx, max(qy, qz)), 0.0)
+    if kind == K_CYLINDER:
+        lx, ly, lz = _local(data, off, x)
+        qr = math.sqrt(lx * lx + ly * ly) - data[off + 12]
+        qh = abs(lz) - data[off + 13]
+        orr = max(qr, 0.0)
+        oh = max(qh, 0.0)
+        return math.sqrt(orr * orr + oh * oh) + min(max(qr, qh), 0.0)
+    if kind == K_ELLIPSOID:
+        lx, ly, lz = _local(data, off, x)
+        return _ellipsoid_sdf(lx, ly, lz, data[off + 12], data[off + 13], data[off + 14])
+    if kind == K_CONE:
+        lx, ly, lz = _local(data, off, x)
+        rho = math.sqrt(lx * lx + ly * ly)
+        # mirrored trapezoid (4 vertices) stored after the frame
+        return _poly2_sdf(data, off + 12, 4, rho, lz)
+    if kind == K_PRISM:
+        lx, ly, lz = _local(data, off, x)
+        thickness = data[off + 12]
+        k = int(data[off + 13])
+        a = _poly2_sdf(data, off + 14, k, lx, ly)
+        b = max(lz, -thickness - lz)
+        oa = max(a, 0.0)
+        ob = max(b, 0.0)
+        return math.sqrt(oa * oa + ob * ob) + min(max(a, b), 0.0)
+    if kind == K_POLYTOPE:
+        nf = int(data[off])
+        nv = int(data[off + 1])
+        planes = off + 2
+        verts = planes + 4 * nf
+        faces = verts + 3 * nv
+        worst = -_BIG
+        for f in range(nf):
+            p = planes + 4 * f
+            s = data[p] * x[0] + data[p + 1] * x[1] + data[p + 2] * x[2] - data[p + 3]
+            if s > worst:
+                worst = s
+        if worst <= 0.0:
+            return worst
+        best = _BIG
+        for f in range(nf):
+            p = planes + 4 * f
+            s = data[p] * x[0] + data[p + 1] * x[1] + data[p + 2] * x[2] - data[p + 3]
+            if s <= 0.0 or s >= best:
+                continue
+            i = verts + 3 * int(data[faces + 3 * f])
+            j = verts + 3 * int(data[faces + 3 * f + 1])
+            m = verts + 3 * int(data[faces + 3 * f + 2])
+            d = _triangle_distance(x[0], x[1], x[2], data[i], data[i + 1], data[i + 2],
+                                   data[j], data[j + 1], data[j + 2], data[m], data[m + 1], data[m + 2])
+            if d < best:
+                best = d
+        return best
+    if kind == K_HALFSPACE:
+        return data[off] * x[0] + data[off + 1] * x[1] + data[off + 2] * x[2] - data[off + 3]
+    # K_TRIANGLE
+    return _triangle_distance(x[0], x[1], x[2], data[off], data[off + 1], data[off + 2],
+                              data[off + 3], data[off + 4], data[off + 5],
+                              data[off + 6], data[off + 7], data[off + 8])
+
+
+@njit(cache=True, fastmath=False)
+def _aabb_point(x, lo, hi):
+    d = 0.0
+    for a in range(3):
+        if x[a] < lo[a]:
+            d += (lo[a] - x[a]) ** 2
+        elif x[a] > hi[a]:
+            d += (x[a] - hi[a]) ** 2
+    return math.sqrt(d)
+
+
+@njit(cache=True, fastmath=False)
+def _aabb_segment(a, b, lo, hi):
+    """A lower bound of the distance between segment a-b and a box: box vs the segment's box."""
+    d = 0.0
+    for k in range(3):
+        smin = min(a[k], b[k])
+        smax = max(a[k], b[k])
+        if smax < lo[k]:
+            d += (lo[k] - smax) ** 2
+        elif smin > hi[k]:
+            d += (smin - hi[k]) ** 2
+    return math.sqrt(d)
+
+
+@njit(cache=True, fastmath=False)
+def _spheres_min(centres, radii, kinds, starts, margins, data, lo, hi, glo, ghi, gstart, gend, cap, stop_below):
+    """min over spheres and pieces of (signed distance - radius - margin), or ``cap`` if
+    none is below it.
+
+    Pieces whose box is at least ``best`` away are skipped; returns as soon as the minimum
+    drops below ``stop_below`` (a collision or clearance test)."""
+    best = cap
+    for s in range(centres.shape[0]):
+        c = centres[s]
+        r = radii[s]
+        for g in range(gstart.shape[0]):
+            if _aabb_point(c, glo[g], ghi[g]) - r >= best:
+                continue
+            for p in range(gstart[g], gend[g]):
+                if _aabb_point(c, lo[p], hi[p]) - r >= best:
+                    continue
+                v = _sdf(kinds[p], data, starts[p], c) - margins[p] - r
+                if v < best:
+                    best = v
+                    if best < stop_below:
+                        return best
+    return best
+
+
+@njit(cache=True, fastmath=False)
+def _segment_sdf_min(kind, data, off, a, b):
+    """min over t in [0, 1] of the piece's signed distance at a + t (b - a) (golden section,
+    exact for convex pieces)."""
+    x = np.empty(3)
+    invphi = 0.6180339887498949
+    lo_t = 0.0
+    hi_t = 1.0
+    t1 = hi_t - invphi * (hi_t - lo_t)
+    t2 = lo_t + invphi * (hi_t - lo_t)
+    for k in range(3):
+        x[k] = a[k] + t1 * (b[k] - a[k])
+    f1 = _sdf(kind, data, off, x)
+    for k in range(3):
+        x[k] = a[k] + t2 * (b[k] - a[k])
+    f2 = _sdf(kind, data, off, x)
+    for _ in range(_GOLDEN_ITERATIONS):
+        if f1 <= f2:
+            hi_t = t2
+            t2 = t1
+            f2 = f1
+            t1 = hi_t - invphi * (hi_t - lo_t)
+            for k in range(3):
+                x[k] = a[k] + t1 * (b[k] - a[k])
+            f1 = _sdf(kind, data, off, x)
+        else:
+            lo_t = t1
+            t1 = t2
+            f1 = f2
+            t2 = lo_t + invphi * (hi_t - lo_t)
+            for k in range(3):
+                x[k] = a[k] + t2 * (b[k] - a[k])
+            f2 = _sdf(kind, data, off, x)
+    best = min(f1, f2)
+    # the minimum may sit at an end point, which the open bracket only approaches
+    fa = _sdf(kind, data, off, a)
+    fb = _sdf(kind, data, off, b)
+    return min(best, min(fa, fb))
+
+
+@njit(cache=True, fastmath=False)
+def _capsules_min(a, b, radii, kinds, starts, margins, data, lo, hi, glo, ghi, gstart, gend, cap, stop_below):
+    best = cap
+    for s in range(a.shape[0]):
+        r = radii[s]
+        for g in range(gstart.shape[0]):
+            if _aabb_segment(a[s], b[s], glo[g], ghi[g]) - r >= best:
+                continue
+            for p in range(gstart[g], gend[g]):
+                if _aabb_segment(a[s], b[s], lo[p], hi[p]) - r >= best:
+                    continue
+                v = _segment_sdf_min(kinds[p], data, starts[p], a[s], b[s]) - margins[p] - r
+                if v < best:
+                    best = v
+                    if best < stop_below:
+                        return best
+    return best
+
+
+@njit(cache=True, fastmath=False)
+def _spheres_batch(centres, radii, order, kinds, starts, margins, data, lo, hi, glo, ghi, gstart, gend,
+                   cap, stop_below, first_only):
+    """Per configuration (B, K, 3) / (B, K): the capped minimum; with ``first_only`` stop at
+    the first configuration (in ``order``) below ``stop_below``."""
+    out = np.full(centres.shape[0], cap)
+    for i in order:
+        out[i] = _spheres_min(centres[i], radii[i], kinds, starts, margins, data, lo, hi, glo, ghi,
+                              gstart, gend, cap, stop_below)
+        if first_only and out[i] < stop_below:
+            break
+    return out
+
+
+@njit(cache=True, fastmath=False)
+def _capsules_batch(a, b, radii, order, kinds, starts, margins, data, lo, hi, glo, ghi, gstart, gend,
+                    cap, stop_below, first_only):
+    out = np.full(a.shape[0], cap)
+    for i in order:
+        out[i] = _capsules_min(a[i], b[i], radii[i], kinds, starts, margins, data, lo, hi, glo, ghi,
+                               gstart, gend, cap, stop_below)
+        if first_only and out[i] < stop_below:
+            break
+    return out
+
+
+@njit(cache=True, fastmath=False)
+def _points_sdf(points, kinds, starts, margins, data):
+    out = np.empty(points.shape[0])
+    for i in range(points.shape[0]):
+        best = _BIG
+        for p in range(kinds.shape[0]):
+            v = _sdf(kinds[p], data, starts[p], points[i]) - margins[p]
+            if v < best:
+                best = v
+        out[i] = best
+    return out
+
+
+# ---- programs -----------------------------------------------------------------------------
+# A program is a pair (fb float64, ib int64) of flat buffers. ib starts with a header of
+# N_SLOTS x 5 integers, (offset, d0, d1, d2, d3) per slot: the slot's array is
+# fb[offset:offset + d0 d1 d2 d3] (float slots) or ib[...] (int slots), of shape (d0, .., d3)
+# with trailing 1s. Slots a program does not use are empty. Kernels read slots through the
+# accessors below (views, no copies); "scratch" slots are work space the kernels write.
+
+N_SLOTS = 64
+# robot (filled by planning.robots.kernel_program)
+S_META = 0          # int: M_* entries (robot type, self-collision flag, cover, model not empty)
+S_LOWER = 1         # float (n,): bounds (position bounds for SE(3))
+S_UPPER = 2
+S_BASE = 3          # float (4, 4)
+S_BODY_RADIUS = 4   # float (1,): SE(3) body radius (max_displacement)
+S_ARM_A = 5         # float (L, dof), S_ARM_C (L,): joint values A q + c
+S_ARM_C = 6
+S_ARM_PARENT = 7    # int (L,)
+S_ARM_ORIGIN = 8    # float (L, 4, 4)
+S_ARM_JTYPE = 9     # int (L,)
+S_ARM_AXIS = 10     # float (L, 3)
+S_LINKS1 = 11       # scratch float (1, L, 4, 4)
+S_LINKS2 = 12       # scratch float (2, L, 4, 4)
+S_Q1 = 13           # scratch float (1, dof)
+S_Q2 = 14           # scratch float (2, dof)
+S_QX = 15           # scratch float (dof,): the state being checked in a motion
+S_SC_LINKS = 16     # int (Kc,): self-collision capsule cover (the whole capsule cover)
+S_SC_A = 17         # float (Kc, 3) link frame
+S_SC_B = 18
+S_SC_R = 19         # float (Kc,)
+S_SC_PAIRS = 20     # int (P, 2)
+S_SC_OUTA = 21      # scratch float (1, Kc, 3)
+S_SC_OUTB = 22
+S_D_LINKS = 23      # int (Ks,): the whole sphere cover, for the arm's displacement bound
+S_D_LOCAL = 24      # float (Ks, 3)
+S_D_RADII = 25      # float (Ks,)
+S_D_JOINTS = 26     # int (J,): links of the moving joints
+S_D_REACH = 27      # float (L,)
+S_D_ANCESTORS = 28  # int (Ks, J): 0/1
+S_D_CENTRES = 29    # scratch float (2, Ks, 3)
+S_D_DV = 30         # scratch float (J,)
+# environment cover (filled by the checker: the cover elements it tests)
+S_CV_LINKS = 32     # int (K,)
+S_CV_A = 33         # float (K, 3): sphere centres or capsule ends a, link frame
+S_CV_B = 34         # float (K, 3): capsule ends b
+S_CV_R = 35         # float (K,)
+S_CV_OUTA = 36      # scratch float (1, K, 3)
+S_CV_OUTB = 37
+# model geometry (planning.checker's packed pieces)
+S_G_KINDS = 40
+S_G_STARTS = 41
+S_G_MARGINS = 42
+S_G_DATA = 43
+S_G_LO = 44
+S_G_HI = 45
+S_G_GLO = 46
+S_G_GHI = 47
+S_G_GSTART = 48
+S_G_GEND = 49
+# FCL poses (filled by planning.scene: the robot shapes it checks)
+S_P_LINKS = 52      # int (S,)
+S_P_LOCAL = 53      # float (S, 4, 4)
+S_P_OUT = 54        # output float (S, 7): tx ty tz qw qx qy qz per shape
+
+# S_META entries
+M_ROBOT, M_SELF, M_COVER, M_GEOMETRY = range(4)
+META_SIZE = 8
+ROBOT_SPHERE, ROBOT_SE3, ROBOT_ARM = range(3)
+COVER_SPHERES, COVER_CAPSULES = range(2)
+
+
+class ProgramBuilder:
+    """Collects the arrays of a program and packs them (see the comment above
+    ``N_SLOTS``). ``meta`` is the S_META row, edited in place before :meth:`build`."""
+
+    def __init__(self) -> None:
+        self._float: dict[int, np.ndarray] = {}
+        self._int: dict[int, np.ndarray] = {}
+        self.meta = np.zeros(META_SIZE, dtype=np.int64)
+
+    def floats(self, slot: int, array) -> None:
+        self._float[slot] = np.array(array, dtype=np.float64)
+
+    def ints(self, slot: int, array) -> None:
+        self._int[slot] = np.array(array, dtype=np.int64)
+
+    def scratch(self, slot: int, shape: tuple[int, ...]) -> None:
+        self._float[slot] = np.zeros(shape, dtype=np.float64)
+
+    def build(self) -> tuple[np.ndarray, np.ndarray]:
+        """The program ``(fb, ib)``."""
+        self._int[S_META] = self.meta.copy()
+        header = np.zeros((N_SLOTS, 5), dtype=np.int64)
+        header[:, 1:] = 1
+        header[:, 1] = 0
+        f_parts, i_parts = [], []
+        f_off, i_off = 0, header.size
+        for table, parts, is_int in ((self._float, f_parts, False), (self._int, i_parts, True)):
+            for slot in sorted(table):
+                a = table[slot]
+                if a.ndim > 4:
+                    raise ValueError(f"program slot {slot}: at most 4 dimensions, got {a.shape}")
+                dims = list(a.shape) + [1] * (4 - a.ndim)
+                header[slot] = [i_off if is_int else f_off, *dims]
+                parts.append(a.ravel())
+                if is_int:
+                    i_off += a.size
+                else:
+                    f_off += a.size
+        fb = np.concatenate(f_parts) if f_parts else np.zeros(0)
+        ib = np.concatenate([header.ravel(), *i_parts])
+        return np.ascontiguousarray(fb, dtype=np.float64), np.ascontiguousarray(ib, dtype=np.int64)
+
+
+def program_view(fb: np.ndarray, ib: np.ndarray, slot: int, ndim: int) -> np.ndarray:
+    """The float array of ``slot`` (of ``ndim`` dimensions) as a numpy view into ``fb``
+    (for outputs)."""
+    o, *dims = (int(v) for v in ib[5 * slot:5 * slot + 5])
+    return fb[o:o + int(np.prod(dims))].reshape(dims[:ndim])
+
+
+@njit(cache=True, inline="always")
+def _f1(fb, ib, s):  # pragma: no cover - compiled
+    h = 5 * s
+    o = ib[h]
+    return fb[o:o + ib[h + 1] * ib[h + 2] * ib[h + 3] * ib[h + 4]]
+
+
+@njit(cache=True, inline="always")
+def _f2(fb, ib, s):  # pragma: no cover - compiled
+    h = 5 * s
+    return _f1(fb, ib, s).reshape((ib[h + 1], ib[h + 2]))
+
+
+@njit(cache=True, inline="always")
+def _f3(fb, ib, s):  # pragma: no cover - compiled
+    h = 5 * s
+    return _f1(fb, ib, s).reshape((ib[h + 1], ib[h + 2], ib[h + 3]))
+
+
+@njit(cache=True, inline="always")
+def _f4(fb, ib, s):  # pragma: no cover - compiled
+    h = 5 * s
+    return _f1(fb, ib, s).reshape((ib[h + 1], ib[h + 2], ib[h + 3], ib[h + 4]))
+
+
+@njit(cache=True, inline="always")
+def _i1(ib, s):  # pragma: no cover - compiled
+    h = 5 * s
+    o = ib[h]
+    return ib[o:o + ib[h + 1] * ib[h + 2] * ib[h + 3] * ib[h + 4]]
+
+
+@njit(cache=True, inline="always")
+def _i2(ib, s):  # pragma: no cover - compiled
+    h = 5 * s
+    return _i1(ib, s).reshape((ib[h + 1], ib[h + 2]))
+
+
+# ---- fused checks -------------------------------------------------------------------------------
+
+@njit(cache=True)
+def bisection_order_kernel(n):  # pragma: no cover - compiled
+    """planning.validate.bisection_order, compiled: the end first, then the midpoints of
+    ever finer halves (breadth first), then index 0 (the only index never a midpoint)."""
+    order = np.empty(max(n, 0), dtype=np.int64)
+    if n <= 0:
+        return order
+    order[0] = n - 1
+    m = 1
+    qa = np.empty(2 * n + 1, dtype=np.int64)
+    qb = np.empty(2 * n + 1, dtype=np.int64)
+    head = 0
+    tail = 1
+    qa[0] = 0
+    qb[0] = n - 1
+    while head < tail:
+        a = qa[head]
+        b = qb[head]
+        head += 1
+        if b - a < 2:
+            continue
+        mid = (a + b) // 2
+        order[m] = mid
+        m += 1
+        qa[tail] = a
+        qb[tail] = mid
+        qa[tail + 1] = mid
+        qb[tail + 1] = b
+        tail += 2
+    if n > 1:
+        order[m] = 0
+    return order
+
+
+@njit(cache=True)
+def _in_bounds(q, fb, ib):  # pragma: no cover - compiled
+    lo = _f1(fb, ib, S_LOWER)
+    hi = _f1(fb, ib, S_UPPER)
+    for i in range(lo.shape[0]):
+        if not (q[i] >= lo[i] and q[i] <= hi[i]):
+            return False
+    return True
+
+
+@njit(cache=True)
+def _sphere_link(q, base, links, b):  # pragma: no cover - compiled
+    # SphereRobot.link_transforms_batch: the base rotation, translated to base @ q
+    for r in range(4):
+        for k in range(4):
+            links[b, 0, r, k] = base[r, k]
+    for r in range(3):
+        links[b, 0, r, 3] = q[b, 0] * base[r, 0] + q[b, 1] * base[r, 1] + q[b, 2] * base[r, 2] + base[r, 3]
+
+
+@njit(cache=True, inline="always")
+def _link_transforms(qs, fb, ib, links):  # pragma: no cover - compiled
+    """Forward kinematics of configurations qs (B, dof) into links (B, L, 4, 4)."""
+    kind = _i1(ib, S_META)[M_ROBOT]
+    base = _f2(fb, ib, S_BASE)
+    if kind == ROBOT_ARM:
+        _arm_fk_kernel(qs, _f2(fb, ib, S_ARM_A), _f1(fb, ib, S_ARM_C), _i1(ib, S_ARM_PARENT),
+                       _f3(fb, ib, S_ARM_ORIGIN), _i1(ib, S_ARM_JTYPE), _f2(fb, ib, S_ARM_AXIS), base, links)
+    elif kind == ROBOT_SE3:
+        _se3_fk_kernel(qs, base, links)
+    else:
+        for b in range(qs.shape[0]):
+            _sphere_link(qs, base, links, b)
+
+
+@njit(cache=True)
+def _self_collides(links, fb, ib):  # pragma: no cover - compiled
+    """Robot.in_self_collision at the configuration of links (1, L, 4, 4)."""
+    sl = _i1(ib, S_SC_LINKS)
+    a = _f3(fb, ib, S_SC_OUTA)
+    b = _f3(fb, ib, S_SC_OUTB)
+    r = _f1(fb, ib, S_SC_R)
+    pairs = _i2(ib, S_SC_PAIRS)
+    _points_kernel(links, sl, _f2(fb, ib, S_SC_A), a)
+    _points_kernel(links, sl, _f2(fb, ib, S_SC_B), b)
+    for p in range(pairs.shape[0]):
+        i, j = pairs[p, 0], pairs[p, 1]
+        if _capsule_distance(a, b, 0, i, j) < r[i] + r[j]:
+            return True
+    return False
+
+
+@njit(cache=True, error_model="numpy")
+def _displacement(q1, q2, fb, ib):  # pragma: no cover - compiled
+    """Robot.max_displacement(q1, q2) of the program's robot."""
+    meta = _i1(ib, S_META)
+    kind = meta[M_ROBOT]
+    if kind == ROBOT_SPHERE:
+        s = 0.0
+        for k in range(q1.shape[0]):
+            s += (q2[k] - q1[k]) * (q2[k] - q1[k])
+        return math.sqrt(s)
+    if kind == ROBOT_SE3:
+        p = 0.0
+        for k in range(3):
+            p += (q2[k] - q1[k]) * (q2[k] - q1[k])
+        na = math.sqrt(q1[3] * q1[3] + q1[4] * q1[4] + q1[5] * q1[5] + q1[6] * q1[6])
+        nb = math.sqrt(q2[3] * q2[3] + q2[4] * q2[4] + q2[5] * q2[5] + q2[6] * q2[6])
+        dot = 0.0
+        for k in range(3, 7):
+            dot += (q1[k] / na) * (q2[k] / nb)
+        angle = 2.0 * math.acos(min(1.0, abs(dot)))
+        return math.sqrt(p) + angle * _f1(fb, ib, S_BODY_RADIUS)[0]
+    qs = _f2(fb, ib, S_Q2)
+    for k in range(qs.shape[1]):
+        qs[0, k] = q1[k]
+        qs[1, k] = q2[k]
+    links = _f4(fb, ib, S_LINKS2)
+    _link_transforms(qs, fb, ib, links)
+    centres = _f3(fb, ib, S_D_CENTRES)
+    _points_kernel(links, _i1(ib, S_D_LINKS), _f2(fb, ib, S_D_LOCAL), centres)
+    A = _f2(fb, ib, S_ARM_A)
+    joints = _i1(ib, S_D_JOINTS)
+    dv = _f1(fb, ib, S_D_DV)
+    for j in range(joints.shape[0]):
+        s = 0.0
+        for k in range(A.shape[1]):
+            s += (q2[k] - q1[k]) * A[joints[j], k]
+        dv[j] = abs(s)
+    return _arm_displacement_kernel(links, centres, _f1(fb, ib, S_D_RADII), joints, _i1(ib, S_ARM_JTYPE),
+                                    _f2(fb, ib, S_ARM_AXIS), _f1(fb, ib, S_D_REACH), _i2(ib, S_D_ANCESTORS), dv)
+
+
+@njit(cache=True, error_model="numpy")
+def _slerp_setup(q1, q2):  # pragma: no cover - compiled
+    """planning.validate.interpolate_states' rotation set-up: unit quaternions on the
+    shorter arc, and the arc's angle (-1: the linear branch)."""
+    qa = np.empty(4)
+    qb = np.empty(4)
+    na = math.sqrt(q1[3] * q1[3] + q1[4] * q1[4] + q1[5] * q1[5] + q1[6] * q1[6])
+    nb = math.sqrt(q2[3] * q2[3] + q2[4] * q2[4] + q2[5] * q2[5] + q2[6] * q2[6])
+    dot = 0.0
+    for k in range(4):
+        qa[k] = q1[3 + k] / na
+        qb[k] = q2[3 + k] / nb
+        dot += qa[k] * qb[k]
+    if dot < 0:
+        for k in range(4):
+            qb[k] = -qb[k]
+        dot = -dot
+    theta = -1.0
+    if not dot > 1 - 1e-12:
+        theta = math.acos(min(dot, 1.0))
+    return qa, qb, theta
+
+
+@njit(cache=True, error_model="numpy")
+def _interpolate(q1, q2, t, se3, qa, qb, theta, x):  # pragma: no cover - compiled
+    """The state a fraction t along q1 -> q2 into x (interpolate_states' arithmetic)."""
+    if not se3:
+        for k in range(q1.shape[0]):
+            x[k] = q1[k] + t * (q2[k] - q1[k])
+        return
+    for k in range(3):
+        x[k] = q1[k] + t * (q2[k] - q1[k])
+    if theta < 0:
+        for k in range(4):
+            x[3 + k] = qa[k] + t * (qb[k] - qa[k])
+    else:
+        s = math.sin(theta)
+        wa = math.sin((1 - t) * theta)
+        wb = math.sin(t * theta)
+        for k in range(4):
+            x[3 + k] = (wa * qa[k] + wb * qb[k]) / s
+    n = math.sqrt(x[3] * x[3] + x[4] * x[4] + x[5] * x[5] + x[6] * x[6])
+    for k in range(4):
+        x[3 + k] = x[3 + k] / n
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _motion_count(q1, q2, resolution, fb, ib):  # pragma: no cover - compiled
+    """planning.validate.motion_parameters' state count."""
+    d = _displacement(q1, q2, fb, ib)
+    if math.isfinite(d):
+        return max(1, int(math.ceil(d / resolution)))
+    return 1
+
+
+@njit(cache=True, error_model="numpy")
+def fused_check(q1, q2, resolution, fb, ib, clearance, motion):  # pragma: no cover - compiled
+    """FastChecker's validity checks, one call each.
+
+    ``motion`` False: the state q1 -- bounds, forward kinematics, cover, self-collision,
+    and the model at least ``clearance`` metres away; returns (valid, 1).
+
+    ``motion`` True: the motion q1 -> q2 (q1 assumed valid) -- the state count from the
+    displacement bound and ``resolution`` (motion_parameters), the bounds of the last state,
+    then every state in bisection order (interpolation, kinematics, self-collision, the
+    model), stopping at the first invalid one; returns (valid, states).
+
+    One entry point for both, with the distance calls written once, because numba optimises
+    every compiled function together with all it calls: each extra layer around the distance
+    code would compile it again.
+    """
+    meta = _i1(ib, S_META)
+    kind = meta[M_ROBOT]
+    se3 = kind == ROBOT_SE3
+    # (a single state allocates nothing: the unused motion variables are placeholders)
+    scratch = _f1(fb, ib, S_QX)
+    qa, qb, theta = _slerp_setup(q1, q2) if (motion and se3) else (scratch, scratch, -1.0)
+    n = 1
+    x = q1
+    if motion:
+        n = _motion_count(q1, q2, resolution, fb, ib)
+        x = scratch
+        _interpolate(q1, q2, n / n, se3, qa, qb, theta, x)
+    if not _in_bounds(x, fb, ib):
+        return False, 1
+    order = bisection_order_kernel(n) if motion else meta
+    direct = kind == ROBOT_SPHERE and meta[M_COVER] == COVER_SPHERES
+    links = _f4(fb, ib, S_LINKS1)
+    qs = _f2(fb, ib, S_Q1)
+    base = _f2(fb, ib, S_BASE)
+    cv_links = _i1(ib, S_CV_LINKS)
+    a = _f3(fb, ib, S_CV_OUTA)
+    b = _f3(fb, ib, S_CV_OUTB)
+    radii = _f1(fb, ib, S_CV_R)
+    kinds = _i1(ib, S_G_KINDS)
+    starts = _i1(ib, S_G_STARTS)
+    margins = _f1(fb, ib, S_G_MARGINS)
+    data = _f1(fb, ib, S_G_DATA)
+    lo = _f2(fb, ib, S_G_LO)
+    hi = _f2(fb, ib, S_G_HI)
+    glo = _f2(fb, ib, S_G_GLO)
+    ghi = _f2(fb, ib, S_G_GHI)
+    gstart = _i1(ib, S_G_GSTART)
+    gend = _i1(ib, S_G_GEND)
+    for k in range(n):
+        if motion:
+            _interpolate(q1, q2, (order[k] + 1) / n, se3, qa, qb, theta, x)
+        if direct:
+            # a sphere robot's cover is its one ball, at the link origin base @ q
+            # (Robot.spheres' arithmetic)
+            for r in range(3):
+                a[0, 0, r] = x[0] * base[r, 0] + x[1] * base[r, 1] + x[2] * base[r, 2] + base[r, 3]
+        else:
+            for j in range(qs.shape[1]):
+                qs[0, j] = x[j]
+            _link_transforms(qs, fb, ib, links)
+            if meta[M_SELF] and _self_collides(links, fb, ib):
+                return False, n
+        if not meta[M_GEOMETRY]:
+            continue
+        if meta[M_COVER] == COVER_SPHERES:
+            if not direct:
+                _points_kernel(links, cv_links, _f2(fb, ib, S_CV_A), a)
+            d = _spheres_min(a[0], radii, kinds, starts, margins, data, lo, hi, glo, ghi, gstart, gend,
+                             clearance, clearance)
+        else:
+            _points_kernel(links, cv_links, _f2(fb, ib, S_CV_A), a)
+            _points_kernel(links, cv_links, _f2(fb, ib, S_CV_B), b)
+            d = _capsules_min(a[0], b[0], radii, kinds, starts, margins, data, lo, hi, glo, ghi, gstart, gend,
+                              clearance, clearance)
+        if d < clearance:
+            return False, n
+    return True, n
+
+
+@njit(cache=True, error_model="numpy")
+def fused_motion_states(q1, q2, resolution, fb, ib):  # pragma: no cover - compiled
+    """The states of a motion check in the order they are checked: (n, dof), bisection
+    order (what planning.validate computes for CollisionScene.motion_valid)."""
+    n = _motion_count(q1, q2, resolution, fb, ib)
+    se3 = _i1(ib, S_META)[M_ROBOT] == ROBOT_SE3
+    qa, qb, theta = _slerp_setup(q1, q2) if se3 else (np.zeros(4), np.zeros(4), -1.0)
+    order = bisection_order_kernel(n)
+    out = np.empty((n, q1.shape[0]))
+    for k in range(n):
+        i = order[k]
+        _interpolate(q1, q2, (i + 1) / n, se3, qa, qb, theta, out[k])
+    return out
+
+
+@njit(cache=True)
+def _quaternion(m, out, o):  # pragma: no cover - compiled
+    """Unit quaternion (w, x, y, z) of the rotation m[:3, :3] into out[o:o + 4] (Shepperd)."""
+    m00, m01, m02 = m[0, 0], m[0, 1], m[0, 2]
+    m10, m11, m12 = m[1, 0], m[1, 1], m[1, 2]
+    m20, m21, m22 = m[2, 0], m[2, 1], m[2, 2]
+    tr = m00 + m11 + m22
+    if tr > 0.0:
+        s = 2.0 * math.sqrt(tr + 1.0)
+        w, x, y, z = 0.25 * s, (m21 - m12) / s, (m02 - m20) / s, (m10 - m01) / s
+    elif m00 > m11 and m00 > m22:
+        s = 2.0 * math.sqrt(1.0 + m00 - m11 - m22)
+        w, x, y, z = (m21 - m12) / s, 0.25 * s, (m01 + m10) / s, (m02 + m20) / s
+    elif m11 > m22:
+        s = 2.0 * math.sqrt(1.0 + m11 - m00 - m22)
+        w, x, y, z = (m02 - m20) / s, (m01 + m10) / s, 0.25 * s, (m12 + m21) / s
+    else:
+        s = 2.0 * math.sqrt(1.0 + m22 - m00 - m11)
+        w, x, y, z = (m10 - m01) / s, (m02 + m20) / s, (m12 + m21) / s, 0.25 * s
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    out[o] = w / n
+    out[o + 1] = x / n
+    out[o + 2] = y / n
+    out[o + 3] = z / n
+
+
+@njit(cache=True)
+def poses_from_transforms(transforms, index, out):  # pragma: no cover - compiled
+    """FCL poses (S', 7) = (translation, quaternion w x y z) of the shapes ``index`` (S',)
+    from their world transforms (S, 4, 4)."""
+    for k in range(index.shape[0]):
+        t = transforms[index[k]]
+        out[k, 0] = t[0, 3]
+        out[k, 1] = t[1, 3]
+        out[k, 2] = t[2, 3]
+        _quaternion(t, out[k], 3)
+
+
+@njit(cache=True)
+def fused_pose_state(q, fb, ib):  # pragma: no cover - compiled
+    """The robot half of CollisionScene's state validity in one call: bounds, forward
+    kinematics, self-collision, and the FCL poses (S_P_OUT) of the checked shapes (the
+    Robot.shape_transforms arithmetic). False when the state is already invalid."""
+    if not _in_bounds(q, fb, ib):
+        return False
+    meta = _i1(ib, S_META)
+    links = _f4(fb, ib, S_LINKS1)
+    qs = _f2(fb, ib, S_Q1)
+    for k in range(qs.shape[1]):
+        qs[0, k] = q[k]
+    _link_transforms(qs, fb, ib, links)
+    if meta[M_SELF] and _self_collides(links, fb, ib):
+        return False
+    shape_links = _i1(ib, S_P_LINKS)
+    local = _f3(fb, ib, S_P_LOCAL)
+    out = _f2(fb, ib, S_P_OUT)
+    m = np.empty((3, 4))
+    for k in range(shape_links.shape[0]):
+        li = shape_links[k]
+        for r in range(3):
+            for j in range(4):
+                m[r, j] = (links[0, li, r, 0] * local[k, 0, j] + links[0, li, r, 1] * local[k, 1, j]
+                           + links[0, li, r, 2] * local[k, 2, j] + links[0, li, r, 3] * local[k, 3, j])
+        out[k, 0] = m[0, 3]
+        out[k, 1] = m[1, 3]
+        out[k, 2] = m[2, 3]
+        _quaternion(m, out[k], 3)
+    return True
