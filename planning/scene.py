@@ -34,6 +34,7 @@ from typing import Any
 import numpy as np
 
 from worldmodel.errors import InputError
+from worldmodel.polygon import convex_polygon_pieces
 from worldmodel.primitives import (
     Box, Cone, Convex, Cylinder, Ellipsoid, Plane, Primitive, Quadric, Sphere, orthonormal_frame,
 )
@@ -47,9 +48,6 @@ from .robots import kernel_program
 # Sides of the polygon that stands for a cone's circular rims in FCL (circumscribed, so the
 # FCL solid contains the true frustum; the excess is r * (1/cos(pi/N) - 1) = 0.12 % of r).
 CONE_SECTIONS = 64
-# Relative tolerance of the convexity / degeneracy tests on plane polygons.
-_POLY_TOL = 1e-9
-
 # Rough sizes of FCL's data structures (bytes), for the ``memory_bytes`` estimate.
 _BV_NODE_OBBRSS = 264      # BVNode<OBBRSS>: OBB (15 doubles) + RSS (16 doubles) + 2 ints
 _AABB_TREE_NODE = 96       # DynamicAABBTree node: AABB (6 doubles) + parent/children/data
@@ -97,134 +95,6 @@ class Piece:
     primitive_id: int
     margin: float
     params: dict[str, Any] = field(default_factory=dict)
-
-
-def _polygon_area2(p: np.ndarray) -> float:
-    x, y = p[:, 0], p[:, 1]
-    return float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
-
-
-def _is_convex_ccw(p: np.ndarray, tol: float) -> bool:
-    e = np.roll(p, -1, axis=0) - p
-    cross = e[:, 0] * np.roll(e[:, 1], -1) - e[:, 1] * np.roll(e[:, 0], -1)
-    return bool(np.all(cross >= -tol))
-
-
-def _clean_polygon(p: np.ndarray, tol: float) -> np.ndarray:
-    """Drop repeated and collinear vertices of a closed 2-D polygon."""
-    keep = np.linalg.norm(p - np.roll(p, 1, axis=0), axis=1) > tol
-    p = p[keep]
-    changed = True
-    while changed and len(p) >= 3:
-        e0 = p - np.roll(p, 1, axis=0)
-        e1 = np.roll(p, -1, axis=0) - p
-        cross = e0[:, 0] * e1[:, 1] - e0[:, 1] * e1[:, 0]
-        scale = np.linalg.norm(e0, axis=1) * np.linalg.norm(e1, axis=1)
-        flat = np.abs(cross) <= tol * np.maximum(scale, tol)
-        changed = bool(np.any(flat))
-        if changed:
-            p = p[~flat]
-    return p
-
-
-def _ear_clip(p: np.ndarray) -> list[list[int]]:
-    """Triangulate a simple CCW polygon (K, 2) by ear clipping; index triples."""
-    idx = list(range(len(p)))
-    tris: list[list[int]] = []
-
-    def cross(o, a, b) -> float:
-        return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
-
-    guard = 0
-    while len(idx) > 3 and guard < 10 * len(p) ** 2:
-        guard += 1
-        n = len(idx)
-        for k in range(n):
-            i0, i1, i2 = idx[k - 1], idx[k], idx[(k + 1) % n]
-            a, b, c = p[i0], p[i1], p[i2]
-            if cross(a, b, c) <= 0:
-                continue
-            inside = False
-            for j in idx:
-                if j in (i0, i1, i2):
-                    continue
-                q = p[j]
-                if cross(a, b, q) >= 0 and cross(b, c, q) >= 0 and cross(c, a, q) >= 0:
-                    inside = True
-                    break
-            if not inside:
-                tris.append([i0, i1, i2])
-                idx.pop(k)
-                break
-        else:  # no ear: a self-intersecting polygon; fan the rest (best effort)
-            tris.extend([idx[0], idx[j], idx[j + 1]] for j in range(1, len(idx) - 1))
-            return tris
-    tris.append(idx[:3])
-    return tris
-
-
-def _merge_convex(p: np.ndarray, tris: list[list[int]], tol: float) -> list[list[int]]:
-    """Hertel-Mehlhorn: merge triangles across diagonals while the union stays convex."""
-    polys = [list(t) for t in tris]
-    merged = True
-    while merged:
-        merged = False
-        for a in range(len(polys)):
-            for b in range(a + 1, len(polys)):
-                pa, pb = polys[a], polys[b]
-                shared = None
-                for i in range(len(pa)):
-                    u, v = pa[i], pa[(i + 1) % len(pa)]
-                    for j in range(len(pb)):
-                        if pb[j] == v and pb[(j + 1) % len(pb)] == u:
-                            shared = (i, j)
-                            break
-                    if shared:
-                        break
-                if not shared:
-                    continue
-                i, j = shared
-                # pa from v (after u) round to u, then pb from u round to v, without repeats
-                ra = pa[i + 1:] + pa[:i + 1]          # starts at v, ends at u
-                rb = pb[j + 1:] + pb[:j + 1]          # starts at u, ends at v
-                union = ra[:-1] + rb[:-1]
-                if _is_convex_ccw(p[union], tol):
-                    polys[a] = union
-                    polys.pop(b)
-                    merged = True
-                    break
-            if merged:
-                break
-    return polys
-
-
-def convex_polygon_pieces(polygon2d: np.ndarray) -> list[np.ndarray]:
-    """Split a simple 2-D polygon into convex CCW pieces.
-
-    Parameters
-    ----------
-    polygon2d : (K, 2) float64
-        Vertices in order (either orientation).
-
-    Returns
-    -------
-    list of (M, 2) float64
-        Convex pieces, counter-clockwise; empty for a degenerate (zero-area) polygon.
-    """
-    p = np.asarray(polygon2d, dtype=np.float64)
-    scale = float(np.ptp(p, axis=0).max()) if len(p) else 0.0
-    if len(p) < 3 or scale <= 0:
-        return []
-    tol = _POLY_TOL * scale
-    p = _clean_polygon(p, tol)
-    if len(p) < 3 or abs(_polygon_area2(p)) <= tol * scale:
-        return []
-    if _polygon_area2(p) < 0:
-        p = p[::-1].copy()
-    if _is_convex_ccw(p, tol * scale):
-        return [p]
-    tris = _ear_clip(p)
-    return [p[poly] for poly in _merge_convex(p, tris, tol * scale) if abs(_polygon_area2(p[poly])) > tol * scale]
 
 
 def plane_frame(plane: Plane) -> tuple[np.ndarray, np.ndarray]:

@@ -116,6 +116,7 @@ def merge_convex(p: np.ndarray, tris: list[list[int]], tol: float) -> list[list[
 
 
 def _prepared(polygon2d: np.ndarray) -> tuple[np.ndarray, float] | None:
+    """The cleaned, counter-clockwise polygon and the area tolerance, or None if degenerate."""
     p = np.asarray(polygon2d, dtype=np.float64)
     scale = float(np.ptp(p, axis=0).max()) if len(p) else 0.0
     if len(p) < 3 or scale <= 0:
@@ -126,7 +127,7 @@ def _prepared(polygon2d: np.ndarray) -> tuple[np.ndarray, float] | None:
         return None
     if polygon_area2(p) < 0:
         p = p[::-1].copy()
-    return p, tol
+    return p, tol * scale
 
 
 def convex_polygon_pieces(polygon2d: np.ndarray) -> list[np.ndarray]:
@@ -145,11 +146,10 @@ def convex_polygon_pieces(polygon2d: np.ndarray) -> list[np.ndarray]:
     prep = _prepared(polygon2d)
     if prep is None:
         return []
-    p, tol = prep
-    if is_convex_ccw(p, tol * float(np.ptp(p, axis=0).max())):
+    p, area_tol = prep
+    if is_convex_ccw(p, area_tol):
         return [p]
-    s = tol * float(np.ptp(p, axis=0).max())
-    return [p[poly] for poly in merge_convex(p, ear_clip(p), s) if abs(polygon_area2(p[poly])) > s]
+    return [p[poly] for poly in merge_convex(p, ear_clip(p), area_tol) if abs(polygon_area2(p[poly])) > area_tol]
 
 
 def triangulate_polygon(polygon2d: np.ndarray) -> np.ndarray:
