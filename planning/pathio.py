@@ -6,11 +6,11 @@ from __future__ import annotations
 import json
 import math
 import os
-from pathlib import Path
 from typing import Any
 
 from worldmodel.atomic import write_text
 from worldmodel.errors import InputError
+from worldmodel.jsonfile import read_json
 
 FORMAT = "worldmodel-path"
 VERSION = 1
@@ -73,15 +73,4 @@ def validate_path_dict(d: Any, path: str | os.PathLike | None = None) -> dict[st
 
 def read_path(path: str | os.PathLike) -> dict[str, Any]:
     """Read and validate a path JSON file."""
-    p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise InputError("no such file", path) from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise InputError(f"cannot read: {e.__class__.__name__}", path) from None
-    try:
-        d = json.loads(text)
-    except json.JSONDecodeError as e:
-        raise InputError(f"not valid JSON (line {e.lineno}: {e.msg})", path) from None
-    return validate_path_dict(d, path)
+    return validate_path_dict(read_json(path), path)

@@ -5,11 +5,11 @@ from __future__ import annotations
 import json
 import os
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 from .atomic import write_text
 from .errors import InputError
+from .jsonfile import read_json
 from .primitives import Primitive, from_dict
 
 FORMAT = "worldmodel"
@@ -143,15 +143,4 @@ class WorldModel:
     @classmethod
     def load(cls, path: str | os.PathLike) -> "WorldModel":
         """Read and validate a world-model JSON file."""
-        p = Path(path)
-        try:
-            text = p.read_text(encoding="utf-8")
-        except FileNotFoundError:
-            raise InputError("no such file", path) from None
-        except (OSError, UnicodeDecodeError) as e:
-            raise InputError(f"cannot read: {e.__class__.__name__}", path) from None
-        try:
-            d = json.loads(text)
-        except json.JSONDecodeError as e:
-            raise InputError(f"not valid JSON (line {e.lineno}: {e.msg})", path) from None
-        return cls.from_dict(d, path)
+        return cls.from_dict(read_json(path), path)
