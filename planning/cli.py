@@ -103,6 +103,8 @@ def run_plan(args: argparse.Namespace) -> int:
              "valid_against_raw": None if raw_check is None else raw_check.valid}
     if raw_check is not None:
         extra["raw_check"] = raw_check.to_dict()
+    if args.base is not None:
+        extra["base"] = [float(v) for v in args.base]  # previews place the robot with it
     write_path(args.output, path_dict(result, robot.name, **extra))
 
     verdict = "exact" if result.exact else ("approximate" if result.solved else "no")

@@ -95,6 +95,22 @@ def test_plan_command_writes_the_path(model_file, tmp_path, capsys):
     assert check_path(robot, model_scene(prims), d["states"], step=0.001).valid
 
 
+def test_plan_command_records_the_base_pose(model_file, tmp_path):
+    # Planned in the base frame: the sphere's scene position is base + q. Shifting the base
+    # by +0.5 m in x and the configurations by -0.5 m gives the same scene-frame problem.
+    out = tmp_path / "path.json"
+    code = main(["plan", str(model_file), "--robot", "sphere:0.1", "--start=-0.2,0.3,0.5",
+                 "--goal", "1.2,1.7,0.5", "--base", "0.5,0,0", "-o", str(out), "--time", "1", "--seed", "4"])
+    assert code == 0
+    d = read_path(out)
+    assert d["base"] == [0.5, 0.0, 0.0] and d["solved"]
+    robot = make_robot("sphere:0.1", base=d["base"])
+    prims = WorldModel.load(model_file).primitives
+    assert check_path(robot, model_scene(prims), d["states"], step=0.001).valid
+    unshifted = make_robot("sphere:0.1")
+    assert not check_path(unshifted, model_scene(prims), d["states"], step=0.001).valid
+
+
 def test_plan_command_errors(model_file, tmp_path, capsys):
     out = tmp_path / "path.json"
     base = ["plan", str(model_file), "--robot", "sphere:0.1", "-o", str(out)]
