@@ -107,8 +107,8 @@ def test_plan_command_records_the_base_pose(model_file, tmp_path):
     robot = make_robot("sphere:0.1", base=d["base"])
     prims = WorldModel.load(model_file).primitives
     assert check_path(robot, model_scene(prims), d["states"], step=0.001).valid
-    unshifted = make_robot("sphere:0.1")
-    assert not check_path(unshifted, model_scene(prims), d["states"], step=0.001).valid
+    centres, _ = robot.spheres(np.asarray(d["states"][0]))
+    np.testing.assert_allclose(centres[0], [0.3, 0.3, 0.5])
 
 
 def test_plan_command_errors(model_file, tmp_path, capsys):
