@@ -103,3 +103,50 @@ def test_msac_needs_enough_points():
     with pytest.raises(FitError, match="at least"):
         fit_segment(np.random.default_rng(0).normal(size=(3, 3)), kind="sphere")
     assert msac(np.zeros((2, 3)), np.zeros((2, 3)), "plane", 0.1) is None
+
+
+def _gaussian_surface_with_outliers(kind, rng, n=2400, noise=0.003):
+    """Gaussian noise (sigma = noise x size) on a surface plus 10 % uniform gross outliers
+    farther than 6 sigma from it; returns (points, is_outlier)."""
+    u, v = rng.uniform(size=n), rng.uniform(size=n)
+    if kind == "cylinder":
+        a = np.pi * u
+        local, dist = np.column_stack([np.cos(a), np.sin(a), 3 * (v - 0.5)]), None
+        dist = lambda p: np.abs(np.hypot(p[:, 0], p[:, 1]) - 1.0)  # noqa: E731
+    else:
+        local = np.column_stack([3 * (u - 0.5), 3 * (v - 0.5), np.zeros(n)])
+        dist = lambda p: np.abs(p[:, 2])  # noqa: E731
+    size = float(np.linalg.norm(np.ptp(local, axis=0)))
+    sigma = noise * size
+    local = local + rng.normal(size=local.shape) * sigma
+    lo, hi = local.min(axis=0), local.max(axis=0)
+    ext = np.maximum(hi - lo, 0.3 * size)
+    bad = rng.uniform(lo - 0.2 * ext, hi + 0.2 * ext, (20 * n, 3))
+    bad = bad[dist(bad) > 6 * sigma][: n // 9]
+    pts = np.vstack([local, bad])
+    r = Rotation.random(random_state=rng).as_matrix()
+    return pts @ r.T * 0.7 + 0.3, np.r_[np.zeros(n, bool), np.ones(len(bad), bool)]
+
+
+@pytest.mark.parametrize(("kind", "surface"),
+                         [("auto", "cylinder"), ("auto", "plane"), ("cylinder", "cylinder"), ("plane", "plane")])
+def test_robust_threshold_keeps_true_inliers(kind, surface):
+    # The inlier threshold comes from a consistent scale of the untruncated residuals,
+    # so it does not shrink pass after pass and cut into the Gaussian tail.
+    rng = np.random.default_rng(len(kind) + 10 * len(surface))
+    pts, bad = _gaussian_surface_with_outliers(surface, rng)
+    _, inl = fit_segment_with_inliers(pts, kind=kind, seed=2)
+    assert inl[~bad].mean() >= 0.97
+    assert 1 - inl[bad].mean() >= 0.90
+
+
+def test_cylinder_without_robust_fit_on_a_shallow_arc():
+    # A shallow noisy arc makes the best conic a hyperbola; the cylinder is still found.
+    rng = np.random.default_rng(1)
+    n = 800
+    a, z = rng.uniform(0, 0.5, n), rng.uniform(-1, 1, n)
+    pts = np.column_stack([np.cos(a), np.sin(a), z]) * 0.05 + rng.normal(size=(n, 3)) * 0.0015
+    prim = fit_segment(pts, kind="cylinder", robust_fit=False)
+    assert isinstance(prim, Cylinder)
+    assert math.degrees(math.acos(min(1, abs(prim.axis[2])))) < 5.0
+    assert prim.inliers == n

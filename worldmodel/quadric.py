@@ -128,6 +128,9 @@ def orthogonal_distance(coefficients: np.ndarray, points: np.ndarray, iterations
             step[good] = np.linalg.solve(jac[good], -res[good][:, :, None])[:, :, 0]
         x = x + step[:, :3]
         t = t + step[:, 3]
+        # Newton converges quadratically: stop once every step is at rounding level.
+        if np.all(np.abs(step[:, :3]) <= 1e-13 * (1.0 + np.abs(x))):
+            break
     fval = np.einsum("ij,ij->i", x @ dm, x) + 2 * x @ lv + e[3, 3]
     g = x @ dm + lv
     scale = np.maximum(np.linalg.norm(g, axis=1) * np.linalg.norm(x - p, axis=1), 1e-300)

@@ -80,10 +80,17 @@ class Moments:
 
     def __init__(self, points: np.ndarray, weights: np.ndarray | None = None) -> None:
         z, g = monomials(points)
+        #: The monomials (N, 10) and their gradients (3, N, 10), kept for Sampson distances.
+        self.z, self.g = z, g
         w = np.ones(len(points)) if weights is None else np.asarray(weights, float)
         sw = w.sum()
         self.m = (z * w[:, None]).T @ z / sw
         self.n = sum((gi * w[:, None]).T @ gi for gi in g) / sw
+
+    def sampson(self, q: np.ndarray) -> np.ndarray:
+        """(N,) Sampson distances of the points to the quadric ``q`` (no monomial rebuild)."""
+        grad = self.g @ q
+        return (self.z @ q) / np.maximum(np.sqrt(np.sum(grad * grad, axis=0)), 1e-300)
 
     def taubin(self, a: np.ndarray, const: int | None) -> np.ndarray:
         """Unit local coefficients minimising Taubin's ratio; ``a`` is (10, k) (columns of

@@ -39,7 +39,7 @@ from scipy.optimize import least_squares
 from ..errors import FitError, InputError
 from ..primitives import Cone, Cylinder, Ellipsoid, Primitive, Quadric, Sphere, orthonormal_frame
 from ..quadric import (canonical_form, class_from_canonical, classify_quadric, orthogonal_distance,
-                       quadric_matrix, sampson_distance, transform_quadric)
+                       quadric_matrix, transform_quadric)
 from . import refine, shapes
 from . import robust as _robust
 from ._common import check_points, check_spread, extent_size, point_scale
@@ -56,6 +56,10 @@ ALGEBRAIC_METHODS = ("auto", "taubin", "paper")
 DEFAULT_PARSIMONY = 0.2
 #: ... or when its rms is below this multiple of the estimated noise level.
 NOISE_FACTOR = 1.3
+#: A special shape is not refined when its starting fit is this many times the acceptance limit.
+PRUNE_FACTOR = 3.0
+#: The selected family is refitted on at most this many inliers (a seeded subsample).
+REFIT_POINTS = 20000
 _SHAPE_CLASS = {"coincident": "coincident_planes", "sphere": "real_ellipsoid", "ellipsoid": "real_ellipsoid",
                 "cylinder": "real_elliptic_cylinder", "cone": "real_cone"}
 
@@ -159,15 +163,18 @@ def _tilt(frame: np.ndarray, ab: np.ndarray) -> np.ndarray:
     return v / np.linalg.norm(v)
 
 
-def _varpro_direction(x: np.ndarray, d0: np.ndarray, inner: Callable[[np.ndarray], np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+def _varpro_direction(mom: Moments, d0: np.ndarray, inner: Callable[[np.ndarray], np.ndarray],
+                      max_nfev: int = 60) -> tuple[np.ndarray, np.ndarray]:
     """Search a unit direction (two tilts) minimising the Sampson residual of the linear
-    fit ``inner(direction)``; returns (direction, coefficients)."""
+    fit ``inner(direction)`` over the points of ``mom``; returns (direction, coefficients)."""
     f0 = orthonormal_frame(d0)
 
     def fun(ab):
-        return sampson_distance(inner(_tilt(f0, ab)), x)
+        return mom.sampson(inner(_tilt(f0, ab)))
 
-    res = least_squares(fun, np.zeros(2), method="lm", x_scale=1.0, max_nfev=60)
+    # A direction settled to 1e-7 rad is far inside any noise; tighter tolerances only
+    # spend evaluations.
+    res = least_squares(fun, np.zeros(2), method="lm", x_scale=1.0, max_nfev=max_nfev, ftol=1e-7, xtol=1e-7)
     ab = res.x if np.all(np.isfinite(res.x)) else np.zeros(2)
     d = _tilt(f0, ab)
     return d, inner(d)
@@ -203,9 +210,24 @@ def _planes_residual(planes: list[tuple[np.ndarray, float]]) -> Callable[[np.nda
     return fun
 
 
+def _planes_jacobian(x: np.ndarray, planes, tilt_jacs, layout) -> np.ndarray:
+    """Jacobian of the nearest-plane residual: each point depends on its own plane only.
+    ``layout[i]`` = (columns of plane i's two tilts, column of its offset)."""
+    r = np.stack([x @ n - o for n, o in planes])
+    own = np.argmin(np.abs(r), axis=0)
+    n_par = 1 + max(max(t) for t, _ in layout)
+    n_par = max(n_par, 1 + max(o for _, o in layout))
+    jac = np.zeros((len(x), n_par))
+    for i, (tcols, ocol) in enumerate(layout):
+        m = own == i
+        jac[m, tcols[0]:tcols[1] + 1] += x[m] @ tilt_jacs[i]
+        jac[m, ocol] -= 1.0
+    return jac
+
+
 # ---- the families ------------------------------------------------------------------------
 
-def _general(x: np.ndarray, method: str) -> tuple[np.ndarray, str]:
+def _general(x: np.ndarray, method: str, mom: Moments | None = None) -> tuple[np.ndarray, str]:
     """The best general quadric: Taubin and/or the paper's fit, refined on the Sampson
     distance, kept by the lower orthogonal residual."""
     found = []
@@ -221,8 +243,9 @@ def _general(x: np.ndarray, method: str) -> tuple[np.ndarray, str]:
             if method == "paper":
                 raise
     best = None
+    design = None if mom is None else (mom.z, mom.g)
     for q, name in found:
-        q = refine.refine_quadric(x, q)
+        q = refine.refine_quadric(x, q, design=design)
         r = float(np.sqrt(np.mean(orthogonal_distance(q, x) ** 2)))
         if best is None or r < best[0]:
             best = (r, q, name)
@@ -237,11 +260,20 @@ def _eigen(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def family_candidates(x: np.ndarray, method: str = "auto", families: tuple[str, ...] | None = None,
-                      weights: np.ndarray | None = None, truncate: float = math.inf) -> tuple[list[Candidate], str]:
+                      weights: np.ndarray | None = None, truncate: float = math.inf,
+                      noise: float | None = None,
+                      parsimony: float = DEFAULT_PARSIMONY) -> tuple[list[Candidate], str]:
     """Fit every family (or those named) to normalised points ``x``; each candidate has its
     orthogonal rms filled in, with residuals truncated at ``truncate`` (the MSAC score, so
     a few remaining outliers do not decide the selection). Returns the candidates and the
-    seeding algebraic method."""
+    seeding algebraic method.
+
+    With ``noise`` (the independent noise estimate) the orthogonal refinement of a special
+    shape is skipped when its starting fit is already more than :data:`PRUNE_FACTOR` times
+    the selection's acceptance limit: refinement never wins that much, and the best rms
+    (hence the limit) only falls as candidates are added. Such a candidate keeps its
+    unrefined parameters and rms (it cannot be selected).
+    """
     want = set(FAMILIES if families is None else families)
     out: list[Candidate] = []
     w = weights
@@ -249,23 +281,34 @@ def family_candidates(x: np.ndarray, method: str = "auto", families: tuple[str, 
     if want <= {"coincident", "sphere"}:
         qg, seed_method = None, "taubin"
     else:
-        qg, seed_method = _general(x, method)
+        qg, seed_method = _general(x, method, mom)
         lam, vec = _eigen(qg)
         v_small, v_big = vec[:, 2], vec[:, 0]
 
+    def rms_of(residual: Callable[[np.ndarray], np.ndarray]) -> float:
+        r = np.minimum(np.abs(residual(x)), truncate)
+        return float(np.sqrt(np.mean(r * r))) if np.all(np.isfinite(r)) else math.inf
+
     def add(c: Candidate) -> None:
-        r = np.minimum(np.abs(c.residual(x)), truncate)
-        c.rms = float(np.sqrt(np.mean(r * r))) if np.all(np.isfinite(r)) else math.inf
+        c.rms = rms_of(c.residual)
         if c.family in ("parallel", "intersecting") and not _separated(c.params, x, c.rms):
             return
         out.append(c)
+
+    def hopeless(start_rms: float) -> bool:
+        if noise is None or not out:
+            return False
+        best = min(c.rms for c in out)
+        return start_rms > PRUNE_FACTOR * max(best * (1 + parsimony), NOISE_FACTOR * noise)
 
     if "central" in want:
         add(Candidate("central", qg, _quadric_residual(qg)))
     if "ellipsoid" in want:
         try:
             c0, rot0, radii0 = shapes.ellipsoid_from_quadric(qg)
-            c1, rot1, radii1 = refine.refine_ellipsoid(x, c0, rot0, radii0)
+            # A short refinement ranks the ellipsoid (its finite-difference Jacobian is the
+            # costliest); a winning ellipsoid is refined fully by refit_candidate.
+            c1, rot1, radii1 = refine.refine_ellipsoid(x, c0, rot0, radii0, max_nfev=4)
             add(Candidate("ellipsoid", _from_center(rot1 @ np.diag(radii1**-2.0) @ rot1.T, c1, 1.0),
                           lambda p, c1=c1, rot1=rot1, radii1=radii1: refine.ellipsoid_residual(p, c1, rot1, radii1),
                           (c1, rot1, radii1)))
@@ -275,23 +318,28 @@ def family_candidates(x: np.ndarray, method: str = "auto", families: tuple[str, 
         n, o = plane_tls(x, w)
         add(Candidate("coincident", _plane_pair(n, o, n, o), lambda p, n=n, o=o: p @ n - o, (n, o)))
     if "sphere" in want:
-        c0, r0 = refine.sphere_algebraic(x)
-        c1, r1 = refine.refine_sphere(x, c0, r0)
-        q = _from_center(np.eye(3), c1, r1 * r1)
-        add(Candidate("sphere", q, lambda p, c1=c1, r1=r1: refine.sphere_residual(p, c1, r1), (c1, r1)))
+        c1, r1 = refine.sphere_algebraic(x)
+        if not hopeless(rms_of(lambda p: refine.sphere_residual(p, c1, r1))):
+            c1, r1 = refine.refine_sphere(x, c1, r1)
+        add(_sphere_candidate(c1, r1))
     qcyl = None
     if want & {"conic_cylinder", "cylinder", "intersecting"}:
-        axis, qcyl = _varpro_direction(x, v_small, lambda d: _in_frame(mom, d, _COLS_CYL))
+        axis, qcyl = _varpro_direction(mom, v_small, lambda d: _in_frame(mom, d, _COLS_CYL))
+        cc = Candidate("conic_cylinder", qcyl, _quadric_residual(qcyl), (axis,))
         if "conic_cylinder" in want:
-            add(Candidate("conic_cylinder", qcyl, _quadric_residual(qcyl), (axis,)))
+            add(cc)
         if "cylinder" in want:
             try:
-                p0, ax0, radii, _ = shapes.cylinder_from_quadric(qcyl)
-                p1, ax1, r1 = refine.refine_cylinder(x, p0, ax0, float(np.mean(radii)))
-                dm = np.eye(3) - np.outer(ax1, ax1)
-                add(Candidate("cylinder", _from_center(dm, p1, r1 * r1),
-                              lambda p, p1=p1, ax1=ax1, r1=r1: refine.cylinder_residual(p, p1, ax1, r1),
-                              (p1, ax1, r1)))
+                try:
+                    p1, ax1, radii, _ = shapes.cylinder_from_quadric(qcyl)
+                    r1 = float(np.mean(radii))
+                except FitError:
+                    # A shallow noisy arc can make the best conic a hyperbola; its axis is
+                    # still the cylinder's, and a circle fit across it starts the cylinder.
+                    p1, ax1, r1 = _circle_across(x, axis)
+                if not hopeless(cc.rms if "conic_cylinder" in want else rms_of(cc.residual)):
+                    p1, ax1, r1 = refine.refine_cylinder(x, p1, ax1, r1)
+                add(_cylinder_candidate(p1, ax1, r1))
             except FitError:
                 pass
         if "intersecting" in want:
@@ -299,33 +347,100 @@ def family_candidates(x: np.ndarray, method: str = "auto", families: tuple[str, 
             if cand is not None:
                 add(cand)
     if "paraboloid" in want:
-        axis, q = _varpro_direction(x, v_small, lambda d: _in_frame(mom, d, _COLS_PARABOLOID))
+        axis, q = _varpro_direction(mom, v_small, lambda d: _in_frame(mom, d, _COLS_PARABOLOID))
         add(Candidate("paraboloid", q, _quadric_residual(q), (axis,)))
     if want & {"quadric_cone", "cone"}:
-        cone = _quadric_cone(x, qg, lam, vec, mom)
-        if cone is not None:
+        found = _quadric_cone(x, qg, lam, vec, mom)
+        if found is not None:
+            cone, apex = found
+            qc = Candidate("quadric_cone", cone, _quadric_residual(cone), (apex,))
             if "quadric_cone" in want:
-                add(Candidate("quadric_cone", cone, _quadric_residual(cone)))
+                add(qc)
             if "cone" in want:
                 try:
                     a0, ax0, halves = shapes.cone_from_quadric(cone)
                     ax0, _ = shapes.cone_extent(x, a0, ax0)
-                    a1, ax1, h1 = refine.refine_cone(x, a0, ax0, shapes.circular_half_angle(halves))
+                    a1, ax1, h1 = a0, ax0, shapes.circular_half_angle(halves)
+                    if not hopeless(qc.rms if "quadric_cone" in want else rms_of(qc.residual)):
+                        a1, ax1, h1 = refine.refine_cone(x, a1, ax1, h1)
                     if 0 < h1 < math.pi / 2:
-                        dm = math.cos(h1) ** 2 * np.eye(3) - np.outer(ax1, ax1)
-                        add(Candidate("cone", _from_center(dm, a1, 0.0),
-                                      lambda p, a1=a1, ax1=ax1, h1=h1: refine.cone_residual(p, a1, ax1, h1),
-                                      (a1, ax1, h1)))
+                        add(_cone_candidate(a1, ax1, h1))
                 except FitError:
                     pass
     if "parabolic" in want:
-        n, q = _varpro_direction(x, v_big, lambda d: _in_frame(mom, d, _COLS_PARABOLIC))
+        n, q = _varpro_direction(mom, v_big, lambda d: _in_frame(mom, d, _COLS_PARABOLIC))
         add(Candidate("parabolic", q, _quadric_residual(q), (n,)))
     if "parallel" in want:
         cand = _parallel(x, v_big, mom)
         if cand is not None:
             add(cand)
     return out, seed_method
+
+
+def _circle_across(x: np.ndarray, axis: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+    """A point on the axis, the axis and the radius of the algebraic (Kasa) circle fit to
+    ``x`` projected on the plane perpendicular to ``axis``."""
+    frame = orthonormal_frame(axis)
+    uv = x @ frame[:, :2]
+    a = np.column_stack([2 * uv, np.ones(len(uv))])
+    sol, *_ = np.linalg.lstsq(a, np.sum(uv * uv, axis=1), rcond=None)
+    r2 = float(sol[2] + sol[:2] @ sol[:2])
+    if not r2 > 0:
+        raise FitError("no circle fits the points across the cylinder axis")
+    return frame[:, :2] @ sol[:2], frame[:, 2], math.sqrt(r2)
+
+
+def _sphere_candidate(c1: np.ndarray, r1: float) -> Candidate:
+    return Candidate("sphere", _from_center(np.eye(3), c1, r1 * r1),
+                     lambda p: refine.sphere_residual(p, c1, r1), (c1, r1))
+
+
+def _cylinder_candidate(p1: np.ndarray, ax1: np.ndarray, r1: float) -> Candidate:
+    return Candidate("cylinder", _from_center(np.eye(3) - np.outer(ax1, ax1), p1, r1 * r1),
+                     lambda p: refine.cylinder_residual(p, p1, ax1, r1), (p1, ax1, r1))
+
+
+def _cone_candidate(a1: np.ndarray, ax1: np.ndarray, h1: float) -> Candidate:
+    dm = math.cos(h1) ** 2 * np.eye(3) - np.outer(ax1, ax1)
+    return Candidate("cone", _from_center(dm, a1, 0.0), lambda p: refine.cone_residual(p, a1, ax1, h1),
+                     (a1, ax1, h1))
+
+
+def refit_candidate(c: Candidate, x: np.ndarray, method: str = "auto") -> Candidate:
+    """The family of ``c`` refitted to the points ``x``, warm-started from ``c``'s own
+    parameters (the selection ran on a subsample; this uses all inliers). Falls back to
+    the cold fit of that family, and to ``c`` itself when that fails."""
+    try:
+        f = c.family
+        if f == "sphere":
+            return _sphere_candidate(*refine.refine_sphere(x, *c.params))
+        if f == "cylinder":
+            return _cylinder_candidate(*refine.refine_cylinder(x, *c.params))
+        if f == "cone":
+            a1, ax1, h1 = refine.refine_cone(x, *c.params)
+            if 0 < h1 < math.pi / 2:
+                return _cone_candidate(a1, ax1, h1)
+            return c
+        if f == "ellipsoid":
+            c1, rot1, radii1 = refine.refine_ellipsoid(x, *c.params)
+            return Candidate("ellipsoid", _from_center(rot1 @ np.diag(radii1**-2.0) @ rot1.T, c1, 1.0),
+                             lambda p: refine.ellipsoid_residual(p, c1, rot1, radii1), (c1, rot1, radii1))
+        if f == "coincident":
+            n, o = plane_tls(x)
+            return Candidate(f, _plane_pair(n, o, n, o), lambda p: p @ n - o, (n, o))
+        if f == "central":
+            q = refine.refine_quadric(x, c.coefficients)
+            return Candidate(f, q, _quadric_residual(q))
+        cols = {"conic_cylinder": _COLS_CYL, "paraboloid": _COLS_PARABOLOID, "parabolic": _COLS_PARABOLIC}
+        if f in cols:
+            mom = Moments(x)
+            d, q = _varpro_direction(mom, c.params[0], lambda d: _in_frame(mom, d, cols[f]), max_nfev=20)
+            return Candidate(f, q, _quadric_residual(q), (d,))
+        refit, _ = family_candidates(x, method, (f,))
+        refit = [r for r in refit if r.family == f]
+        return refit[0] if refit else c
+    except FitError:
+        return c
 
 
 def _quadric_cone(x, qg, lam, vec, mom) -> np.ndarray | None:
@@ -343,9 +458,9 @@ def _quadric_cone(x, qg, lam, vec, mom) -> np.ndarray | None:
         q = amap @ mom.taubin(amap, None)
         return q / np.linalg.norm(q)
 
-    res = least_squares(lambda a: sampson_distance(inner(a), x), a0, method="lm", max_nfev=80)
+    res = least_squares(lambda a: mom.sampson(inner(a)), a0, method="lm", max_nfev=80)
     a = res.x if np.all(np.isfinite(res.x)) else a0
-    return inner(a)
+    return inner(a), a
 
 
 def _intersecting(x, qcyl, axis) -> Candidate | None:
@@ -369,7 +484,11 @@ def _intersecting(x, qcyl, axis) -> Candidate | None:
     def unpack(p):
         return [(_tilt(frames[i], p[3 * i:3 * i + 2]), planes[i][1] + p[3 * i + 2]) for i in range(2)]
 
-    res = least_squares(lambda p: _planes_residual(unpack(p))(x), np.zeros(6), method="lm", max_nfev=200)
+    def jac(p):
+        tj = [refine.direction_jacobian(frames[i], p[3 * i:3 * i + 2]) for i in range(2)]
+        return _planes_jacobian(x, unpack(p), tj, [((0, 1), 2), ((3, 4), 5)])
+
+    res = least_squares(lambda p: _planes_residual(unpack(p))(x), np.zeros(6), jac=jac, method="lm", max_nfev=60)
     pl = unpack(res.x if np.all(np.isfinite(res.x)) else np.zeros(6))
     if abs(pl[0][0] @ pl[1][0]) > 1 - 1e-9:
         return None
@@ -382,7 +501,7 @@ def _parallel(x, n0, mom) -> Candidate | None:
     def inner(n):
         return _in_frame(mom, n, _COLS_PARALLEL)
 
-    n, q = _varpro_direction(x, n0, inner)
+    n, q = _varpro_direction(mom, n0, inner)
     frame = orthonormal_frame(n)
     ql = transform_quadric(q, np.block([[frame.T, np.zeros((3, 1))], [np.zeros((1, 3)), np.ones((1, 1))]]))
     c, ww, d = ql[2], ql[8], ql[9]
@@ -396,7 +515,11 @@ def _parallel(x, n0, mom) -> Candidate | None:
         nn = _tilt(frame, p[:2])
         return [(nn, roots[0] + p[2]), (nn, roots[1] + p[3])]
 
-    res = least_squares(lambda p: _planes_residual(unpack(p))(x), np.zeros(4), method="lm", max_nfev=200)
+    def jac(p):
+        tj = refine.direction_jacobian(frame, p[:2])
+        return _planes_jacobian(x, unpack(p), [tj, tj], [((0, 1), 2), ((0, 1), 3)])
+
+    res = least_squares(lambda p: _planes_residual(unpack(p))(x), np.zeros(4), jac=jac, method="lm", max_nfev=60)
     planes = unpack(res.x if np.all(np.isfinite(res.x)) else np.zeros(4))
     return Candidate("parallel", _plane_pair(planes[0][0], planes[0][1], planes[1][0], planes[1][1]),
                      _planes_residual(planes), tuple(planes))
@@ -465,7 +588,7 @@ def _primitive(c: Candidate, pts: np.ndarray, center: np.ndarray, scale: float, 
 def _run(x: np.ndarray, method: str, families, parsimony: float, floor: float, robust: bool):
     noise = _robust.noise_level(x)
     truncate = max(3.0 * noise, floor) if robust else math.inf
-    cands, seed = family_candidates(x, method, families, truncate=truncate)
+    cands, seed = family_candidates(x, method, families, truncate=truncate, noise=noise, parsimony=parsimony)
     return select_candidate(cands, parsimony, floor, noise), cands, seed
 
 
@@ -491,8 +614,11 @@ def fit_quadric(points: np.ndarray, *, method: str = "auto", select: bool = True
     select : bool
         Model selection over the families (default) or the plain general fit.
     robust : bool
-        Screen gross outliers (distance to their neighbours' plane), then alternate fit and
-        inlier selection at 3 robust standard deviations of the orthogonal residual.
+        Screen gross outliers (distance to their neighbours' plane), select, then keep the
+        points within 3 standard deviations of the Gaussian core of all orthogonal
+        residuals (:func:`~worldmodel.fit.robust.inlier_scale`, a scale that truncation
+        does not shrink); the selection is repeated once when that moves over 1 % of the
+        points.
     families : tuple of str, optional
         Restrict the selection to these families (keys of :data:`FAMILIES`).
     parsimony : float
@@ -504,7 +630,8 @@ def fit_quadric(points: np.ndarray, *, method: str = "auto", select: bool = True
         Tolerance of :func:`classify_quadric` when ``select`` is False.
     max_points : int
         The family is selected on at most this many points (a seeded subsample) and then
-        refitted on all inliers.
+        refitted, warm-started, on the inliers (at most :data:`REFIT_POINTS` of them, a
+        seeded subsample; residuals are reported on all inliers).
 
     Returns
     -------
@@ -539,11 +666,12 @@ def fit_quadric(points: np.ndarray, *, method: str = "auto", select: bool = True
         chosen = Candidate("central", q, _quadric_residual(q))
         cands = [chosen]
     else:
-        # Select on a seeded subsample (model choice needs a few thousand points, not all),
-        # then refit the chosen family on every inlier.
+        # Select on a seeded subsample (model choice needs several hundred points, not all),
+        # then refit the chosen family on the inliers, warm-started from the selection.
+        rng = np.random.default_rng(seed)
         sub = np.arange(len(p))
         if len(p) > max_points:
-            sub = np.sort(np.random.default_rng(seed).choice(len(p), max_points, replace=False))
+            sub = np.sort(rng.choice(len(p), max_points, replace=False))
         xs = x[sub]
         ins = np.ones(len(sub), bool)
         if robust and len(sub) >= 20:
@@ -552,26 +680,35 @@ def fit_quadric(points: np.ndarray, *, method: str = "auto", select: bool = True
             if ins.sum() < 9:
                 ins = np.ones(len(sub), bool)
         chosen, cands, seed_method = _run(xs[ins], method, families, parsimony, floor, robust)
-        sigma = None
+        tiny = 1e-6 * size / scale
         if robust:
-            for _ in range(2):
-                r = chosen.residual(xs)
-                sigma = 1.4826 * float(np.median(np.abs(r[ins])))
-                new = np.abs(r) <= max(3.0 * sigma, 1e-6 * size / scale)
-                if new.sum() < 9 or np.array_equal(new, ins):
-                    break
+            # Inliers at 3 standard deviations of the Gaussian core of ALL residuals of the
+            # current fit (a scale that truncation does not shrink); select again only when
+            # that moves more than 1 % of the points (screening missed outliers).
+            new = np.abs(r := chosen.residual(xs)) <= max(3.0 * _robust.inlier_scale(r), tiny)
+            if new.sum() >= 9 and np.sum(new != ins) > 0.01 * len(ins):
                 ins = new
                 chosen, cands, seed_method = _run(xs[ins], method, families, parsimony, floor, robust)
-            sigma = 1.4826 * float(np.median(np.abs(chosen.residual(xs[ins]))))
-        if len(sub) == len(p):
+        if len(sub) == len(p) and not robust:
             inl = ins
+            if chosen.family == "ellipsoid":
+                chosen = refit_candidate(chosen, x, method)
         else:
             if robust:
-                inl = np.abs(chosen.residual(x)) <= max(3.0 * sigma, 1e-6 * size / scale)
-            refit, _ = family_candidates(x[inl], method, (chosen.family,))
-            refit = [c for c in refit if c.family == chosen.family]
-            if refit:
-                chosen = refit[0]
+                r = chosen.residual(x)
+                inl = np.abs(r) <= max(3.0 * _robust.inlier_scale(r), tiny)
+                if inl.sum() < 9:
+                    inl = np.ones(len(p), bool)
+            fit_idx = np.flatnonzero(inl)
+            if len(fit_idx) > REFIT_POINTS:
+                fit_idx = np.sort(rng.choice(fit_idx, REFIT_POINTS, replace=False))
+            if len(fit_idx) != len(sub) or not np.array_equal(sub[ins], fit_idx):
+                chosen = refit_candidate(chosen, x[fit_idx], method)
+                if robust:
+                    r = chosen.residual(x)
+                    new = np.abs(r) <= max(3.0 * _robust.inlier_scale(r), tiny)
+                    if new.sum() >= 9:
+                        inl = new
         qclass = candidate_class(chosen)
     r = chosen.residual(x[inl]) * scale
     rms = float(np.sqrt(np.mean(r * r)))

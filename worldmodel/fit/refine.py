@@ -14,15 +14,18 @@ from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
 from ..primitives import ellipsoid_signed_distance, orthonormal_frame
-from ..quadric import sampson_distance
 
 
-def _solve(fun, x0: np.ndarray, loss: str, f_scale: float, max_nfev: int = 25) -> np.ndarray:
+def _solve(fun, x0: np.ndarray, loss: str, f_scale: float, max_nfev: int = 25, jac=None) -> np.ndarray:
+    """``least_squares`` from ``x0``; ``jac`` (analytic, same signature as ``fun``) replaces
+    finite differences, so ``max_nfev`` counts iterations rather than evaluations."""
+    jac_arg = "2-point" if jac is None else jac
     if loss == "linear":
         method = "lm" if fun(x0).size >= len(x0) else "trf"
-        res = least_squares(fun, x0, method=method, max_nfev=max_nfev * (len(x0) + 1), x_scale="jac")
+        nfev = max_nfev * (len(x0) + 1) if jac is None or method != "lm" else max_nfev
+        res = least_squares(fun, x0, jac=jac_arg, method=method, max_nfev=nfev, x_scale="jac")
     else:
-        res = least_squares(fun, x0, method="trf", loss=loss, f_scale=f_scale, max_nfev=max_nfev,
+        res = least_squares(fun, x0, jac=jac_arg, method="trf", loss=loss, f_scale=f_scale, max_nfev=max_nfev,
                             x_scale="jac")
     return res.x if np.all(np.isfinite(res.x)) else x0
 
@@ -30,6 +33,14 @@ def _solve(fun, x0: np.ndarray, loss: str, f_scale: float, max_nfev: int = 25) -
 def _direction(frame: np.ndarray, ab: np.ndarray) -> np.ndarray:
     v = frame @ np.array([ab[0], ab[1], 1.0])
     return v / np.linalg.norm(v)
+
+
+def direction_jacobian(frame: np.ndarray, ab: np.ndarray) -> np.ndarray:
+    """(3, 2) derivative of :func:`_direction` with respect to the two tilts."""
+    v = frame @ np.array([ab[0], ab[1], 1.0])
+    nv = float(np.linalg.norm(v))
+    d = v / nv
+    return (np.eye(3) - np.outer(d, d)) @ frame[:, :2] / nv
 
 
 # ---- sphere ------------------------------------------------------------------------------
@@ -50,7 +61,13 @@ def sphere_algebraic(points: np.ndarray) -> tuple[np.ndarray, float]:
 
 def refine_sphere(points: np.ndarray, center: np.ndarray, radius: float, loss: str = "linear",
                   f_scale: float = 1.0) -> tuple[np.ndarray, float]:
-    x = _solve(lambda p: sphere_residual(points, p[:3], p[3]), np.append(center, radius), loss, f_scale)
+    def jac(p):
+        d = points - p[:3]
+        nd = np.maximum(np.linalg.norm(d, axis=1), 1e-300)
+        return np.column_stack([-d / nd[:, None], -np.ones(len(points))])
+
+    x = _solve(lambda p: sphere_residual(points, p[:3], p[3]), np.append(center, radius), loss, f_scale,
+               jac=jac)
     return x[:3], abs(float(x[3]))
 
 
@@ -70,8 +87,20 @@ def refine_cylinder(points: np.ndarray, point: np.ndarray, axis: np.ndarray, rad
     def unpack(p):
         return point + frame[:, :2] @ p[2:4], _direction(frame, p[:2]), p[4]
 
+    def jac(p):
+        c, a, _ = unpack(p)
+        d = points - c
+        h = d @ a
+        perp = d - np.outer(h, a)
+        rho = np.linalg.norm(perp, axis=1)
+        inv = np.where(rho > 1e-300, 1.0 / np.maximum(rho, 1e-300), 0.0)
+        u = perp * inv[:, None]
+        # d rho / d axis = -(h / rho) d (the tangential part is what the tilt moves).
+        return np.column_stack([(-(h * inv))[:, None] * d @ direction_jacobian(frame, p[:2]),
+                                -u @ frame[:, :2], -np.ones(len(points))])
+
     x = _solve(lambda p: cylinder_residual(points, *unpack(p)), np.array([0, 0, 0, 0, radius], float),
-               loss, f_scale)
+               loss, f_scale, jac=jac)
     c, a, r = unpack(x)
     return c, a, abs(float(r))
 
@@ -95,8 +124,24 @@ def refine_cone(points: np.ndarray, apex: np.ndarray, axis: np.ndarray, half_ang
     def unpack(p):
         return apex + p[:3], _direction(frame, p[3:5]), p[5]
 
+    def jac(p):
+        a, ax, ha = unpack(p)
+        d = points - a
+        h = d @ ax
+        perp = d - np.outer(h, ax)
+        rho = np.linalg.norm(perp, axis=1)
+        inv = np.where(rho > 1e-300, 1.0 / np.maximum(rho, 1e-300), 0.0)
+        s, c = np.sin(ha), np.cos(ha)
+        on = h * c + rho * s >= 0
+        # On the nappe r = rho cos - h sin; beyond the apex r = |d|.
+        dd = np.where(on[:, None], c * perp * inv[:, None] - s * ax,
+                      d / np.maximum(np.linalg.norm(d, axis=1), 1e-300)[:, None])
+        dax = np.where(on[:, None], (-(c * h * inv + s))[:, None] * d, 0.0) @ direction_jacobian(frame, p[3:5])
+        dha = np.where(on, -rho * s - h * c, 0.0)
+        return np.column_stack([-dd, dax, dha])
+
     x = _solve(lambda p: cone_residual(points, *unpack(p)), np.array([0, 0, 0, 0, 0, half_angle], float),
-               loss, f_scale)
+               loss, f_scale, jac=jac)
     a, ax, ha = unpack(x)
     return a, ax, float(ha)
 
@@ -109,12 +154,13 @@ def ellipsoid_residual(points: np.ndarray, center: np.ndarray, rotation: np.ndar
 
 
 def refine_ellipsoid(points: np.ndarray, center: np.ndarray, rotation: np.ndarray, radii: np.ndarray,
-                     loss: str = "linear", f_scale: float = 1.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                     loss: str = "linear", f_scale: float = 1.0,
+                     max_nfev: int = 12) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     def unpack(p):
         return center + p[:3], rotation @ Rotation.from_rotvec(p[3:6]).as_matrix(), np.abs(p[6:9])
 
     x = _solve(lambda p: ellipsoid_residual(points, *unpack(p)), np.concatenate([np.zeros(6), radii]),
-               loss, f_scale, max_nfev=12)
+               loss, f_scale, max_nfev=max_nfev)
     return unpack(x)
 
 
@@ -126,13 +172,33 @@ def plane_residual(points: np.ndarray, normal: np.ndarray, offset: float) -> np.
 
 # ---- general quadric ---------------------------------------------------------------------
 
-def refine_quadric(points: np.ndarray, q: np.ndarray, loss: str = "linear", f_scale: float = 1.0,
-                   max_nfev: int = 30) -> np.ndarray:
-    """Refine all ten coefficients on the first-order orthogonal (Sampson) distance, which
-    at scanner noise levels equals the true distance to well within the noise; the scale
-    gauge is fixed by renormalising every evaluation."""
-    def fun(p):
-        return sampson_distance(p / np.linalg.norm(p), points)
+def sampson_jacobian(z: np.ndarray, g: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Sampson distances (N,) and their derivative (N, 10) with respect to the coefficients,
+    from the monomials ``z`` (N, 10) and their gradients ``g`` (3, N, 10)
+    (:func:`worldmodel.fit.algebraic.monomials`)."""
+    f = z @ q
+    grad = g @ q  # (3, N)
+    gn = np.maximum(np.sqrt(np.sum(grad * grad, axis=0)), 1e-300)
+    ggq = np.einsum("kn,knj->nj", grad, g)
+    return f / gn, z / gn[:, None] - (f / gn**3)[:, None] * ggq
 
-    x = _solve(fun, q / np.linalg.norm(q), loss, f_scale, max_nfev=max_nfev)
+
+def refine_quadric(points: np.ndarray, q: np.ndarray, loss: str = "linear", f_scale: float = 1.0,
+                   max_nfev: int = 30, design: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
+    """Refine all ten coefficients on the first-order orthogonal (Sampson) distance, which
+    at scanner noise levels equals the true distance to well within the noise. The
+    distance is homogeneous of degree 0 in the coefficients, so the scale gauge is free
+    (its Jacobian is orthogonal to the coefficient vector) and the result is renormalised.
+    ``design`` is the precomputed ``monomials(points)``."""
+    from .algebraic import monomials
+
+    z, g = monomials(points) if design is None else design
+
+    def fun(p):
+        return sampson_jacobian(z, g, p)[0]
+
+    def jac(p):
+        return sampson_jacobian(z, g, p)[1]
+
+    x = _solve(fun, q / np.linalg.norm(q), loss, f_scale, max_nfev=max_nfev, jac=jac)
     return x / np.linalg.norm(x)

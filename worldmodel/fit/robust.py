@@ -53,6 +53,33 @@ def screen_outliers(points: np.ndarray, own: np.ndarray, size: float, factor: fl
     return own <= factor * s + 1e-9 * size
 
 
+def inlier_scale(residuals: np.ndarray, k: float = 3.0, iterations: int = 50) -> float:
+    """Standard deviation (same unit as ``residuals``) of their Gaussian core, robust to
+    gross outliers and consistent under the truncation that rejects them.
+
+    The fixed point of ``s = median(|r| : |r| <= k s) / c_k``, where ``c_k`` is the median
+    of ``|N(0, 1)|`` truncated at ``k``, started from ``1.4826 median |r|`` (an upper bound
+    when outliers are present). Because ``c_k`` accounts for the truncation, a scale that
+    is too small grows back instead of shrinking further each pass (re-thresholding at
+    ``k`` MADs of already-truncated residuals shrinks the inlier set without end).
+    """
+    from scipy.special import ndtr, ndtri
+
+    a = np.abs(np.asarray(residuals, dtype=np.float64))
+    if len(a) == 0:
+        return 0.0
+    c_k = float(ndtri(0.5 + 0.5 * (ndtr(k) - 0.5)))
+    s = 1.4826 * float(np.median(a))
+    for _ in range(iterations):
+        if s <= 0:
+            return 0.0
+        new = float(np.median(a[a <= k * s])) / c_k
+        if abs(new - s) <= 1e-4 * s:
+            return new
+        s = new
+    return s
+
+
 @dataclass(frozen=True)
 class MsacResult:
     kind: str

@@ -82,10 +82,10 @@ def _msac_primitive(points: np.ndarray, kind: str, seed: int, robust_fit: bool,
         params, inl = res.params, res.inliers
         if inl.sum() < _MIN_POINTS[kind]:
             raise FitError(f"too few points agree with any {kind} ({int(inl.sum())})")
-        # Re-threshold on the refined model's own residual scale.
+        # Re-threshold on the refined model's own residual scale, estimated from the
+        # residuals of all points (not only the truncated inliers, whose spread is smaller).
         r = robust.residual(kind, params, x)
-        sigma = 1.4826 * float(np.median(np.abs(r[inl])))
-        inl = np.abs(r) <= max(3.0 * sigma, 1e-6 * size)
+        inl = np.abs(r) <= max(3.0 * robust.inlier_scale(r), 1e-6 * size)
         if inl.sum() >= _MIN_POINTS[kind]:
             params = robust.refit(kind, params, x[inl])
     else:
