@@ -402,6 +402,40 @@ def time_collision_queries(checkers: dict[str, Any], robot: Any, qs: np.ndarray,
     return {name: QueryTiming(best[name], hits[name], key) for name in checkers}
 
 
+BATCH_CHUNK = 100
+
+
+def time_batch_queries(checkers: dict[str, Any], robot: Any, qs: np.ndarray,
+                       passes: int = TIMING_PASSES, chunk: int = BATCH_CHUNK) -> dict[str, tuple[float, np.ndarray]]:
+    """Microseconds per configuration of ``collide_batch(robot, qs)`` (the robot's
+    kinematics included, computed for the whole batch at once), and its answers.
+
+    The configurations go in batches of ``chunk``; each batch keeps its fastest pass (the
+    passes alternate between the checkers), so a pre-emption by another process spoils
+    one batch of one pass, not the figure. The compiled checker answers a batch in one
+    call; an FCL scene poses the robot and calls its manager once per configuration.
+    """
+    qs = np.ascontiguousarray(qs, dtype=np.float64)
+    if len(qs) == 0:
+        return {name: (math.nan, np.zeros(0, dtype=bool)) for name in checkers}
+    starts = range(0, len(qs), chunk)
+    best = {name: np.full(len(starts), np.inf) for name in checkers}
+    hits = {name: np.zeros(len(qs), dtype=bool) for name in checkers}
+    clock = time.perf_counter_ns
+    for _ in range(passes):
+        for name, c in checkers.items():
+            b, h = best[name], hits[name]
+            for k, lo in enumerate(starts):
+                part = qs[lo:lo + chunk]
+                t0 = clock()
+                got = c.collide_batch(robot, part)
+                dt = (clock() - t0) * 1e-3
+                h[lo:lo + chunk] = np.asarray(got, dtype=bool)
+                if dt < b[k]:
+                    b[k] = dt
+    return {name: (float(best[name].sum() / len(qs)), hits[name]) for name in checkers}
+
+
 def time_validity_queries(checkers: dict[str, Any], robot: Any, qs: np.ndarray) -> dict[str, np.ndarray]:
     """Microseconds of the planner's full per-state call ``validity_checker(robot)(q)``
     (kinematics, bounds, self-collision, collision) on the same configurations (as lists,
@@ -421,6 +455,56 @@ def time_validity_queries(checkers: dict[str, Any], robot: Any, qs: np.ndarray) 
     for name in checkers:
         out[name] = best[name]
     return out
+
+
+MOTIONS = 200
+# Motion length as a fraction of the configuration space's diagonal (OMPL's default range
+# of RRT-type planners is 0.2 of the space's maximum extent).
+MOTION_FRACTION = 0.2
+
+
+def sample_motions(robot: Any, qs: np.ndarray, n: int = MOTIONS, seed: int = 0) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Seeded straight motions from configurations of ``qs`` towards others, each at most
+    :data:`MOTION_FRACTION` of the bounds' diagonal long (real-vector spaces; SE(3): the
+    position part)."""
+    if len(qs) < 2:
+        return []
+    rng = np.random.default_rng([seed, 4])
+    lo = np.asarray(robot.lower, dtype=np.float64)
+    hi = np.asarray(robot.upper, dtype=np.float64)
+    step = MOTION_FRACTION * float(np.linalg.norm(hi - lo))
+    k = len(lo)
+    out = []
+    for _ in range(n):
+        i, j = rng.choice(len(qs), size=2, replace=False)
+        a, b = qs[i].copy(), qs[j].copy()
+        d = float(np.linalg.norm(b[:k] - a[:k]))
+        if d > step:
+            b[:k] = a[:k] + (b[:k] - a[:k]) * (step / d)
+        out.append((a, b))
+    return out
+
+
+def time_motion_checks(checkers: dict[str, Any], robot: Any, motions: Sequence[tuple[np.ndarray, np.ndarray]]
+                       ) -> dict[str, dict[str, Any]]:
+    """Microseconds of ``motion_valid`` (the planner's motion validator) per checker on the
+    same motions at the planner's default resolution: median, p90, and the median number of
+    states each reports checked; the fastest of two passes."""
+    from .planner import default_resolution
+
+    res = default_resolution(robot)
+    clock = time.perf_counter_ns
+    best = {name: np.full(len(motions), np.inf) for name in checkers}
+    states = {name: np.zeros(len(motions)) for name in checkers}
+    for _ in range(2):
+        for name, c in checkers.items():
+            for k, (a, b) in enumerate(motions):
+                t0 = clock()
+                _, n = c.motion_valid(robot, a, b, res)
+                best[name][k] = min(best[name][k], (clock() - t0) * 1e-3)
+                states[name][k] = n
+    return {name: {**_stats(best[name]), "states": float(np.median(states[name])) if len(motions) else None}
+            for name in checkers}
 
 
 def profile_kinematics(robot: Any, qs: np.ndarray, samples: int = 300) -> dict[str, float]:
@@ -475,9 +559,10 @@ def free_in_all(checkers: dict[str, Any], robot: Any, qs: np.ndarray, clearance:
 
 
 def make_problems(checkers: dict[str, Any], robot: Any, n: int, seed: int,
-                  clearance: float = DEFAULT_CLEARANCE, baseline: str = BASELINE) -> list[Problem]:
-    """``n`` seeded start/goal pairs free in every checker, preferring pairs whose straight
-    motion collides in ``baseline``.
+                  clearance: float = DEFAULT_CLEARANCE, baseline: str = BASELINE, truth: Any = None) -> list[Problem]:
+    """``n`` seeded start/goal pairs free in every checker (and outside the ground truth's
+    solids, when ``truth`` is given), preferring pairs whose straight motion collides in
+    ``baseline``.
 
     Raises
     ------
@@ -497,6 +582,8 @@ def make_problems(checkers: dict[str, Any], robot: Any, n: int, seed: int,
         drawn += len(qs)
         if pre is not None:
             qs = qs[~pre.collide_batch(robot, qs)]
+        if truth is not None and len(qs):
+            qs = qs[~truth.collide_batch(robot, qs)]
         ok = free_in_all(checkers, robot, qs, clearance)
         pool.extend(qs[ok])
     if len(pool) < 2 * n:
@@ -544,6 +631,128 @@ def make_problems(checkers: dict[str, Any], robot: Any, n: int, seed: int,
     return problems
 
 
+# ---- dense validation against the raw scan -----------------------------------------------------
+
+def _barycentric_grid(n: int) -> np.ndarray:
+    """Barycentric weights (S, 3) of the points (i/n, j/n) with i + j <= n."""
+    i, j = np.meshgrid(np.arange(n + 1), np.arange(n + 1), indexing="ij")
+    keep = i + j <= n
+    a = i[keep] / n
+    b = j[keep] / n
+    return np.column_stack([1.0 - a - b, a, b])
+
+
+def triangle_samples(vertices: np.ndarray, faces: np.ndarray, spacing: float) -> np.ndarray:
+    """Points (M, 3) on every triangle such that each point of the triangle lies within
+    ``spacing`` of one of them (a barycentric grid whose cells' longest edge is <= spacing)."""
+    tri = np.asarray(vertices, dtype=np.float64)[np.asarray(faces, dtype=np.int64)]
+    longest = np.linalg.norm(tri - np.roll(tri, 1, axis=1), axis=2).max(axis=1)
+    n = np.maximum(1, np.ceil(longest / spacing)).astype(np.int64)
+    out = []
+    for k in np.unique(n):
+        w = _barycentric_grid(int(k))
+        out.append(np.einsum("sk,tkd->tsd", w, tri[n == k]).reshape(-1, 3))
+    return np.vstack(out) if out else np.zeros((0, 3))
+
+
+class ScreenedMesh:
+    """``collide_batch`` of a raw-mesh :class:`~planning.scene.CollisionScene` with an
+    exact screen in front of FCL, for the dense re-checking of paths (thousands of states
+    per path; through python-fcl an arm state against the raw BVH costs ~0.3 ms).
+
+    The screen is a distance grid: the voxels (side ``h``) holding points sampled on every
+    triangle no more than ``h / 2`` apart, and the Euclidean distance transform of the rest.
+    For a point ``p`` in a voxel at grid distance ``D`` from the nearest occupied voxel, the
+    distance from ``p`` to the mesh is at least ``D - (sqrt(3) + 1/2) h`` (half a voxel
+    diagonal at each end, half a sample spacing). The robot's sphere cover contains its FCL
+    shapes, so a state all of whose checked cover spheres clear that bound is collision-free
+    in the FCL scene; only the other states go to FCL, and the answers are FCL's, state for
+    state. The links the scene does not check (a mounted arm's base) are left out of the
+    screen as they are out of the scene's check. Outside the grid (padded by the largest
+    cover radius) nothing can touch the mesh.
+    """
+
+    MAX_VOXELS = 8_000_000
+    MIN_CELL = 0.005
+
+    def __init__(self, scene: Any, vertices: np.ndarray, faces: np.ndarray, robot: Any,
+                 cell: float | None = None) -> None:
+        from scipy.ndimage import distance_transform_edt
+
+        self.scene = scene
+        ignored = set(scene.ignored_links(robot))
+        self.mask = np.array([robot.link_names[k] not in ignored for k in robot.sphere_links], dtype=bool)
+        v = np.asarray(vertices, dtype=np.float64)
+        f = np.asarray(faces, dtype=np.int64)
+        self.screened = 0
+        self.passed = 0
+        self.grid = None
+        if len(f) == 0 or not np.any(self.mask):
+            return
+        used = v[np.unique(f)]
+        lo, hi = used.min(axis=0), used.max(axis=0)
+        rmax = float(np.max(np.asarray(robot.sphere_radii)[self.mask]))
+        extent = hi - lo
+        if cell is None:
+            cell = max(self.MIN_CELL, float(np.prod(extent + 2 * rmax) / self.MAX_VOXELS) ** (1 / 3))
+        h = float(cell)
+        pad = rmax + 2 * h
+        self.cell = h
+        self.origin = lo - pad
+        self.shape = np.ceil((extent + 2 * pad) / h).astype(np.int64) + 1
+        occupied = np.zeros(tuple(self.shape), dtype=bool)
+        pts = triangle_samples(v, f, h / 2)
+        idx = np.floor((pts - self.origin) / h).astype(np.int64)
+        occupied[idx[:, 0], idx[:, 1], idx[:, 2]] = True
+        self.grid = (distance_transform_edt(~occupied) * h).astype(np.float32)
+        self.slack = (math.sqrt(3.0) + 0.5) * h
+
+    def collide_batch(self, robot: Any, qs: np.ndarray) -> np.ndarray:
+        qs = np.atleast_2d(np.asarray(qs, dtype=np.float64))
+        out = np.zeros(len(qs), dtype=bool)
+        if self.grid is None:
+            return out
+        c, r = robot.spheres_batch(qs)
+        c = c[:, self.mask]
+        r = np.asarray(r, dtype=np.float64)[self.mask]
+        idx = np.floor((c - self.origin) / self.cell).astype(np.int64)
+        inside = np.all((idx >= 0) & (idx < self.shape), axis=2)
+        idx = np.clip(idx, 0, self.shape - 1)
+        d = np.where(inside, self.grid[idx[..., 0], idx[..., 1], idx[..., 2]].astype(np.float64), np.inf)
+        cand = ~np.all(d - self.slack > r, axis=1)
+        self.screened += int(np.sum(~cand))
+        self.passed += int(np.sum(cand))
+        if np.any(cand):
+            out[cand] = self.scene.collide_batch(robot, qs[cand])
+        return out
+
+
+class TruthScene:
+    """The ground truth of a simulated scene, for dense path checks: its objects (solid
+    boxes and cylinders, plane prisms) and its rough surfaces (height fields, as BVHs) in
+    FCL, against the robot's exact shapes (not the conservative cover the compiled
+    checker tests). ``collide_batch`` like a scene."""
+
+    def __init__(self, sim: Any) -> None:
+        from .scene import model_scene, raw_mesh_scene
+
+        self.objects = model_scene(sim.objects) if len(sim.objects) else None
+        meshes = [h.to_mesh() for h in getattr(sim, "rough", [])]
+        self.rough = [raw_mesh_scene(np.asarray(m.vertices, dtype=np.float64), np.asarray(m.faces, dtype=np.int64))
+                      for m in meshes if len(m.faces)]
+
+    def collide_batch(self, robot: Any, qs: np.ndarray) -> np.ndarray:
+        qs = np.atleast_2d(np.asarray(qs, dtype=np.float64))
+        out = np.zeros(len(qs), dtype=bool)
+        if self.objects is not None:
+            out |= np.asarray(self.objects.collide_batch(robot, qs), dtype=bool)
+        for scene in self.rough:
+            todo = ~out
+            if np.any(todo):
+                out[todo] = scene.collide_batch(robot, qs[todo])
+        return out
+
+
 # ---- planning ---------------------------------------------------------------------------------
 
 def status_index(status: str) -> int:
@@ -558,12 +767,14 @@ def status_index(status: str) -> int:
 
 
 def run_planning(checkers: dict[str, Any], robot: Any, problems: Sequence[Problem], planners: Sequence[str],
-                 runs: int, time_limit: float, seed: int, raw: Any, progress_desc: str = "plan") -> list[dict]:
+                 runs: int, time_limit: float, seed: int, raw: Any, truth: Any = None,
+                 progress_desc: str = "plan") -> list[dict]:
     """Plan every problem ``runs`` times with every planner on every checker.
 
     The loops interleave the representations (problem, run, representation, planner), so
     machine load falls on all of them alike. Every exact solution is re-checked densely
-    against ``raw`` (:func:`planning.validate.check_path`, 1 mm of robot motion).
+    against ``raw`` (:func:`planning.validate.check_path`, 1 mm of robot motion), and
+    against ``truth`` (the simulated scene's ground truth) when given.
 
     Returns
     -------
@@ -591,12 +802,15 @@ def run_planning(checkers: dict[str, Any], robot: Any, problems: Sequence[Proble
                                "seconds": r.seconds, "validity_checks": r.validity_checks,
                                "motion_checks": r.motion_checks, "path_length": r.path_length if r.exact else None,
                                "waypoints": len(r.states), "valid_against_raw": None, "raw_checked_states": 0,
-                               "raw_first_invalid": None, "states": r.states}
+                               "raw_first_invalid": None, "valid_against_truth": None, "states": r.states}
                         if r.exact and r.states:
                             pc = check_path(robot, raw, r.states, step=VALIDATION_STEP, distances=False)
                             rec["valid_against_raw"] = pc.valid
                             rec["raw_checked_states"] = pc.checked
                             rec["raw_first_invalid"] = pc.first_invalid
+                            if truth is not None:
+                                tc = check_path(robot, truth, r.states, step=VALIDATION_STEP, distances=False)
+                                rec["valid_against_truth"] = tc.valid
                         records.append(rec)
                         bar.update(1)
     finally:
@@ -633,6 +847,7 @@ def planning_summary(records: Sequence[dict]) -> dict[str, Any]:
         "simplify_seconds": _stats([r["simplify_seconds"] for r in records]),
         "success_rate": float(len(exact) / len(records)) if records else None,
         "valid_against_raw": _rate([r["valid_against_raw"] for r in exact]),
+        "valid_against_truth": _rate([r["valid_against_truth"] for r in exact]),
         "path_length": {"median": _stats([r["path_length"] for r in exact])["median"]},
         "validity_checks": _stats([r["validity_checks"] for r in records]),
         "runs": len(records),
@@ -720,12 +935,23 @@ def run_benchmark(config: BenchConfig) -> BenchResult:
     t_start = time.perf_counter()
     load0 = list(os.getloadavg()) if hasattr(os, "getloadavg") else None
     stages = progress(total=5, desc=f"bench {config.scene}")
+    stage_seconds: dict[str, float] = {}
+    clock = [time.perf_counter()]
+
+    def done(name: str) -> None:
+        now = time.perf_counter()
+        stage_seconds[name] = now - clock[0]
+        clock[0] = now
+        stages.update(1)
+
     try:
         scene = load_bench_scene(config.scene, config.seed, config.rays)
-        stages.update(1)
+        done("scene")
         robot = bench_robot(config.robot, scene, config.base)
         checkers = build_representations(scene, config.margin_k, config.octree_resolution, config.seed)
-        stages.update(1)
+        screen = ScreenedMesh(checkers[BASELINE], scene.vertices, scene.faces, robot)
+        truth = TruthScene(scene.sim) if scene.sim is not None else None
+        done("representations")
         queries = sample_query_sets(robot, checkers["model_fast"], config.queries, config.seed)
         keys = {name: digest(qs) for name, qs in queries.items()}
         timings = {name: time_collision_queries(checkers, robot, qs) for name, qs in queries.items()}
@@ -734,27 +960,32 @@ def run_benchmark(config: BenchConfig) -> BenchResult:
             if got != {keys[set_name]}:
                 raise AssertionError(f"query set {set_name!r} differs between representations: {got}")
         all_qs = np.vstack([queries["near"], queries["free"]])
+        batch = time_batch_queries(checkers, robot, all_qs)
         pick = np.random.default_rng([config.seed, 3]).permutation(len(all_qs))[:VALIDITY_QUERIES]
         validity_us = time_validity_queries(checkers, robot, all_qs[pick])
-        kinematics = profile_kinematics(robot, all_qs[pick])
+        profile = {"kinematics_us": profile_kinematics(robot, all_qs[pick])}
+        motion_us = time_motion_checks(checkers, robot, sample_motions(robot, queries["free"], seed=config.seed))
         overhead = timer_overhead_us()
-        stages.update(1)
-        problems = make_problems(checkers, robot, config.problems, config.seed, config.clearance)
-        stages.update(1)
+        done("collision_timing")
+        problems = make_problems(checkers, robot, config.problems, config.seed, config.clearance, truth=truth)
+        done("problems")
         seeded = seed_ompl(config.seed)
         records = run_planning(checkers, robot, problems, config.planners, config.runs, config.time_limit,
-                               config.seed, checkers[BASELINE])
-        stages.update(1)
+                               config.seed, screen, truth)
+        done("planning")
     finally:
         stages.close()
     seconds = time.perf_counter() - t_start
-    results = _results_document(config, scene, robot, checkers, queries, timings, validity_us, kinematics,
-                                overhead, problems, records, seeded, seconds, load0)
+    profile["raw_validation_screen"] = {"cell": getattr(screen, "cell", None), "screened_states": screen.screened,
+                                        "fcl_states": screen.passed}
+    profile["stage_seconds"] = stage_seconds
+    results = _results_document(config, scene, robot, checkers, queries, timings, batch, validity_us, motion_us,
+                                profile, overhead, problems, records, seeded, seconds, load0)
     return BenchResult(config, scene, robot, checkers, queries, timings, problems, records, results, seconds)
 
 
-def _results_document(config, scene, robot, checkers, queries, timings, validity_us, kinematics, overhead,
-                      problems, records, seeded, seconds, load0) -> dict[str, Any]:
+def _results_document(config, scene, robot, checkers, queries, timings, batch, validity_us, motion_us, profile,
+                      overhead, problems, records, seeded, seconds, load0) -> dict[str, Any]:
     base_hits = {s: timings[s][BASELINE].hits for s in queries}
     reps = []
     for name, c in checkers.items():
@@ -775,6 +1006,7 @@ def _results_document(config, scene, robot, checkers, queries, timings, validity
             "success_rate": summary["success_rate"],
             "valid_against_raw": summary["valid_against_raw"],
             "path_length": summary["path_length"],
+            "valid_against_truth": summary["valid_against_truth"],
             # further fields
             "checker": "fcl" if name in ("model", "raw_mesh", "octree") else "fast",
             "objects": int(size["objects"]),
@@ -784,6 +1016,9 @@ def _results_document(config, scene, robot, checkers, queries, timings, validity
             "collision_check_us_near": _stats(near.us),
             "collision_check_us_free": _stats(free.us),
             "validity_query_us": _stats(validity_us[name]),
+            "batch_check_us": batch[name][0],
+            "motion_check_us": motion_us[name],
+            "batch_agrees_with_loop": bool(np.array_equal(batch[name][1], hits)),
             "collision_fraction": {"near": float(near.hits.mean()) if len(near.hits) else None,
                                    "free": float(free.hits.mean()) if len(free.hits) else None},
             "agreement_with_raw": {
@@ -809,7 +1044,10 @@ def _results_document(config, scene, robot, checkers, queries, timings, validity
         comparisons[f"{name}_vs_{BASELINE}"] = {
             "collision_check_speedup": _ratio(a["collision_check_us"]["median"], b["collision_check_us"]["median"]),
             "validity_query_speedup": _ratio(a["validity_query_us"]["median"], b["validity_query_us"]["median"]),
+            "batch_check_speedup": _ratio(a["batch_check_us"], b["batch_check_us"]),
+            "motion_check_speedup": _ratio(a["motion_check_us"]["median"], b["motion_check_us"]["median"]),
             "planning_speedup": _ratio(a["planning_seconds"]["median"], b["planning_seconds"]["median"]),
+            "planning_with_simplification_speedup": _ratio(a["total_seconds"]["median"], b["total_seconds"]["median"]),
             "success_rate_difference": (None if a["success_rate"] is None or b["success_rate"] is None
                                         else a["success_rate"] - b["success_rate"]),
         }
@@ -842,7 +1080,7 @@ def _results_document(config, scene, robot, checkers, queries, timings, validity
         "near_band": NEAR_BAND,
         "timing_passes": TIMING_PASSES,
         "timer_overhead_us": overhead,
-        "profile": {"kinematics_us": kinematics},
+        "profile": profile,
         "validation_step": VALIDATION_STEP,
         "problem_list": [p.to_dict() for p in problems],
         "hard_problems": int(sum(p.straight_collides for p in problems)),
@@ -858,7 +1096,7 @@ CSV_COLUMNS = ("scene", "robot", "representation", "planner", "checker", "primit
                "build_seconds", "collision_check_us_median", "collision_check_us_p90", "collision_check_us_near_median",
                "collision_check_us_free_median", "validity_query_us_median", "runs", "success_rate",
                "planning_seconds_median", "planning_seconds_p90", "total_seconds_median", "path_length_median",
-               "validity_checks_median", "valid_against_raw")
+               "validity_checks_median", "valid_against_raw", "valid_against_truth")
 
 
 def csv_text(results: dict[str, Any]) -> str:
@@ -875,7 +1113,8 @@ def csv_text(results: dict[str, Any]) -> str:
                         _num(rep["validity_query_us"]["median"]), s["runs"], _num(s["success_rate"]),
                         _num(s["planning_seconds"]["median"]), _num(s["planning_seconds"]["p90"]),
                         _num(s["total_seconds"]["median"]), _num(s["path_length"]["median"]),
-                        _num(s["validity_checks"]["median"]), _num(s["valid_against_raw"])])
+                        _num(s["validity_checks"]["median"]), _num(s["valid_against_raw"]),
+                        _num(s["valid_against_truth"])])
     return buf.getvalue()
 
 
@@ -905,7 +1144,8 @@ def ompl_logs(result: BenchResult) -> dict[str, tuple[str, list]]:
                 if r["representation"] != name or r["planner"] != planner:
                     continue
                 runs.append({
-                    "time": r["plan_seconds"], "solved": r["solved"], "approximate solution": r["solved"] and not r["exact"],
+                    "time": r["plan_seconds"], "solved": r["solved"],
+                    "approximate solution": r["solved"] and not r["exact"],
                     "solution length": r["path_length"], "validity checks": r["validity_checks"],
                     "collision check us": rep["collision_check_us"]["median"],
                     "valid against raw": r["valid_against_raw"], "status": status_index(r["status"]),
@@ -932,26 +1172,34 @@ def summary_markdown(results: dict[str, Any]) -> str:
              f"Machine: {m['cpu']}, {m['nproc']} cores, load average at start "
              f"{', '.join(f'{x:.1f}' for x in (m.get('load_average_start') or []))}.", "",
              "| representation | checker | primitives | triangles | memory | check us (median / p90) | near / free us "
-             "| validity query us | plan s (median / p90) | success | valid vs raw | path length |",
-             "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+             "| batch us | validity query us | motion check us | plan ms (median / p90) | plan + simplify ms "
+             "| success | valid vs raw | valid vs truth "
+             "| path length |",
+             "| --- | --- " + "| ---: " * 14 + "|"]
     for r in results["representations"]:
         lines.append(
             f"| {r['name']} | {r['checker']} | {r['primitives']} | {r['triangles']} | {_mem(r['memory_bytes'])} "
             f"| {_f(r['collision_check_us']['median'])} / {_f(r['collision_check_us']['p90'])} "
             f"| {_f(r['collision_check_us_near']['median'])} / {_f(r['collision_check_us_free']['median'])} "
-            f"| {_f(r['validity_query_us']['median'])} "
-            f"| {_f(r['planning_seconds']['median'], 3)} / {_f(r['planning_seconds']['p90'], 3)} "
-            f"| {_f(r['success_rate'], 2)} | {_f(r['valid_against_raw'], 2)} | {_f(r['path_length']['median'], 3)} |")
+            f"| {_f(r['batch_check_us'])} | {_f(r['validity_query_us']['median'])} "
+            f"| {_f(r['motion_check_us']['median'], 1)} "
+            f"| {_ms(r['planning_seconds']['median'])} / {_ms(r['planning_seconds']['p90'])} "
+            f"| {_ms(r['total_seconds']['median'])} "
+            f"| {_f(r['success_rate'], 2)} | {_f(r['valid_against_raw'], 2)} | {_f(r['valid_against_truth'], 2)} "
+            f"| {_f(r['path_length']['median'], 3)} |")
     d = results["data_reduction"]
     lines += ["", "| input points | raw triangles | model primitives | model parameters | model triangles "
                   "| triangle reduction | point-to-parameter reduction |",
               "| ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
               f"| {d['input_points']} | {d['raw_triangles']} | {d['model_primitives']} | {d['model_parameters']} "
-              f"| {d['model_triangles']} | {_f(d['triangle_reduction'], 0)}:1 | {_f(d['point_to_parameter_reduction'], 0)}:1 |"]
+              f"| {d['model_triangles']} | {_f(d['triangle_reduction'], 0)}:1 "
+              f"| {_f(d['point_to_parameter_reduction'], 0)}:1 |"]
     c = results["comparisons"]
     lines += ["", "Against the raw mesh: " + "; ".join(
-        f"{k.split('_vs_')[0]} checks {_f(v['collision_check_speedup'], 1)}x, validity queries "
-        f"{_f(v['validity_query_speedup'], 1)}x, planning {_f(v['planning_speedup'], 1)}x faster"
+        f"{k.split('_vs_')[0]} checks {_f(v['collision_check_speedup'], 1)}x, batched checks "
+        f"{_f(v['batch_check_speedup'], 1)}x, validity queries {_f(v['validity_query_speedup'], 1)}x, motion checks "
+        f"{_f(v['motion_check_speedup'], 1)}x, planning {_f(v['planning_speedup'], 1)}x (with simplification "
+        f"{_f(v['planning_with_simplification_speedup'], 1)}x) faster"
         for k, v in c.items()) + "."]
     return "\n".join(lines) + "\n"
 
@@ -960,6 +1208,10 @@ def _f(v: Any, digits: int = 2) -> str:
     if v is None:
         return "-"
     return f"{v:.{digits}f}"
+
+
+def _ms(seconds: float | None) -> str:
+    return "-" if seconds is None else f"{seconds * 1000:.1f}"
 
 
 def _mem(n: int) -> str:
@@ -1009,7 +1261,9 @@ def print_summary(results: dict[str, Any], file=None) -> None:
     """The summary and data-reduction tables, plain text."""
     f = file or sys.stdout
     head = (f"{'representation':<14} {'checker':<7} {'prims':>5} {'tris':>7} {'memory':>9} {'check us':>15} "
-            f"{'near/free us':>13} {'valid us':>8} {'plan s med/p90':>15} {'succ':>5} {'raw ok':>6} {'length':>7}")
+            f"{'near/free us':>13} {'batch us':>8} {'valid us':>8} {'motion us':>9} {'plan ms med/p90':>17} "
+            f"{'+simpl ms':>9} {'succ':>5} {'raw ok':>6} "
+            f"{'true ok':>7} {'length':>7}")
     print(f"worldmodel bench: {results['scene']}, robot {results['robot']}, {results['problems']} problems "
           f"({results['hard_problems']} with a blocked straight line) x {results['runs']} runs x "
           f"{', '.join(results['planners'])}, {results['time_limit']:g} s limit; model: {results['model_source']}",
@@ -1017,20 +1271,26 @@ def print_summary(results: dict[str, Any], file=None) -> None:
     print(head, file=f)
     for r in results["representations"]:
         cc, pl = r["collision_check_us"], r["planning_seconds"]
-        print(f"{r['name']:<14} {r['checker']:<7} {r['primitives']:>5} {r['triangles']:>7} {_mem(r['memory_bytes']):>9} "
+        print(f"{r['name']:<14} {r['checker']:<7} {r['primitives']:>5} {r['triangles']:>7} "
+              f"{_mem(r['memory_bytes']):>9} "
               f"{_f(cc['median']):>7}/{_f(cc['p90']):<7} "
               f"{_f(r['collision_check_us_near']['median']):>6}/{_f(r['collision_check_us_free']['median']):<6} "
-              f"{_f(r['validity_query_us']['median'], 1):>8} "
-              f"{_f(pl['median'], 3):>7}/{_f(pl['p90'], 3):<7} {_f(r['success_rate']):>5} "
-              f"{_f(r['valid_against_raw']):>6} {_f(r['path_length']['median'], 3):>7}", file=f)
+              f"{_f(r['batch_check_us']):>8} {_f(r['validity_query_us']['median'], 1):>8} "
+              f"{_f(r['motion_check_us']['median'], 1):>9} "
+              f"{_ms(pl['median']):>8}/{_ms(pl['p90']):<8} {_ms(r['total_seconds']['median']):>9} "
+              f"{_f(r['success_rate']):>5} "
+              f"{_f(r['valid_against_raw']):>6} {_f(r['valid_against_truth']):>7} "
+              f"{_f(r['path_length']['median'], 3):>7}", file=f)
     d = results["data_reduction"]
     print(f"data reduction: {d['input_points']} input points, {d['raw_triangles']} raw triangles -> "
           f"{d['model_primitives']} primitives, {d['model_parameters']} parameters, {d['model_triangles']} display "
           f"triangles (triangles {_f(d['triangle_reduction'], 0)}:1, points to parameters "
           f"{_f(d['point_to_parameter_reduction'], 0)}:1)", file=f)
     for k, v in results["comparisons"].items():
-        print(f"{k}: collision check {_f(v['collision_check_speedup'], 1)}x, validity query "
-              f"{_f(v['validity_query_speedup'], 1)}x, planning {_f(v['planning_speedup'], 1)}x", file=f)
+        print(f"{k}: collision check {_f(v['collision_check_speedup'], 1)}x, batch "
+              f"{_f(v['batch_check_speedup'], 1)}x, motion check {_f(v['motion_check_speedup'], 1)}x, validity query "
+              f"{_f(v['validity_query_speedup'], 1)}x, planning {_f(v['planning_speedup'], 1)}x "
+              f"(with simplification {_f(v['planning_with_simplification_speedup'], 1)}x)", file=f)
 
 
 def config_from_args(args: argparse.Namespace) -> BenchConfig:
@@ -1059,3 +1319,74 @@ def run_bench(args: argparse.Namespace) -> int:
     print(f"wrote {out}/results.json, results.csv, summary.md, {len(result.checkers)} OMPL logs and plots "
           f"({result.seconds:.0f} s)")
     return 0
+
+
+def combined_markdown(result_files: Sequence[str | os.PathLike]) -> str:
+    """One Markdown table over several ``results.json`` files (the standard set of
+    ``make bench``): per scene and robot, the model's fast path and the raw mesh side by side,
+    and the data reduction."""
+    docs = [json.loads(Path(p).read_text(encoding="utf-8")) for p in result_files]
+    lines = ["| scene | robot | model | check us: model_fast / model (FCL) / raw_mesh / octree | check speedup "
+             "| plan ms (median): model_fast / model_margin / model / raw_mesh / octree | planning speedup "
+             "| plan + simplify ms: model_fast / raw_mesh (speedup) "
+             "| success: fast / margin / raw | valid vs raw: fast / margin / raw | valid vs truth: fast / margin / raw "
+             "| points / raw triangles -> primitives (triangle reduction) |",
+             "| --- | --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    for d in docs:
+        by = {r["name"]: r for r in d["representations"]}
+        c = d["comparisons"]["model_fast_vs_raw_mesh"]
+        red = d["data_reduction"]
+
+        def us(n: str) -> str:
+            return _f(by[n]["collision_check_us"]["median"], 1)
+
+        def plan_s(n: str) -> str:
+            return _ms(by[n]["planning_seconds"]["median"])
+
+        lines.append(
+            f"| {d['scene']} | {d['robot']} | {d['model_source'].replace('_', ' ')} "
+            f"| {us('model_fast')} / {us('model')} / {us('raw_mesh')} / {us('octree')} "
+            f"| {_f(c['collision_check_speedup'], 1)}x "
+            f"| {plan_s('model_fast')} / {plan_s('model_margin')} / {plan_s('model')} / {plan_s('raw_mesh')} / "
+            f"{plan_s('octree')} | {_f(c['planning_speedup'], 1)}x "
+            f"| {_ms(by['model_fast']['total_seconds']['median'])} / {_ms(by['raw_mesh']['total_seconds']['median'])} "
+            f"({_f(c.get('planning_with_simplification_speedup'), 1)}x) "
+            f"| {_f(by['model_fast']['success_rate'])} / {_f(by['model_margin']['success_rate'])} / "
+            f"{_f(by['raw_mesh']['success_rate'])} "
+            f"| {_f(by['model_fast']['valid_against_raw'])} / {_f(by['model_margin']['valid_against_raw'])} / "
+            f"{_f(by['raw_mesh']['valid_against_raw'])} "
+            f"| {_f(by['model_fast'].get('valid_against_truth'))} / "
+            f"{_f(by['model_margin'].get('valid_against_truth'))} / "
+            f"{_f(by['raw_mesh'].get('valid_against_truth'))} "
+            f"| {red['input_points']} / {red['raw_triangles']} -> {red['model_primitives']} "
+            f"({_f(red['triangle_reduction'], 0)}:1) |")
+    if docs:
+        m = docs[0]["machine"]
+        lines += ["", f"Machine: {m['cpu']}, {m['nproc']} cores, Python {m['python']}, OMPL {m['ompl']}, "
+                      f"python-fcl {m['python-fcl']}, numba {m['numba']}."]
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m planning.bench DIR...``: the combined table of several benchmark outputs
+    (printed; also written to a Markdown file with ``-o``)."""
+    p = argparse.ArgumentParser(prog="python -m planning.bench", description=main.__doc__)
+    p.add_argument("dirs", nargs="+", help="benchmark output folders (each with results.json)")
+    p.add_argument("-o", "--output", help="also write the table to this Markdown file")
+    a = p.parse_args(argv)
+    files = [Path(d) / "results.json" for d in a.dirs]
+    missing = [str(f) for f in files if not f.is_file()]
+    if missing:
+        print(f"python -m planning.bench: error: no results.json in {', '.join(missing)}", file=sys.stderr)
+        return 2
+    text = combined_markdown(files)
+    print(text, end="")
+    if a.output:
+        from worldmodel.atomic import write_text
+
+        write_text(a.output, text)
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

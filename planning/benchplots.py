@@ -52,7 +52,7 @@ def planning_time_plot(results: dict[str, Any], path: str | os.PathLike) -> Path
                     ha="center", va="bottom", fontsize=8)
     ax.set_yscale("log")
     ax.set_ylabel("planning time, s (log)")
-    ax.set_title(f"Planning time per representation ({_title(results)}); success rate above", fontsize=9)
+    ax.set_title(f"Planning time per representation ({_title(results)}); success rate above", fontsize=9, pad=16)
     ax.tick_params(axis="x", labelsize=8)
     return _save(fig, Path(path))
 
@@ -75,8 +75,8 @@ def collision_cost_plot(results: dict[str, Any], path: str | os.PathLike) -> Pat
                yerr=np.vstack([np.zeros_like(med), np.maximum(p90 - med, 0)]), capsize=2, alpha=0.85)
     ax.set_xticks(x, [r["name"] for r in reps], fontsize=8)
     ax.set_yscale("log")
-    ax.set_ylabel("microseconds per query (log); bar = median, whisker = p90")
-    ax.set_title(f"Collision cost ({_title(results)})", fontsize=9)
+    ax.set_ylabel("microseconds per query (log)")
+    ax.set_title(f"Collision cost ({_title(results)}): bar = median, whisker = p90", fontsize=9)
     ax.legend(fontsize=7)
     return _save(fig, Path(path))
 
