@@ -56,7 +56,8 @@ from .kernels import (
     _BIG, COVER_CAPSULES, COVER_SPHERES, K_BOX, K_CONE, K_CYLINDER, K_ELLIPSOID, K_HALFSPACE, K_POLYTOPE, K_PRISM,
     K_SPHERE, K_TRIANGLE, M_COVER, M_GEOMETRY, S_CV_A, S_CV_B, S_CV_LINKS, S_CV_OUTA, S_CV_OUTB, S_CV_R,
     S_G_DATA, S_G_GEND, S_G_GHI, S_G_GLO, S_G_GSTART, S_G_HI, S_G_KINDS, S_G_LO, S_G_MARGINS, S_G_STARTS,
-    _capsules_batch, _capsules_min, _points_sdf, _spheres_batch, _spheres_min, fused_check,
+    _capsules_batch, _capsules_collide, _capsules_query, _points_sdf, _spheres_batch, _spheres_collide, _spheres_query,
+    fused_check, geometry_views, pack_geometry,
 )
 from .robots import kernel_program
 from .scene import (
@@ -187,16 +188,17 @@ class FastChecker:
         self.cover = cover
         self.margin = float(margin)
         self.pieces = model_pieces(model, margin, plane_thickness, quadric_sections)
-        packed = _pack(self.pieces)
+        # the queries take the model as two buffers (planning.kernels.pack_geometry: two
+        # arguments to unbox per call instead of ten); the arrays are views into them
+        self._gi, self._gf = pack_geometry(*_pack(self.pieces))
+        self._geometry = geometry_views.py_func(self._gi, self._gf)
         (self._kinds, self._starts, self._margins, self._data, self._lo, self._hi,
-         self._glo, self._ghi, self._gstart, self._gend) = packed
-        self._geometry = (self._kinds, self._starts, self._margins, self._data, self._lo, self._hi,
-                          self._glo, self._ghi, self._gstart, self._gend)
+         self._glo, self._ghi, self._gstart, self._gend) = self._geometry
         self.name = "model-fast"
         prims = getattr(model, "primitives", model)
         self.primitives = len(prims)
         self.triangles = int(np.sum(self._kinds == K_TRIANGLE))
-        self.memory_bytes = int(sum(a.nbytes for a in packed))
+        self.memory_bytes = int(self._gi.nbytes + self._gf.nbytes)
         self.build_seconds = time.perf_counter() - t0
         self.stats = {"pieces": len(self.pieces), "margin": self.margin, "cover": cover}
         self._masks: dict[tuple[int, str], tuple[Any, np.ndarray | None]] = {}
@@ -242,9 +244,9 @@ class FastChecker:
             r = np.ascontiguousarray(np.broadcast_to(r, c.shape[:2]), dtype=np.float64)
             for b in range(len(qs)):
                 for k in range(c.shape[1]):
-                    ck = np.ascontiguousarray(c[b, k:k + 1])
-                    rk = np.ascontiguousarray(r[b, k:k + 1])
-                    if _spheres_min(ck, rk, *self._geometry, 0.0, 0.0) < 0.0:
+                    ck = np.ascontiguousarray(c[b:b + 1, k:k + 1])
+                    rk = np.ascontiguousarray(r[b:b + 1, k:k + 1])
+                    if _spheres_query(ck, rk, 0, self._gi, self._gf, 0.0, 0.0) < 0.0:
                         out[b, links[k]] = True
             return out
         a, bb, r = robot.capsules_batch(qs)
@@ -253,10 +255,10 @@ class FastChecker:
         r = np.ascontiguousarray(np.broadcast_to(r, a.shape[:2]), dtype=np.float64)
         for b in range(len(qs)):
             for k in range(a.shape[1]):
-                ak = np.ascontiguousarray(a[b, k:k + 1])
-                bk = np.ascontiguousarray(bb[b, k:k + 1])
-                rk = np.ascontiguousarray(r[b, k:k + 1])
-                if _capsules_min(ak, bk, rk, *self._geometry, 0.0, 0.0) < 0.0:
+                ak = np.ascontiguousarray(a[b:b + 1, k:k + 1])
+                bk = np.ascontiguousarray(bb[b:b + 1, k:k + 1])
+                rk = np.ascontiguousarray(r[b:b + 1, k:k + 1])
+                if _capsules_query(ak, bk, rk, 0, self._gi, self._gf, 0.0, 0.0) < 0.0:
                     out[b, links[k]] = True
         return out
 
@@ -277,17 +279,18 @@ class FastChecker:
             out = robot.capsules(q)
         if idx is not None:
             out = tuple(np.asarray(x)[idx] for x in out)
-        # writable copies (the radii are the robot's read-only array): the distance kernels
-        # then run under one compiled signature, the fused kernel's
-        return tuple(np.array(x, dtype=np.float64) for x in out)
+        # writable copies (the radii are the robot's read-only array), as a batch of one
+        # configuration: the distance kernels then run under one compiled signature,
+        # prepare's
+        return tuple(np.array(x, dtype=np.float64)[None] for x in out)
 
     def _query(self, robot: Any, q: np.ndarray, cap: float, stop_below: float) -> float:
         if len(self._kinds) == 0:
             return math.inf
         cover = self._cover(robot, q)
         if self.cover == "spheres":
-            return _spheres_min(cover[0], cover[1], *self._geometry, cap, stop_below)
-        return _capsules_min(cover[0], cover[1], cover[2], *self._geometry, cap, stop_below)
+            return _spheres_query(cover[0], cover[1], 0, self._gi, self._gf, cap, stop_below)
+        return _capsules_query(cover[0], cover[1], cover[2], 0, self._gi, self._gf, cap, stop_below)
 
     def _query_batch(self, robot: Any, qs: np.ndarray, cap: float, stop_below: float,
                      order: np.ndarray | None = None, first_only: bool = False) -> np.ndarray:
@@ -297,8 +300,9 @@ class FastChecker:
             order = np.arange(len(qs), dtype=np.int64)
         cover = self.prepare(robot, qs)
         if self.cover == "spheres":
-            return _spheres_batch(cover[0], cover[1], order, *self._geometry, cap, stop_below, first_only)
-        return _capsules_batch(cover[0], cover[1], cover[2], order, *self._geometry, cap, stop_below, first_only)
+            return _spheres_batch(cover[0], cover[1], order, self._gi, self._gf, cap, stop_below, first_only)
+        return _capsules_batch(cover[0], cover[1], cover[2], order, self._gi, self._gf, cap, stop_below,
+                               first_only)
 
     # ---- the CollisionScene interface ----------------------------------------------------
     def collide(self, robot: Any, q: Sequence[float]) -> bool:
@@ -329,12 +333,12 @@ class FastChecker:
 
     def collide_prepared(self, robot: Any, prepared: tuple[np.ndarray, ...], i: int) -> bool:
         """:meth:`collide` for configuration ``i`` of :meth:`prepare`'s output: one
-        compiled call (the robot's kinematics excluded)."""
+        compiled call on the packed model (the robot's kinematics excluded)."""
         if len(self._kinds) == 0:
             return False
         if self.cover == "spheres":
-            return bool(_spheres_min(prepared[0][i], prepared[1][i], *self._geometry, 0.0, 0.0) < 0.0)
-        return bool(_capsules_min(prepared[0][i], prepared[1][i], prepared[2][i], *self._geometry, 0.0, 0.0) < 0.0)
+            return _spheres_collide(prepared[0], prepared[1], i, self._gi, self._gf)
+        return _capsules_collide(prepared[0], prepared[1], prepared[2], i, self._gi, self._gf)
 
     def min_distance(self, robot: Any, q: Sequence[float]) -> float:
         """Signed minimum distance (metres) between the robot's cover and the model:
@@ -434,8 +438,11 @@ class FastChecker:
 
         Returns
         -------
-        (valid, states)
-            ``states``: how many states the motion has (the validity checks it stands for).
+        (valid, checked)
+            ``checked``: the states evaluated (the validity checks it stands for): all of
+            them for a valid motion, up to and including the first invalid one otherwise
+            (1 when the last state is out of bounds), as
+            :meth:`CollisionScene.motion_valid <planning.scene.CollisionScene.motion_valid>` counts.
         """
         program = self._program(robot)
         if program is None:
@@ -455,13 +462,19 @@ class FastChecker:
         if not within_bounds(robot, states[-1]):
             return False, 1
         order = bisection_order(len(states))
+        # position (in bisection order) of the first invalid state; len(states): none
+        first = len(states)
         if len(self._kinds):
             c = float(clearance)
-            out = self._query_batch(robot, states, c, c, order, True)
-            if np.any(out < c):
-                return False, len(states)
+            # the states after the first hit are not evaluated: they keep the cap c
+            hit = self._query_batch(robot, states, c, c, order, True)[order] < c
+            if np.any(hit):
+                first = int(np.argmax(hit))
         if has_self_collision(robot):
-            for i in order:
-                if robot.in_self_collision(states[i]):
-                    return False, len(states)
+            for k in range(first):
+                if robot.in_self_collision(states[order[k]]):
+                    first = k
+                    break
+        if first < len(states):
+            return False, first + 1
         return True, len(states)

@@ -580,11 +580,87 @@ def _capsules_min(a, b, radii, kinds, starts, margins, data, lo, hi, glo, ghi, g
     return best
 
 
+# The model geometry as two flat buffers, so that a query from Python passes two arrays
+# instead of ten (unboxing the arguments, not the geometry, dominates a query against a
+# few tens of pieces):
+#   gi int64:   [n, g, kinds (n), starts (n), gstart (g), gend (g)]
+#   gf float64: [margins (n), lo (n, 3), hi (n, 3), glo (g, 3), ghi (g, 3), data]
+# n pieces in g groups (one group per model piece, see planning.checker._pack).
+
+def pack_geometry(kinds, starts, margins, data, lo, hi, glo, ghi, gstart, gend) -> tuple[np.ndarray, np.ndarray]:
+    """The buffers ``(gi, gf)`` of a packed model (layout in the comment above)."""
+    n, g = len(kinds), len(gstart)
+    gi = np.concatenate([np.array([n, g]), kinds, starts, gstart, gend]).astype(np.int64)
+    gf = np.concatenate([margins, np.ravel(lo), np.ravel(hi), np.ravel(glo), np.ravel(ghi), data]).astype(np.float64)
+    return np.ascontiguousarray(gi), np.ascontiguousarray(gf)
+
+
+@njit(cache=True, inline="always")
+def geometry_views(gi, gf):  # pragma: no cover - compiled
+    """(kinds, starts, margins, data, lo, hi, glo, ghi, gstart, gend): views into the
+    buffers of :func:`pack_geometry` (``geometry_views.py_func`` gives numpy views)."""
+    n = gi[0]
+    g = gi[1]
+    kinds = gi[2:2 + n]
+    starts = gi[2 + n:2 + 2 * n]
+    gstart = gi[2 + 2 * n:2 + 2 * n + g]
+    gend = gi[2 + 2 * n + g:2 + 2 * n + 2 * g]
+    margins = gf[0:n]
+    o = n
+    lo = gf[o:o + 3 * n].reshape((n, 3))
+    o += 3 * n
+    hi = gf[o:o + 3 * n].reshape((n, 3))
+    o += 3 * n
+    glo = gf[o:o + 3 * g].reshape((g, 3))
+    o += 3 * g
+    ghi = gf[o:o + 3 * g].reshape((g, 3))
+    o += 3 * g
+    data = gf[o:]
+    return kinds, starts, margins, data, lo, hi, glo, ghi, gstart, gend
+
+
 @njit(cache=True, fastmath=False)
-def _spheres_batch(centres, radii, order, kinds, starts, margins, data, lo, hi, glo, ghi, gstart, gend,
-                   cap, stop_below, first_only):
-    """Per configuration (B, K, 3) / (B, K): the capped minimum; with ``first_only`` stop at
-    the first configuration (in ``order``) below ``stop_below``."""
+def _spheres_query(centres, radii, i, gi, gf, cap, stop_below):
+    """_spheres_min of configuration i of centres (B, K, 3) / radii (B, K) against the
+    packed model (gi, gf)."""
+    kinds, starts, margins, data, lo, hi, glo, ghi, gstart, gend = geometry_views(gi, gf)
+    return _spheres_min(centres[i], radii[i], kinds, starts, margins, data, lo, hi, glo, ghi, gstart, gend,
+                        cap, stop_below)
+
+
+@njit(cache=True, fastmath=False)
+def _capsules_query(a, b, radii, i, gi, gf, cap, stop_below):
+    """_capsules_min of configuration i of a, b (B, K, 3) / radii (B, K) against the
+    packed model (gi, gf)."""
+    kinds, starts, margins, data, lo, hi, glo, ghi, gstart, gend = geometry_views(gi, gf)
+    return _capsules_min(a[i], b[i], radii[i], kinds, starts, margins, data, lo, hi, glo, ghi, gstart, gend,
+                         cap, stop_below)
+
+
+@njit(cache=True, fastmath=False)
+def _spheres_collide(centres, radii, i, gi, gf):
+    """Whether configuration i of centres (B, K, 3) / radii (B, K) touches the packed
+    model: _spheres_query(..., 0.0, 0.0) < 0.0 with two arguments fewer to unbox (the
+    benchmark's tight loop)."""
+    kinds, starts, margins, data, lo, hi, glo, ghi, gstart, gend = geometry_views(gi, gf)
+    return _spheres_min(centres[i], radii[i], kinds, starts, margins, data, lo, hi, glo, ghi, gstart, gend,
+                        0.0, 0.0) < 0.0
+
+
+@njit(cache=True, fastmath=False)
+def _capsules_collide(a, b, radii, i, gi, gf):
+    """_capsules_query(..., 0.0, 0.0) < 0.0, as _spheres_collide."""
+    kinds, starts, margins, data, lo, hi, glo, ghi, gstart, gend = geometry_views(gi, gf)
+    return _capsules_min(a[i], b[i], radii[i], kinds, starts, margins, data, lo, hi, glo, ghi, gstart, gend,
+                         0.0, 0.0) < 0.0
+
+
+@njit(cache=True, fastmath=False)
+def _spheres_batch(centres, radii, order, gi, gf, cap, stop_below, first_only):
+    """Per configuration (B, K, 3) / (B, K): the capped minimum against the packed model
+    (gi, gf); with ``first_only`` stop at the first configuration (in ``order``) below
+    ``stop_below``."""
+    kinds, starts, margins, data, lo, hi, glo, ghi, gstart, gend = geometry_views(gi, gf)
     out = np.full(centres.shape[0], cap)
     for i in order:
         out[i] = _spheres_min(centres[i], radii[i], kinds, starts, margins, data, lo, hi, glo, ghi,
@@ -595,8 +671,8 @@ def _spheres_batch(centres, radii, order, kinds, starts, margins, data, lo, hi, 
 
 
 @njit(cache=True, fastmath=False)
-def _capsules_batch(a, b, radii, order, kinds, starts, margins, data, lo, hi, glo, ghi, gstart, gend,
-                    cap, stop_below, first_only):
+def _capsules_batch(a, b, radii, order, gi, gf, cap, stop_below, first_only):
+    kinds, starts, margins, data, lo, hi, glo, ghi, gstart, gend = geometry_views(gi, gf)
     out = np.full(a.shape[0], cap)
     for i in order:
         out[i] = _capsules_min(a[i], b[i], radii[i], kinds, starts, margins, data, lo, hi, glo, ghi,
@@ -971,7 +1047,9 @@ def fused_check(q1, q2, resolution, fb, ib, clearance, motion):  # pragma: no co
     ``motion`` True: the motion q1 -> q2 (q1 assumed valid) -- the state count from the
     displacement bound and ``resolution`` (motion_parameters), the bounds of the last state,
     then every state in bisection order (interpolation, kinematics, self-collision, the
-    model), stopping at the first invalid one; returns (valid, states).
+    model), stopping at the first invalid one; returns (valid, checked), ``checked`` the
+    states evaluated (all n when valid; 1 when the last state is out of bounds), as
+    CollisionScene.motion_valid counts them.
 
     One entry point for both, with the distance calls written once, because numba optimises
     every compiled function together with all it calls: each extra layer around the distance
@@ -1023,7 +1101,7 @@ def fused_check(q1, q2, resolution, fb, ib, clearance, motion):  # pragma: no co
                 qs[0, j] = x[j]
             _link_transforms(qs, fb, ib, links)
             if meta[M_SELF] and _self_collides(links, fb, ib):
-                return False, n
+                return False, k + 1
         if not meta[M_GEOMETRY]:
             continue
         if meta[M_COVER] == COVER_SPHERES:
@@ -1037,7 +1115,7 @@ def fused_check(q1, q2, resolution, fb, ib, clearance, motion):  # pragma: no co
             d = _capsules_min(a[0], b[0], radii, kinds, starts, margins, data, lo, hi, glo, ghi, gstart, gend,
                               clearance, clearance)
         if d < clearance:
-            return False, n
+            return False, k + 1
     return True, n
 
 

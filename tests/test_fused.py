@@ -5,11 +5,12 @@ motions that include bounds violations, self-collisions, contacts and free state
 import numpy as np
 import pytest
 
-from planning.checker import FastChecker
+from planning.checker import FastChecker, _pack
+from planning.kernels import _capsules_min, _spheres_min
 from planning.planner import _space, _state_reader, _write
 from planning.robots import SphereRobot, make_robot
 from planning.scene import model_scene
-from planning.validate import bisection_order
+from planning.validate import bisection_order, interpolate_states, motion_parameters
 from worldmodel.errors import InputError
 from worldmodel.primitives import Box, Cone, Convex, Cylinder, Ellipsoid, Plane, Sphere, orthonormal_frame
 
@@ -194,3 +195,63 @@ def test_planner_reads_ompl_states_in_the_robots_layout(spec, rng):
     for q in robot.random_configurations(rng, 5):
         _write(robot, state, q)
         np.testing.assert_array_equal(read(state), q)
+
+
+@pytest.mark.parametrize("name, spec, n", [("fast", "sphere:0.1", 4000), ("fast", "panda", 2000),
+                                           ("capsules", "panda", 1500)])
+def test_packed_model_queries_are_exactly_the_ten_array_kernels(checkers, rng, name, spec, n):
+    # the queries take the model as two packed buffers; the reference is the kernel the
+    # fused check calls, on the ten arrays of a fresh _pack of the same pieces
+    checker, robot = checkers[name], _robot(spec)
+    geometry = _pack(checker.pieces)
+    qs = _samples(robot, rng, n)
+    prep = checker.prepare(robot, qs)
+
+    def reference(cover, i, cap, stop):
+        if name == "fast":
+            return _spheres_min(cover[0][i], cover[1][i], *geometry, cap, stop)
+        return _capsules_min(cover[0][i], cover[1][i], cover[2][i], *geometry, cap, stop)
+
+    d = np.array([reference(prep, i, np.inf, -np.inf) for i in range(n)])
+    hit = np.array([reference(prep, i, 0.0, 0.0) < 0.0 for i in range(n)])
+    np.testing.assert_array_equal(checker.min_distance_batch(robot, qs), d)
+    np.testing.assert_array_equal([checker.collide_prepared(robot, prep, i) for i in range(n)], hit)
+    np.testing.assert_array_equal(checker.collide_batch(robot, qs), hit)
+    assert 0.05 * n < hit.sum() < 0.95 * n
+    # single queries pose the robot through robot.spheres / robot.capsules
+    some = qs[:300]
+    single = [reference(checker._cover(robot, q), 0, np.inf, -np.inf) for q in some]
+    np.testing.assert_array_equal([checker.min_distance(robot, q) for q in some], single)
+    np.testing.assert_array_equal([checker.collide(robot, q) for q in some], np.array(single) < 0.0)
+
+
+def _box_first_hit(states, order, center, half, radius):
+    """Brute force: (valid, checked) of a ball moving through an axis-aligned box."""
+    q = np.abs(states - center) - half
+    sdf = np.linalg.norm(np.maximum(q, 0), axis=1) + np.minimum(q.max(axis=1), 0)
+    hit = sdf[order] < radius
+    if hit.any():
+        return False, int(np.argmax(hit)) + 1
+    return True, len(states)
+
+
+def test_motion_checks_count_the_states_evaluated_as_fcl_does(rng):
+    center, half, radius = np.array([0.1, -0.1, 0.5]), np.array([0.2, 0.3, 0.25]), 0.05
+    box = Box(id=0, center=center, rotation=np.eye(3), size=2 * half)
+    fast, scene = FastChecker([box]), model_scene([box])
+    robot = make_robot(f"sphere:{radius}").with_bounds([-1.0, -1.0, 0.0], [1.0, 1.0, 1.0])
+    qs = rng.uniform(robot.lower, robot.upper, size=(600, 3))
+    res, seen = 0.02, []
+    for a, b in zip(qs[:300], qs[300:]):
+        states = interpolate_states(robot, a, b, motion_parameters(robot, a, b, res))
+        gap = np.linalg.norm(np.maximum(np.abs(np.vstack([a, states]) - center) - half, 0), axis=1) - radius
+        if np.any(np.abs(gap) < 1e-6) or gap[0] <= 0:  # q1 must be valid; no grazing states
+            continue
+        truth = _box_first_hit(states, bisection_order(len(states)), center, half, radius)
+        assert fast.motion_valid(robot, a, b, res) == truth
+        assert fast._motion_valid_unfused(robot, a, b, res) == truth
+        assert scene.motion_valid(robot, a, b, res) == truth
+        seen.append((truth, len(states)))
+    assert len(seen) > 200 and any(ok for (ok, _), _ in seen)
+    # motions that collide midway: more than the end and the midpoint checked, fewer than all
+    assert sum(1 for (ok, k), m in seen if not ok and 2 < k < m) > 15
