@@ -49,7 +49,7 @@ def test_paper_method_agrees_off_the_origin_and_fails_through_it(rng):
 def test_circle_extent_is_the_papers_polygon(rng):
     uv = rng.uniform([-2, -1], [2, 1], (3000, 2))
     pts, f = planar(rng, uv, np.array([0.3, 0.4, 0.866]), 1.0)
-    p = fit_plane(pts, extent="circle", sectors=16)
+    p = fit_plane(pts, extent="circle", sectors=16, grow=None)
     poly = p.polygon
     assert 3 <= len(poly) <= 16
     # Vertices are data points, counter-clockwise about the normal.

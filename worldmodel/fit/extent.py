@@ -161,3 +161,171 @@ def polygon_extent(uv: np.ndarray, extent: str = "circle", sectors: int = DEFAUL
     if extent == "concave":
         return concave_extent(uv, alpha)
     raise InputError(f"unknown extent {extent!r} (choose from {', '.join(EXTENTS)})")
+
+
+#: Growth of each extent's polygon in boundary sampling spacings (median nearest-neighbour
+#: distance of the points along the boundary), measured by ``benchmarks/extent_growth.py``:
+#: the factor whose polygon's mean gap to the edges of true rectangles (regular and jittered
+#: grids, spacings 1 and 3 cm) is smallest, so the extent reaches the true edge in
+#: expectation. The circle keeps one point per sector, a typical rather than an extreme one,
+#: and falls short by about 0.4 spacings; the hull's edges rest on the most extreme points
+#: and fall short by only about 0.1; the concave outline, zigzagging along the boundary
+#: points, by about 0.4.
+GROW_FACTORS = {"circle": 0.4, "hull": 0.1, "concave": 0.4}
+
+
+def boundary_spacing(uv: np.ndarray, polygon: np.ndarray) -> float:
+    """Median nearest-neighbour distance of the points near a polygon's boundary.
+
+    The sampling spacing where it matters for the extent: a scan's spacing grows with range
+    and incidence, so the spacing along the outline, not the patch average, says how far the
+    outermost points may lie inside the true edge.
+
+    Parameters
+    ----------
+    uv : (N, 2) float64
+        The patch's projected points.
+    polygon : (K, 2) float64
+        Its extent polygon.
+
+    Returns
+    -------
+    float
+        The spacing (units of ``uv``); 0 for fewer than 2 distinct points.
+    """
+    from scipy.spatial import cKDTree
+
+    if len(uv) < 2 or len(polygon) < 2:
+        return 0.0
+    d, _ = cKDTree(uv).query(uv, k=2)
+    nn = d[:, 1]
+    overall = float(np.median(nn))
+    if overall <= 0:
+        return 0.0
+    # Sample the outline at a fraction of the spacing; points within 2 spacings of it are
+    # the boundary band.
+    a, b = polygon, np.roll(polygon, -1, axis=0)
+    length = np.linalg.norm(b - a, axis=1)
+    steps = np.minimum(np.ceil(length / (0.5 * overall)).astype(np.int64), 10_000) + 1
+    samples = np.concatenate([a[i] + np.linspace(0.0, 1.0, steps[i], endpoint=False)[:, None] * (b[i] - a[i])
+                              for i in range(len(a))])
+    dist, _ = cKDTree(samples).query(uv, k=1)
+    band = dist <= 2.0 * overall
+    return float(np.median(nn[band])) if band.sum() >= 3 else overall
+
+
+def _signed_area(p: np.ndarray) -> float:
+    return 0.5 * float(np.sum(p[:, 0] * np.roll(p[:, 1], -1) - np.roll(p[:, 0], -1) * p[:, 1]))
+
+
+def _is_simple(p: np.ndarray) -> bool:
+    """No two non-adjacent edges of the closed polygon ``p`` intersect."""
+    k = len(p)
+    if k < 4:
+        return True
+    a, b = p, np.roll(p, -1, axis=0)
+    i, j = np.triu_indices(k, 2)
+    keep = ~((i == 0) & (j == k - 1))  # the closing edge touches edge 0
+    i, j = i[keep], j[keep]
+
+    def orient(p1, p2, p3):
+        return (p2[:, 0] - p1[:, 0]) * (p3[:, 1] - p1[:, 1]) - (p2[:, 1] - p1[:, 1]) * (p3[:, 0] - p1[:, 0])
+
+    d1 = orient(a[i], b[i], a[j])
+    d2 = orient(a[i], b[i], b[j])
+    d3 = orient(a[j], b[j], a[i])
+    d4 = orient(a[j], b[j], b[i])
+    return not bool(np.any((d1 * d2 < 0) & (d3 * d4 < 0)))
+
+
+def _restore_corners(p: np.ndarray, tol: float) -> np.ndarray:
+    """Replace short edges that chamfer a convex corner by the corner itself.
+
+    A sampled corner is cut: its outline has a short edge between two convex vertices where
+    the true surface has a vertex. Where the lines of the two neighbouring edges meet outside
+    that edge, within ``tol`` of it, and the edge is shorter than ``tol``, its two endpoints
+    become that meeting point (the polygon only gains the small triangle outside the edge).
+    """
+    p = p.copy()
+    changed = True
+    while changed and len(p) > 3:
+        changed = False
+        e = np.roll(p, -1, axis=0) - p
+        length = np.linalg.norm(e, axis=1)
+        for i in np.argsort(length):
+            if length[i] >= tol:
+                break
+            k = len(p)
+            a0, a1, b0, b1 = p[i - 1], p[i], p[(i + 1) % k], p[(i + 2) % k]
+            da, db = a1 - a0, b1 - b0
+            den = da[0] * db[1] - da[1] * db[0]
+            # Convex at both ends of edge i (left turns) and the neighbours not parallel.
+            ei = b0 - a1
+            if den <= 1e-12 * np.linalg.norm(da) * np.linalg.norm(db):
+                continue
+            if da[0] * ei[1] - da[1] * ei[0] <= 0 or ei[0] * db[1] - ei[1] * db[0] <= 0:
+                continue
+            t = ((b0 - a0)[0] * db[1] - (b0 - a0)[1] * db[0]) / den
+            x = a0 + t * da
+            if t < 1.0 or np.linalg.norm(x - 0.5 * (a1 + b0)) > tol:
+                continue
+            q = np.delete(p, (i + 1) % k, axis=0)
+            q[i if (i + 1) % k else i - 1] = x
+            if _is_simple(q):
+                p, changed = q, True
+                break
+    return p
+
+
+def grow_polygon(polygon: np.ndarray, amount: float, max_miter: float = 3.0,
+                 corner: float = 0.0) -> np.ndarray:
+    """Offset a simple CCW polygon outward by ``amount``.
+
+    Each edge moves outward along its normal by ``amount`` and neighbouring offset edges are
+    intersected (a mitre join), which is the exact offset of a convex polygon; the mitre is
+    capped at ``max_miter * amount`` at very sharp corners. Edges of zero length are dropped.
+    When the mitred polygon is not simple (short edges at reflex vertices of a concave
+    outline), each vertex moves by ``amount`` along its vertex normal instead, and if that is
+    not simple either, the polygon is returned unchanged: the result is always simple and CCW.
+
+    Parameters
+    ----------
+    polygon : (K, 2) float64
+        Counter-clockwise vertices.
+    amount : float
+        Offset distance (>= 0), units of ``polygon``.
+    max_miter : float
+        Cap on the vertex displacement, in units of ``amount``.
+    corner : float
+        Before the offset, edges shorter than ``corner`` that cut a convex corner are
+        replaced by the corner where their neighbours' lines meet (within ``corner``): the
+        outermost points of a sampled corner miss it by about a spacing. 0 keeps them.
+
+    Returns
+    -------
+    (K', 2) float64
+        The grown polygon, K' <= K, counter-clockwise.
+    """
+    p = np.asarray(polygon, float)
+    if amount <= 0 or len(p) < 3:
+        return p.copy()
+    keep = np.linalg.norm(np.roll(p, -1, axis=0) - p, axis=1) > 0
+    p = p[keep]
+    if len(p) < 3 or _signed_area(p) <= 0:
+        return np.asarray(polygon, float).copy()
+    if corner > 0:
+        p = _restore_corners(p, corner)
+    e = np.roll(p, -1, axis=0) - p
+    n_out = np.stack([e[:, 1], -e[:, 0]], axis=1) / np.linalg.norm(e, axis=1)[:, None]
+    n_in = np.roll(n_out, 1, axis=0)  # normal of the edge ending at each vertex
+    bis = n_in + n_out
+    norm = np.linalg.norm(bis, axis=1)
+    # A vertex where the outline folds back on itself has no bisector: use the edge normal.
+    bis = np.where(norm[:, None] > 1e-9, bis / np.maximum(norm, 1e-300)[:, None], n_out)
+    cos_half = np.sum(bis * n_out, axis=1)
+    miter = amount / np.maximum(cos_half, 1.0 / max_miter)
+    for shift in (miter, np.full(len(p), float(amount))):
+        q = p + shift[:, None] * bis
+        if _signed_area(q) >= _signed_area(p) and _is_simple(q):
+            return q
+    return p

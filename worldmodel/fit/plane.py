@@ -7,9 +7,13 @@ import numpy as np
 from ..errors import FitError, InputError
 from ..primitives import Plane, orthonormal_frame
 from ._common import check_points, check_spread
-from .extent import DEFAULT_SECTORS, polygon_extent
+from .extent import DEFAULT_SECTORS, GROW_FACTORS, boundary_spacing, grow_polygon, polygon_extent
 
 PLANE_METHODS = ("tls", "paper")
+
+#: Chamfers shorter than this many spacings at convex corners of a grown extent are replaced
+#: by the corner (see :func:`~worldmodel.fit.extent.grow_polygon`).
+_CORNER = 3.0
 
 
 def plane_tls(points: np.ndarray, weights: np.ndarray | None = None) -> tuple[np.ndarray, float]:
@@ -51,17 +55,41 @@ def orient_normal(normal: np.ndarray, offset: float, toward: np.ndarray) -> tupl
 
 
 def plane_polygon(points: np.ndarray, normal: np.ndarray, offset: float, extent: str = "circle",
-                  sectors: int = DEFAULT_SECTORS, alpha: float | None = None) -> np.ndarray:
-    """(K, 3) extent polygon of ``points`` projected onto the plane, CCW about ``normal``."""
+                  sectors: int = DEFAULT_SECTORS, alpha: float | None = None,
+                  grow: float | str | None = "auto") -> np.ndarray:
+    """(K, 3) extent polygon of ``points`` projected onto the plane, CCW about ``normal``.
+
+    The polygon of the outermost points (:func:`~worldmodel.fit.extent.polygon_extent`) is
+    grown in the plane by ``grow`` sampling spacings (the median nearest-neighbour distance
+    of the points along its boundary, :func:`~worldmodel.fit.extent.boundary_spacing`), and
+    chamfered convex corners are restored, because the outermost points of a surface sampled
+    at spacing s lie between 0 and about s inside its true edge. ``grow="auto"``: the
+    extent's measured factor (:data:`~worldmodel.fit.extent.GROW_FACTORS`), with which it
+    reaches the true edge in expectation. ``grow=None`` (or 0) keeps the outermost points
+    themselves, the seed paper's polygon.
+    """
+    if isinstance(grow, str):
+        if grow != "auto":
+            raise InputError(f"grow must be 'auto', None or a number of spacings >= 0, got {grow!r}")
+        grow = GROW_FACTORS.get(extent, 0.0)
+    elif grow is not None and not grow >= 0:
+        raise InputError(f"grow must be 'auto', None or a number of spacings >= 0, got {grow}")
     proj = points - np.outer(points @ normal - offset, normal)
     frame = orthonormal_frame(normal)
     uv = proj @ frame[:, :2]
-    return proj[polygon_extent(uv, extent, sectors, alpha)]
+    idx = polygon_extent(uv, extent, sectors, alpha)
+    if not grow or len(idx) < 3:
+        return proj[idx]
+    poly = uv[idx]
+    spacing = boundary_spacing(uv, poly)
+    grown = grow_polygon(poly, grow * spacing, corner=_CORNER * spacing)
+    return grown @ frame[:, :2].T + offset * normal
 
 
 def fit_plane(points: np.ndarray, method: str = "tls", extent: str = "circle",
               sectors: int = DEFAULT_SECTORS, *, alpha: float | None = None,
-              viewpoint: np.ndarray | None = None, id: int = 0) -> Plane:
+              viewpoint: np.ndarray | None = None, id: int = 0,
+              grow: float | str | None = "auto") -> Plane:
     """Fit a bounded plane to a segment of points.
 
     Parameters
@@ -84,6 +112,16 @@ def fit_plane(points: np.ndarray, method: str = "tls", extent: str = "circle",
         scan's own frame).
     id : int
         The primitive id.
+    grow : "auto", float or None
+        The extent is the polygon of the outermost points grown in the plane by ``grow``
+        sampling spacings (median nearest-neighbour distance of the points along the
+        boundary), with chamfered convex corners restored, so it reaches the true edge in
+        expectation: the outermost points of a surface sampled at spacing s lie between 0
+        and about s inside its edge. ``"auto"`` (default): the factor measured for the
+        extent against true rectangles by ``benchmarks/extent_growth.py``
+        (:data:`~worldmodel.fit.extent.GROW_FACTORS`: circle 0.4, hull 0.1, concave 0.4).
+        ``None`` or 0: no growth, the polygon's vertices are data points, as in the seed
+        paper.
 
     Returns
     -------
@@ -104,15 +142,16 @@ def fit_plane(points: np.ndarray, method: str = "tls", extent: str = "circle",
     normal, offset = plane_tls(p) if method == "tls" else plane_paper(p)
     toward = np.zeros(3) if viewpoint is None else np.asarray(viewpoint, float).reshape(3)
     normal, offset = orient_normal(normal, offset, toward)
-    return plane_primitive(p, normal, offset, extent, sectors, alpha, id=id)
+    return plane_primitive(p, normal, offset, extent, sectors, alpha, id=id, grow=grow)
 
 
 def plane_primitive(points: np.ndarray, normal: np.ndarray, offset: float, extent: str = "circle",
                     sectors: int = DEFAULT_SECTORS, alpha: float | None = None, *, id: int = 0,
-                    quadric_class: str | None = None) -> Plane:
-    """A :class:`Plane` with extent and orthogonal residuals of ``points``."""
+                    quadric_class: str | None = None, grow: float | str | None = "auto") -> Plane:
+    """A :class:`Plane` with extent (grown by ``grow`` spacings, see :func:`fit_plane`) and
+    orthogonal residuals of ``points``."""
     r = points @ normal - offset
     return Plane(id=id, inliers=len(points), rms=float(np.sqrt(np.mean(r**2))),
                  max_residual=float(np.abs(r).max()), quadric_class=quadric_class,
                  normal=normal, offset=offset,
-                 polygon=plane_polygon(points, normal, offset, extent, sectors, alpha))
+                 polygon=plane_polygon(points, normal, offset, extent, sectors, alpha, grow))
