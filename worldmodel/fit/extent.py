@@ -172,6 +172,8 @@ def polygon_extent(uv: np.ndarray, extent: str = "circle", sectors: int = DEFAUL
 #: and fall short by only about 0.1; the concave outline, zigzagging along the boundary
 #: points, by about 0.4.
 GROW_FACTORS = {"circle": 0.4, "hull": 0.1, "concave": 0.4}
+#: Points probed for the patch-wide spacing estimate.
+SPACING_PROBES = 4000
 
 
 def boundary_spacing(uv: np.ndarray, polygon: np.ndarray) -> float:
@@ -197,9 +199,11 @@ def boundary_spacing(uv: np.ndarray, polygon: np.ndarray) -> float:
 
     if len(uv) < 2 or len(polygon) < 2:
         return 0.0
-    d, _ = cKDTree(uv).query(uv, k=2)
-    nn = d[:, 1]
-    overall = float(np.median(nn))
+    tree = cKDTree(uv)
+    # The patch-wide spacing from an evenly strided subsample: large patches (a 100k-point
+    # table) need only a few thousand nearest-neighbour queries for a stable median.
+    probe = uv[np.linspace(0, len(uv) - 1, min(len(uv), SPACING_PROBES)).astype(np.int64)]
+    overall = float(np.median(tree.query(probe, k=2)[0][:, 1]))
     if overall <= 0:
         return 0.0
     # Sample the outline at a fraction of the spacing; points within 2 spacings of it are
@@ -209,9 +213,11 @@ def boundary_spacing(uv: np.ndarray, polygon: np.ndarray) -> float:
     steps = np.minimum(np.ceil(length / (0.5 * overall)).astype(np.int64), 10_000) + 1
     samples = np.concatenate([a[i] + np.linspace(0.0, 1.0, steps[i], endpoint=False)[:, None] * (b[i] - a[i])
                               for i in range(len(a))])
-    dist, _ = cKDTree(samples).query(uv, k=1)
-    band = dist <= 2.0 * overall
-    return float(np.median(nn[band])) if band.sum() >= 3 else overall
+    dist, _ = cKDTree(samples).query(uv, k=1, distance_upper_bound=2.0 * overall)
+    band = np.flatnonzero(dist <= 2.0 * overall)
+    if len(band) < 3:
+        return overall
+    return float(np.median(tree.query(uv[band], k=2)[0][:, 1]))
 
 
 def _signed_area(p: np.ndarray) -> float:

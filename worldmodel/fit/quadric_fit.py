@@ -34,13 +34,13 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from ..errors import FitError, InputError
 from ..primitives import Cone, Cylinder, Ellipsoid, Primitive, Quadric, Sphere, orthonormal_frame
 from ..quadric import (canonical_form, class_from_canonical, classify_quadric, orthogonal_distance,
                        quadric_matrix, transform_quadric)
 from . import refine, shapes
+from .refine import least_squares
 from . import robust as _robust
 from ._common import check_points, check_spread, extent_size, point_scale
 from .algebraic import Moments, frame_map, paper_fit, taubin

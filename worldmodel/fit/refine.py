@@ -10,11 +10,17 @@ start, so the problem has no gauge freedom.
 from __future__ import annotations
 
 import numpy as np
-from scipy.optimize import least_squares
-from scipy.spatial.transform import Rotation
 
 from ..primitives import ellipsoid_signed_distance, orthonormal_frame
 
+
+
+def least_squares(*args, **kwargs):
+    """``scipy.optimize.least_squares``, imported on first use: the import costs about half
+    a second, and a scan whose segments all come from the detector never needs it."""
+    from scipy.optimize import least_squares as _least_squares
+
+    return _least_squares(*args, **kwargs)
 
 def _solve(fun, x0: np.ndarray, loss: str, f_scale: float, max_nfev: int = 25, jac=None) -> np.ndarray:
     """``least_squares`` from ``x0``; ``jac`` (analytic, same signature as ``fun``) replaces
@@ -156,6 +162,8 @@ def ellipsoid_residual(points: np.ndarray, center: np.ndarray, rotation: np.ndar
 def refine_ellipsoid(points: np.ndarray, center: np.ndarray, rotation: np.ndarray, radii: np.ndarray,
                      loss: str = "linear", f_scale: float = 1.0,
                      max_nfev: int = 12) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    from scipy.spatial.transform import Rotation
+
     def unpack(p):
         return center + p[:3], rotation @ Rotation.from_rotvec(p[3:6]).as_matrix(), np.abs(p[6:9])
 
