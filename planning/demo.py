@@ -50,7 +50,9 @@ def demo_plan(model: Any, scan: Any, sim: Any, outdir: Path) -> str:
     from .scene import model_scene, raw_mesh_scene
     from .validate import check_path
 
-    lo, hi = workspace_bounds(model, scan.points, [], 0.0)
+    # The model's extent, not the scan's: gross outliers lie behind walls, and a robot
+    # sampled there would be "free" only because nothing was seen.
+    lo, hi = workspace_bounds(model, None, [], 0.0)
     radius = round(float(np.linalg.norm(hi - lo)) * DEMO_ROBOT_RADIUS_FRACTION, 3)
     robot = make_robot(f"sphere:{radius}").with_bounds(lo + radius, hi - radius)
     checker = FastChecker(model, margin=DEMO_MARGIN_K)
