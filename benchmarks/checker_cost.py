@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import platform
 import time
 from pathlib import Path
 
@@ -52,29 +51,11 @@ def _time(fn, n):
 
 
 def run(out_dir: Path, n: int, seed: int) -> dict:
-    from fixtures.scenes import load_scene
-    from planning.checker import FastChecker
-    from planning.robots import make_robot
-    from planning.scene import model_scene, octree_scene, raw_mesh_scene
-    from worldmodel.mesh import triangulate_scan
-    from worldmodel.model import WorldModel
+    from _corner import corner_setup
 
-    sim = load_scene("corner", seed=seed)
-    v, f = triangulate_scan(sim.scan)
-    model = WorldModel(primitives=list(sim.surfaces))
-    reps = {
-        "model-fcl": model_scene(model),
-        "model-fast": FastChecker(model),
-        "raw_mesh": raw_mesh_scene(v, f),
-        "octree": octree_scene(sim.scan.points, 0.02),
-    }
-    robots = {
-        "sphere:0.05": make_robot("sphere:0.05").with_bounds([0.05, 0.05, 0.05], [3.95, 3.95, 2.0]),
-        "panda": make_robot("panda", base=sim.info["robot_base"]),
-    }
+    sim, reps, robots, machine = corner_setup(seed)
     results = {"format": "worldmodel-checker-cost", "version": 1, "scene": "corner", "queries": n, "seed": seed,
-               "machine": {"platform": platform.platform(), "processor": platform.processor(),
-                           "python": platform.python_version()},
+               "machine": machine,
                "representations": {k: r.size_stats() for k, r in reps.items()}, "robots": {}}
     for rname, robot in robots.items():
         rng = np.random.default_rng(seed)

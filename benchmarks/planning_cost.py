@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import platform
 import time
 from pathlib import Path
 
@@ -52,32 +51,17 @@ def _stats(x):
 
 
 def run(out_dir: Path, problems: int, seed: int, time_limit: float) -> dict:
-    from fixtures.scenes import load_scene
-    from planning.checker import FastChecker
     from planning.planner import plan
-    from planning.robots import make_robot
-    from planning.scene import model_scene, octree_scene, raw_mesh_scene
-    from worldmodel.mesh import triangulate_scan
-    from worldmodel.model import WorldModel
+    from _corner import corner_setup
 
-    sim = load_scene("corner", seed=seed)
-    v, f = triangulate_scan(sim.scan)
-    model = WorldModel(primitives=list(sim.surfaces))
-    reps = {
-        "model-fast": FastChecker(model),
-        "model-fcl": model_scene(model),
-        "raw_mesh": raw_mesh_scene(v, f),
-        "octree": octree_scene(sim.scan.points, 0.02),
-    }
-    robots = {
-        "sphere:0.05": (make_robot("sphere:0.05").with_bounds([0.05, 0.05, 0.05], [3.95, 3.95, 2.0]), 1.5),
-        "panda": (make_robot("panda", base=sim.info["robot_base"]), 2.0),
-    }
+    sim, reps, robots, machine = corner_setup(seed)
+    # How far apart each robot's start and goal are, in its configuration-space metric.
+    min_distances = {"sphere:0.05": 1.5, "panda": 2.0}
     results = {"format": "worldmodel-planning-cost", "version": 1, "scene": "corner", "seed": seed,
                "planner": "RRTConnect", "time_limit": time_limit,
-               "machine": {"platform": platform.platform(), "processor": platform.processor(),
-                           "python": platform.python_version()}, "robots": {}}
-    for rname, (robot, min_distance) in robots.items():
+               "machine": machine, "robots": {}}
+    for rname, robot in robots.items():
+        min_distance = min_distances[rname]
         pairs = _problems(robot, reps, np.random.default_rng(seed), problems, min_distance)
         runs = {name: [] for name in reps}
         for i, (a, b) in enumerate(pairs):
