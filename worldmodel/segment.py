@@ -514,6 +514,31 @@ class _Topology:
                                          ) - key(np.ones((1, 3), np.int64))[0])
         return int(np.count_nonzero(np.isin(key(ko), shell)))
 
+    def silhouette(self, members: np.ndarray, origin: np.ndarray, jump: float) -> float:
+        """Organized scans: the share of the grid cells within two cells around the points
+        ``members`` (inside the image, not members) that hold no point or a point whose
+        range differs from the nearest member's by more than ``jump``: about 1 around an
+        object standing out of the scene (a pipe's limbs), about 0 around a strip of a
+        continuous surface (a crease)."""
+        from scipy import ndimage
+
+        r, c = self.row[members], self.col[members]
+        r0, c0 = max(r.min() - 2, 0), max(c.min() - 2, 0)
+        r1, c1 = min(r.max() + 3, self.h), min(c.max() + 3, self.w)
+        mask = np.zeros((r1 - r0, c1 - c0), bool)
+        mask[r - r0, c - c0] = True
+        ring = ndimage.binary_dilation(mask, iterations=2) & ~mask
+        if not np.any(ring):
+            return 0.0
+        _, (nr, nc) = ndimage.distance_transform_edt(~mask, return_indices=True)
+        rr, cc = np.nonzero(ring)
+        other = self.index[rr + r0, cc + c0]
+        near = self.index[nr[rr, cc] + r0, nc[rr, cc] + c0]
+        rng_near = np.linalg.norm(self.points[near] - origin, axis=1)
+        rng_other = np.linalg.norm(self.points[np.maximum(other, 0)] - origin, axis=1)
+        apart = (other < 0) | (np.abs(rng_other - rng_near) > jump)
+        return float(np.mean(apart))
+
     def sampler(self, idx: np.ndarray, extent: float, spacing: float) -> "_GridSampler | _CellSampler":
         if self.organized:
             return _GridSampler(self.row[idx], self.col[idx])
@@ -704,6 +729,7 @@ class _Context:
     spacing: float
     extent: float
     min_coverage: float = 0.6
+    origin: np.ndarray | None = None  # the sensor's position
     subset: int = 2000
     batch: int = 200
     exact_per_round: int = 3
@@ -887,6 +913,11 @@ class _RegionDetector:
         draws = dict.fromkeys(kinds, 0)
         # pool entries: kind, params, score (lower bound, or exact size), exact?, members
         pool: list[tuple[str, np.ndarray, float, bool, np.ndarray | None]] = []
+        if "cylinder" in kinds:
+            thin = self._thin_cylinder()
+            if thin is not None:
+                found.append(thin)
+                self._prune()
         alive_idx = np.nonzero(self.alive)[0]
         sub = self._subset(alive_idx)
         best_exact = 0
@@ -970,6 +1001,56 @@ class _RegionDetector:
                 pool = pool[:200]
         return found
 
+    def _thin_cylinder(self) -> _Found | None:
+        """A pipe only a few grid cells across, which sampling misses: the normals of a
+        window wider than the pipe are smeared (their error is of the order of the angle
+        the pipe turns across one cell). Before sampling, on organized scans, the
+        region's largest smooth piece, if elongated, gets a cylinder fitted to all of it
+        (axis: its principal direction; circle: a linear fit across), judged by distance
+        alone, and kept when it is thin, explains nearly all of the piece, stands out of
+        the scene (:meth:`_Topology.silhouette`) and a plane does not explain it."""
+        ctx = self.ctx
+        piece = np.arange(len(self.ridx))  # a region is connected
+        if not ctx.topo.organized or len(piece) < ctx.tau:
+            return None
+        pts = self.p
+        c0 = pts.mean(axis=0)
+        cov = np.einsum("mi,mj->ij", pts - c0, pts - c0) / len(pts)
+        var, vecs = np.linalg.eigh(cov)
+        vt = vecs[:, ::-1].T
+        # elongated, and no wider (spread across its axis) than a thin pipe
+        if var[2] < 9.0 * var[1] or var[1] > (10.0 * ctx.spacing) ** 2:
+            return None
+        x, y = (pts - c0) @ vt[1], (pts - c0) @ vt[2]
+        sol, *_ = np.linalg.lstsq(np.column_stack([2 * x, 2 * y, np.ones_like(x)]), x * x + y * y, rcond=None)
+        r2 = sol[2] + sol[0] ** 2 + sol[1] ** 2
+        if not r2 > 0:
+            return None
+        init = np.concatenate([c0 + sol[0] * vt[1] + sol[1] * vt[2], vt[0], [math.sqrt(r2)]])
+        fit = piece if len(piece) <= 2000 else self.rng.choice(piece, 2000, replace=False)
+        params = _refit("cylinder", init, self.p[fit], iters=30)
+        if not _plausible("cylinder", params, ctx) or not _thin("cylinder", params, ctx):
+            return None
+        eps = self.eps[piece]
+        d, _ = _dist_normal("cylinder", params[None], pts, None)
+        inl = piece[d[0] < eps]
+        members = self._component(inl)
+        if len(members) < max(ctx.tau, 0.9 * len(piece)) or self._coverage(members) < ctx.min_coverage:
+            return None
+        # a pipe stands out of the scene, its limbs against what lies behind; a strip
+        # along a crease between two surfaces that the window smeared does not
+        if ctx.topo.silhouette(self.ridx[members], ctx.origin, 2.0 * ctx.topo.cluster_eps) < 0.5:
+            return None
+        # parsimony as in _simpler: a plane about as good wins (and is left to sampling)
+        plane = _simple_init("plane", "cylinder", params, pts)
+        rp = _signed_residual("plane", plane, pts)
+        if (np.count_nonzero(np.abs(rp) < eps) >= 0.9 * len(members)
+                and _rms(rp) <= 1.25 * _rms(_signed_residual("cylinder", params, self.p[members]))):
+            return None
+        self.alive[members] = False
+        self.taken[members] = True
+        return _Found("cylinder", params, self.ridx[members])
+
     def _subset(self, alive_idx: np.ndarray) -> np.ndarray:
         if len(alive_idx) <= self.ctx.subset:
             return alive_idx
@@ -1004,11 +1085,21 @@ class _RegionDetector:
 _NPARAMS = {"plane": 4, "sphere": 4, "cylinder": 7, "cone": 7}
 
 
+def _thin(kind: str, params: np.ndarray, ctx: _Context) -> bool:
+    """A cylinder of at most 10 spacings' radius: a few grid cells across, where the
+    normals are too smeared to test inliers by (distance alone decides)."""
+    return kind == "cylinder" and params[6] <= 10.0 * ctx.spacing
+
+
 def _plausible(kind: str, params: np.ndarray, ctx: _Context) -> bool:
     if not np.all(np.isfinite(params)):
         return False
-    if kind in ("sphere", "cylinder"):
+    if kind == "sphere":
         return ctx.r_min < params[-1] < ctx.r_max
+    if kind == "cylinder":
+        # fitted to a whole thin piece, a pipe may be as thin as about one spacing
+        # (minimal samples need the radius r_min for their normals to tell)
+        return 0.5 * ctx.r_min < params[-1] < ctx.r_max
     if kind == "cone":
         return math.radians(2.0) < params[6] < math.radians(85.0)
     return True
@@ -1052,11 +1143,12 @@ def _simple_init(simple: str, kind: str, params: np.ndarray, pts: np.ndarray) ->
 
 # ---- smooth regions that are one general quadric ----------------------------------------
 
-def _quadric_fit(pts: np.ndarray, sample: int = 5000, rng: np.random.Generator | None = None
-                 ) -> tuple[np.ndarray, np.ndarray]:
+def _quadric_fit(pts: np.ndarray, sample: int = 5000, rng: np.random.Generator | None = None,
+                 normals: np.ndarray | None = None, cos_a: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """Algebraic quadric through points (least squares with unit coefficient norm on the
     centred, scaled design matrix of at most ``sample`` of them) and the Sampson distances
-    (M,) of all the points to it, metres."""
+    (M,) of all the points to it, metres. With ``normals``, points whose normal is more
+    than ``acos(cos_a)`` off the quadric's gradient get an infinite distance."""
     c = pts.mean(axis=0)
     scale = float(np.sqrt(((pts - c) ** 2).sum(axis=1).mean())) or 1.0
     x, y, z = ((pts - c) / scale).T
@@ -1070,7 +1162,11 @@ def _quadric_fit(pts: np.ndarray, sample: int = 5000, rng: np.random.Generator |
     q = np.linalg.eigh(np.einsum("mi,mj->ij", fit, fit))[1][:, 0]
     a, b, cc, f, g, h, u, v, w, _ = q
     grad = 2 * np.column_stack([a * x + h * y + g * z + u, h * x + b * y + f * z + v, g * x + f * y + cc * z + w])
-    dist = np.abs(np.einsum("mi,i->m", design, q)) / np.maximum(np.linalg.norm(grad, axis=1), 1e-30) * scale
+    gnorm = np.maximum(np.linalg.norm(grad, axis=1), 1e-30)
+    dist = np.abs(np.einsum("mi,i->m", design, q)) / gnorm * scale
+    if normals is not None:
+        cos = np.abs(np.einsum("mi,mi->m", grad, normals)) / gnorm
+        dist[cos <= cos_a] = np.inf
     return q, dist
 
 
@@ -1087,13 +1183,17 @@ def _prefer_quadric(det: _RegionDetector, shapes: list[_Found]) -> _Found | None
         params = sum(_NPARAMS[f.kind] for f in shapes)
     several = len(shapes) >= 2 and params > 9
     poor = len(shapes) == 1 and shapes[0].kind != "plane" and covered < 0.8 * n
-    # the primitives must explain at least half the region: a smooth surface they share
-    # out, not clutter that a quadric's extra freedom happens to follow
-    if not (several or poor) or covered < 0.5 * n or n < 20:
+    # A smooth region no primitive explains (an elliptic paraboloid) is one quadric if
+    # nearly all of it lies on one, normals included: clutter that a quadric's extra
+    # freedom happens to follow does not pass that at three times the noise.
+    bare = covered < 0.5 * n and n >= 2 * det.ctx.tau
+    if not (several or poor or bare) or n < 20:
         return None
-    _, dist = _quadric_fit(det.p, rng=det.rng)
+    if covered < 0.5 * n and not bare:
+        return None
+    _, dist = _quadric_fit(det.p, rng=det.rng, normals=det.n if bare else None, cos_a=det.ctx.cos_a)
     inl = dist < det.eps
-    if np.mean(inl) < 0.9:
+    if np.mean(inl) < (0.95 if bare else 0.9):
         return None
     if poor:
         # compare like with like: the primitive's points by distance alone, as the quadric's
@@ -1162,12 +1262,63 @@ def _merge(found: list[_Found], ctx: _Context, rng: np.random.Generator) -> list
                 if not _plausible(a.kind, params, ctx):
                     continue
                 d, c = _dist_normal(a.kind, params[None], ctx.points[union], ctx.normals[union])
-                ok = (d[0] < ctx.eps[union]) & (c[0] > ctx.cos_a)
+                ok = (d[0] < ctx.eps[union]) & ((c[0] > ctx.cos_a) | _thin(a.kind, params, ctx))
                 # each part must stay on the merged surface, not just the larger one
                 na = np.count_nonzero(ok[:len(a.members)]) / len(a.members)
                 nb = np.count_nonzero(ok[len(a.members):]) / len(b.members)
                 if na >= 0.9 and nb >= 0.9:
                     shapes[i] = _Found(a.kind, params, union[ok])
+                    del shapes[j]
+                    merged = True
+                    break
+            if merged:
+                break
+    return shapes
+
+
+def _close(a: np.ndarray, b: np.ndarray, gap: float) -> bool:
+    """Do the point sets ``a`` and ``b`` come within ``gap`` of each other?"""
+    if np.any(a.min(axis=0) - gap > b.max(axis=0)) or np.any(b.min(axis=0) - gap > a.max(axis=0)):
+        return False
+    from scipy.spatial import cKDTree
+
+    small, large = (a, b) if len(a) <= len(b) else (b, a)
+    d, _ = cKDTree(small).query(large, distance_upper_bound=gap)
+    return bool(np.isfinite(d).any())
+
+
+def _merge_quadrics(shapes: list[_Found], ctx: _Context, rng: np.random.Generator) -> list[_Found]:
+    """Adjacent curved segments that one general quadric explains become one segment of
+    kind None (parsimony: its 9 parameters against their sum): the two nappes of an
+    elliptic cone found as two circular cones, a band of a hyperboloid found as a
+    cylinder beside the rest of it. Planes stay out: a quadric through a plane and its
+    neighbour is the two-plane class, which two planes describe with fewer parameters."""
+    # pieces of one quadric may be apart by the band where normals fail (a cone's apex),
+    # or neighbours in the image only (the far side of a hyperboloid seen past its rim)
+    gap = 2.0 * ctx.topo.cluster_eps
+    shapes = sorted(shapes, key=lambda f: -len(f.members))
+    merged = True
+    while merged:
+        merged = False
+        for i in range(len(shapes)):
+            a = shapes[i]
+            if a.kind == "plane":
+                continue
+            for j in range(i + 1, len(shapes)):
+                b = shapes[j]
+                if b.kind == "plane":
+                    continue
+                if a.kind is not None and b.kind is not None and _NPARAMS[a.kind] + _NPARAMS[b.kind] <= 9:
+                    continue
+                if (not _close(ctx.points[a.members], ctx.points[b.members], gap)
+                        and ctx.topo.near(a.members, b.members) == 0):
+                    continue
+                union = np.concatenate([a.members, b.members])
+                _, dist = _quadric_fit(ctx.points[union], rng=rng, normals=ctx.normals[union], cos_a=ctx.cos_a)
+                ok = dist < ctx.eps[union]
+                na = len(a.members)
+                if np.mean(ok[:na]) >= 0.9 and np.mean(ok[na:]) >= 0.9:
+                    shapes[i] = _Found(None, np.zeros(0), union[ok])
                     del shapes[j]
                     merged = True
                     break
@@ -1322,7 +1473,7 @@ def segment_scan(scan: Scan, seed: int = 0, *, epsilon: float | None = None,
     ctx = _Context(points=work.points, normals=pre.normals, eps=eps, cos_a=math.cos(normal_angle),
                    tau=tau, r_min=max(2 * spacing, eps_med), r_max=max(pre.extent, 10 * eps_med),
                    p_miss=p_miss, kinds=tuple(kinds), topo=topo, spacing=spacing, extent=pre.extent,
-                   min_coverage=float(min_coverage))
+                   min_coverage=float(min_coverage), origin=origin)
 
     t0 = time.perf_counter()
     found: list[_Found] = []
@@ -1354,6 +1505,8 @@ def segment_scan(scan: Scan, seed: int = 0, *, epsilon: float | None = None,
 
     t0 = time.perf_counter()
     shapes = _merge(found, ctx, rng)
+    if quadric_regions:
+        shapes = _merge_quadrics(shapes, ctx, rng)
     times["merge"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
