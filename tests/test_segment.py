@@ -105,6 +105,23 @@ def within(sim, seg: Segmentation, tol: float = 0.01) -> float:
     return float(np.mean(d[on] < tol))
 
 
+def within_quadrics(sim, seg: Segmentation, tol: float = 0.01) -> float:
+    """As :func:`within`, with segments of kind None measured by a general quadric fitted
+    to them (Sampson distance): what the fitting core has to work with."""
+    from worldmodel.fit import fit_quadric
+
+    d = np.full(len(seg.labels), np.inf)
+    for s, kind in seg.kinds.items():
+        sel = seg.labels == s
+        if kind is not None:
+            shape = seg.shapes[s]
+            d[sel] = np.abs(_signed_residual(shape.kind, shape.params, sim.points[sel]))
+        else:
+            d[sel] = fit_quadric(sim.points[sel], select=False).to_primitive(general=True).distance(sim.points[sel])
+    on = sim.labels >= 0
+    return float(np.mean(d[on] < tol))
+
+
 def check_contract(seg: Segmentation, n: int) -> None:
     assert seg.labels.shape == (n,) and seg.labels.dtype == np.int64
     assert seg.labels.min() >= -1
@@ -173,12 +190,15 @@ def test_pipe_rack_pipes_are_cylinders_and_pieces_of_one_pipe_are_one_segment():
     sim = load_scene("pipe_rack")
     seg = segment_scan(sim.scan, seed=0)
     check_contract(seg, len(sim.points))
-    matched = match_surfaces(sim, seg, min_points=1000)
+    matched = match_surfaces(sim, seg, min_points=800)
     pipes = [k for k in matched if sim.surfaces[k].type == "cylinder"]
-    # the 3 cm pipe is 3 grid cells across at this resolution: too thin for normals
-    assert len(pipes) == 5
+    # all six, the 3 cm pipe too: 3-4 grid cells across, too thin for its normals
+    assert len(pipes) == 6
+    assert min(sim.surfaces[k].radius for k in pipes) == pytest.approx(0.03)
     for k, (s, iou, shape) in matched.items():
-        assert s is not None and iou > 0.9, (k, iou)
+        # coplanar faces of two posts may share one plane; pipes are one segment each
+        assert s is not None and np.mean(seg.labels[sim.labels == k] == s) > 0.9, k
+        assert sim.surfaces[k].type != "cylinder" or iou > 0.9, (k, iou)
         check_shape(sim.surfaces[k], shape)
     # the beams of the rack split the pipes in the image: still one segment each
     for k in pipes:
@@ -195,16 +215,51 @@ def test_quadric_zoo_primitives_found_and_other_quadrics_left_whole_to_the_fitti
     seg = segment_scan(sim.scan, seed=0)
     check_contract(seg, len(sim.points))
     matched = match_surfaces(sim, seg, min_points=300)
+    assert len(matched) == 15 and all(s is not None for s, _, _ in matched.values())
+    kinds = sim.info["kinds"]
     for k, (s, iou, shape) in matched.items():
         surf = sim.surfaces[k]
         if surf.type in ("sphere", "cylinder", "cone", "plane"):
             assert iou > 0.9, (k, surf.type, iou)
             check_shape(surf, shape)
-    # general quadric patches mostly become one segment of kind None (fit auto)
-    whole = [k for k, (s, iou, _) in matched.items()
-             if sim.surfaces[k].type in ("quadric", "ellipsoid") and s is not None and iou > 0.9]
-    assert len(whole) >= 7
-    assert any(seg.kinds[matched[k][0]] is None for k in whole)
+        elif "planes" not in kinds[k]:
+            # one segment for the fitting core (the two-plane classes are two planes)
+            assert iou > 0.75, (kinds[k], iou)
+            assert seg.kinds[s] in (None, "sphere", "cylinder"), (kinds[k], seg.kinds[s])
+    none = {kinds[k] for k, (s, _, _) in matched.items() if seg.kinds[s] is None}
+    # no primitive of the detector explains these: each is one whole quadric segment
+    assert {"elliptic_paraboloid", "hyperbolic_paraboloid", "elliptic_cone"} <= none
+    # the elliptic cone's two nappes (apart at the apex, where normals fail) are one segment
+    cone = kinds.index("elliptic_cone")
+    assert np.mean(seg.labels[sim.labels == cone] == matched[cone][0]) > 0.8
+    # the second plane of each two-plane class is the only other segment
+    extra = spurious(sim, seg)
+    assert len(extra) <= 2
+    for s in extra:
+        assert seg.kinds[s] == "plane"
+        assert "planes" in kinds[int(np.bincount(sim.labels[seg.labels == s][sim.labels[seg.labels == s] >= 0]).argmax())]
+    assert within_quadrics(sim, seg) >= 0.95
+
+
+@pytest.mark.parametrize("scene", ["corner", "bowl", "pipe_rack", "quadric_zoo"])
+@pytest.mark.parametrize("scan_seed", [3, 4])
+def test_every_scene_meets_the_issue_criteria_for_other_scans(scene, scan_seed):
+    """The issue's criteria on fresh noise, dropouts and outliers (other scan seeds than
+    the tests above): every primitive surface found with its type and tolerances, at
+    most two spurious segments, >= 95 % of the surface points within 1 cm, gross
+    outliers unmodeled."""
+    from fixtures.scenes import load_scene
+
+    sim = load_scene(scene, seed=scan_seed)
+    seg = segment_scan(sim.scan, seed=0)
+    for k, (s, iou, shape) in match_surfaces(sim, seg, min_points=300).items():
+        surf = sim.surfaces[k]
+        if surf.type in ("plane", "sphere", "cylinder", "cone"):
+            assert s is not None and np.mean(seg.labels[sim.labels == k] == s) > 0.8, (k, surf.type)
+            check_shape(surf, shape)
+    assert len(spurious(sim, seg)) <= 2
+    assert (within_quadrics if scene == "quadric_zoo" else within)(sim, seg) >= 0.95
+    assert np.all(seg.labels[sim.outliers] < 0)
 
 
 # ---- analytic clouds (no grid) ----------------------------------------------------------

@@ -898,7 +898,14 @@ class _RegionDetector:
             if init is None:
                 continue
             size, mem, par = self.exact(simple, init, alive_idx)
-            if size >= 0.9 * len(members) and _rms(_signed_residual(simple, par, self.p[mem])) <= 1.25 * rms:
+            if size == 0 or _rms(_signed_residual(simple, par, self.p[mem])) > 1.25 * rms:
+                continue
+            if size >= 0.9 * len(members):
+                return simple, par, mem
+            # what the curved shape gains over the simpler one is a band of a rough
+            # surface beside it (a plate's edge on vermiculite), not more of a surface
+            gain = np.setdiff1d(members, mem)
+            if size >= 0.5 * len(members) and self._coverage(gain) < self.ctx.min_coverage:
                 return simple, par, mem
         return kind, params, members
 
@@ -1195,6 +1202,11 @@ def _prefer_quadric(det: _RegionDetector, shapes: list[_Found]) -> _Found | None
     inl = dist < det.eps
     if np.mean(inl) < (0.95 if bare else 0.9):
         return None
+    # and every primitive's points: a floor that is most of the region does not make a
+    # quadric of the floor and the foot of a wall standing on it
+    for f in shapes:
+        if np.mean(inl[np.searchsorted(det.ridx, f.members)]) < 0.9:
+            return None
     if poor:
         # compare like with like: the primitive's points by distance alone, as the quadric's
         d, _ = _dist_normal(shapes[0].kind, shapes[0].params[None], det.p, None)
