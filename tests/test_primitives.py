@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
+from worldmodel.convex import convex_hull
 from worldmodel.errors import InputError
 from worldmodel.primitives import (
     Box, Cone, Convex, Cylinder, Ellipsoid, Plane, Quadric, Sphere, from_dict, orthonormal_frame,
@@ -136,3 +137,24 @@ def test_meshes_bound_their_primitives(rng):
             side = side[np.linalg.norm(np.cross(side - p.center, p.axis), axis=1) > 1e-9]
         assert np.max(p.distance(side)) < 1e-6
         assert len(m.faces) > 0
+
+
+@pytest.mark.parametrize("sections", [8, 32])
+def test_display_triangle_counts_are_the_meshes_face_counts(rng, sections):
+    # The model's statistics count display triangles without building meshes: the count
+    # of every type must be what to_mesh builds.
+    square = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0.5, 0.4, 0], [0, 1, 0]], float)  # concave
+    hull = convex_hull(rng.normal(size=(40, 3)))
+    prims = [
+        Plane(normal=[0, 0, 1], offset=0.0, polygon=square),
+        Plane(normal=[0, 0, 1], offset=0.0, polygon=np.zeros((0, 3))),
+        Box(center=[0, 0, 0], rotation=_random_rotation(rng), size=[1, 2, 3]),
+        Cylinder(center=[0, 0, 0], axis=[0, 1, 1], radius=0.3, height=1.0),
+        Sphere(center=[1, 0, 0], radius=0.5),
+        Ellipsoid(center=[0, 1, 0], rotation=_random_rotation(rng), radii=[0.2, 0.4, 0.6]),
+        Cone(apex=[0, 0, 0], axis=[1, 0, 0], half_angle=0.5, range=[0.2, 1.0]),
+        Convex(vertices=hull.vertices, faces=hull.faces),
+        Quadric(coefficients=[1, 1, 1, 0, 0, 0, 0, 0, 0, -1], bounds=[[-2, -2, -2], [2, 2, 2]]),
+    ]
+    for p in prims:
+        assert p.display_triangles(sections) == len(p.to_mesh(sections).faces), p.type

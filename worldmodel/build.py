@@ -7,6 +7,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 import time
 
@@ -174,12 +175,20 @@ def run_fit_command(args: argparse.Namespace) -> int:
 
     scan = load_scan(args.scan)
     labels = load_labels(args.labels, scan.input_points) if getattr(args, "labels", None) else None
-    raw = 0
+    raw = None
     if not getattr(args, "no_raw_mesh", False):
+        from concurrent.futures import ThreadPoolExecutor
+
         from .mesh import raw_triangle_count
 
-        raw = raw_triangle_count(scan)
-    model, ids = build_model_with_labels(scan, labels, seed=args.seed, raw_triangles=raw)
+        # the raw mesh's count is independent of the model: numpy releases the GIL for
+        # most of it, so it runs beside the segmentation on a second core
+        pool = ThreadPoolExecutor(max_workers=1)
+        raw = pool.submit(raw_triangle_count, scan)
+        pool.shutdown(wait=False)
+    model, ids = build_model_with_labels(scan, labels, seed=args.seed)
+    if raw is not None:
+        model = dataclasses.replace(model, raw_triangles=int(raw.result()))
     point_labels = getattr(args, "point_labels", None)
     if point_labels:
         out = scan.per_input_point(ids, fill=-2).astype(np.int64)

@@ -52,7 +52,7 @@ class WorldModel:
     @property
     def model_triangles(self) -> int:
         """Triangles of the display meshes of all primitives."""
-        return int(sum(len(p.to_mesh().faces) for p in self.primitives))
+        return int(sum(p.display_triangles() for p in self.primitives))
 
     @property
     def parameters(self) -> int:

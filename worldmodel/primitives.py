@@ -26,6 +26,8 @@ QUADRIC_CLASSES: tuple[str, ...] = (
 
 # Display resolution: the seed paper shows its cylinder with a few tens of faces.
 DEFAULT_SECTIONS = 32
+#: Faces of the display mesh of a sphere or an ellipsoid (an icosphere subdivided twice).
+ICOSPHERE_TRIANGLES = 320
 
 
 def _arr(value: Any, shape: tuple[int | None, ...], name: str) -> np.ndarray:
@@ -234,6 +236,11 @@ class Primitive:
         """A display mesh (``trimesh.Trimesh``) of the bounded primitive."""
         raise NotImplementedError
 
+    def display_triangles(self, sections: int = DEFAULT_SECTIONS) -> int:
+        """Triangles of :meth:`to_mesh` (the model's display-triangle count), without
+        building the mesh where the count is known in closed form."""
+        return len(self.to_mesh(sections).faces)
+
 
 @dataclass(frozen=True, eq=False)
 class Plane(Primitive):
@@ -260,17 +267,23 @@ class Plane(Primitive):
     def to_mesh(self, sections: int = DEFAULT_SECTIONS):
         import trimesh
 
-        from .polygon import triangulate_polygon
-
         poly = self.polygon
         if len(poly) < 3:
             return trimesh.Trimesh(np.zeros((0, 3)), np.zeros((0, 3), int), process=False)
         # Ear clipping in the plane's frame: the extent may be concave (L-shaped walls,
         # notched tables), where a fan about the centroid would cover the notch.
+        faces = self._faces()
+        return trimesh.Trimesh(poly, faces, process=False)
+
+    def _faces(self) -> np.ndarray:
+        from .polygon import triangulate_polygon
+
+        poly = self.polygon
         frame = orthonormal_frame(self.normal)
-        faces = triangulate_polygon((poly - poly.mean(axis=0)) @ frame[:, :2])
-        verts = poly
-        return trimesh.Trimesh(verts, faces, process=False)
+        return triangulate_polygon((poly - poly.mean(axis=0)) @ frame[:, :2])
+
+    def display_triangles(self, sections: int = DEFAULT_SECTIONS) -> int:
+        return len(self._faces()) if len(self.polygon) >= 3 else 0
 
 
 @dataclass(frozen=True, eq=False)
@@ -312,6 +325,9 @@ class Box(Primitive):
 
         return trimesh.creation.box(extents=self.size, transform=self.transform())
 
+    def display_triangles(self, sections: int = DEFAULT_SECTIONS) -> int:
+        return 12
+
 
 @dataclass(frozen=True, eq=False)
 class Cylinder(Primitive):
@@ -351,6 +367,9 @@ class Cylinder(Primitive):
             radius=self.radius, height=self.height, sections=sections, transform=self.transform()
         )
 
+    def display_triangles(self, sections: int = DEFAULT_SECTIONS) -> int:
+        return 4 * sections  # two caps and the side
+
 
 @dataclass(frozen=True, eq=False)
 class Sphere(Primitive):
@@ -374,6 +393,9 @@ class Sphere(Primitive):
         m = trimesh.creation.icosphere(subdivisions=2, radius=self.radius)
         m.apply_translation(self.center)
         return m
+
+    def display_triangles(self, sections: int = DEFAULT_SECTIONS) -> int:
+        return ICOSPHERE_TRIANGLES
 
 
 @dataclass(frozen=True, eq=False)
@@ -405,6 +427,9 @@ class Ellipsoid(Primitive):
         m = trimesh.creation.icosphere(subdivisions=2, radius=1.0)
         verts = (m.vertices * self.radii) @ self.rotation.T + self.center
         return trimesh.Trimesh(verts, m.faces, process=False)
+
+    def display_triangles(self, sections: int = DEFAULT_SECTIONS) -> int:
+        return ICOSPHERE_TRIANGLES
 
 
 @dataclass(frozen=True, eq=False)
@@ -458,6 +483,9 @@ class Cone(Primitive):
         j = (i + 1) % sections
         faces = np.vstack([np.column_stack([i, j, sections + i]), np.column_stack([j, sections + j, sections + i])])
         return trimesh.Trimesh(verts, faces, process=False)
+
+    def display_triangles(self, sections: int = DEFAULT_SECTIONS) -> int:
+        return 2 * sections
 
 
 @dataclass(frozen=True, eq=False)
@@ -518,6 +546,9 @@ class Convex(Primitive):
         import trimesh
 
         return trimesh.Trimesh(self.vertices, self.faces, process=False)
+
+    def display_triangles(self, sections: int = DEFAULT_SECTIONS) -> int:
+        return len(self.faces)
 
 
 @dataclass(frozen=True, eq=False)

@@ -21,6 +21,8 @@ def enabled() -> bool:
 
 def progress(iterable: Iterable | None = None, *, total: int | None = None, desc: str = "", **kw: Any):
     """A tqdm bar on stderr, disabled when stderr is not a TTY or ``--quiet`` was given."""
+    if not enabled() and iterable is not None:
+        return iterable  # no bar: not even tqdm's import (a tenth of a quick command)
     from tqdm.auto import tqdm
 
     return tqdm(iterable, total=total, desc=desc, file=sys.stderr, disable=not enabled(), leave=False, **kw)

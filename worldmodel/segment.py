@@ -1288,6 +1288,13 @@ def _merge(found: list[_Found], ctx: _Context, rng: np.random.Generator) -> list
     return shapes
 
 
+def _grid_boxes_meet(topo: _Topology, a: np.ndarray, b: np.ndarray) -> bool:
+    """Could the points ``a`` and ``b`` be within two grid cells (their bounding boxes)?"""
+    ra, ca, rb, cb = topo.row[a], topo.col[a], topo.row[b], topo.col[b]
+    return bool(ra.min() - 2 <= rb.max() and rb.min() - 2 <= ra.max()
+                and ca.min() - 2 <= cb.max() and cb.min() - 2 <= ca.max())
+
+
 def _close(a: np.ndarray, b: np.ndarray, gap: float) -> bool:
     """Do the point sets ``a`` and ``b`` come within ``gap`` of each other?"""
     if np.any(a.min(axis=0) - gap > b.max(axis=0)) or np.any(b.min(axis=0) - gap > a.max(axis=0)):
@@ -1323,7 +1330,8 @@ def _merge_quadrics(shapes: list[_Found], ctx: _Context, rng: np.random.Generato
                 if a.kind is not None and b.kind is not None and _NPARAMS[a.kind] + _NPARAMS[b.kind] <= 9:
                     continue
                 if (not _close(ctx.points[a.members], ctx.points[b.members], gap)
-                        and ctx.topo.near(a.members, b.members) == 0):
+                        and not (ctx.topo.organized and _grid_boxes_meet(ctx.topo, a.members, b.members)
+                                 and ctx.topo.near(a.members, b.members) > 0)):
                     continue
                 union = np.concatenate([a.members, b.members])
                 _, dist = _quadric_fit(ctx.points[union], rng=rng, normals=ctx.normals[union], cos_a=ctx.cos_a)
