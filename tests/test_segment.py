@@ -359,3 +359,39 @@ def test_empty_scan_and_bad_options():
         segment_scan(scan, min_points=2)
     with pytest.raises(InputError, match="gap must be >= 0"):
         segment_scan(scan, gap=-1)
+
+
+@pytest.mark.parametrize("kind, params", [
+    ("sphere", [0.1, 0.2, 0.3, 1.2]),
+    ("cylinder", [0.1, 0.2, 0.3, 0.6, 0.0, 0.8, 0.7]),
+    ("cone", [0.1, -0.2, 0.3, 0.0, 0.6, 0.8, 0.4]),
+])
+def test_refit_jacobian_matches_finite_differences_and_recovers_the_shape(rng, kind, params):
+    from worldmodel.segment import _local_step, _refit, _residual_jacobian
+
+    params = np.array(params, float)
+    pts = rng.normal(size=(60, 3))
+    r, jac = _residual_jacobian(kind, params, pts)
+    assert np.allclose(r, _signed_residual(kind, params, pts))
+    for k in range(jac.shape[1]):
+        d = np.zeros(jac.shape[1])
+        d[k] = 1e-7
+        num = (_signed_residual(kind, _local_step(kind, params, d), pts)
+               - _signed_residual(kind, _local_step(kind, params, -d), pts)) / 2e-7
+        assert np.allclose(jac[:, k], num, atol=1e-6), (kind, k)
+    # points on the true shape, a perturbed start: the refit lands on the truth
+    if kind == "sphere":
+        dirs = rng.normal(size=(400, 3))
+        surf = params[:3] + params[3] * dirs / np.linalg.norm(dirs, axis=1)[:, None]
+    else:
+        a = params[3:6] = params[3:6] / np.linalg.norm(params[3:6])
+        u = np.cross(a, [1.0, 0, 0])
+        u /= np.linalg.norm(u)
+        v = np.cross(a, u)
+        t = rng.uniform(0, 2 * np.pi, 400)
+        h = rng.uniform(0.3, 1.5, 400)
+        rad = np.full(400, params[6]) if kind == "cylinder" else h * np.tan(params[6])
+        surf = params[:3] + np.outer(h, a) + rad[:, None] * (np.outer(np.cos(t), u) + np.outer(np.sin(t), v))
+    start = _local_step(kind, params, 0.05 * np.ones(jac.shape[1]))
+    fit = _refit(kind, start, surf, iters=30)
+    assert np.max(np.abs(_signed_residual(kind, fit, surf))) < 1e-6

@@ -293,9 +293,69 @@ def _self_check(kind: str, params: np.ndarray, p: np.ndarray, n: np.ndarray) -> 
     return d[:, 0], c[:, 0]
 
 
+def _frame(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Two unit vectors completing the unit vector ``a`` to an orthonormal frame (written
+    out: ``np.cross`` on two 3-vectors costs as much as a refit iteration on 1000 points)."""
+    x, y, z = float(a[0]), float(a[1]), float(a[2])
+    if abs(x) < 0.9:  # a x (1, 0, 0)
+        u = np.array([0.0, z, -y])
+    else:  # a x (0, 1, 0)
+        u = np.array([-z, 0.0, x])
+    u /= math.sqrt(u @ u)
+    return u, np.array([y * u[2] - z * u[1], z * u[0] - x * u[2], x * u[1] - y * u[0]])
+
+
+def _residual_jacobian(kind: str, params: np.ndarray, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Signed residuals (M,) of a curved shape and their exact Jacobian (M, K) in a local
+    parametrisation at ``params`` (see :func:`_local_step`): sphere (centre shift xyz,
+    radius), cylinder (axis tilts along u, v; axis shifts along u, v; radius), cone (apex
+    shift xyz; axis tilts along u, v; half-angle), with (a, u, v) the frame of the axis."""
+    w = pts - params[:3]
+    if kind == "sphere":
+        d = np.sqrt(np.einsum("mi,mi->m", w, w))
+        e = w / np.maximum(d, 1e-300)[:, None]
+        return d - params[3], np.column_stack([-e, -np.ones(len(pts))])
+    a = params[3:6]
+    u, v = _frame(a)
+    h = w @ a
+    radial = w - h[:, None] * a
+    rho = np.sqrt(np.einsum("mi,mi->m", radial, radial))
+    e = radial / np.maximum(rho, 1e-300)[:, None]
+    eu, ev = e @ u, e @ v
+    if kind == "cylinder":
+        # d rho / d axis-tilt = -h (e . t); d rho / d axis-point = -e
+        return rho - params[6], np.column_stack([-h * eu, -h * ev, -eu, -ev, -np.ones(len(pts))])
+    co, si = math.cos(params[6]), math.sin(params[6])
+    along = h * co + rho * si
+    jac = np.column_stack([-e * co + a * si, -eu * along, -ev * along, -along])
+    return rho * co - h * si, jac
+
+
+def _local_step(kind: str, params: np.ndarray, delta: np.ndarray) -> np.ndarray:
+    """The parameters after a step ``delta`` of :func:`_residual_jacobian`'s local
+    parametrisation (axes renormalised)."""
+    out = params.copy()
+    if kind == "sphere":
+        out[:3] += delta[:3]
+        out[3] += delta[3]
+        return out
+    a = params[3:6]
+    u, v = _frame(a)
+    if kind == "cylinder":
+        tilt, shift, last = delta[:2], delta[2:4], delta[4]
+        out[:3] += shift[0] * u + shift[1] * v
+    else:
+        shift, tilt, last = delta[:3], delta[3:5], delta[5]
+        out[:3] += shift
+    axis = a + tilt[0] * u + tilt[1] * v
+    out[3:6] = axis / np.linalg.norm(axis)
+    out[6] += last
+    return out
+
+
 def _refit(kind: str, params: np.ndarray, pts: np.ndarray, iters: int = 8) -> np.ndarray:
-    """Geometric least squares of one shape to points (Levenberg-Marquardt, numeric
-    Jacobian in a local parametrisation of the axes)."""
+    """Geometric least squares of one shape to points: a plane's eigenvector, else
+    Levenberg-Marquardt on the orthogonal residuals with the exact Jacobian."""
     if kind == "plane":
         c = pts.mean(axis=0)
         d = pts - c
@@ -305,75 +365,37 @@ def _refit(kind: str, params: np.ndarray, pts: np.ndarray, iters: int = 8) -> np
         return np.concatenate([n, [n @ c]])
     if len(pts) < 8:
         return params
-
-    def frame(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        helper = np.array([1.0, 0, 0]) if abs(a[0]) < 0.9 else np.array([0, 1.0, 0])
-        u = np.cross(a, helper)
-        u /= np.linalg.norm(u)
-        return u, np.cross(a, u)
-
-    base = params.copy()
-    if kind == "sphere":
-        def unpack(x):
-            return np.concatenate([base[:3] + x[:3], [base[3] + x[3]]])
-        nx = 4
-    elif kind == "cylinder":
-        a0 = base[3:6]
-        u, v = frame(a0)
-
-        def unpack(x):
-            a = a0 + x[0] * u + x[1] * v
-            a /= np.linalg.norm(a)
-            return np.concatenate([base[:3] + x[2] * u + x[3] * v, a, [base[6] + x[4]]])
-        nx = 5
-    else:
-        a0 = base[3:6]
-        u, v = frame(a0)
-
-        def unpack(x):
-            a = a0 + x[3] * u + x[4] * v
-            a /= np.linalg.norm(a)
-            return np.concatenate([base[:3] + x[:3], a, [base[6] + x[5]]])
-        nx = 6
     scale = float(np.linalg.norm(pts.std(axis=0))) or 1.0
-    x = np.zeros(nx)
-    r = _signed_residual(kind, unpack(x), pts)
+    cur = np.asarray(params, np.float64).copy()
+    r, jac = _residual_jacobian(kind, cur, pts)
     cost = r @ r
     lam = 1e-3
-    h = 1e-6 * scale
     for _ in range(iters):
-        jac = np.empty((len(pts), nx))
-        for i in range(nx):
-            dx = np.zeros(nx)
-            # axis tilts are dimensionless, the other parameters are lengths
-            step = 1e-6 if (kind != "sphere" and i in ((0, 1) if kind == "cylinder" else (3, 4))) else h
-            dx[i] = step
-            jac[:, i] = (_signed_residual(kind, unpack(x + dx), pts) - r) / step
-        jtj = np.einsum("mi,mj->ij", jac, jac)
-        g = np.einsum("mi,m->i", jac, r)
+        jtj = jac.T @ jac
+        g = jac.T @ r
         improved = False
+        delta = np.zeros(len(g))
         for _ in range(6):
             try:
                 delta = -np.linalg.solve(jtj + lam * np.diag(np.diag(jtj) + 1e-12), g)
             except np.linalg.LinAlgError:
                 break
-            xn = x + delta
-            rn = _signed_residual(kind, unpack(xn), pts)
+            cand = _local_step(kind, cur, delta)
+            rn, jn = _residual_jacobian(kind, cand, pts)
             cn = rn @ rn
             if np.isfinite(cn) and cn < cost:
-                x, r, cost = xn, rn, cn
+                cur, r, jac, cost = cand, rn, jn, cn
                 lam = max(lam / 10, 1e-9)
                 improved = True
                 break
             lam *= 10
         if not improved or np.linalg.norm(delta) < 1e-9 * scale:
             break
-    out = unpack(x)
     if kind == "cone":
-        out[6] = min(max(out[6], 1e-3), math.pi / 2 - 1e-3)
+        cur[6] = min(max(cur[6], 1e-3), math.pi / 2 - 1e-3)
     if kind in ("sphere", "cylinder"):
-        out[-1] = abs(out[-1])
-    return out if np.all(np.isfinite(out)) else params
+        cur[-1] = abs(cur[-1])
+    return cur if np.all(np.isfinite(cur)) else params
 
 
 # ---- neighbourhoods: the sensor grid or a k-nearest-neighbour graph ---------------------
@@ -669,19 +691,44 @@ def region_grow(scan: Scan, pre: Preprocessed | None = None, *, angle: float = m
     ok = pre.normal_valid.copy()
     if max_curvature is not None:
         ok &= pre.curvature <= float(max_curvature)
-    i, j = topo.edges()
-    keep = ok[i] & ok[j]
-    i, j = i[keep], j[keep]
-    keep = np.einsum("ij,ij->i", pre.normals[i], pre.normals[j]) >= math.cos(angle)
-    i, j = i[keep], j[keep]
-    diff = scan.points[i] - scan.points[j]
-    local = pre.spacing_at(scan.points[i], scan.viewpoint[:3])
-    keep = np.einsum("ij,ij->i", diff, diff) <= (6.0 * local) ** 2
-    i, j = i[keep], j[keep]
+    local = pre.spacing_at(scan.points, scan.viewpoint[:3]) * np.ones(n)
+    if topo.organized:
+        i, j = _grid_smooth_edges(topo, scan.points, pre.normals, ok, local, math.cos(angle))
+    else:
+        i, j = topo.edges()
+        keep = ok[i] & ok[j]
+        i, j = i[keep], j[keep]
+        keep = np.einsum("ij,ij->i", pre.normals[i], pre.normals[j]) >= math.cos(angle)
+        i, j = i[keep], j[keep]
+        diff = scan.points[i] - scan.points[j]
+        keep = np.einsum("ij,ij->i", diff, diff) <= (6.0 * local[i]) ** 2
+        i, j = i[keep], j[keep]
     nodes = np.nonzero(ok)[0]
     comp = np.full(n, -1, np.int64)
     comp[nodes] = topo.graph_components(nodes, i, j)
     return _relabel_by_size(comp, min_points)
+
+
+def _grid_smooth_edges(topo: _Topology, points: np.ndarray, normals: np.ndarray, ok: np.ndarray,
+                       local: np.ndarray, cos_angle: float) -> tuple[np.ndarray, np.ndarray]:
+    """Region growing's edges on a grid: 8-neighbour pairs (each once) of usable points
+    whose normals differ by less than the angle and that are within six local spacings,
+    tested on shifted images (slices, not gathers of every edge's ends)."""
+    h, w = topo.h, topo.w
+    index = np.where(topo.index >= 0, topo.index, 0)
+    valid = (topo.index >= 0) & ok[index]
+    nimg, pimg, limg = normals[index], points[index], (6.0 * local[index]) ** 2
+    ii, jj = [], []
+    for di, dj in _FORWARD4:
+        sa = (slice(0, h - di), slice(max(0, -dj), w - max(0, dj)))
+        sb = (slice(di, h), slice(max(0, dj), w - max(0, -dj)))
+        keep = valid[sa] & valid[sb]
+        keep &= np.einsum("hwk,hwk->hw", nimg[sa], nimg[sb]) >= cos_angle
+        d = pimg[sa] - pimg[sb]
+        keep &= np.einsum("hwk,hwk->hw", d, d) <= limg[sa]
+        ii.append(index[sa][keep])
+        jj.append(index[sb][keep])
+    return np.concatenate(ii), np.concatenate(jj)
 
 
 def _default_max_curvature(pre: Preprocessed) -> float:
@@ -1119,9 +1166,7 @@ def _cylinder_from_normals(pts: np.ndarray, nrm: np.ndarray) -> np.ndarray | Non
     if len(pts) < 10:
         return None
     axis = np.linalg.eigh(np.einsum("mi,mj->ij", nrm, nrm))[1][:, 0]
-    u = np.cross(axis, [1.0, 0, 0] if abs(axis[0]) < 0.9 else [0, 1.0, 0])
-    u /= np.linalg.norm(u)
-    v = np.cross(axis, u)
+    u, v = _frame(axis)
     c0 = pts.mean(axis=0)
     x, y = (pts - c0) @ u, (pts - c0) @ v
     a = np.column_stack([2 * x, 2 * y, np.ones_like(x)])
