@@ -86,3 +86,52 @@ def test_fit_command_on_the_mug_scan_finds_the_table_and_the_mug(tmp_path):
     assert np.count_nonzero(labels == -2) == 307_200 - data["source"]["finite_points"]
     assert np.count_nonzero(labels == table["id"]) == table["inliers"]
     assert data["unmodeled_points"] == np.count_nonzero(labels == -1)
+
+
+def _model_distances(sim, model, ids):
+    d = np.full(len(ids), np.inf)
+    for p in model.primitives:
+        sel = ids == p.id
+        d[sel] = p.distance(sim.points[sel])
+    return d
+
+
+@pytest.mark.parametrize("scene", ["pipe_rack", "quadric_zoo"])
+def test_models_of_the_simulated_scenes_meet_the_issue_criteria(scene):
+    """The issue's criteria on the world model itself (after the fitting core): every
+    ground-truth surface's points mostly on one primitive of its type or quadric class,
+    at most two primitives that are no surface's, >= 95 % of the surface points within
+    1 cm of their primitive, every gross outlier unmodeled."""
+    from fixtures.scenes import load_scene
+
+    sim = load_scene(scene, seed=0)
+    model, ids = build_model_with_labels(sim.scan, None, seed=0)
+    by_id = {p.id: p for p in model.primitives}
+    d = _model_distances(sim, model, ids)
+    on = sim.labels >= 0
+    assert np.mean(d[on] < 0.01) >= 0.95
+    assert np.all(ids[sim.outliers] < 0)
+    kinds = sim.info.get("kinds")
+    best = set()
+    for k, surf in enumerate(sim.surfaces):
+        mine = sim.labels == k
+        if mine.sum() < 300:
+            continue
+        pid = np.bincount(ids[mine][ids[mine] >= 0]).argmax()
+        best.add(int(pid))
+        prim = by_id[int(pid)]
+        assert np.mean(ids[mine] == pid) > 0.75, (k, surf.type)
+        if kinds is not None and "planes" in kinds[k]:
+            # a pair of planes is modelled as its two planes
+            assert prim.type == "plane", (kinds[k], prim.type)
+        elif surf.type == "quadric":
+            assert prim.quadric_class == surf.quadric_class, (kinds[k], prim.type, prim.quadric_class)
+        else:
+            assert prim.type == surf.type, (k, surf.type, prim.type)
+        if surf.type in ("cylinder", "sphere"):
+            assert abs(prim.radius - surf.radius) < 0.05 * surf.radius, (k, prim.radius, surf.radius)
+        if surf.type == "cylinder":
+            assert abs(prim.axis @ surf.axis) > math.cos(math.radians(3))
+    # anything else is the second plane of a two-plane class
+    extra = [p for p in model.primitives if p.id not in best]
+    assert len(extra) <= 2, [(p.type, p.inliers) for p in extra]
