@@ -21,12 +21,22 @@ The pipeline (Schnabel, Wahl & Klein, *Efficient RANSAC for Point-Cloud Shape De
    (the paper's stopping rule, with earlier samples discounted as points are removed). A
    component that does not cover its surroundings is a band where a rough surface crosses
    the shape (vermiculite) and is dropped; a plane (or, for a cone, a cylinder) that
-   explains about as many points about as closely replaces a curved shape (parsimony).
-4. A smooth region that several primitives share out (or one explains poorly) but one
-   general quadric explains becomes one segment of kind ``None``: the fitting core decides.
+   explains about as many points about as closely, or all but a rough band beside it,
+   replaces a curved shape (parsimony). Before sampling, an elongated region on an
+   organized scan is tried as one **thin pipe**: a pipe a few grid cells across has
+   normals smeared by their window, so a cylinder fitted to the whole region (axis from
+   its principal direction) is judged by distance alone, and kept when it explains
+   nearly all of it better than a plane and its limbs stand out of the scene (a crease
+   between two surfaces does not).
+4. A smooth region that several primitives share out (or one explains poorly, or none
+   explains at all) but one general quadric explains, every primitive's points included,
+   becomes one segment of kind ``None``: the fitting core decides.
 5. **Merging** of fragments of one surface (coplanar patches split by an occluder, pieces
    of one pipe, a band of a large cylinder found as a sphere) when one refitted primitive
-   explains their union.
+   explains their union; then of neighbouring curved pieces that one general quadric
+   explains (the two nappes of an elliptic cone, apart at the apex where normals fail)
+   into one segment of kind ``None``. Planes stay planes: two planes are the two-plane
+   quadric classes with fewer parameters.
 6. **Assignment** of every other point to the nearest primitive whose surface it lies on
    (within epsilon, compatible normal where the normal is reliable, connected to the
    primitive's points) or to unmodeled (-1), and a last refit of every primitive.
