@@ -1068,11 +1068,11 @@ class _RegionDetector:
     def _thin_cylinder(self) -> _Found | None:
         """A pipe only a few grid cells across, which sampling misses: the normals of a
         window wider than the pipe are smeared (their error is of the order of the angle
-        the pipe turns across one cell). Before sampling, on organized scans, the
-        region's largest smooth piece, if elongated, gets a cylinder fitted to all of it
-        (axis: its principal direction; circle: a linear fit across), judged by distance
-        alone, and kept when it is thin, explains nearly all of the piece, stands out of
-        the scene (:meth:`_Topology.silhouette`) and a plane does not explain it."""
+        the pipe turns across one cell). Before sampling, on organized scans, a region
+        that is elongated and narrow gets a cylinder fitted to all of it (axis: its
+        principal direction; circle: a linear fit across), judged by distance alone, and
+        kept when it is thin, explains nearly all of the region, stands out of the scene
+        (:meth:`_Topology.silhouette`) and a plane does not explain it as well."""
         ctx = self.ctx
         piece = np.arange(len(self.ridx))  # a region is connected
         if not ctx.topo.organized or len(piece) < ctx.tau:
