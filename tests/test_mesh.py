@@ -308,3 +308,15 @@ def test_save_mesh_unknown_suffix_writes_nothing(tmp_path):
     with pytest.raises(InputError, match=r"raw\.ply: faces index vertices outside 0\.\.2"):
         save_mesh(tmp_path / "raw.ply", np.eye(3), [[0, 1, 3]])
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("band", [1, 2, 5, 10_000])
+def test_banded_count_is_the_whole_grids(band):
+    # Counting in bands of cell rows (for memory) gives exactly the triangles of the mesh,
+    # whatever the band: each band reads the rows its cells' rule depends on.
+    from fixtures.scenes import load_scene
+    from worldmodel.mesh import _organized_triangle_count
+
+    scan = load_scene("bowl", seed=1).scan
+    _, faces = triangulate_scan(scan)
+    assert _organized_triangle_count(scan, DEFAULT_MAX_EDGE_FACTOR, band=band) == len(faces)

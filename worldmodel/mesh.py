@@ -90,7 +90,37 @@ def _ray_arc(up: np.ndarray, rp: np.ndarray, uq: np.ndarray, rq: np.ndarray) -> 
 
 
 def _organized_cells(scan: Scan, factor: float):
-    """The valid cells of a range image and which of their two triangles survive.
+    """The valid cells of a range image and which of their two triangles survive
+    (:func:`_grid_cells` on the whole grid)."""
+    h, w = scan.grid_shape
+    return _grid_cells(h, w, scan.grid_index, scan.points, scan.sensor_origin, factor)
+
+
+def _organized_triangle_count(scan: Scan, factor: float, band: int = 256) -> int:
+    """How many triangles survive, counted in bands of ``band`` cell rows: a cell's rule
+    reads the edges of the 3 x 3 cells around it, so a band with one row of points above
+    and two below gives its cells exactly the whole grid's answer, in a fraction of the
+    memory."""
+    h, w = scan.grid_shape
+    rows = scan.grid_index // w
+    origin = scan.sensor_origin
+    total = 0
+    for r0 in range(0, max(h - 1, 0), band):
+        r1 = min(r0 + band, h - 1)
+        s0, s1 = max(r0 - 1, 0), min(r1 + 2, h)
+        sel = (rows >= s0) & (rows < s1)
+        corners, _, keep = _grid_cells(s1 - s0, w, scan.grid_index[sel] - s0 * w, scan.points[sel], origin, factor)
+        if len(corners):
+            top = rows[sel][corners[:, 0]]  # grid row of each cell's top-left corner
+            mine = (top >= r0) & (top < r1)
+            total += int(keep[mine].sum())
+    return total
+
+
+def _grid_cells(h: int, w: int, grid_index: np.ndarray, points: np.ndarray, origin: np.ndarray,
+                factor: float):
+    """The valid cells of a range image (``h`` x ``w``, ``points`` at the flat cells
+    ``grid_index``) and which of their two triangles survive.
 
     Returns
     -------
@@ -102,29 +132,28 @@ def _organized_cells(scan: Scan, factor: float):
     keep : (M, 2) bool
         Whether the first / second triangle of the cell passes the discontinuity rule.
     """
-    h, w = scan.grid_shape
-    n = len(scan.points)
+    n = len(points)
     empty = (np.zeros((0, 4), np.int64), np.zeros(0, bool), np.zeros((0, 2), bool))
     if h < 2 or w < 2:
         return empty
     index = np.full(h * w, -1, dtype=np.int64)
-    index[scan.grid_index] = np.arange(n)
+    index[grid_index] = np.arange(n)
     index = index.reshape(h, w)
     valid = (index[:-1, :-1] >= 0) & (index[:-1, 1:] >= 0) & (index[1:, :-1] >= 0) & (index[1:, 1:] >= 0)
     rows, cols = np.nonzero(valid)
     if len(rows) == 0:
         return empty
-    p = scan.points
+    p = points
     grid = np.full((h, w, 3), np.nan)
-    grid.reshape(-1, 3)[scan.grid_index] = p
-    ray = p - scan.sensor_origin
+    grid.reshape(-1, 3)[grid_index] = p
+    ray = p - origin
     ranges = _length(ray)
     with np.errstate(invalid="ignore", divide="ignore"):
         unit = ray / ranges[:, None]  # a point at the sensor itself gets NaN: no edge to it survives
     unit_grid = np.full((h, w, 3), np.nan)
-    unit_grid.reshape(-1, 3)[scan.grid_index] = unit
+    unit_grid.reshape(-1, 3)[grid_index] = unit
     range_grid = np.full((h, w), np.nan)
-    range_grid.reshape(-1)[scan.grid_index] = ranges
+    range_grid.reshape(-1)[grid_index] = ranges
     # Grid-neighbour edge lengths, NaN where an end is missing, padded by one NaN on every
     # side so the 3 x 3 block of cells around any cell can be read without bounds checks.
     horiz = np.full((h + 2, w + 1), np.nan)
@@ -315,7 +344,7 @@ def raw_triangle_count(scan: Scan, max_edge_factor: float | None = None) -> int:
     if scan.faces is not None and len(scan.faces):
         return len(scan.faces)
     if scan.is_organized:
-        return int(_organized_cells(scan, factor)[2].sum())
+        return _organized_triangle_count(scan, factor)
     return len(_unorganized_faces(scan, factor))
 
 

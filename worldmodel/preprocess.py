@@ -179,37 +179,53 @@ def _mask_neighbours(dist: np.ndarray, drop: np.ndarray) -> np.ndarray:
     return out
 
 
-def _grid_normals(img: np.ndarray, good: np.ndarray, dist: np.ndarray, half: int, gate: np.ndarray,
+def _grid_normals(img: np.ndarray, good: np.ndarray, jump: np.ndarray, half: int, gate: np.ndarray,
                   origin: np.ndarray, min_count: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """PCA normals over a (2 half + 1)^2 grid window, gated in 3-D near depth jumps.
 
     Away from jumps the window sums come from integral images; pixels whose window holds
-    a pair of neighbours farther apart than ``gate / half`` are recomputed from the
-    neighbours within their ``gate`` only. ``dist`` holds the 8 grid-neighbour distances.
+    a ``jump`` pixel (one with a grid neighbour farther than ``gate / half``) are
+    recomputed from the neighbours within their ``gate`` only.
 
     Returns normals (N_good, 3), curvature (N_good,), sigma (N_good,) (inf where unknown),
     in the row-major order of ``good``.
     """
     h, w = good.shape
-    centre = img[good].mean(axis=0) if np.any(good) else np.zeros(3)
-    rel = np.where(good[..., None], img - centre, 0.0).transpose(2, 0, 1)
-    gf = good.astype(np.float64)
-    integral = _integral(np.concatenate([gf[None], _moments(rel, axis=0) * gf]), half)
-    sums = _window_sum(integral, half, half)
-    flat = good.ravel()
-    n_all = sums[0].ravel()[flat]
-    cov = _cov_from_sums(sums[1:].reshape(9, -1)[:, flat].T, n_all)
     # A jump between grid neighbours taints every window that contains both sides. Those
     # pixels fall back to a window of half-width ht <= 3 (its sums are cheap too) and,
     # where even that one holds a jump, to the neighbours within their gate only.
-    jump = np.any(np.isfinite(dist) & (dist > (gate / half)[None]), axis=0) & good
     jint = _integral(jump[None].astype(np.float64), half)
     tainted = (_window_sum(jint, half, half)[0] > 0.5) & good
     ht = min(half, 3)
+    refine = ht < half and bool(np.any(tainted))
+    ti, tj = np.nonzero(tainted) if refine else (np.zeros(0, np.int64), np.zeros(0, np.int64))
+    # Window sums of the count and the 9 moments, one channel's integral image at a time
+    # (ten at once would be most of the memory of a large scan).
+    centre = img[good].mean(axis=0) if np.any(good) else np.zeros(3)
+    rel = np.where(good[..., None], img - centre, 0.0).transpose(2, 0, 1)
+    gf = good.astype(np.float64)
+    pairs = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))
+    sums = np.empty((10, h, w))
+    small = np.empty((10, len(ti)))
+    for c in range(10):
+        if c == 0:
+            chan = gf
+        elif c <= 3:
+            chan = rel[c - 1]
+        else:
+            a, b = pairs[c - 4]
+            chan = rel[a] * rel[b]
+        integral = _integral(chan[None], half)
+        sums[c] = _window_sum(integral, half, half)[0]
+        if refine:
+            small[c] = _window_sum(integral, half, ht, ti, tj)[0]
+        del integral
+    flat = good.ravel()
+    n_all = sums[0].ravel()[flat]
+    cov = _cov_from_sums(sums[1:].reshape(9, -1)[:, flat].T, n_all)
+    del sums
     pos = np.cumsum(flat) - 1
-    if ht < half and np.any(tainted):
-        ti, tj = np.nonzero(tainted)
-        small = _window_sum(integral, half, ht, ti, tj)
+    if refine:
         where = pos[ti * w + tj]
         n_small = small[0]
         cov[where] = _cov_from_sums(small[1:].T, n_small)
@@ -671,6 +687,7 @@ def preprocess(scan: Scan, *, k: int = 16, window: int | None = None, std_ratio:
         far = rel > _robust_threshold(rel[valid], std_ratio)
         off = dev > _robust_threshold(dev[valid], std_ratio)
         outl = valid & ((far & off) | (within < min_neighbors))
+        del near, rel, dev, within, far, off  # a large scan's memory goes to the normals next
         times["outliers"] = time.perf_counter() - t0
         t1 = time.perf_counter()
         good = valid & ~outl
@@ -680,8 +697,10 @@ def preprocess(scan: Scan, *, k: int = 16, window: int | None = None, std_ratio:
         # Neighbours within ``jump_factor`` spacings per pixel of offset belong to the
         # same surface (seen at up to ~80 degrees); farther ones lie across a jump.
         gate = jump_factor * half * local
+        jump = np.any(np.isfinite(dist) & (dist > (gate / half)[None]), axis=0) & good
+        del dist, rng_img
         min_count = max(5, (2 * half + 1) ** 2 // 4)
-        n_g, c_g, s_g = _grid_normals(img, good, dist, half, gate, origin, min_count)
+        n_g, c_g, s_g = _grid_normals(img, good, jump, half, gate, origin, min_count)
         flat = index[good]
         normals = np.zeros((len(scan), 3))
         normals[flat] = n_g

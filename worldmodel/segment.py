@@ -1559,11 +1559,14 @@ def segment_scan(scan: Scan, seed: int = 0, *, epsilon: float | None = None,
         ei, ej = topo.edges()
         order = np.argsort(regions, kind="stable")
         bounds = np.searchsorted(regions[order], np.arange(-1, n_regions + 1))
-        same = (regions[ei] >= 0) & (regions[ei] == regions[ej])
-        e_reg = regions[ei[same]]
-        e_order = np.argsort(e_reg, kind="stable")
-        e_i, e_j, e_reg = ei[same][e_order], ej[same][e_order], e_reg[e_order]
-        e_bounds = np.searchsorted(e_reg, np.arange(n_regions + 1))
+        ri = regions[ei]
+        same = (ri >= 0) & (ri == regions[ej])
+        ei, ej, ri = ei[same], ej[same], ri[same]
+        del same
+        e_order = np.argsort(ri, kind="stable")
+        e_i, e_j = ei[e_order], ej[e_order]
+        e_bounds = np.searchsorted(ri[e_order], np.arange(n_regions + 1))
+        del ei, ej, ri, e_order  # a large scan's edges are most of the memory here
         local = np.empty(m, np.int64)
         calibrate = epsilon is None
         for r in progress(range(n_regions), total=n_regions, desc="segment"):
