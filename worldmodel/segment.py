@@ -53,6 +53,10 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+# Imported with the module (only segmentation imports it), so that the stage times of a
+# first segmentation measure its work, not scipy's first-use imports.
+import scipy.ndimage  # noqa: F401
+import scipy.spatial  # noqa: F401
 
 from .errors import InputError
 from .preprocess import Preprocessed, grid_image, preprocess
