@@ -208,6 +208,24 @@ def test_pipe_rack_pipes_are_cylinders_and_pieces_of_one_pipe_are_one_segment():
     assert within(sim, seg) >= 0.95
 
 
+def test_pipe_rack_post_faces_cut_up_by_the_pipes_are_still_planes():
+    # The left rear post's front face (y = 0.51) and inner face (x = -1.16): the pipes in
+    # front cut them into pieces each below the minimum support; together they are planes.
+    from fixtures.scenes import load_scene
+
+    sim = load_scene("pipe_rack")
+    seg = segment_scan(sim.scan, seed=0)
+    front, inner = sim.surfaces[10], sim.surfaces[7]
+    assert front.type == inner.type == "plane"
+    assert abs(front.normal[1]) > 0.99 and abs(inner.normal[0]) > 0.99
+    for k in (7, 10):
+        on = sim.labels == k
+        s = int(np.bincount(seg.labels[on][seg.labels[on] >= 0]).argmax())
+        assert seg.kinds[s] == "plane"
+        assert np.mean(seg.labels[on] == s) > 0.6
+        check_shape(sim.surfaces[k], seg.shapes[s])
+
+
 def test_quadric_zoo_primitives_found_and_other_quadrics_left_whole_to_the_fitting_core():
     from fixtures.scenes import load_scene
 

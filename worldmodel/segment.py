@@ -36,7 +36,10 @@ The pipeline (Schnabel, Wahl & Klein, *Efficient RANSAC for Point-Cloud Shape De
    explains their union; then of neighbouring curved pieces that one general quadric
    explains (the two nappes of an elliptic cone, apart at the apex where normals fail)
    into one segment of kind ``None``. Planes stay planes: two planes are the two-plane
-   quadric classes with fewer parameters.
+   quadric classes with fewer parameters. Before that, smooth regions too small to be
+   searched but planar (a post's face cut into short pieces by the pipes in front of it)
+   join a plane they lie on, or group with coplanar pieces into a plane of their own
+   once together they reach the minimum support.
 6. **Assignment** of every other point to the nearest primitive whose surface it lies on
    (within epsilon, compatible normal where the normal is reliable, connected to the
    primitive's points) or to unmodeled (-1), and a last refit of every primitive.
@@ -1347,6 +1350,65 @@ def _merge(found: list[_Found], ctx: _Context, rng: np.random.Generator) -> list
     return shapes
 
 
+def _plane_fragments(found: list[_Found], regions: np.ndarray, first: int, ctx: _Context,
+                     limit: int = 256) -> list[_Found]:
+    """Planar pieces of the smooth regions too small to be searched (ids from ``first``
+    on), such as a post's face cut into short pieces by the pipes in front of it: each
+    joins a plane found in the scan that it lies on, or coplanar pieces group into a new
+    plane once together they reach the minimum support. Pieces below an eighth of the
+    support, or not planar (90 % within epsilon), stay out. Distances decide, with the
+    normals of most points compatible: on a face a few cells wide the window smears them.
+
+    Returns ``found`` with the pieces added to their planes, plus the new planes."""
+    m_min = max(10, ctx.tau // 8)
+    sel = np.nonzero(regions >= first)[0]
+    if len(sel) == 0:
+        return found
+    order = np.argsort(regions[sel], kind="stable")
+    sel = sel[order]
+    bounds = np.searchsorted(regions[sel], np.arange(first, int(regions.max()) + 2))
+    planes = [i for i, f in enumerate(found) if f.kind == "plane"]
+    added: dict[int, list[np.ndarray]] = {}
+    groups: list[tuple[np.ndarray, list[np.ndarray]]] = []  # plane, pieces
+    for r in range(min(len(bounds) - 1, limit)):
+        idx = sel[bounds[r]:bounds[r + 1]]
+        if len(idx) < m_min:
+            break  # regions come by decreasing size
+        pts, nrm, eps = ctx.points[idx], ctx.normals[idx], ctx.eps[idx]
+        plane = _refit("plane", np.array([0.0, 0.0, 1.0, 0.0]), pts)
+        d, c = _dist_normal("plane", plane[None], pts, nrm)
+        if np.mean(d[0] < eps) < 0.9:
+            continue
+        host = None
+        if planes:
+            hp = np.stack([found[i].params for i in planes])
+            d, c = _dist_normal("plane", hp, pts, nrm)
+            share = np.where(np.mean(c > ctx.cos_a, axis=1) >= 0.5, np.mean(d < eps, axis=1), 0.0)
+            if share.max() >= 0.9:
+                host = planes[int(np.argmax(share))]
+        if host is not None:
+            added.setdefault(host, []).append(idx)
+            continue
+        if groups:
+            d, c = _dist_normal("plane", np.stack([gp for gp, _ in groups]), pts, nrm)
+            fits = np.nonzero((np.mean(d < eps, axis=1) >= 0.9) & (np.mean(c > ctx.cos_a, axis=1) >= 0.5))[0]
+            if len(fits):
+                g = int(fits[0])
+                gp, members = groups[g]
+                members.append(idx)
+                groups[g] = (_refit("plane", gp, ctx.points[np.concatenate(members)]), members)
+                continue
+        groups.append((plane, [idx]))
+    out = list(found)
+    for i, pieces in added.items():
+        out[i] = _Found("plane", found[i].params, np.concatenate([found[i].members, *pieces]))
+    for gp, members in groups:
+        union = np.concatenate(members)
+        if len(members) >= 2 and len(union) >= ctx.tau:
+            out.append(_Found("plane", gp, union))
+    return out
+
+
 def _grid_boxes_meet(topo: _Topology, a: np.ndarray, b: np.ndarray) -> bool:
     """Could the points ``a`` and ``b`` be within two grid cells (their bounding boxes)?"""
     ra, ca, rb, cb = topo.row[a], topo.col[a], topo.row[b], topo.col[b]
@@ -1545,7 +1607,12 @@ def segment_scan(scan: Scan, seed: int = 0, *, epsilon: float | None = None,
 
     t0 = time.perf_counter()
     topo = _Topology(work, c_eps, gap)
-    regions = region_grow(work, pre, angle=region_angle, min_points=tau, topology=topo)
+    # all smooth regions, by decreasing size: those of the minimum support are searched for
+    # primitives, the smaller ones may still be fragments of a plane cut up by occluders
+    regions_all = region_grow(work, pre, angle=region_angle, min_points=1, topology=topo)
+    sizes = np.bincount(regions_all[regions_all >= 0]) if np.any(regions_all >= 0) else np.zeros(0, np.int64)
+    n_big = int(np.count_nonzero(sizes >= tau))
+    regions = np.where(regions_all < n_big, regions_all, -1)
     times["regions"] = time.perf_counter() - t0
 
     eps_med = float(np.median(eps))
@@ -1586,6 +1653,8 @@ def segment_scan(scan: Scan, seed: int = 0, *, epsilon: float | None = None,
     times["detect"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
+    if "plane" in kinds:
+        found = _plane_fragments(found, regions_all, n_big, ctx)
     shapes = _merge(found, ctx, rng)
     if quadric_regions:
         shapes = _merge_quadrics(shapes, ctx, rng)
