@@ -1376,7 +1376,7 @@ def _plane_fragments(found: list[_Found], regions: np.ndarray, first: int, ctx: 
             break  # regions come by decreasing size
         pts, nrm, eps = ctx.points[idx], ctx.normals[idx], ctx.eps[idx]
         plane = _refit("plane", np.array([0.0, 0.0, 1.0, 0.0]), pts)
-        d, c = _dist_normal("plane", plane[None], pts, nrm)
+        d, _ = _dist_normal("plane", plane[None], pts, None)
         if np.mean(d[0] < eps) < 0.9:
             continue
         host = None
