@@ -1306,48 +1306,58 @@ def _lies_on(piece: _Found, host: _Found, ctx: _Context) -> bool:
     return bool(np.mean((d[0] < ctx.eps[idx]) & (c[0] > ctx.cos_a)) >= 0.8)
 
 
-def _merge(found: list[_Found], ctx: _Context, rng: np.random.Generator) -> list[_Found]:
-    """Greedily merge primitives whose union one refitted primitive explains (coplanar
-    patches split by an occluder, pieces of one pipe). Same-kind pairs need compatible
-    parameters; a smaller piece of another kind must already lie on the larger one."""
-    shapes = sorted(found, key=lambda f: -len(f.members))
+def _greedy_merge(shapes: list[_Found], join) -> list[_Found]:
+    """Merge pairs, largest shapes first, while ``join(a, b)`` returns their merged shape
+    (or None): after each merge the search starts again, the merged shape in a's place."""
+    shapes = sorted(shapes, key=lambda f: -len(f.members))
     merged = True
     while merged:
         merged = False
         for i in range(len(shapes)):
             for j in range(i + 1, len(shapes)):
-                a, b = shapes[i], shapes[j]
-                if a.kind is None or b.kind is None:
-                    continue
-                if a.kind == b.kind:
-                    eps = float(np.median(ctx.eps[np.concatenate([a.members[:100], b.members[:100]])]))
-                    if not _compatible(a, b, eps):
-                        continue
-                else:
-                    # a piece detected as another kind (a band of a large cylinder found
-                    # as a sphere) joins a primitive that already runs through it
-                    if not _lies_on(b, a, ctx):
-                        if not _lies_on(a, b, ctx):
-                            continue
-                        a, b = b, a
-                union = np.concatenate([a.members, b.members])
-                fit = union if len(union) <= 4000 else rng.choice(union, 4000, replace=False)
-                params = _refit(a.kind, a.params, ctx.points[fit])
-                if not _plausible(a.kind, params, ctx):
-                    continue
-                d, c = _dist_normal(a.kind, params[None], ctx.points[union], ctx.normals[union])
-                ok = (d[0] < ctx.eps[union]) & ((c[0] > ctx.cos_a) | _thin(a.kind, params, ctx))
-                # each part must stay on the merged surface, not just the larger one
-                na = np.count_nonzero(ok[:len(a.members)]) / len(a.members)
-                nb = np.count_nonzero(ok[len(a.members):]) / len(b.members)
-                if na >= 0.9 and nb >= 0.9:
-                    shapes[i] = _Found(a.kind, params, union[ok])
+                new = join(shapes[i], shapes[j])
+                if new is not None:
+                    shapes[i] = new
                     del shapes[j]
                     merged = True
                     break
             if merged:
                 break
     return shapes
+
+
+def _merge(found: list[_Found], ctx: _Context, rng: np.random.Generator) -> list[_Found]:
+    """Greedily merge primitives whose union one refitted primitive explains (coplanar
+    patches split by an occluder, pieces of one pipe). Same-kind pairs need compatible
+    parameters; a smaller piece of another kind must already lie on the larger one."""
+
+    def join(a: _Found, b: _Found) -> _Found | None:
+        if a.kind is None or b.kind is None:
+            return None
+        if a.kind == b.kind:
+            eps = float(np.median(ctx.eps[np.concatenate([a.members[:100], b.members[:100]])]))
+            if not _compatible(a, b, eps):
+                return None
+        else:
+            # a piece detected as another kind (a band of a large cylinder found
+            # as a sphere) joins a primitive that already runs through it
+            if not _lies_on(b, a, ctx):
+                if not _lies_on(a, b, ctx):
+                    return None
+                a, b = b, a
+        union = np.concatenate([a.members, b.members])
+        fit = union if len(union) <= 4000 else rng.choice(union, 4000, replace=False)
+        params = _refit(a.kind, a.params, ctx.points[fit])
+        if not _plausible(a.kind, params, ctx):
+            return None
+        d, c = _dist_normal(a.kind, params[None], ctx.points[union], ctx.normals[union])
+        ok = (d[0] < ctx.eps[union]) & ((c[0] > ctx.cos_a) | _thin(a.kind, params, ctx))
+        # each part must stay on the merged surface, not just the larger one
+        na = np.count_nonzero(ok[:len(a.members)]) / len(a.members)
+        nb = np.count_nonzero(ok[len(a.members):]) / len(b.members)
+        return _Found(a.kind, params, union[ok]) if na >= 0.9 and nb >= 0.9 else None
+
+    return _greedy_merge(found, join)
 
 
 def _plane_fragments(found: list[_Found], regions: np.ndarray, first: int, ctx: _Context,
@@ -1436,36 +1446,25 @@ def _merge_quadrics(shapes: list[_Found], ctx: _Context, rng: np.random.Generato
     # pieces of one quadric may be apart by the band where normals fail (a cone's apex),
     # or neighbours in the image only (the far side of a hyperboloid seen past its rim)
     gap = 2.0 * ctx.topo.cluster_eps
-    shapes = sorted(shapes, key=lambda f: -len(f.members))
-    merged = True
-    while merged:
-        merged = False
-        for i in range(len(shapes)):
-            a = shapes[i]
-            if a.kind == "plane":
-                continue
-            for j in range(i + 1, len(shapes)):
-                b = shapes[j]
-                if b.kind == "plane":
-                    continue
-                if a.kind is not None and b.kind is not None and _NPARAMS[a.kind] + _NPARAMS[b.kind] <= 9:
-                    continue
-                if (not _close(ctx.points[a.members], ctx.points[b.members], gap)
-                        and not (ctx.topo.organized and _grid_boxes_meet(ctx.topo, a.members, b.members)
-                                 and ctx.topo.near(a.members, b.members) > 0)):
-                    continue
-                union = np.concatenate([a.members, b.members])
-                _, dist = _quadric_fit(ctx.points[union], rng=rng, normals=ctx.normals[union], cos_a=ctx.cos_a)
-                ok = dist < ctx.eps[union]
-                na = len(a.members)
-                if np.mean(ok[:na]) >= 0.9 and np.mean(ok[na:]) >= 0.9:
-                    shapes[i] = _Found(None, np.zeros(0), union[ok])
-                    del shapes[j]
-                    merged = True
-                    break
-            if merged:
-                break
-    return shapes
+
+    def join(a: _Found, b: _Found) -> _Found | None:
+        if a.kind == "plane" or b.kind == "plane":
+            return None
+        if a.kind is not None and b.kind is not None and _NPARAMS[a.kind] + _NPARAMS[b.kind] <= 9:
+            return None
+        if (not _close(ctx.points[a.members], ctx.points[b.members], gap)
+                and not (ctx.topo.organized and _grid_boxes_meet(ctx.topo, a.members, b.members)
+                         and ctx.topo.near(a.members, b.members) > 0)):
+            return None
+        union = np.concatenate([a.members, b.members])
+        _, dist = _quadric_fit(ctx.points[union], rng=rng, normals=ctx.normals[union], cos_a=ctx.cos_a)
+        ok = dist < ctx.eps[union]
+        na = len(a.members)
+        if np.mean(ok[:na]) >= 0.9 and np.mean(ok[na:]) >= 0.9:
+            return _Found(None, np.zeros(0), union[ok])
+        return None
+
+    return _greedy_merge(shapes, join)
 
 
 # ---- assignment of every point ----------------------------------------------------------
