@@ -200,10 +200,14 @@ def test_pipe_rack_pipes_are_cylinders_and_pieces_of_one_pipe_are_one_segment():
         assert s is not None and np.mean(seg.labels[sim.labels == k] == s) > 0.9, k
         assert sim.surfaces[k].type != "cylinder" or iou > 0.9, (k, iou)
         check_shape(sim.surfaces[k], shape)
-    # the beams of the rack split the pipes in the image: still one segment each
+    # the beams of the rack split the pipes in the image: still one segment each, the
+    # short ends beyond the left posts (each below the minimum support) included
     for k in pipes:
         on = sim.labels == k
-        assert np.mean(seg.labels[on] == matched[k][0]) > 0.9
+        mine = on & (seg.labels == matched[k][0])
+        assert np.mean(seg.labels[on] == matched[k][0]) > 0.98
+        x, xs = sim.points[on][:, 0], sim.points[mine][:, 0]
+        assert xs.min() < x.min() + 0.05 and xs.max() > x.max() - 0.05
     assert len(spurious(sim, seg)) <= 2
     assert within(sim, seg) >= 0.95
 

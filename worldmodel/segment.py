@@ -37,9 +37,9 @@ The pipeline (Schnabel, Wahl & Klein, *Efficient RANSAC for Point-Cloud Shape De
    explains (the two nappes of an elliptic cone, apart at the apex where normals fail)
    into one segment of kind ``None``. Planes stay planes: two planes are the two-plane
    quadric classes with fewer parameters. Before that, smooth regions too small to be
-   searched but planar (a post's face cut into short pieces by the pipes in front of it)
-   join a plane they lie on, or group with coplanar pieces into a plane of their own
-   once together they reach the minimum support.
+   searched (a post's face cut into short pieces by the pipes in front of it, a pipe's
+   end beyond a post) join a primitive they lie on, or, if planar, group with coplanar
+   pieces into a plane of their own once together they reach the minimum support.
 6. **Assignment** of every other point to the nearest primitive whose surface it lies on
    (within epsilon, compatible normal where the normal is reliable, connected to the
    primitive's points) or to unmodeled (-1), and a last refit of every primitive.
@@ -1360,16 +1360,17 @@ def _merge(found: list[_Found], ctx: _Context, rng: np.random.Generator) -> list
     return _greedy_merge(found, join)
 
 
-def _plane_fragments(found: list[_Found], regions: np.ndarray, first: int, ctx: _Context,
-                     limit: int = 256) -> list[_Found]:
-    """Planar pieces of the smooth regions too small to be searched (ids from ``first``
-    on), such as a post's face cut into short pieces by the pipes in front of it: each
-    joins a plane found in the scan that it lies on, or coplanar pieces group into a new
-    plane once together they reach the minimum support. Pieces below an eighth of the
-    support, or not planar (90 % within epsilon), stay out. Distances decide, with the
-    normals of most points compatible: on a face a few cells wide the window smears them.
+def _fragments(found: list[_Found], regions: np.ndarray, first: int, ctx: _Context,
+               limit: int = 256) -> list[_Found]:
+    """Pieces of the smooth regions too small to be searched (ids from ``first`` on),
+    such as a post's face or a pipe's end cut off by what stands in front of them: each
+    joins a primitive found in the scan that it lies on, or, if planar, groups with
+    coplanar pieces into a new plane once together they reach the minimum support. Pieces
+    below an eighth of the support, or on no primitive and not planar (90 % within
+    epsilon), stay out. Distances decide, with the normals of most points compatible: on
+    a face a few cells wide the window smears them.
 
-    Returns ``found`` with the pieces added to their planes, plus the new planes."""
+    Returns ``found`` with the pieces added to their primitives, plus the new planes."""
     m_min = max(10, ctx.tau // 8)
     sel = np.nonzero(regions >= first)[0]
     if len(sel) == 0:
@@ -1377,7 +1378,10 @@ def _plane_fragments(found: list[_Found], regions: np.ndarray, first: int, ctx: 
     order = np.argsort(regions[sel], kind="stable")
     sel = sel[order]
     bounds = np.searchsorted(regions[sel], np.arange(first, int(regions.max()) + 2))
-    planes = [i for i, f in enumerate(found) if f.kind == "plane"]
+    hosts: dict[str, list[int]] = {}
+    for i, f in enumerate(found):
+        if f.kind is not None:
+            hosts.setdefault(f.kind, []).append(i)
     added: dict[int, list[np.ndarray]] = {}
     groups: list[tuple[np.ndarray, list[np.ndarray]]] = []  # plane, pieces
     for r in range(min(len(bounds) - 1, limit)):
@@ -1385,19 +1389,18 @@ def _plane_fragments(found: list[_Found], regions: np.ndarray, first: int, ctx: 
         if len(idx) < m_min:
             break  # regions come by decreasing size
         pts, nrm, eps = ctx.points[idx], ctx.normals[idx], ctx.eps[idx]
+        best, host = 0.0, None
+        for kind, members in hosts.items():
+            d, c = _dist_normal(kind, np.stack([found[i].params for i in members]), pts, nrm)
+            share = np.where(np.mean(c > ctx.cos_a, axis=1) >= 0.5, np.mean(d < eps, axis=1), 0.0)
+            if share.max() > best:
+                best, host = float(share.max()), members[int(np.argmax(share))]
+        if best >= 0.9:
+            added.setdefault(host, []).append(idx)
+            continue
         plane = _refit("plane", np.array([0.0, 0.0, 1.0, 0.0]), pts)
         d, _ = _dist_normal("plane", plane[None], pts, None)
         if np.mean(d[0] < eps) < 0.9:
-            continue
-        host = None
-        if planes:
-            hp = np.stack([found[i].params for i in planes])
-            d, c = _dist_normal("plane", hp, pts, nrm)
-            share = np.where(np.mean(c > ctx.cos_a, axis=1) >= 0.5, np.mean(d < eps, axis=1), 0.0)
-            if share.max() >= 0.9:
-                host = planes[int(np.argmax(share))]
-        if host is not None:
-            added.setdefault(host, []).append(idx)
             continue
         if groups:
             d, c = _dist_normal("plane", np.stack([gp for gp, _ in groups]), pts, nrm)
@@ -1411,7 +1414,7 @@ def _plane_fragments(found: list[_Found], regions: np.ndarray, first: int, ctx: 
         groups.append((plane, [idx]))
     out = list(found)
     for i, pieces in added.items():
-        out[i] = _Found("plane", found[i].params, np.concatenate([found[i].members, *pieces]))
+        out[i] = _Found(found[i].kind, found[i].params, np.concatenate([found[i].members, *pieces]))
     for gp, members in groups:
         union = np.concatenate(members)
         if len(members) >= 2 and len(union) >= ctx.tau:
@@ -1652,8 +1655,7 @@ def segment_scan(scan: Scan, seed: int = 0, *, epsilon: float | None = None,
     times["detect"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    if "plane" in kinds:
-        found = _plane_fragments(found, regions_all, n_big, ctx)
+    found = _fragments(found, regions_all, n_big, ctx)
     shapes = _merge(found, ctx, rng)
     if quadric_regions:
         shapes = _merge_quadrics(shapes, ctx, rng)
