@@ -1081,12 +1081,12 @@ class _RegionDetector:
         kept when it is thin, explains nearly all of the region, stands out of the scene
         (:meth:`_Topology.silhouette`) and a plane does not explain it as well."""
         ctx = self.ctx
-        piece = np.arange(len(self.ridx))  # a region is connected
-        if not ctx.topo.organized or len(piece) < ctx.tau:
-            return None
         pts = self.p
+        m = len(pts)
+        if not ctx.topo.organized or m < ctx.tau:
+            return None
         c0 = pts.mean(axis=0)
-        cov = np.einsum("mi,mj->ij", pts - c0, pts - c0) / len(pts)
+        cov = np.einsum("mi,mj->ij", pts - c0, pts - c0) / m
         var, vecs = np.linalg.eigh(cov)
         vt = vecs[:, ::-1].T
         # elongated, and no wider (spread across its axis) than a thin pipe
@@ -1098,15 +1098,14 @@ class _RegionDetector:
         if not r2 > 0:
             return None
         init = np.concatenate([c0 + sol[0] * vt[1] + sol[1] * vt[2], vt[0], [math.sqrt(r2)]])
-        fit = piece if len(piece) <= 2000 else self.rng.choice(piece, 2000, replace=False)
-        params = _refit("cylinder", init, self.p[fit], iters=30)
+        fit = pts if m <= 2000 else pts[self.rng.choice(m, 2000, replace=False)]
+        params = _refit("cylinder", init, fit, iters=30)
         if not _plausible("cylinder", params, ctx) or not _thin("cylinder", params, ctx):
             return None
-        eps = self.eps[piece]
+        eps = self.eps
         d, _ = _dist_normal("cylinder", params[None], pts, None)
-        inl = piece[d[0] < eps]
-        members = self._component(inl)
-        if len(members) < max(ctx.tau, 0.9 * len(piece)) or self._coverage(members) < ctx.min_coverage:
+        members = self._component(np.nonzero(d[0] < eps)[0])
+        if len(members) < max(ctx.tau, 0.9 * m) or self._coverage(members) < ctx.min_coverage:
             return None
         # a pipe stands out of the scene, its limbs against what lies behind; a strip
         # along a crease between two surfaces that the window smeared does not
@@ -1255,10 +1254,8 @@ def _prefer_quadric(det: _RegionDetector, shapes: list[_Found]) -> _Found | None
     # A smooth region no primitive explains (an elliptic paraboloid) is one quadric if
     # nearly all of it lies on one, normals included: clutter that a quadric's extra
     # freedom happens to follow does not pass that at three times the noise.
-    bare = covered < 0.5 * n and n >= 2 * det.ctx.tau
-    if not (several or poor or bare) or n < 20:
-        return None
-    if covered < 0.5 * n and not bare:
+    bare = covered < 0.5 * n
+    if not (several or poor or bare) or n < 20 or (bare and n < 2 * det.ctx.tau):
         return None
     _, dist = _quadric_fit(det.p, rng=det.rng, normals=det.n if bare else None, cos_a=det.ctx.cos_a)
     inl = dist < det.eps
