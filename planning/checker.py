@@ -51,6 +51,7 @@ from typing import Any
 import numpy as np
 
 from worldmodel.errors import InputError
+from worldmodel.pieces import Piece, model_pieces, piece_solid_vertices
 
 from .kernels import (
     _BIG, COVER_CAPSULES, COVER_SPHERES, K_BOX, K_CONE, K_CYLINDER, K_ELLIPSOID, K_HALFSPACE, K_POLYTOPE, K_PRISM,
@@ -60,9 +61,7 @@ from .kernels import (
     fused_check, geometry_views, pack_geometry,
 )
 from .robots import kernel_program
-from .scene import (
-    Piece, has_self_collision, ignored_links, model_pieces, piece_solid_vertices, state_array, within_bounds,
-)
+from .scene import has_self_collision, ignored_links, state_array, within_bounds
 from .validate import bisection_order, interpolate_states, motion_parameters
 
 _COVERS = ("spheres", "capsules")

@@ -96,7 +96,8 @@ def test_json_round_trip_is_lossless(seed):
         Sphere(id=3, center=rng.normal(size=3), radius=0.7, max_residual=0.01),
         Ellipsoid(id=4, center=rng.normal(size=3), rotation=_random_rotation(rng), radii=[1, 2, 3]),
         Cone(id=5, apex=rng.normal(size=3), axis=rng.normal(size=3), half_angle=0.3, range=[0.1, 1.0]),
-        Convex(id=6, vertices=[[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], faces=[[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]]),
+        Convex(id=6, vertices=[[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], faces=[[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]],
+               margin=float(rng.uniform(0, 0.01)), source="residual"),
         Quadric(id=7, coefficients=rng.normal(size=10), bounds=[[-1, -1, -1], [1, 1, 1]]),
     ]
     for p in prims:
@@ -104,6 +105,8 @@ def test_json_round_trip_is_lossless(seed):
         q = from_dict(d)
         assert type(q) is type(p)
         assert q.to_dict() == p.to_dict()
+        assert (q.margin, q.source) == (p.margin, p.source)
+    assert "margin" not in prims[0].to_dict() and "source" not in prims[0].to_dict()  # additive: absent by default
 
 
 @pytest.mark.parametrize("bad, match", [
@@ -115,6 +118,8 @@ def test_json_round_trip_is_lossless(seed):
     ({"type": "box", "id": 0, "inliers": 1, "rms": 0, "center": [0, 0, 0], "rotation": [[1, 1, 0], [0, 1, 0], [0, 0, 1]], "size": [1, 1, 1]}, "rotation matrix"),
     ({"type": "cone", "id": 0, "inliers": 1, "rms": 0, "apex": [0, 0, 0], "axis": [0, 0, 1], "half_angle": 2.0, "range": [0, 1]}, "below pi/2"),
     ({"type": "sphere", "id": 0, "inliers": 1, "rms": 0, "center": [0, 0, 0], "radius": 1, "quadric_class": "torus"}, "unknown quadric_class"),
+    ({"type": "sphere", "id": 0, "inliers": 1, "rms": 0, "center": [0, 0, 0], "radius": 1, "margin": -0.1}, "'margin' must be non-negative"),
+    ({"type": "sphere", "id": 0, "inliers": 1, "rms": 0, "center": [0, 0, 0], "radius": 1, "source": "guess"}, "'source' must be one of fit, residual"),
     ("sphere", "must be a JSON object"),
 ])
 def test_from_dict_names_the_problem(bad, match):

@@ -24,6 +24,9 @@ QUADRIC_CLASSES: tuple[str, ...] = (
     "real_parallel_planes", "imaginary_parallel_planes", "coincident_planes",
 )
 
+#: Where a primitive comes from: a fitted surface, or an obstacle covering unexplained points.
+SOURCES: tuple[str, ...] = ("fit", "residual")
+
 # Display resolution: the seed paper shows its cylinder with a few tens of faces.
 DEFAULT_SECTIONS = 32
 #: Faces of the display mesh of a sphere or an ellipsoid (an icosphere subdivided twice).
@@ -172,6 +175,12 @@ class Primitive:
         Orthogonal residuals of those inliers.
     quadric_class : str or None
         One of :data:`QUADRIC_CLASSES` where a quadric was fitted.
+    margin : float or None, metres
+        The inflation collision checks give the primitive's solid (it bounds the residuals of
+        its inliers); None where the model states none.
+    source : str
+        ``"fit"`` (a fitted surface) or ``"residual"`` (an obstacle built from points that no
+        fitted surface explains).
     """
 
     type: ClassVar[str] = ""
@@ -180,6 +189,8 @@ class Primitive:
     rms: float = 0.0
     max_residual: float | None = None
     quadric_class: str | None = None
+    margin: float | None = None
+    source: str = "fit"
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "id", int(self.id))
@@ -189,6 +200,16 @@ class Primitive:
             object.__setattr__(self, "max_residual", float(self.max_residual))
         if self.quadric_class is not None and self.quadric_class not in QUADRIC_CLASSES:
             raise InputError(f"unknown quadric_class {self.quadric_class!r}")
+        if self.margin is not None:
+            try:
+                margin = float(self.margin)
+            except (TypeError, ValueError):
+                raise InputError(f"field 'margin' must be a number, got {self.margin!r:.60}") from None
+            if not (math.isfinite(margin) and margin >= 0):
+                raise InputError(f"field 'margin' must be non-negative and finite, got {margin}")
+            object.__setattr__(self, "margin", margin)
+        if self.source not in SOURCES:
+            raise InputError(f"field 'source' must be one of {', '.join(SOURCES)}, got {self.source!r:.60}")
         self._check()
 
     def _check(self) -> None:  # geometry validation, per type
@@ -204,6 +225,10 @@ class Primitive:
             d["max_residual"] = self.max_residual
         if self.quadric_class is not None:
             d["quadric_class"] = self.quadric_class
+        if self.margin is not None:
+            d["margin"] = self.margin
+        if self.source != "fit":
+            d["source"] = self.source
         for name in self._geometry:
             v = getattr(self, name)
             d[name] = v.tolist() if isinstance(v, np.ndarray) else float(v)
