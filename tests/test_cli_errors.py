@@ -3,7 +3,6 @@ the problem, no traceback, no output (not even a temporary file), input untouche
 
 from __future__ import annotations
 
-import importlib
 import json
 import struct
 
@@ -131,20 +130,10 @@ def test_mesh_success(tmp_path, capsys):
     assert fixtures.PLANE_SCAN.read_bytes() == before
 
 
-# ---- other commands, once they have landed ---------------------------------------------
-
-def _landed(module: str, name: str) -> None:
-    try:
-        mod = importlib.import_module(module)
-    except Exception as e:  # not written yet, or half-written by its owner right now
-        pytest.skip(f"{module} has not landed ({e.__class__.__name__})")
-    if not hasattr(mod, name):
-        pytest.skip(f"{module}.{name} has not landed")
-
+# ---- other commands ---------------------------------------------------------------------
 
 @pytest.mark.parametrize("name", ["truncated.pcd", "garbage.ply", "ragged.xyz", "empty.npy"])
 def test_fit_segment_bad_points(tmp_path, capsys, name):
-    _landed("worldmodel.fit", "fit_segment")
     bad = tmp_path / name
     bad.write_bytes(BAD_SCANS[name])
     assert_error_convention(capsys, ["fit-segment", str(bad)], bad, tmp_path, [])
@@ -152,7 +141,6 @@ def test_fit_segment_bad_points(tmp_path, capsys, name):
 
 @pytest.mark.parametrize("name", ["truncated.pcd", "lying_count.ply"])
 def test_fit_bad_scan(tmp_path, capsys, name):
-    _landed("worldmodel.build", "run_fit_command")
     bad = tmp_path / name
     bad.write_bytes(BAD_SCANS[name])
     out = tmp_path / "model.json"
@@ -160,7 +148,6 @@ def test_fit_bad_scan(tmp_path, capsys, name):
 
 
 def test_fit_bad_labels(tmp_path, capsys):
-    _landed("worldmodel.build", "run_fit_command")
     scan = tmp_path / "s.pcd"
     scan.write_bytes(_pcd())
     labels = tmp_path / "labels.npy"
@@ -171,7 +158,6 @@ def test_fit_bad_labels(tmp_path, capsys):
 
 
 def test_hull_bad_points(tmp_path, capsys):
-    _landed("worldmodel.convex.command", "run_hull")
     bad = tmp_path / "garbage.pcd"
     bad.write_bytes(BAD_SCANS["garbage.pcd"])
     assert_error_convention(capsys, ["hull", str(bad)], bad, tmp_path, [])
@@ -189,7 +175,6 @@ BAD_MODELS = {
 
 @pytest.mark.parametrize("name", list(BAD_MODELS))
 def test_preview_bad_model(tmp_path, capsys, name):
-    _landed("planning.preview", "run_preview")
     bad = tmp_path / name
     bad.write_bytes(BAD_MODELS[name])
     out = tmp_path / "scene.html"
@@ -198,9 +183,95 @@ def test_preview_bad_model(tmp_path, capsys, name):
 
 @pytest.mark.parametrize("name", list(BAD_MODELS))
 def test_plan_bad_model(tmp_path, capsys, name):
-    _landed("planning.cli", "run_plan")
     bad = tmp_path / name
     bad.write_bytes(BAD_MODELS[name])
     out = tmp_path / "path.json"
     assert_error_convention(capsys, ["plan", str(bad), "--robot", "sphere:0.05", "--start", "0,0,0",
                                      "--goal", "1,1,1", "-o", str(out)], bad, tmp_path, [out])
+
+
+# ---- degenerate and absurd geometry -----------------------------------------------------
+
+def _line(n: int = 1000) -> np.ndarray:
+    t = np.linspace(0.0, 1.0, n)[:, None]
+    return t * np.array([0.3, -1.2, 2.0]) + np.array([0.5, -0.2, 1.7])
+
+
+def _text(points: np.ndarray, digits: int = 9) -> bytes:
+    return "".join(" ".join(f"{v:.{digits}g}" for v in row) + "\n" for row in points).encode()
+
+
+DEGENERATE = {
+    # points on a line printed to 9 significant digits: collinear within the rounding
+    "line_9_digits.xyz": _text(_line()),
+    # the same line stored as float32 (PCD), which rounds by 6e-8 relative
+    "line_float32.npy": _line().astype(np.float32).astype(np.float64),
+    "coincident.xyz": _text(np.tile([[1.0, 2.0, 3.0]], (50, 1))),
+    "two_points.xyz": _text(_line(2)),
+    "huge.xyz": _text(np.random.default_rng(0).normal(size=(200, 3)) * 1e30),
+    "millions_of_km.npy": np.random.default_rng(1).normal(size=(200, 3)) * 1e8,
+}
+
+
+def _write(path, content) -> None:
+    if isinstance(content, bytes):
+        path.write_bytes(content)
+    else:
+        np.save(path, content)
+
+
+@pytest.mark.parametrize("kind", ["plane", "quadric", "auto", "cylinder"])
+@pytest.mark.parametrize("name", list(DEGENERATE))
+def test_fit_segment_degenerate_points(tmp_path, capsys, name, kind):
+    bad = tmp_path / name
+    _write(bad, DEGENERATE[name])
+    line = assert_error_convention(capsys, ["fit-segment", str(bad), "--kind", kind], bad, tmp_path, [])
+    assert any(w in line for w in ("collinear", "coincide", "at least", "beyond any scan")), line
+
+
+@pytest.mark.parametrize("name", ["huge.xyz", "millions_of_km.npy"])
+@pytest.mark.parametrize("command", ["fit", "mesh", "hull"])
+def test_absurd_magnitudes_are_an_input_error(tmp_path, capsys, name, command):
+    bad = tmp_path / name
+    _write(bad, DEGENERATE[name])
+    out = tmp_path / ("model.json" if command == "fit" else "raw.ply")
+    argv = [command, str(bad)] + (["-o", str(out)] if command != "hull" else [])
+    line = assert_error_convention(capsys, argv, bad, tmp_path, [out])
+    assert "beyond any scan" in line and "--units" in line
+
+
+def test_fit_of_a_collinear_scan_models_nothing_and_says_so(tmp_path, capsys):
+    """A whole scan on a line is degenerate geometry, not bad input: the fit succeeds with no
+    primitive and every point unmodelled (no plane through a line)."""
+    scan = tmp_path / "line.xyz"
+    scan.write_bytes(DEGENERATE["line_9_digits.xyz"])
+    out = tmp_path / "model.json"
+    assert main(["--quiet", "fit", str(scan), "-o", str(out), "--no-raw-mesh"]) == 0
+    model = json.loads(out.read_text())
+    assert model["primitives"] == [] and model["unmodeled_points"] == 1000
+
+
+HUGE_HEADERS = {
+    # headers claiming 10^12 points over a few bytes of data: rejected before allocating
+    "trillion.pcd": _pcd().replace(b"WIDTH 8", b"WIDTH 1000000000000").replace(b"POINTS 8", b"POINTS 1000000000000"),
+    "trillion_ascii.pcd": _pcd("ascii").replace(b"WIDTH 8", b"WIDTH 1000000000000").replace(b"POINTS 8",
+                                                                                          b"POINTS 1000000000000"),
+    "trillion.ply": _ply().replace(b"element vertex 8", b"element vertex 1000000000000"),
+    "trillion_faces.ply": _ply().replace(b"element face 12", b"element face 1000000000000"),
+}
+
+
+@pytest.mark.parametrize("name", list(HUGE_HEADERS))
+def test_huge_counts_fail_before_allocating(tmp_path, capsys, name):
+    import tracemalloc
+
+    bad = tmp_path / name
+    bad.write_bytes(HUGE_HEADERS[name])
+    out = tmp_path / "raw.ply"
+    tracemalloc.start()
+    try:
+        assert_error_convention(capsys, ["mesh", str(bad), "-o", str(out)], bad, tmp_path, [out])
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak < 32 * 2**20  # what a file of a few hundred bytes justifies, with the parser's own needs

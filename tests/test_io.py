@@ -18,6 +18,8 @@ import fixtures
 import worldmodel
 from worldmodel.errors import InputError
 from worldmodel.io import load_labels, load_scan, save_points
+from worldmodel.io.pcd import read_pcd
+from worldmodel.tolerances import MAX_COORDINATE
 
 # ---- an independent PCD writer (the test's own, from the format description) -----------
 
@@ -122,8 +124,15 @@ def test_pcd_every_type_and_size(tmp_path, rng, encoding, typ):
     fields = [(a, t, s, 1) for a in "xyz"]
     path = tmp_path / "t.pcd"
     path.write_bytes(pcd_bytes(fields, {a: xyz[:, i] for i, a in enumerate("xyz")}, encoding, width=12))
-    scan = load_scan(path)
+    # The reader itself decodes every width exactly; load_scan then rejects coordinates no
+    # scan can have (the 32- and 64-bit integer extremes), naming the file.
+    scan = read_pcd(path)
     np.testing.assert_array_equal(scan.points, xyz.astype(np.float64))
+    if np.abs(xyz.astype(np.float64)).max() > MAX_COORDINATE:
+        with pytest.raises(InputError, match=r"t\.pcd: coordinates reach .* \(see --units\)"):
+            load_scan(path)
+    else:
+        np.testing.assert_array_equal(load_scan(path).points, scan.points)
 
 
 @pytest.mark.parametrize("encoding", ENCODINGS)

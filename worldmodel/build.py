@@ -72,6 +72,7 @@ def fit_segments(scan: Scan, labels: np.ndarray, kinds: dict[int, str | None] | 
 def _detected_primitives(scan: Scan, seg) -> tuple[list[Primitive], np.ndarray]:
     """Bounded primitives of an automatic segmentation's detected shapes, and the per-point
     ids of their points (-1 elsewhere)."""
+    from .fit._common import check_spread
     from .segment import detected_primitive
 
     ids = np.full(len(scan), -1, dtype=np.int64)
@@ -81,8 +82,11 @@ def _detected_primitives(scan: Scan, seg) -> tuple[list[Primitive], np.ndarray]:
         if len(idx) < MIN_SEGMENT_POINTS:
             continue
         try:
+            # A surface needs points spanning two dimensions, a curved one three (a
+            # "cylinder" through collinear points has any radius at all).
+            check_spread(scan.points[idx], shape.kind, need=2 if shape.kind == "plane" else 3)
             prims.append(detected_primitive(shape, scan.points[idx], id=int(k), viewpoint=scan.viewpoint[:3]))
-        except (FitError, InputError):  # degenerate extent: let the fitting core try
+        except (FitError, InputError):  # degenerate points or extent: let the fitting core try
             continue
         ids[idx] = int(k)
     return prims, ids

@@ -227,6 +227,17 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _about_file(error: WorldModelError, args: argparse.Namespace) -> str:
+    """The error's message, prefixed with the command's input file when the error does not
+    name a file of its own (a fit that fails on the points of ``POINTS``, say)."""
+    if getattr(error, "path", None) is None:
+        for name in ("scan", "points", "model"):
+            source = getattr(args, name, None)
+            if isinstance(source, str):
+                return f"{source}: {error}"
+    return str(error)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; return the exit code (tests call ``main([...])``)."""
     parser = build_parser()
@@ -234,11 +245,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     set_quiet(args.quiet)
     try:
         return int(args.func(args) or 0)
-    except (InputError, NotAvailableError) as e:
-        print(f"worldmodel {args.command}: error: {e}", file=sys.stderr)
-        return 2
     except WorldModelError as e:
-        print(f"worldmodel {args.command}: error: {e}", file=sys.stderr)
+        print(f"worldmodel {args.command}: error: {_about_file(e, args)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"worldmodel {args.command}: interrupted", file=sys.stderr)

@@ -49,6 +49,7 @@ import numpy as np
 
 from .errors import InputError
 from .scan import Scan
+from .tolerances import spread
 
 DEFAULT_MAX_EDGE_FACTOR = 5.0
 #: On range images the local spacing is capped at this many ray arcs (see the module doc).
@@ -251,8 +252,8 @@ def _delaunay(scan: Scan) -> np.ndarray:
     if len(use) < 3:
         return np.zeros((0, 3), np.int64)
     centred = scan.points[use] - scan.points[use].mean(axis=0)
-    sv = np.linalg.svd(centred, compute_uv=False)
-    if sv[1] <= 1e-9 * sv[0]:
+    std, tol = spread(scan.points[use])
+    if std[1] <= tol:
         return np.zeros((0, 3), np.int64)  # collinear (or coincident): no surface to mesh
     try:
         tri = Delaunay(uv)

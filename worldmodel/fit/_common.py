@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import FitError, InputError
+from ..tolerances import degeneracy_tol, spread  # noqa: F401  (spread: re-exported)
 
 
 def check_points(points: np.ndarray, min_points: int, what: str) -> np.ndarray:
@@ -40,18 +41,25 @@ def extent_size(points: np.ndarray) -> float:
 
 
 def check_spread(points: np.ndarray, what: str, need: int = 3) -> np.ndarray:
-    """Singular values of the centred points; raise :class:`FitError` when they span fewer
-    than ``need`` dimensions (coincident, collinear or, for ``need=3``, coplanar points)."""
-    c = points - points.mean(axis=0)
-    sv = np.linalg.svd(c, compute_uv=False)
-    scale = sv[0] if len(sv) else 0.0
-    if scale <= 1e-12 * max(1.0, float(np.abs(points).max())):
+    """Singular-value spread of the centred points (standard deviations per principal axis,
+    metres); raise :class:`FitError` when they span fewer than ``need`` dimensions
+    (coincident, collinear or, for ``need=3``, coplanar points) by the tolerance of
+    :func:`spread`, relative to the data's own scale."""
+    sv, tol = spread(points)
+    if sv[0] <= tol:
         raise FitError(f"all points coincide: a {what} is not determined")
-    if need >= 2 and sv[1] <= 1e-9 * scale:
-        raise FitError(f"points are collinear: a {what} is not determined")
-    if need >= 3 and sv[2] <= 1e-9 * scale:
-        raise FitError(f"points are coplanar: a {what} is not determined")
+    if need >= 2 and sv[1] <= tol:
+        raise FitError(f"points are collinear (spread across the line {sv[1]:.3g} m, below the "
+                       f"tolerance {tol:.3g} m): a {what} is not determined")
+    if need >= 3 and sv[2] <= tol:
+        raise FitError(f"points are coplanar (spread off the plane {sv[2]:.3g} m, below the "
+                       f"tolerance {tol:.3g} m): a {what} is not determined")
     return sv
+
+
+def is_flat(sv: np.ndarray, points: np.ndarray) -> bool:
+    """Whether a spread from :func:`check_spread` is planar within the degeneracy tolerance."""
+    return bool(sv[2] <= degeneracy_tol(points, float(sv[0])))
 
 
 def unit(v: np.ndarray) -> np.ndarray:

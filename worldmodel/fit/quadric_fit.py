@@ -42,7 +42,7 @@ from ..quadric import (canonical_form, class_from_canonical, classify_quadric, o
 from . import refine, shapes
 from .refine import least_squares
 from . import robust as _robust
-from ._common import check_points, check_spread, extent_size, point_scale
+from ._common import check_points, check_spread, extent_size, is_flat, point_scale
 from .algebraic import Moments, frame_map, paper_fit, taubin
 from .plane import orient_normal, plane_primitive, plane_tls
 
@@ -656,8 +656,8 @@ def fit_quadric(points: np.ndarray, *, method: str = "auto", select: bool = True
     x = (p - center) / scale
     size = extent_size(p)
     floor = 1e-7 * size / scale
-    if sv[2] <= 1e-9 * sv[0]:
-        # Exactly coplanar: the quadric (n . x - o)^2 = 0, the paper's "coincident planes".
+    if is_flat(sv, p):
+        # Coplanar within the degeneracy tolerance: the quadric (n . x - o)^2 = 0, the paper's "coincident planes".
         families, select = ("coincident",), True
     inl = np.ones(len(p), bool)
     if not select:

@@ -7,7 +7,7 @@ import numpy as np
 from ..errors import FitError, InputError
 from ..primitives import Cone, Cylinder, Primitive, Sphere
 from . import robust, shapes
-from ._common import check_points, check_spread, extent_size, point_scale
+from ._common import check_points, check_spread, extent_size, is_flat, point_scale
 from .plane import fit_plane, orient_normal, plane_primitive
 from .quadric_fit import fit_quadric
 
@@ -57,7 +57,7 @@ def fit_segment_with_inliers(points: np.ndarray, kind: str = "auto", seed: int =
     p = check_points(points, 9, "quadric")
     if kind == "auto" and len(p) >= 3:
         sv = check_spread(p, "surface", need=2)
-        if sv[2] <= 1e-9 * sv[0]:
+        if is_flat(sv, p):
             return fit_plane(p, id=id), np.ones(len(p), bool)
     families = ("ellipsoid",) if kind == "ellipsoid" else None
     fit = fit_quadric(p, robust=robust_fit, families=families, seed=seed)

@@ -26,6 +26,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..scan import Scan
+from ..tolerances import MAX_COORDINATE
 from .npy import load_array, read_npy
 from .pcd import read_pcd, write_pcd
 from .ply import read_ply, write_ply
@@ -40,7 +41,7 @@ READERS: dict[str, Callable[[str | os.PathLike], Scan]] = {
     ".npy": read_npy,
 }
 
-__all__ = ["READERS", "load_labels", "load_scan", "save_points"]
+__all__ = ["READERS", "check_magnitude", "load_labels", "load_scan", "save_points"]
 
 
 def _check_file(path: str | os.PathLike) -> Path:
@@ -84,12 +85,38 @@ def load_scan(path: str | os.PathLike) -> Scan:
     if reader is None:
         raise InputError(f"unknown scan format {p.suffix or '(no suffix)'!r} (known: {_suffixes()})", path)
     try:
-        return reader(path)
+        scan = reader(path)
     except InputError:
         raise
     except (ValueError, IndexError, KeyError, struct.error, OverflowError, MemoryError) as e:
         # A defect the format checks missed must still reach the user as one line.
         raise InputError(f"malformed {p.suffix.lower()[1:].upper()} file: {e.__class__.__name__}: {e}", path) from None
+    check_magnitude(scan.points, path)
+    return scan
+
+
+def check_magnitude(points: np.ndarray, path: str | os.PathLike) -> None:
+    """Reject coordinates beyond what a range scan can hold (:data:`MAX_COORDINATE` metres).
+
+    Raises
+    ------
+    InputError
+        Naming the file, the largest coordinate, and the likely cause (other units).
+
+    Examples
+    --------
+    >>> check_magnitude(np.zeros((3, 3)), "scan.xyz")
+    >>> check_magnitude(np.full((1, 3), 1e30), "scan.xyz")
+    Traceback (most recent call last):
+    ...
+    worldmodel.errors.InputError: scan.xyz: coordinates reach 1e+30, beyond any scan (|x| <= 1e+07 m): a file in other units or a corrupt one (see --units)
+    """
+    if len(points) == 0:
+        return
+    largest = float(np.abs(points).max())
+    if largest > MAX_COORDINATE:
+        raise InputError(f"coordinates reach {largest:.3g}, beyond any scan (|x| <= {MAX_COORDINATE:.0e} m): "
+                         "a file in other units or a corrupt one (see --units)", path)
 
 
 def load_labels(path: str | os.PathLike, n_points: int) -> np.ndarray:
