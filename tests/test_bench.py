@@ -18,6 +18,7 @@ from planning import bench
 from planning.benchplots import PLOTS
 from planning.validate import check_path
 from worldmodel.cli import main
+from seeding import sweep
 
 PLANNERS = ["RRTConnect", "RRT"]
 PROBLEMS = 2
@@ -168,7 +169,7 @@ def test_screened_mesh_gives_fcl_answers(result):
     res, _ = result
     raw = res.checkers["raw_mesh"]
     screen = bench.ScreenedMesh(raw, res.scene.vertices, res.scene.faces, res.robot, cell=0.03)
-    rng = np.random.default_rng(11)
+    rng = np.random.default_rng(sweep(11))
     # near-surface configurations: scan points pushed off by up to 8 cm
     pts = res.scene.scan.points[rng.choice(len(res.scene.scan.points), 400)]
     dirs = rng.normal(size=pts.shape)

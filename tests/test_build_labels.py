@@ -10,6 +10,7 @@ from worldmodel import Scan
 from worldmodel.build import build_model, build_model_with_labels
 from worldmodel.cli import main
 from worldmodel.primitives import Cylinder, Plane, Sphere
+from seeding import sweep
 
 
 def scene(rng):
@@ -75,7 +76,7 @@ def test_fit_command_with_labels_and_point_labels(tmp_path, rng, capsys):
 
 
 def test_fit_segment_command(tmp_path, capsys):
-    rng = np.random.default_rng(2)
+    rng = np.random.default_rng(sweep(2))
     a = rng.uniform(0, 2 * np.pi, 400)
     z = rng.uniform(0, 1, 400)
     np.save(tmp_path / "cyl.npy", np.column_stack([0.3 * np.cos(a), 0.3 * np.sin(a), z]))

@@ -13,6 +13,7 @@ from hypothesis import strategies as st
 from worldmodel.convex import ConvexHierarchy, convex_hull
 from worldmodel.convex.predicates import orient3d_batch
 from worldmodel.errors import InputError
+from seeding import sweep
 
 
 def lattice_sphere(r: int) -> np.ndarray:
@@ -23,7 +24,7 @@ def lattice_sphere(r: int) -> np.ndarray:
 
 
 def ellipsoid(n: int, seed: int) -> np.ndarray:
-    d = np.random.default_rng(seed).normal(size=(n, 3))
+    d = np.random.default_rng(sweep(seed)).normal(size=(n, 3))
     return d / np.linalg.norm(d, axis=1, keepdims=True) * [1.0, 2.0, 3.0]
 
 
@@ -36,7 +37,7 @@ def prism(k: int) -> np.ndarray:
 
 SHAPES = {
     "ellipsoid": lambda: ellipsoid(1500, 1),
-    "gauss": lambda: np.random.default_rng(2).normal(size=(3000, 3)),
+    "gauss": lambda: np.random.default_rng(sweep(2)).normal(size=(3000, 3)),
     "lattice": lambda: lattice_sphere(9) * 0.1,
     "prism": lambda: prism(40),
 }
@@ -195,7 +196,7 @@ def test_extreme_vertex_on_ties(hierarchy):
 @settings(max_examples=40, deadline=None)
 @given(seed=st.integers(0, 2 ** 32 - 1))
 def test_first_contact_of_a_rotating_plane(hierarchy, seed):
-    rng = np.random.default_rng(seed)
+    rng = np.random.default_rng(sweep(seed))
     p0 = hierarchy.levels[0]
     c = p0.vertices.mean(axis=0)
     u = rng.normal(size=3)
@@ -220,7 +221,7 @@ def test_first_contact_needs_the_polyhedron_behind(hierarchy):
 @settings(max_examples=60, deadline=None)
 @given(seed=st.integers(0, 2 ** 32 - 1))
 def test_contains_and_distance_match_brute_force(hierarchy, seed):
-    rng = np.random.default_rng(seed)
+    rng = np.random.default_rng(sweep(seed))
     p0 = hierarchy.levels[0]
     lo, hi = p0.vertices.min(axis=0), p0.vertices.max(axis=0)
     q = rng.uniform(lo - 0.3 * (hi - lo), hi + 0.3 * (hi - lo))
@@ -238,7 +239,7 @@ def test_contains_and_distance_match_brute_force(hierarchy, seed):
 @settings(max_examples=40, deadline=None)
 @given(seed=st.integers(0, 2 ** 32 - 1), where=st.sampled_from(["face", "edge", "vertex"]))
 def test_points_on_the_boundary_are_inside(hierarchy, seed, where):
-    rng = np.random.default_rng(seed)
+    rng = np.random.default_rng(sweep(seed))
     p0 = hierarchy.levels[0]
     f = p0.faces[rng.integers(p0.n_faces)]
     w = {"face": rng.dirichlet([1, 1, 1]), "edge": np.r_[rng.dirichlet([1, 1]), 0.0],

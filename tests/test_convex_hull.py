@@ -16,6 +16,7 @@ from worldmodel.convex import METHODS, ConvexPolyhedron, convex_hull, to_primiti
 from worldmodel.convex.predicates import orient2d, orient3d, orient3d_batch
 from worldmodel.errors import FitError, InputError
 from worldmodel.primitives import Convex, from_dict
+from seeding import sweep
 
 
 def qhull_vertex_set(points: np.ndarray) -> set[tuple[float, ...]]:
@@ -84,7 +85,7 @@ def assert_same_hull(points: np.ndarray) -> list[ConvexPolyhedron]:
 @given(seed=st.integers(0, 2 ** 32 - 1), n=st.integers(4, 90),
        kind=st.sampled_from(["gauss", "duplicates", "cube_grid", "box_faces", "lattice_sphere"]))
 def test_all_methods_give_qhulls_vertex_set(seed, n, kind):
-    points = make_points(kind, n, np.random.default_rng(seed))
+    points = make_points(kind, n, np.random.default_rng(sweep(seed)))
     before = points.copy()
     polys = assert_same_hull(points)
     assert np.array_equal(points, before)  # the input is not modified
@@ -140,7 +141,7 @@ def fraction_orient3d(a, b, c, d) -> int:
 @given(seed=st.integers(0, 2 ** 32 - 1), scale=st.sampled_from([1e-150, 1e-3, 1.0, 1e5, 1e150]),
        ulps=st.integers(-3, 3))
 def test_orient3d_is_exact_on_near_coplanar_points(seed, scale, ulps):
-    rng = np.random.default_rng(seed)
+    rng = np.random.default_rng(sweep(seed))
     a, b, c = rng.normal(size=(3, 3)) * scale
     s, t = rng.normal(size=2)
     d = a + s * (b - a) + t * (c - a)  # coplanar up to rounding

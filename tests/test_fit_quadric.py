@@ -2,6 +2,7 @@
 the ground truth the patches were sampled from, degenerate input."""
 
 import math
+import zlib
 
 import numpy as np
 import pytest
@@ -11,6 +12,7 @@ from worldmodel.errors import FitError
 from worldmodel.fit import fit_quadric, fit_segment
 from worldmodel.primitives import Cone, Cylinder, Plane, Quadric, Sphere
 from worldmodel.quadric import classify_quadric, orthogonal_distance
+from seeding import sweep
 
 
 def patch(kind: str, rng: np.random.Generator, n: int = 500) -> np.ndarray:
@@ -80,7 +82,7 @@ REAL_CLASSES = [
 
 @pytest.mark.parametrize("kind", REAL_CLASSES)
 def test_class_from_points_at_02_percent_noise(kind):
-    rng = np.random.default_rng(abs(hash(kind)) % 2**32)
+    rng = np.random.default_rng(sweep(zlib.crc32(kind.encode())))
     for _ in range(2):
         pts, *_ = placed(patch(kind, rng), rng, 0.002)
         fit = fit_quadric(pts)
@@ -98,7 +100,7 @@ def _angle(a, b):
 
 
 def test_sphere_and_cylinder_parameters_at_05_percent_noise():
-    rng = np.random.default_rng(11)
+    rng = np.random.default_rng(sweep(11))
     for _ in range(2):
         pts, r, s, t = placed(patch("sphere", rng), rng, 0.005)
         sph = fit_quadric(pts).primitive
@@ -115,7 +117,7 @@ def test_sphere_and_cylinder_parameters_at_05_percent_noise():
 
 
 def test_cone_and_plane_parameters_at_05_percent_noise():
-    rng = np.random.default_rng(12)
+    rng = np.random.default_rng(sweep(12))
     for _ in range(2):
         pts, r, s, t = placed(patch("real_cone", rng), rng, 0.005)
         cone = fit_quadric(pts).primitive
@@ -133,7 +135,7 @@ def test_cone_and_plane_parameters_at_05_percent_noise():
 
 
 def test_paper_and_taubin_and_no_selection():
-    rng = np.random.default_rng(5)
+    rng = np.random.default_rng(sweep(5))
     pts, *_ = placed(patch("real_ellipsoid", rng), rng, 0.0)
     for method in ("paper", "taubin"):
         fit = fit_quadric(pts, method=method, select=False)
@@ -147,7 +149,7 @@ def test_paper_and_taubin_and_no_selection():
 
 
 def test_noisy_plane_is_a_plane_not_a_saddle():
-    rng = np.random.default_rng(8)
+    rng = np.random.default_rng(sweep(8))
     pts, *_ = placed(patch("coincident_planes", rng, 1500), rng, 0.003)
     prim = fit_segment(pts)
     assert isinstance(prim, Plane)
@@ -155,7 +157,7 @@ def test_noisy_plane_is_a_plane_not_a_saddle():
 
 
 def test_general_classes_come_back_as_bounded_quadrics():
-    rng = np.random.default_rng(9)
+    rng = np.random.default_rng(sweep(9))
     pts, *_ = placed(patch("hyperbolic_paraboloid", rng), rng, 0.002)
     prim = fit_segment(pts, kind="auto")
     assert isinstance(prim, Quadric)
@@ -171,13 +173,13 @@ def test_general_classes_come_back_as_bounded_quadrics():
 
 def test_degenerate_input_is_a_clear_error_or_a_plane():
     with pytest.raises(FitError, match="at least 9 points"):
-        fit_quadric(np.random.default_rng(0).normal(size=(8, 3)))
+        fit_quadric(np.random.default_rng(sweep(0)).normal(size=(8, 3)))
     with pytest.raises(FitError, match="collinear"):
         fit_quadric(np.outer(np.linspace(-1, 1, 50), [1.0, 2.0, -1.0]))
     with pytest.raises(FitError, match="coincide"):
         fit_quadric(np.ones((20, 3)))
     # Exactly coplanar points: the well-defined degenerate quadric (n . x - o)^2 = 0.
-    rng = np.random.default_rng(1)
+    rng = np.random.default_rng(sweep(1))
     uv = rng.uniform(-1, 1, (100, 2))
     pts = np.column_stack([uv, 0.5 * uv[:, 0] - uv[:, 1] + 2.0])
     fit = fit_quadric(pts)
@@ -198,7 +200,7 @@ def test_ellipsoid_and_cone_distances_match_brute_force():
 
     from worldmodel.primitives import Ellipsoid
 
-    rng = np.random.default_rng(21)
+    rng = np.random.default_rng(sweep(21))
     radii = np.array([1.0, 1.5, 0.6])
     rot = Rotation.random(random_state=rng).as_matrix()
     ell = Ellipsoid(center=[0.2, -0.1, 0.3], rotation=rot, radii=radii)

@@ -10,6 +10,7 @@ from worldmodel.errors import FitError
 from worldmodel.fit import fit_quadric, fit_segment, fit_segment_with_inliers
 from worldmodel.fit.robust import msac, noise_level
 from worldmodel.primitives import Cone, Cylinder, Plane, Sphere
+from seeding import sweep
 
 
 def shape(kind, rng, n=450, noise=0.005):
@@ -43,7 +44,7 @@ EXPECTED = {"sphere": Sphere, "cylinder": Cylinder, "cone": Cone, "plane": Plane
 
 @pytest.mark.parametrize("kind", ["sphere", "cylinder", "cone", "plane"])
 def test_auto_with_ten_percent_outliers(kind):
-    rng = np.random.default_rng(sum(map(ord, kind)))
+    rng = np.random.default_rng(sweep(sum(map(ord, kind))))
     for _ in range(2):
         pts, bad, r, s, t = shape(kind, rng)
         prim, inl = fit_segment_with_inliers(pts, kind="auto", seed=1)
@@ -60,7 +61,7 @@ def test_auto_with_ten_percent_outliers(kind):
 
 @pytest.mark.parametrize("kind", ["sphere", "cylinder", "cone", "plane"])
 def test_msac_kinds_with_outliers(kind):
-    rng = np.random.default_rng(100 + len(kind))
+    rng = np.random.default_rng(sweep(100 + len(kind)))
     pts, bad, r, s, t = shape(kind, rng)
     prim, inl = fit_segment_with_inliers(pts, kind=kind, seed=3)
     assert isinstance(prim, EXPECTED[kind])
@@ -80,7 +81,7 @@ def test_msac_kinds_with_outliers(kind):
 
 def test_plain_least_squares_is_fooled_and_robust_is_not():
     # The seed paper's observation: outliers can change the selected quadric.
-    rng = np.random.default_rng(4)
+    rng = np.random.default_rng(sweep(4))
     pts, bad, r, s, t = shape("cylinder", rng)
     robust = fit_quadric(pts, robust=True)
     assert robust.quadric_class == "real_elliptic_cylinder"
@@ -89,7 +90,7 @@ def test_plain_least_squares_is_fooled_and_robust_is_not():
 
 
 def test_noise_level_ignores_curvature_and_outliers():
-    rng = np.random.default_rng(6)
+    rng = np.random.default_rng(sweep(6))
     a, z = rng.uniform(0, np.pi, 3000), rng.uniform(-1, 1, 3000)
     pts = np.column_stack([0.3 * np.cos(a), 0.3 * np.sin(a), z])
     noisy = pts + rng.normal(size=pts.shape) * 0.002
@@ -101,7 +102,7 @@ def test_noise_level_ignores_curvature_and_outliers():
 
 def test_msac_needs_enough_points():
     with pytest.raises(FitError, match="at least"):
-        fit_segment(np.random.default_rng(0).normal(size=(3, 3)), kind="sphere")
+        fit_segment(np.random.default_rng(sweep(0)).normal(size=(3, 3)), kind="sphere")
     assert msac(np.zeros((2, 3)), np.zeros((2, 3)), "plane", 0.1) is None
 
 
@@ -133,7 +134,7 @@ def _gaussian_surface_with_outliers(kind, rng, n=2400, noise=0.003):
 def test_robust_threshold_keeps_true_inliers(kind, surface):
     # The inlier threshold comes from a consistent scale of the untruncated residuals,
     # so it does not shrink pass after pass and cut into the Gaussian tail.
-    rng = np.random.default_rng(len(kind) + 10 * len(surface))
+    rng = np.random.default_rng(sweep(len(kind) + 10 * len(surface)))
     pts, bad = _gaussian_surface_with_outliers(surface, rng)
     _, inl = fit_segment_with_inliers(pts, kind=kind, seed=2)
     assert inl[~bad].mean() >= 0.97
@@ -142,7 +143,7 @@ def test_robust_threshold_keeps_true_inliers(kind, surface):
 
 def test_cylinder_without_robust_fit_on_a_shallow_arc():
     # A shallow noisy arc makes the best conic a hyperbola; the cylinder is still found.
-    rng = np.random.default_rng(1)
+    rng = np.random.default_rng(sweep(1))
     n = 800
     a, z = rng.uniform(0, 0.5, n), rng.uniform(-1, 1, n)
     pts = np.column_stack([np.cos(a), np.sin(a), z]) * 0.05 + rng.normal(size=(n, 3)) * 0.0015

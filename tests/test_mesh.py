@@ -18,6 +18,7 @@ from worldmodel.errors import InputError
 from worldmodel.io import load_scan
 from worldmodel.mesh import DEFAULT_MAX_EDGE_FACTOR, RAY_ARC_CAP, raw_triangle_count, save_mesh, triangulate_scan
 from worldmodel.scan import Scan
+from seeding import sweep
 
 
 def organized_scan(grid: np.ndarray, viewpoint=None) -> Scan:
@@ -99,7 +100,7 @@ def random_range_image(rng, h, w, holes=0.15, jumps=3):
 @given(seed=st.integers(0, 2**32 - 1), h=st.integers(2, 12), w=st.integers(2, 12),
        factor=st.sampled_from([1.5, 3.0, DEFAULT_MAX_EDGE_FACTOR, 10.0]))
 def test_range_image_matches_brute_force(seed, h, w, factor):
-    rng = np.random.default_rng(seed)
+    rng = np.random.default_rng(sweep(seed))
     grid = random_range_image(rng, h, w, holes=rng.uniform(0, 0.4))
     scan = organized_scan(grid)
     vertices, faces = triangulate_scan(scan, max_edge_factor=factor)

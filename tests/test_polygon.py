@@ -6,6 +6,7 @@ from matplotlib.path import Path
 
 from worldmodel.polygon import convex_polygon_pieces, polygon_area2, triangulate_polygon
 from worldmodel.primitives import Plane
+from seeding import sweep
 
 L_SHAPE = np.array([[0, 0], [2, 0], [2, 1], [1, 1], [1, 2], [0, 2]], float)
 
@@ -13,7 +14,7 @@ L_SHAPE = np.array([[0, 0], [2, 0], [2, 1], [1, 1], [1, 2], [0, 2]], float)
 def _star(seed: int, k: int) -> np.ndarray:
     # Angles jittered within equal slots keep every gap below pi, so the polygon is
     # star-shaped about the origin and simple.
-    rng = np.random.default_rng(seed)
+    rng = np.random.default_rng(sweep(seed))
     ang = (np.arange(k) + rng.uniform(0, 0.8, k)) * 2 * np.pi / k
     r = rng.uniform(0.3, 1.0, k)
     return np.column_stack([r * np.cos(ang), r * np.sin(ang)])

@@ -13,6 +13,7 @@ from worldmodel.preprocess import (
     statistical_outliers, voxel_downsample,
 )
 from worldmodel.scan import Scan
+from seeding import sweep
 
 
 def _grid_plane(step=0.01, n=60, noise=0.0, rng=None):
@@ -104,7 +105,7 @@ def test_knn_normals_of_a_sphere_are_radial_and_face_the_viewpoint(rng):
 @settings(max_examples=25, deadline=None)
 @given(st.integers(0, 10_000))
 def test_closed_form_eigenvector_matches_numpy(seed):
-    rng = np.random.default_rng(seed)
+    rng = np.random.default_rng(sweep(seed))
     a = rng.normal(size=(50, 3, 3))
     c = a @ a.transpose(0, 2, 1)
     c[:5] *= rng.uniform(1e-6, 1e3, (5, 1, 1))

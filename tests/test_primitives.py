@@ -12,6 +12,7 @@ from worldmodel.errors import InputError
 from worldmodel.primitives import (
     Box, Cone, Convex, Cylinder, Ellipsoid, Plane, Quadric, Sphere, from_dict, orthonormal_frame,
 )
+from seeding import sweep
 
 
 def _random_rotation(rng):
@@ -87,7 +88,7 @@ def test_quadric_sampson_distance_of_a_sphere_near_its_surface(rng):
 @settings(max_examples=25, deadline=None)
 @given(st.integers(0, 10_000))
 def test_json_round_trip_is_lossless(seed):
-    rng = np.random.default_rng(seed)
+    rng = np.random.default_rng(sweep(seed))
     prims = [
         Plane(id=0, normal=rng.normal(size=3), offset=rng.normal(), polygon=rng.normal(size=(5, 3)), inliers=5, rms=0.1),
         Box(id=1, center=rng.normal(size=3), rotation=_random_rotation(rng), size=rng.uniform(0.1, 1, 3)),

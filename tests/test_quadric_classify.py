@@ -10,6 +10,7 @@ from scipy.spatial.transform import Rotation
 from worldmodel.errors import InputError
 from worldmodel.primitives import QUADRIC_CLASSES
 from worldmodel.quadric import classify_quadric, quadric_value, transform_quadric
+from seeding import sweep
 
 
 def canonical(name: str, a: float, b: float, c: float) -> np.ndarray:
@@ -62,7 +63,7 @@ def test_every_class_has_a_canonical_form():
 
 
 def test_all_17_classes_under_random_rigid_motions_and_scalings():
-    rng = np.random.default_rng(7)
+    rng = np.random.default_rng(sweep(7))
     hits, total = 0, 0
     for name in QUADRIC_CLASSES:
         for _ in range(25):
@@ -76,7 +77,7 @@ def test_all_17_classes_under_random_rigid_motions_and_scalings():
 @settings(max_examples=40, deadline=None)
 @given(st.sampled_from(QUADRIC_CLASSES), st.integers(0, 2**31 - 1))
 def test_class_is_invariant(name, seed):
-    rng = np.random.default_rng(seed)
+    rng = np.random.default_rng(sweep(seed))
     e, _ = moved(canonical(name, *rng.uniform(0.5, 2.0, 3)), rng)
     q = coefficients(e)
     assert classify_quadric(q) == name
@@ -84,7 +85,7 @@ def test_class_is_invariant(name, seed):
 
 
 def test_transform_quadric_moves_the_surface():
-    rng = np.random.default_rng(3)
+    rng = np.random.default_rng(sweep(3))
     e = canonical("real_ellipsoid", 1.0, 2.0, 0.5)
     th, ph = rng.uniform(0, np.pi, 50), rng.uniform(0, 2 * np.pi, 50)
     pts = np.column_stack([np.sin(th) * np.cos(ph), 2 * np.sin(th) * np.sin(ph), 0.5 * np.cos(th)])

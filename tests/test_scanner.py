@@ -18,6 +18,7 @@ from fixtures.scanner import (
 from worldmodel.errors import InputError
 from worldmodel.model import WorldModel
 from worldmodel.primitives import Box, Cone, Convex, Cylinder, Ellipsoid, Plane, Quadric, Sphere
+from seeding import sweep
 
 SHAPE = (120, 160)
 FOV = (1.4, 1.1)
@@ -147,7 +148,7 @@ def _brute_force_ray(sim, origin, d, funcs):
 
 
 def test_nearest_hit_matches_brute_force(clean):
-    rng = np.random.default_rng(7)
+    rng = np.random.default_rng(sweep(7))
     dirs = ray_directions(SHAPE, FOV, POSE)
     origin = POSE[:3, 3]
     funcs = [_implicit_and_inside(clean, k) for k in range(len(clean.surfaces))]
