@@ -152,6 +152,8 @@ def load_labels(path: str | os.PathLike, n_points: int) -> np.ndarray:
             raise InputError(f"labels must be a 1-D array, got shape {a.shape}", path)
         if a.dtype.kind == "f" and not (np.all(np.isfinite(a)) and np.all(a == np.rint(a))):
             raise InputError("labels must be integers, the array holds fractional or non-finite values", path)
+        if a.dtype.kind in "fu" and a.size and float(np.max(np.abs(a))) >= 2.0**63:
+            raise InputError("labels must fit in 64 bits", path)
         labels = a.astype(np.int64)
     else:
         from ._common import file_bytes
@@ -162,7 +164,10 @@ def load_labels(path: str | os.PathLike, n_points: int) -> np.ndarray:
         try:
             labels = np.array(tokens, dtype=np.int64)
         except (ValueError, OverflowError):
-            bad = next(t for t in tokens if not re.fullmatch(r"[+-]?\d+", t))
+            bad = next((t for t in tokens if not re.fullmatch(r"[+-]?\d+", t)), None)
+            if bad is None:  # integer syntax, but beyond int64
+                bad = max(tokens, key=len)
+                raise InputError(f"labels must fit in 64 bits, found {bad[:20]!r}", path) from None
             raise InputError(f"labels must be integers, found {bad[:20]!r}", path) from None
     if len(labels) != n_points:
         raise InputError(f"holds {len(labels)} labels for {n_points} input points", path)

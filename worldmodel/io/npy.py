@@ -17,6 +17,8 @@ def load_array(path: str | os.PathLike) -> np.ndarray:
         with open(path, "rb") as fh:
             if not fh.read(1):
                 raise InputError("empty file", path)
+            fh.seek(0)
+            _check_header_size(fh, path)
         return np.load(path, allow_pickle=False)
     except InputError:
         raise
@@ -27,6 +29,25 @@ def load_array(path: str | os.PathLike) -> np.ndarray:
     except Exception as e:  # a corrupt header can fail inside numpy's parser in many ways
         msg = str(e).strip().splitlines()[0] if str(e).strip() else e.__class__.__name__
         raise InputError(f"not a readable NPY file: {msg}", path) from None
+
+
+def _check_header_size(fh, path) -> None:
+    """Reject a header whose shape needs more bytes than the file holds, before numpy
+    allocates the array it describes (a header may claim 10^12 rows over a few bytes)."""
+    from numpy.lib import format as npformat
+
+    version = npformat.read_magic(fh)
+    read_header = {(1, 0): npformat.read_array_header_1_0, (2, 0): npformat.read_array_header_2_0}.get(version)
+    if read_header is None:
+        return  # let np.load name the version it does not know
+    shape, _, dtype = read_header(fh)
+    if dtype.hasobject:
+        return  # refused by np.load(allow_pickle=False)
+    need = int(np.prod(shape, dtype=object)) * dtype.itemsize
+    have = os.fstat(fh.fileno()).st_size - fh.tell()
+    if need > have:
+        raise InputError(f"the NPY header claims shape {shape} of {dtype} ({need} bytes), the file holds "
+                         f"{have} bytes of data", path)
 
 
 def read_npy(path: str | os.PathLike) -> Scan:
