@@ -1222,16 +1222,25 @@ def _mem(n: int) -> str:
 
 
 def write_outputs(result: BenchResult, output: str | os.PathLike) -> list[Path]:
-    """Write results.json, results.csv, the OMPL logs, summary.md and the plots."""
+    """Write results.json, results.csv, the OMPL logs, summary.md and the plots, all at
+    once: they are staged beside ``output`` and moved in together (an interrupted run leaves
+    ``output`` as it was)."""
+    from worldmodel.atomic import staged_directory
+
+    final = Path(output)
+    if final.exists() and not final.is_dir():
+        raise InputError(f"output {str(final)!r} exists and is not a directory", final)
+    with staged_directory(final) as stage:
+        names = [p.name for p in _write_all(result, stage)]
+    return [final / n for n in names]
+
+
+def _write_all(result: BenchResult, out: Path) -> list[Path]:
     from worldmodel.atomic import write_text
 
     from .benchplots import write_plots
     from .omplog import write_log
 
-    out = Path(output)
-    if out.exists() and not out.is_dir():
-        raise InputError(f"output {str(out)!r} exists and is not a directory", out)
-    out.mkdir(parents=True, exist_ok=True)
     res = result.results
     written = []
     for name, (experiment, planners) in ompl_logs(result).items():

@@ -268,6 +268,18 @@ var worldmodelCommands = [
 
 # ---- the live server ----------------------------------------------------------------------
 
+def _is_loopback(host: str) -> bool:
+    """Whether ``host`` (a name or an address) is a loopback address (127.0.0.0/8, ::1)."""
+    import ipaddress
+
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
 class LiveServer:
     """meshcat's ZMQ/websocket bridge in a background thread, bound to 127.0.0.1 only.
 
@@ -283,7 +295,10 @@ class LiveServer:
         Where :class:`meshcat.Visualizer` clients connect (``tcp://127.0.0.1:<port>``).
     """
 
-    def __init__(self, host: str = HOST, start_timeout: float = 20.0) -> None:
+    def __init__(self, host: str = HOST, start_timeout: float = 20.0, *, allow_remote: bool = False) -> None:
+        if not (allow_remote or _is_loopback(host)):
+            raise InputError(f"the preview server binds loopback addresses only, not {host!r} "
+                             "(a viewer on other interfaces must be asked for explicitly: allow_remote=True)")
         self.host = host
         self.web_url: str = ""
         self.zmq_url: str = ""

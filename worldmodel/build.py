@@ -13,7 +13,7 @@ import time
 
 import numpy as np
 
-from .atomic import atomic_path
+from .atomic import atomic_paths
 from .errors import FitError, InputError, NotAvailableError
 from .model import WorldModel
 from .primitives import Primitive
@@ -194,11 +194,13 @@ def run_fit_command(args: argparse.Namespace) -> int:
     if raw is not None:
         model = dataclasses.replace(model, raw_triangles=int(raw.result()))
     point_labels = getattr(args, "point_labels", None)
-    if point_labels:
-        out = scan.per_input_point(ids, fill=-2).astype(np.int64)
-        with atomic_path(point_labels, suffix=".npy") as tmp:
-            np.save(tmp, out)
-    model.save(args.output)
+    # The model and its point labels are committed together: an interrupted or failed run
+    # leaves neither (nor a temporary file), and the inputs as they were.
+    outputs = [args.output] + ([point_labels] if point_labels else [])
+    with atomic_paths(*outputs, suffixes=[".json", ".npy"][:len(outputs)]) as tmps:
+        model.save(tmps[0])
+        if point_labels:
+            np.save(tmps[1], scan.per_input_point(ids, fill=-2).astype(np.int64))
     print(_table(model))
     s = model.stats
     tri = s.get("triangle_reduction")

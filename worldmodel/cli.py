@@ -10,7 +10,9 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import signal
 import sys
+import threading
 import traceback
 from collections.abc import Sequence
 
@@ -238,18 +240,35 @@ def _about_file(error: WorldModelError, args: argparse.Namespace) -> str:
     return str(error)
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised where the process is, so outputs unwind as on Ctrl-C."""
+
+
+def _terminate(signum: int, frame: object) -> None:
+    raise Terminated
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the command line; return the exit code (tests call ``main([...])``)."""
+    """Run the command line; return the exit code (tests call ``main([...])``).
+
+    SIGINT (Ctrl-C) and SIGTERM interrupt the command where it is: temporary files are
+    removed, no output is left half-written, and the exit code is 130 or 143.
+    """
     parser = build_parser()
     args = parser.parse_args(argv)
     set_quiet(args.quiet)
+    in_main = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGTERM, _terminate) if in_main else None
     try:
         return int(args.func(args) or 0)
     except WorldModelError as e:
         print(f"worldmodel {args.command}: error: {_about_file(e, args)}", file=sys.stderr)
         return 2
+    except Terminated:
+        print(f"worldmodel {args.command}: terminated (SIGTERM); outputs left as they were", file=sys.stderr)
+        return 143
     except KeyboardInterrupt:
-        print(f"worldmodel {args.command}: interrupted", file=sys.stderr)
+        print(f"worldmodel {args.command}: interrupted; outputs left as they were", file=sys.stderr)
         return 130
     except BrokenPipeError:
         return 0
@@ -258,6 +277,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             traceback.print_exc()
         print(f"worldmodel {args.command}: internal error: {e.__class__.__name__}: {e}", file=sys.stderr)
         return 1
+    finally:
+        if in_main:
+            signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":  # pragma: no cover
