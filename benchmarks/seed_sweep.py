@@ -52,15 +52,17 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("files", nargs="*", help="test files (default: every statistical test file)")
     ap.add_argument("--offsets", type=int, default=10, help="seed offsets 1..N to run")
+    ap.add_argument("--first", type=int, default=1, help="the first offset")
     ap.add_argument("-o", "--output", default="out/benchmarks/seed_sweep.json")
     args = ap.parse_args(argv)
     files = args.files or statistical_test_files()
     result = {"files": files, "offsets": args.offsets, "failures": {}}
-    for offset in range(1, args.offsets + 1):
+    for offset in range(args.first, args.first + args.offsets):
         t0 = time.perf_counter()
         fails = run_offset(offset, files)
         for test, msg in fails.items():
             result["failures"].setdefault(test, []).append({"offset": offset, "message": msg})
+            print(f"offset {offset}: FAILED {test}: {msg[:200]}", file=sys.stderr, flush=True)
         print(f"offset {offset}: {len(fails)} failures ({time.perf_counter() - t0:.0f} s)", file=sys.stderr, flush=True)
     out = Path(args.output)
     out.parent.mkdir(parents=True, exist_ok=True)

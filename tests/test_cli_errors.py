@@ -261,6 +261,18 @@ HUGE_HEADERS = {
 }
 
 
+def _npy_claiming(rows: int, version: tuple[int, int]) -> bytes:
+    import io
+
+    buf = io.BytesIO()
+    np.lib.format.write_array(buf, np.zeros((12, 3)), version=version)
+    return buf.getvalue().replace(b"(12, 3)", f"({rows}, 3)".encode())
+
+
+HUGE_HEADERS["trillion.npy"] = _npy_claiming(10**12, (1, 0))
+HUGE_HEADERS["trillion_v3.npy"] = _npy_claiming(10**12, (3, 0))  # found by benchmarks/fuzz_readers.py
+
+
 @pytest.mark.parametrize("name", list(HUGE_HEADERS))
 def test_huge_counts_fail_before_allocating(tmp_path, capsys, name):
     import tracemalloc

@@ -37,7 +37,9 @@ def _check_header_size(fh, path) -> None:
     from numpy.lib import format as npformat
 
     version = npformat.read_magic(fh)
-    read_header = {(1, 0): npformat.read_array_header_1_0, (2, 0): npformat.read_array_header_2_0}.get(version)
+    # version 3.0 is 2.0 with a UTF-8 header: the same layout for these ASCII fields
+    read_header = {(1, 0): npformat.read_array_header_1_0, (2, 0): npformat.read_array_header_2_0,
+                   (3, 0): npformat.read_array_header_2_0}.get(version)
     if read_header is None:
         return  # let np.load name the version it does not know
     shape, _, dtype = read_header(fh)
