@@ -46,10 +46,12 @@ def test_fast_and_fcl_agree_on_random_sphere_robots(checkers, rng):
     fast, fcl_scene = checkers
     for radius in (0.02, 0.1):
         robot = make_robot(f"sphere:{radius}")
-        qs = rng.uniform([-2, -2, -0.2], [2, 2, 1.5], size=(4000, 3))
+        qs = rng.uniform([-2, -2, -0.2], [2, 2, 1.5], size=(8000, 3))
         a = fast.collide_batch(robot, qs)
         b = fcl_scene.collide_batch(robot, qs)
         d = fast.min_distance_batch(robot, qs)
+        # Enough of both outcomes to compare: about 380 colliding samples (a seed sweep saw
+        # 190 of 4000 at its lowest, i.e. 380 of 8000), so 200 sits 9 standard deviations below.
         assert a.sum() > 200 and (~a).sum() > 2000
         disagree = a != b
         assert np.all(np.abs(d[disagree]) < BAND), d[disagree]

@@ -530,7 +530,7 @@ def test_bad_npy(tmp_path):
         load_scan(tmp_path / "obj.npy")
     np.save(tmp_path / "cut.npy", np.zeros((100, 3)))
     (tmp_path / "cut.npy").write_bytes((tmp_path / "cut.npy").read_bytes()[:-50])
-    with pytest.raises(InputError, match=r"cut\.npy: not a readable NPY file"):
+    with pytest.raises(InputError, match=r"cut\.npy: the NPY header claims shape \(100, 3\) of float64 \(2400 bytes\), the file holds 2350"):
         load_scan(tmp_path / "cut.npy")
     np.save(tmp_path / "str.npy", np.array([["a", "b", "c"]]))
     with pytest.raises(InputError, match=r"str\.npy: NPY points must be numeric"):

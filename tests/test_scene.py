@@ -100,7 +100,7 @@ def test_primitive_conversion_matches_analytic_inside_outside(name, rng):
     _, prim, truth = next(c for c in _cases() if c[0] == name)
     scene = model_scene([prim])
     robot = _probe()
-    pts = rng.uniform(-0.7, 0.7, size=(3000, 3))
+    pts = rng.uniform(-0.7, 0.7, size=(12000, 3))
     hits = scene.collide_batch(robot, pts)
     if name == "cone":
         inside = _cone_inside(prim, pts)
@@ -121,6 +121,9 @@ def test_primitive_conversion_matches_analytic_inside_outside(name, rng):
         sd = truth(pts)
         inside = sd < 0
         outside = sd > PROBE + 1e-6
+    # Enough samples inside to mean something: the smallest solid (the box, 0.9 % of the
+    # sampled cube) gets 105 +- 9 of 12000 (lowest 75 over 200 seeds), so 20 sits 9 standard
+    # deviations below.
     assert inside.sum() > 20 and outside.sum() > 1000
     assert np.all(hits[inside]), f"{name}: FCL misses points inside"
     assert not np.any(hits[outside]), f"{name}: FCL reports points outside"

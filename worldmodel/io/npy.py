@@ -42,11 +42,23 @@ def _check_header_size(fh, path) -> None:
                    (3, 0): npformat.read_array_header_2_0}.get(version)
     if read_header is None:
         return  # let np.load name the version it does not know
+    # numpy reads the header length it is told before it checks it: check it first
+    start = fh.tell()
+    width = 2 if version == (1, 0) else 4
+    raw = fh.read(width)
+    size = os.fstat(fh.fileno()).st_size
+    if len(raw) < width:
+        raise InputError("truncated NPY header", path)
+    header_length = int.from_bytes(raw, "little")
+    if header_length > size - start - width:
+        raise InputError(f"the NPY header claims {header_length} header bytes, the file holds "
+                         f"{size - start - width}", path)
+    fh.seek(start)
     shape, _, dtype = read_header(fh)
     if dtype.hasobject:
         return  # refused by np.load(allow_pickle=False)
     need = int(np.prod(shape, dtype=object)) * dtype.itemsize
-    have = os.fstat(fh.fileno()).st_size - fh.tell()
+    have = size - fh.tell()
     if need > have:
         raise InputError(f"the NPY header claims shape {shape} of {dtype} ({need} bytes), the file holds "
                          f"{have} bytes of data", path)
