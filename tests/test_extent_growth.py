@@ -113,7 +113,7 @@ def test_grow_polygon_offsets_a_square_exactly_and_stays_simple_on_stars(rng):
         g = grow_polygon(star, amount, corner=rng.uniform(0, 0.3))
         assert _is_simple(g) and area(g) >= area(star) - 1e-12
         # Every original vertex is inside or on the grown polygon.
-        assert Path(g).contains_points(star, radius=1e-9).all() or np.allclose(g, star)
+        assert Path(g).contains_points(star, radius=1e-9).all() or (g.shape == star.shape and np.allclose(g, star))
 
 
 def _outside(poly, normal, pts):

@@ -55,7 +55,9 @@ def test_signal_during_fit_leaves_the_output_directory_unchanged(tmp_path, big_s
     before = _snapshot(out)
     proc = subprocess.Popen([sys.executable, "-m", "worldmodel", "--quiet", "fit", str(big_scan),
                              "-o", str(out / "model.json"), "--point-labels", str(out / "labels.npy")],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            # a runner started in the background ignores SIGINT, and children inherit that
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     # Past the imports and the loading (about 1.5 s of CPU here), inside the segmentation.
     deadline = time.monotonic() + 120
     while proc.poll() is None and _cpu_seconds(proc.pid) < 3.0 and time.monotonic() < deadline:

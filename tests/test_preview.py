@@ -509,7 +509,9 @@ def test_cli_serve_stops_cleanly_on_signal(tmp_path, sig):
     WorldModel(synthetic_model().primitives[:2]).save(tmp_path / "model.json")
     proc = subprocess.Popen(
         [sys.executable, "-m", "worldmodel", "preview", str(tmp_path / "model.json"), "--serve"],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        # a runner started in the background ignores SIGINT, and children inherit that
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         url = None
         deadline = time.monotonic() + 60

@@ -334,9 +334,13 @@ def test_self_collision_agrees_with_brute_force(panda, rng):
     # The capsule cover is conservative: every brute-force contact is seen.
     assert not np.any(brute & ~fast)
     # Deep overlaps of the cover are real contacts of the shapes (the Panda's cover is exact).
+    # 60 samples per shape can miss a 1 cm overlap (a seed sweep found one such pose in 4 x 28
+    # deep ones); where they do, 40x as many must find it.
     deep = d < -0.01
     assert deep.sum() >= 20
-    assert np.all(brute[deep])
+    missed = np.flatnonzero(deep & ~brute)
+    assert len(missed) <= 3
+    assert all(brute_self_collision(panda, qs[i], rng, n=2400) for i in missed)
 
 
 # ---- displacement bound, metric, interpolation -------------------------------------------

@@ -244,6 +244,23 @@ def _is_simple(p: np.ndarray) -> bool:
     return not bool(np.any((d1 * d2 < 0) & (d3 * d4 < 0)))
 
 
+def _covers(q: np.ndarray, pts: np.ndarray, tol: float) -> bool:
+    """Whether every point of ``pts`` lies inside the simple polygon ``q`` or within ``tol``
+    of its boundary (even-odd rule, then the distance to the nearest edge)."""
+    a, b = q, np.roll(q, -1, axis=0)
+    x, y = pts[:, 0:1], pts[:, 1:2]
+    crosses = ((a[:, 1] > y) != (b[:, 1] > y)) & (
+        x < (b[:, 0] - a[:, 0]) * (y - a[:, 1]) / np.where(b[:, 1] == a[:, 1], 1.0, b[:, 1] - a[:, 1]) + a[:, 0])
+    inside = np.count_nonzero(crosses, axis=1) % 2 == 1
+    if inside.all():
+        return True
+    out = pts[~inside]
+    ab = b - a
+    t = np.clip(np.einsum("kij,ij->ki", out[:, None] - a[None], ab) / np.maximum(np.sum(ab * ab, axis=1), 1e-300), 0, 1)
+    d = np.linalg.norm(out[:, None] - (a[None] + t[..., None] * ab[None]), axis=2).min(axis=1)
+    return bool(np.all(d <= tol))
+
+
 def _restore_corners(p: np.ndarray, tol: float) -> np.ndarray:
     """Replace short edges that chamfer a convex corner by the corner itself.
 
@@ -291,8 +308,9 @@ def grow_polygon(polygon: np.ndarray, amount: float, max_miter: float = 3.0,
     intersected (a mitre join), which is the exact offset of a convex polygon; the mitre is
     capped at ``max_miter * amount`` at very sharp corners. Edges of zero length are dropped.
     When the mitred polygon is not simple (short edges at reflex vertices of a concave
-    outline), each vertex moves by ``amount`` along its vertex normal instead, and if that is
-    not simple either, the polygon is returned unchanged: the result is always simple and CCW.
+    outline), or does not contain the input, each vertex moves by ``amount`` along its vertex
+    normal instead, and if that fails too, the polygon is returned unchanged: the result is
+    always simple, CCW, and contains every vertex of the input.
 
     Parameters
     ----------
@@ -330,8 +348,10 @@ def grow_polygon(polygon: np.ndarray, amount: float, max_miter: float = 3.0,
     bis = np.where(norm[:, None] > 1e-9, bis / np.maximum(norm, 1e-300)[:, None], n_out)
     cos_half = np.sum(bis * n_out, axis=1)
     miter = amount / np.maximum(cos_half, 1.0 / max_miter)
+    original = np.asarray(polygon, float)
+    tol = 1e-9 * max(float(np.abs(original).max()), float(amount))
     for shift in (miter, np.full(len(p), float(amount))):
         q = p + shift[:, None] * bis
-        if _signed_area(q) >= _signed_area(p) and _is_simple(q):
+        if _signed_area(q) >= _signed_area(p) and _is_simple(q) and _covers(q, original, tol):
             return q
-    return p
+    return p if _covers(p, original, tol) else original.copy()
