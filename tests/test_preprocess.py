@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 
 from worldmodel.errors import InputError
 from worldmodel.preprocess import (
-    estimate_normals, point_spacing, preprocess, radius_outliers, scan_extent, smallest_eigenvectors,
+    estimate_normals, find_duplicates, point_spacing, preprocess, radius_outliers, scan_extent, smallest_eigenvectors,
     statistical_outliers, voxel_downsample,
 )
 from worldmodel.scan import Scan
@@ -161,3 +161,37 @@ def test_preprocess_rejects_a_bad_window():
     scan, _ = _depth_image(h=20, w=20)
     with pytest.raises(InputError, match="window must be at least 1"):
         preprocess(scan, window=0)
+
+
+def test_find_duplicates_merges_exact_and_near_copies_only(rng):
+    # a jittered 1 cm grid (nearest neighbours 0.6-1.4 cm apart) with a third of its
+    # points repeated exactly, a tenth once more 1 um away, shuffled
+    base = _grid_plane(step=0.01, n=60) + rng.uniform(-0.002, 0.002, (3600, 3))
+    exact = rng.choice(len(base), 1200, replace=False)
+    near = rng.choice(len(base), 360, replace=False)
+    shift = rng.normal(size=(360, 3))
+    shift *= 1e-6 / np.linalg.norm(shift, axis=1, keepdims=True)
+    pts = np.vstack([base, base[exact], base[near] + shift])
+    origin = np.concatenate([np.arange(len(base)), exact, near])
+    perm = rng.permutation(len(pts))
+    pts, origin = pts[perm], origin[perm]
+    dup = find_duplicates(pts)
+    assert dup.count == 1200 + 360 and dup.exact == 1200
+    # every point's representative is a copy of the same original point
+    assert np.array_equal(origin[dup.kept][dup.representative], origin)
+    assert len(np.unique(origin[dup.kept])) == len(base)
+    # the representative is the first of its group in point order
+    assert np.all(dup.kept[dup.representative] <= np.arange(len(pts)))
+    only_exact = find_duplicates(pts, near=False)
+    assert only_exact.count == only_exact.exact == 1200
+
+
+def test_find_duplicates_of_a_clean_cloud_and_bad_arguments(rng):
+    pts = _grid_plane(step=0.01, n=30) + rng.uniform(-0.002, 0.002, (900, 3))
+    dup = find_duplicates(pts)
+    assert dup.count == 0 and np.array_equal(dup.kept, np.arange(900))
+    assert find_duplicates(np.zeros((0, 3))).count == 0
+    with pytest.raises(InputError, match="fraction must be in"):
+        find_duplicates(pts, fraction=0)
+    with pytest.raises(InputError, match="k must be at least 2"):
+        find_duplicates(pts, k=1)

@@ -105,6 +105,8 @@ def build_model_with_labels(scan: Scan, labels: np.ndarray | None = None, seed: 
         labels, kinds = seg.labels, seg.kinds
         extra["segmentation"] = "automatic"
         extra["segmentation_seconds"] = {k: round(v, 4) for k, v in seg.seconds.items()}
+        # repeated points, merged before estimation (they share their representative's id)
+        extra["duplicate_points"] = int(seg.duplicates)
         # Detected primitives pass through: the detector already fitted them robustly and
         # refined them geometrically, so they are only bounded here. Segments of kind None
         # (smooth regions that one quadric explains) go to the fitting core.
@@ -204,6 +206,9 @@ def run_fit_command(args: argparse.Namespace) -> int:
           + (f" ({par:.0f}:1)" if par else "")
           + f"; raw mesh {s['raw_triangles']} triangles -> model {s['model_triangles']}"
           + (f" ({tri:.0f}:1)" if tri else ""))
+    if s.get("duplicate_points"):
+        print(f"worldmodel fit: warning: {args.scan}: {s['duplicate_points']} duplicate points "
+              "(closer than 2 % of the local spacing to another) merged before fitting", file=sys.stderr)
     if "unfitted_segments" in s:
         print(f"not fitted: {len(s['unfitted_segments'])} segments", file=sys.stderr)
     return 0

@@ -32,6 +32,7 @@ from .scan import Scan
 __all__ = [
     "Preprocessed", "preprocess", "point_spacing", "scan_extent", "statistical_outliers",
     "radius_outliers", "voxel_downsample", "estimate_normals", "grid_image", "smallest_eigenvectors",
+    "Duplicates", "find_duplicates",
 ]
 
 
@@ -483,6 +484,113 @@ def voxel_downsample(points: np.ndarray, voxel: float) -> np.ndarray:
     first = np.ones(len(order), bool)
     first[1:] = inv[order][1:] != inv[order][:-1]
     return np.sort(order[first])
+
+
+# ---- duplicates -------------------------------------------------------------------------
+
+@dataclass(frozen=True, eq=False)
+class Duplicates:
+    """Which points of a cloud repeat another one (exactly, or within a small fraction of
+    the local spacing).
+
+    Attributes
+    ----------
+    kept : (M,) int64
+        Sorted indices of the representatives (the first of each group in point order).
+    representative : (N,) int64
+        For every point, the position in ``kept`` of its representative, so per-kept-point
+        values ``v`` become per-point values as ``v[representative]``.
+    exact : int
+        How many points repeat an earlier one exactly.
+    """
+
+    kept: np.ndarray
+    representative: np.ndarray
+    exact: int = 0
+
+    @property
+    def count(self) -> int:
+        """Points merged into their representative (exact and near duplicates)."""
+        return len(self.representative) - len(self.kept)
+
+
+def find_duplicates(points: np.ndarray, fraction: float = 0.02, k: int = 8, *,
+                    near: bool = True) -> Duplicates:
+    """Exact and near-duplicate points, grouped with a representative each.
+
+    A repeated point adds no information but breaks every statistic of the neighbours
+    (nearest-neighbour spacing 0, planes through three copies of one point, noise 0), so
+    duplicates are merged before anything is estimated. Two points are near duplicates
+    when they are closer than ``fraction`` times the local spacing of both (the median
+    distance to their ``k`` nearest distinct neighbours); groups are the connected
+    components of that relation.
+
+    Parameters
+    ----------
+    points : (N, 3) float64, metres
+    fraction : float
+        Near-duplicate distance as a share of the local spacing (> 0 and < 1).
+    k : int
+        Neighbours for the local spacing (>= 2).
+    near : bool
+        Also look for near duplicates (a k-d tree query); otherwise exact ones only.
+
+    Returns
+    -------
+    Duplicates
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> p = np.array([[0., 0, 0], [1, 0, 0], [0, 0, 0], [0, 1, 0], [1, 1, 0], [1, 1e-6, 0]])
+    >>> d = find_duplicates(p, k=3)
+    >>> d.kept.tolist(), d.representative.tolist(), d.count, d.exact
+    ([0, 1, 3, 4], [0, 1, 0, 2, 3, 1], 2, 1)
+    """
+    p = _check_points(points)
+    if not 0 < fraction < 1:
+        raise InputError(f"fraction must be in (0, 1), got {fraction}")
+    if k < 2:
+        raise InputError(f"k must be at least 2, got {k}")
+    n = len(p)
+    if n == 0:
+        return Duplicates(np.zeros(0, np.int64), np.zeros(0, np.int64), 0)
+    # exact copies first: a sort of the rows, whatever their multiplicity
+    # (a lexicographic sort of the rows: several times faster than np.unique(axis=0))
+    order = np.lexsort((p[:, 2], p[:, 1], p[:, 0]))
+    sp = p[order]
+    starts = np.ones(n, bool)
+    starts[1:] = np.any(sp[1:] != sp[:-1], axis=1)
+    run = np.cumsum(starts) - 1
+    first_of_run = order[starts]  # lexsort is stable: a run's first is its lowest index
+    group = np.empty(n, np.int64)
+    group[order] = first_of_run[run]  # per point: the first index of its exact group
+    uniq = np.sort(first_of_run)
+    exact = n - len(uniq)
+    if near and len(uniq) > k:
+        from scipy.sparse import coo_matrix
+        from scipy.sparse.csgraph import connected_components
+        from scipy.spatial import cKDTree
+
+        q = p[uniq]
+        d, nb = cKDTree(q).query(q, k=k + 1, workers=-1)
+        local = np.median(d[:, 1:], axis=1)
+        lim = fraction * np.minimum(local[:, None], local[nb[:, 1:]])
+        hit = d[:, 1:] < lim
+        if np.any(hit):
+            a = np.repeat(np.arange(len(q)), k)[hit.ravel()]
+            b = nb[:, 1:].ravel()[hit.ravel()]
+            m = len(q)
+            _, comp = connected_components(coo_matrix((np.ones(len(a), np.int8), (a, b)), shape=(m, m)),
+                                           directed=False)
+            # the representative of a component: its first point in point order
+            _, at = np.unique(comp, return_index=True)  # ``uniq`` is ascending
+            rep = uniq[at]
+            to_rep = np.empty(n, np.int64)
+            to_rep[uniq] = rep[comp]
+            group = to_rep[group]
+    kept = np.unique(group)
+    return Duplicates(kept, np.searchsorted(kept, group), int(exact))
 
 
 # ---- normals ----------------------------------------------------------------------------

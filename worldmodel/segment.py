@@ -51,6 +51,7 @@ precision on centred coordinates), components come from ``scipy.ndimage.label``.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
@@ -106,6 +107,8 @@ class Segmentation:
     epsilon : float, metres: the distance threshold used
     min_points : int: the minimum support used
     seconds : dict of str to float: time per stage
+    duplicates : int: points merged into an exact or near duplicate before estimation
+        (they share their representative's label, normal and outlier flag)
     """
 
     labels: np.ndarray
@@ -116,6 +119,7 @@ class Segmentation:
     epsilon: float = 0.0
     min_points: int = 0
     seconds: dict[str, float] = field(default_factory=dict)
+    duplicates: int = 0
 
     @property
     def segments(self) -> int:
@@ -1515,7 +1519,8 @@ def segment_scan(scan: Scan, seed: int = 0, *, epsilon: float | None = None,
                  region_angle: float = math.radians(12.0), gap: int = 2,
                  cluster_epsilon: float | None = None, min_coverage: float = 0.6,
                  voxel: float | None = None, quadric_regions: bool = True,
-                 preprocessed: Preprocessed | None = None) -> Segmentation:
+                 preprocessed: Preprocessed | None = None,
+                 merge_duplicates: bool = True) -> Segmentation:
     """Segment a scan into primitive surfaces automatically.
 
     Parameters
@@ -1553,12 +1558,57 @@ def segment_scan(scan: Scan, seed: int = 0, *, epsilon: float | None = None,
         Report a smooth region that one general quadric explains better than the
         primitives found in it as one segment of kind None.
     preprocessed : Preprocessed, optional
-        Reuse a :func:`~worldmodel.preprocess.preprocess` result of this scan.
+        Reuse a :func:`~worldmodel.preprocess.preprocess` result of this scan (then
+        duplicates are not merged: the arrays describe every point).
+    merge_duplicates : bool
+        Merge exact duplicates (and, on unorganized scans, points closer than 2 % of the
+        local spacing, :func:`~worldmodel.preprocess.find_duplicates`) before anything is
+        estimated; they get their representative's label. Counted in ``duplicates``.
 
     Returns
     -------
     Segmentation
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from worldmodel.scan import Scan
+    >>> g = np.stack(np.meshgrid(np.arange(40.0), np.arange(40.0)), -1).reshape(-1, 2) * 0.01
+    >>> pts = np.column_stack([g, np.zeros(len(g))]) + [0, 0, 1]
+    >>> seg = segment_scan(Scan(points=np.concatenate([pts, pts])), seed=0)
+    >>> seg.kinds, seg.duplicates, bool(np.all(seg.labels == 0))
+    ({0: 'plane'}, 1600, True)
     """
+    if merge_duplicates and preprocessed is None and len(scan):
+        from .preprocess import find_duplicates
+
+        t0 = time.perf_counter()
+        dup = find_duplicates(scan.points, near=not scan.is_organized)
+        t_dup = time.perf_counter() - t0
+        if dup.count:
+            seg = _segment_scan(scan.subset(dup.kept), seed, epsilon=epsilon, normal_angle=normal_angle,
+                                min_points=min_points, kinds=kinds, p_miss=p_miss, region_angle=region_angle,
+                                gap=gap, cluster_epsilon=cluster_epsilon, min_coverage=min_coverage,
+                                voxel=voxel, quadric_regions=quadric_regions)
+            rep = dup.representative
+            shapes = {k: dataclasses.replace(v, inliers=int(np.count_nonzero(seg.labels[rep] == k)))
+                      for k, v in seg.shapes.items()}
+            return dataclasses.replace(
+                seg, labels=seg.labels[rep], shapes=shapes, normals=seg.normals[rep],
+                outliers=seg.outliers[rep], duplicates=dup.count,
+                seconds={"duplicates": t_dup, **seg.seconds,
+                         "total": seg.seconds.get("total", 0.0) + t_dup})
+    return _segment_scan(scan, seed, epsilon=epsilon, normal_angle=normal_angle, min_points=min_points,
+                         kinds=kinds, p_miss=p_miss, region_angle=region_angle, gap=gap,
+                         cluster_epsilon=cluster_epsilon, min_coverage=min_coverage, voxel=voxel,
+                         quadric_regions=quadric_regions, preprocessed=preprocessed)
+
+
+def _segment_scan(scan: Scan, seed: int = 0, *, epsilon: float | None, normal_angle: float,
+                  min_points: int | None, kinds: tuple[str, ...], p_miss: float, region_angle: float,
+                  gap: int, cluster_epsilon: float | None, min_coverage: float, voxel: float | None,
+                  quadric_regions: bool, preprocessed: Preprocessed | None = None) -> Segmentation:
+    """:func:`segment_scan` on a scan without duplicates."""
     t_all = time.perf_counter()
     unknown = [k for k in kinds if k not in KINDS]
     if unknown or not kinds:
