@@ -266,17 +266,26 @@ def _grid_normals(img: np.ndarray, good: np.ndarray, jump: np.ndarray, half: int
     return vec, curv, sigma
 
 
-def _knn_normals(points: np.ndarray, nbr: np.ndarray, origin: np.ndarray,
-                 chunk: int = 100_000) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """PCA normals from neighbour index lists (N, k), in chunks to bound memory."""
+def _knn_normals(points: np.ndarray, nbr: np.ndarray, origin: np.ndarray, rows: np.ndarray | None = None,
+                 chunk: int = 20_000) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """PCA normals from neighbour index lists (N, k) of the points ``rows`` (all by
+    default), in chunks to bound memory."""
+    if rows is not None:
+        points_all, points = points, points[rows]
+    else:
+        points_all = points
     n = len(points)
+    k = nbr.shape[1]
     normals = np.empty((n, 3))
     curv = np.empty(n)
     sigma = np.empty(n)
+    rows, cols = [0, 0, 0, 1, 1, 2], [0, 1, 2, 1, 2, 2]
     for s in range(0, n, chunk):
         e = min(n, s + chunk)
-        d = points[nbr[s:e]] - points[s:e, None, :]
-        cov = _cov_from_sums(_moments(d).sum(axis=1), np.full(e - s, nbr.shape[1]))
+        d = points_all[nbr[s:e]] - points[s:e, None, :]
+        m = d.mean(axis=1)
+        # one einsum for the 3 x 3 second moments: twice the speed of nine products
+        cov = (np.einsum("nki,nkj->nij", d, d) / k - m[:, :, None] * m[:, None, :])[:, rows, cols]
         vec, l0, tr = smallest_eigenvectors(cov)
         flip = np.einsum("ij,ij->i", vec, origin - points[s:e]) < 0
         vec[flip] *= -1
@@ -686,6 +695,56 @@ class Preprocessed:
         return np.maximum(self.pitch * np.linalg.norm(np.asarray(points) - origin, axis=-1), 1e-12)
 
 
+#: Range models (spacing, noise) are fitted only where the 95th percentile of the range
+#: is at least this multiple of the 5th: over a narrower spread the slope is noise.
+_MIN_RANGE_SPREAD = 1.25
+
+#: Largest neighbourhood of an unorganized cloud's normals (the cost grows with it).
+_MAX_CLOUD_K = 49
+
+
+def _cloud_neighbourhood(extent: float, spacing: float) -> tuple[int, int]:
+    """Neighbours for the PCA normals of an unorganized cloud: as many points as an
+    organized scan's window holds (about 1 % of the extent across, 5 x 5 to 17 x 17
+    cells), at most 49. A smaller neighbourhood sees less of the noise than the grid's
+    window (stereo and Kinect noise is correlated over a few pixels) and turns normals
+    noisy enough to break region growing apart."""
+    half = int(np.clip(round(0.01 * extent / (2 * max(spacing, 1e-12))), 2, 8))
+    return int(min((2 * half + 1) ** 2, _MAX_CLOUD_K)), half
+
+
+def _cloud_pitch(dist: np.ndarray, ranges: np.ndarray) -> float | None:
+    """An unorganized cloud's angular pitch (spacing / range), or None when its spacing
+    does not grow with the range (a merged or resampled cloud, a laser's scan lines).
+
+    ``dist`` (N, k) holds sorted distances to the k nearest points (the point itself
+    first). A range sensor's points are spaced in proportion to their range: the median
+    nearest-neighbour distance is fitted as a power of the range over ten range bins; an
+    exponent between 0.6 and 1.4 over a range spread of at least 1.25 x makes the cloud a
+    range image without its grid, and the pitch is then the median nearest-neighbour
+    distance over the range (as the grid's pitch is). Surfaces seen obliquely at range
+    spread faster along one direction only; the nearest neighbour lies along the other."""
+    if dist.shape[1] < 3 or len(dist) < 200:
+        return None
+    ok = (ranges > 0) & (dist[:, 1] > 0)
+    if np.count_nonzero(ok) < 200:
+        return None
+    r, loc = ranges[ok], dist[ok, 1]
+    lo, hi = np.quantile(r, [0.05, 0.95])
+    if not hi >= _MIN_RANGE_SPREAD * lo:
+        return None
+    edges = np.quantile(r, np.linspace(0, 1, 11))
+    which = np.clip(np.searchsorted(edges, r, side="right") - 1, 0, 9)
+    lr = [math.log(float(np.median(r[which == b]))) for b in range(10) if np.count_nonzero(which == b) >= 20]
+    ls = [math.log(float(np.median(loc[which == b]))) for b in range(10) if np.count_nonzero(which == b) >= 20]
+    if len(lr) < 3:
+        return None
+    slope = float(np.polyfit(lr, ls, 1)[0])
+    if not 0.6 <= slope <= 1.4:
+        return None
+    return float(np.median(dist[ok, 1] / r))
+
+
 def _noise_model(sigma: np.ndarray, curvature: np.ndarray, ok: np.ndarray,
                  ranges: np.ndarray | None) -> tuple[float, float, float]:
     """Noise along the normal as ``noise * (range / noise_range) ** exponent``.
@@ -704,6 +763,9 @@ def _noise_model(sigma: np.ndarray, curvature: np.ndarray, ok: np.ndarray,
         return float(np.median(s)), 0.0, 1.0
     r = ranges[flat]
     r_ref = float(np.median(r))
+    lo, hi = np.quantile(r, [0.05, 0.95])
+    if not hi >= _MIN_RANGE_SPREAD * lo:
+        return float(np.median(s)), 0.0, r_ref
     edges = np.quantile(r, np.linspace(0, 1, 11))
     which = np.clip(np.searchsorted(edges, r, side="right") - 1, 0, 9)
     lr, ls = [], []
@@ -721,7 +783,7 @@ def _noise_model(sigma: np.ndarray, curvature: np.ndarray, ok: np.ndarray,
     return level, alpha, r_ref
 
 
-def preprocess(scan: Scan, *, k: int = 16, window: int | None = None, std_ratio: float = 4.0,
+def preprocess(scan: Scan, *, k: int | None = None, window: int | None = None, std_ratio: float = 4.0,
                outlier_k: int | None = None, radius_factor: float = 4.0, min_neighbors: int = 2,
                voxel: float | None = None, jump_factor: float = 6.0,
                seed: int = 0) -> Preprocessed:
@@ -731,8 +793,9 @@ def preprocess(scan: Scan, *, k: int = 16, window: int | None = None, std_ratio:
     ----------
     scan : Scan
         Finite points; organized scans use their grid.
-    k : int
-        Unorganized scans: neighbours for the PCA normals.
+    k : int, optional
+        Unorganized scans: neighbours for the PCA normals. Default: as many as the
+        organized default window holds (25 to 49).
     window : int, optional
         Organized scans: half-width of the grid window for normals. Default: the window
         about 1 % of the scan's extent across (in median spacings), half-width 2 to 8.
@@ -835,28 +898,51 @@ def preprocess(scan: Scan, *, k: int = 16, window: int | None = None, std_ratio:
         t1 = time.perf_counter()
         tree = cKDTree(pts)
         spacing = point_spacing(pts, seed=seed, tree=tree)
-        outliers = statistical_outliers(pts, k=8 if outlier_k is None else outlier_k, std_ratio=std_ratio, tree=tree)
-        if spacing > 0:
-            outliers |= radius_outliers(pts, radius_factor * spacing, min_neighbors, tree=tree)
+        extent = scan_extent(pts)
+        if k is None:
+            kk, half = _cloud_neighbourhood(extent, spacing)
+        else:
+            kk, half = int(k), None
+        if kk < 3:
+            raise InputError(f"k must be at least 3, got {kk}")
+        ko = 8 if outlier_k is None else int(outlier_k)
+        if ko < 1:
+            raise InputError(f"outlier_k must be at least 1, got {ko}")
+        # one neighbour query serves the outlier statistics and the normals
+        kq = min(max(kk, ko + 1, min_neighbors + 1), len(pts))
+        d, nbr = tree.query(pts, k=kq, workers=-1)
+        d = np.asarray(d, float).reshape(len(pts), kq)
+        nbr = np.asarray(nbr, np.int64).reshape(len(pts), kq)
+        outliers = np.zeros(len(pts), bool)
+        if len(pts) > ko:  # statistical_outliers on the same neighbours
+            mean_d = d[:, 1:ko + 1].mean(axis=1)
+            outliers = mean_d > _robust_threshold(mean_d, std_ratio)
+        if spacing > 0 and kq > min_neighbors:  # radius_outliers: the min_neighbors-th is too far
+            outliers |= d[:, min_neighbors] > radius_factor * spacing
         times["outliers"] = time.perf_counter() - t1
         t1 = time.perf_counter()
-        good = ~outliers
         normals = np.zeros((len(pts), 3))
         curvature = np.ones(len(pts))
         sigma = np.full(len(pts), np.inf)
-        gi = np.nonzero(good)[0]
+        gi = np.nonzero(~outliers)[0]
         if len(gi) >= 3:
-            n, c, s = estimate_normals(pts[gi], k=k, viewpoint=origin)
-            normals[gi], curvature[gi], sigma[gi] = n, c, s
+            nb = nbr[gi, :min(kk, kq)]
+            # an outlier among the neighbours is replaced by the point itself
+            nb = np.where(outliers[nb], gi[:, None], nb)
+            n, c, sg = _knn_normals(pts, nb, origin, rows=gi, chunk=max(1000, 1_000_000 // nb.shape[1]))
+            normals[gi], curvature[gi], sigma[gi] = n, c, sg
+            pitch = _cloud_pitch(d[gi], np.linalg.norm(pts[gi] - origin, axis=1))
+        del d, nbr
         times["normals"] = time.perf_counter() - t1
     normal_valid = np.isfinite(sigma) & ~outliers
-    ranges = None
+    # The noise's range dependence is fitted against the distance to the viewpoint (the
+    # origin where the file gives none), with or without a grid.
+    ray = pts - origin
+    ranges = np.linalg.norm(ray, axis=1)
     along = sigma
     if pitch is not None:
         # A range sensor's noise is along the ray; a window sees it along the normal,
         # shrunk by the cosine of the incidence (points beyond 70 degrees are not used).
-        ray = pts - origin
-        ranges = np.linalg.norm(ray, axis=1)
         cos = np.abs(np.einsum("ij,ij->i", normals, ray)) / np.maximum(ranges, 1e-12)
         along = np.where(cos > 0.34, sigma / np.maximum(cos, 0.34), np.inf)
     noise, alpha, r_ref = _noise_model(along, curvature, normal_valid, ranges)
