@@ -67,9 +67,9 @@ def run_plan(args: argparse.Namespace) -> int:
     robot = make_robot(args.robot, base=args.base)
     scan = None
     if args.scan:
-        from worldmodel.io import load_scan
+        from worldmodel.units import load_scan_in_metres
 
-        scan = load_scan(args.scan)
+        scan = load_scan_in_metres(args.scan, getattr(args, "units", "auto") or "auto", "worldmodel plan")
     start = robot.check_configuration(args.start, "--start")
     goal = robot.check_configuration(args.goal, "--goal")
     bounds = getattr(args, "bounds", None)

@@ -1174,8 +1174,13 @@ def run_preview(args) -> int:
             if src and Path(src).resolve() == out:
                 raise InputError(f"the output would overwrite the {name} input", output)
     t0 = time.perf_counter()
+    scan = getattr(args, "scan", None)
+    if scan:
+        from worldmodel.units import load_scan_in_metres
+
+        scan = load_scan_in_metres(scan, getattr(args, "units", "auto") or "auto", "worldmodel preview")
     html, vis, summary = _render(
-        args.model, getattr(args, "scan", None), getattr(args, "path", None), getattr(args, "robot", None),
+        args.model, scan, getattr(args, "path", None), getattr(args, "robot", None),
         labels=getattr(args, "labels", None), color=getattr(args, "color", "auto") or "auto",
         max_points=DEFAULT_MAX_POINTS if getattr(args, "max_points", None) is None else args.max_points,
         raw_mesh=bool(getattr(args, "raw_mesh", False)), lod=not getattr(args, "no_lod", False),

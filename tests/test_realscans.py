@@ -63,3 +63,69 @@ def test_duplicated_room_scan_gives_the_model_of_its_deduplicated_copy(tmp_path,
     assert all(len(v) == 1 for v in groups.values())
     assert np.count_nonzero(per_point >= 0) == sum(p.inliers for p in model.primitives)
     assert json.loads(model_path.read_text())["stats"]["duplicate_points"] == dup
+
+
+# ---- units ------------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def milk_in_two_units(tmp_path_factory):
+    """The real milk-carton scan as NPY files in metres and in millimetres (float64)."""
+    out = tmp_path_factory.mktemp("units")
+    pts = load_scan(fixtures.MILK_SCAN).points
+    np.save(out / "milk_m.npy", pts)
+    np.save(out / "milk_mm.npy", pts * 1000.0)
+    return out
+
+
+def test_a_scan_in_millimetres_warns_under_auto_and_fits_in_metres_with_units_mm(milk_in_two_units, capfd):
+    d = milk_in_two_units
+    assert main(["--quiet", "fit", str(d / "milk_mm.npy"), "-o", str(d / "auto.json"), "--no-raw-mesh"]) == 0
+    err = capfd.readouterr().err
+    lines = [line for line in err.splitlines() if "--units mm" in line]
+    assert len(lines) == 1 and "milk_mm.npy" in lines[0] and "warning" in lines[0]
+    # under auto nothing is rescaled: the model is that of a scene 1000 x larger
+    auto = WorldModel.load(d / "auto.json")
+    assert main(["--quiet", "fit", str(d / "milk_mm.npy"), "--units", "mm", "-o", str(d / "mm.json"),
+                 "--no-raw-mesh"]) == 0
+    assert main(["--quiet", "fit", str(d / "milk_m.npy"), "-o", str(d / "m.json"), "--no-raw-mesh"]) == 0
+    assert "--units" not in capfd.readouterr().err  # no warning in metres or with --units given
+    mm, m = WorldModel.load(d / "mm.json"), WorldModel.load(d / "m.json")
+    assert json.loads((d / "mm.json").read_text())["units"] == "m" and len(m.primitives) >= 2
+    assert [p.type for p in mm.primitives] == [p.type for p in m.primitives]
+    for a, b in zip(mm.primitives, m.primitives):
+        assert _same_primitive(a, b, 1e-6) and a.inliers == b.inliers
+        assert a.rms == pytest.approx(b.rms, rel=1e-6, abs=1e-9)
+    # a plane of the auto model lies 1000 x farther from the origin than its metres twin
+    planes_auto = [p for p in auto.primitives if p.type == "plane"]
+    planes_m = [p for p in m.primitives if p.type == "plane"]
+    assert planes_auto and abs(planes_auto[0].offset) > 100 * max(abs(p.offset) for p in planes_m)
+
+
+def test_units_on_mesh_and_hull(milk_in_two_units, tmp_path, capfd):
+    d = milk_in_two_units
+    assert main(["--quiet", "mesh", str(d / "milk_mm.npy"), "--units", "mm", "-o", str(tmp_path / "mm.ply")]) == 0
+    assert main(["--quiet", "mesh", str(d / "milk_m.npy"), "-o", str(tmp_path / "m.ply")]) == 0
+    a, b = load_scan(tmp_path / "mm.ply"), load_scan(tmp_path / "m.ply")
+    assert np.allclose(a.points, b.points, atol=1e-9) and np.array_equal(a.faces, b.faces)
+    capfd.readouterr()
+    assert main(["--quiet", "hull", str(d / "milk_mm.npy"), "--units", "cm", "--json"]) == 0
+    cm = json.loads(capfd.readouterr().out)
+    assert main(["--quiet", "hull", str(d / "milk_m.npy"), "--json"]) == 0
+    m = json.loads(capfd.readouterr().out)
+    assert cm["hull"]["volume"] == pytest.approx(m["hull"]["volume"] * 1e3, rel=1e-9)  # mm read as cm: 10 x longer
+
+
+def test_suspected_units_of_known_sensors():
+    from worldmodel.units import suspected_units
+
+    # metres: a Kinect table scene, a room laser scan, a sparse 300 m outdoor scan
+    assert suspected_units(0.0019, 1.5) == ()
+    assert suspected_units(0.027, 33.0) == ()
+    assert suspected_units(0.04, 300.0) == ()
+    # the same scenes in millimetres and centimetres: not metres; millimetres suggested
+    # first wherever they fit (a 33 m room in cm also reads as a 3.3 m room in mm)
+    assert suspected_units(1.9, 1500.0) == ("mm", "cm")
+    assert suspected_units(27.0, 33000.0) == ("mm",)
+    assert suspected_units(0.19, 150.0) == ("mm", "cm")
+    assert suspected_units(2.7, 3300.0) == ("mm", "cm")
+    assert suspected_units(400.0, 300000.0) == ()  # nothing plausible: still not metres

@@ -173,9 +173,10 @@ def _table(model: WorldModel) -> str:
 
 def run_fit_command(args: argparse.Namespace) -> int:
     """The ``worldmodel fit`` handler: load, (segment,) fit, write the model (and labels)."""
-    from .io import load_labels, load_scan
+    from .io import load_labels
+    from .units import load_scan_in_metres
 
-    scan = load_scan(args.scan)
+    scan = load_scan_in_metres(args.scan, getattr(args, "units", "auto") or "auto", "worldmodel fit")
     labels = load_labels(args.labels, scan.input_points) if getattr(args, "labels", None) else None
     raw = None
     if not getattr(args, "no_raw_mesh", False):

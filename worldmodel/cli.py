@@ -39,6 +39,14 @@ def _vec3(text: str) -> list[float]:
     return v
 
 
+def _add_units(s: argparse.ArgumentParser, what: str = "the scan") -> None:
+    from .units import UNIT_CHOICES
+
+    s.add_argument("--units", default="auto", choices=UNIT_CHOICES,
+                   help=f"length unit of {what} (auto: metres, with a warning when its spacing and "
+                        "extent say otherwise; models are always in metres)")
+
+
 def _print_json(obj: object) -> None:
     print(json.dumps(obj, indent=1))
 
@@ -46,11 +54,11 @@ def _print_json(obj: object) -> None:
 # ---- handlers ---------------------------------------------------------------------------
 
 def _cmd_mesh(args: argparse.Namespace) -> int:
-    from .io import load_scan
     from .mesh import check_mesh_path, save_mesh, triangulate_scan
+    from .units import load_scan_in_metres
 
     check_mesh_path(args.output, args.scan)
-    scan = load_scan(args.scan)
+    scan = load_scan_in_metres(args.scan, args.units, "worldmodel mesh")
     vertices, faces = triangulate_scan(scan, max_edge_factor=args.max_edge_factor)
     save_mesh(args.output, vertices, faces)
     print(f"{args.output}: {len(vertices)} vertices, {len(faces)} triangles "
@@ -66,9 +74,9 @@ def _cmd_fit(args: argparse.Namespace) -> int:
 
 def _cmd_fit_segment(args: argparse.Namespace) -> int:
     from .fit import fit_segment
-    from .io import load_scan
+    from .units import load_scan_in_metres
 
-    scan = load_scan(args.points)
+    scan = load_scan_in_metres(args.points, args.units, "worldmodel fit-segment")
     prim = fit_segment(scan.points, kind=args.kind, seed=args.seed)
     _print_json(prim.to_dict())
     return 0
@@ -140,6 +148,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--point-labels", metavar="OUT.npy", help="write each input point's primitive id")
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--no-raw-mesh", action="store_true", help="skip counting the raw mesh triangles")
+    _add_units(s)
     s.set_defaults(func=_cmd_fit)
 
     s = sub.add_parser("fit-segment", help="fit one segmented set of points; print the primitive as JSON")
@@ -147,6 +156,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--kind", default="auto",
                    choices=["auto", "plane", "quadric", "sphere", "cylinder", "cone", "ellipsoid"])
     s.add_argument("--seed", type=int, default=0)
+    _add_units(s, "the points")
     s.set_defaults(func=_cmd_fit_segment)
 
     s = sub.add_parser("mesh", help="the raw triangulated scan (the baseline)")
@@ -154,6 +164,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("-o", "--output", required=True, metavar="RAW.ply", help=".ply (binary), .stl or .obj")
     s.add_argument("--max-edge-factor", type=float, default=None,
                    help="skip triangles with an edge longer than this many local point spacings (default 5; inf keeps all)")
+    _add_units(s)
     s.set_defaults(func=_cmd_mesh)
 
     s = sub.add_parser("plan", help="plan a motion around a world model")
@@ -175,6 +186,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--bounds", type=_floats, default=None,
                    help="position bounds min x,y,z,max x,y,z for sphere/box robots (default: the scene's box)")
     s.add_argument("--clearance", type=float, default=0.0, help="distance every checked state keeps, m")
+    _add_units(s, "--scan")
     s.set_defaults(func=_cmd_plan)
 
     s = sub.add_parser("bench", help="planning and collision-cost benchmark: model vs raw scan")
@@ -211,6 +223,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--raw-mesh", action="store_true", help="add the raw triangulated scan as a layer")
     s.add_argument("--no-lod", action="store_true", help="skip the convex hierarchy levels of detail")
     s.add_argument("--seed", type=int, default=0, help="seed of the displayed point sample")
+    _add_units(s, "--scan")
     s.set_defaults(func=_cmd_preview)
 
     s = sub.add_parser("hull", help="convex hull and its Dobkin-Kirkpatrick hierarchy")
@@ -219,6 +232,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--extreme", type=_vec3, metavar="DX,DY,DZ")
     s.add_argument("--contains", type=_vec3, metavar="X,Y,Z")
     s.add_argument("--json", action="store_true", help="print the statistics and answers as JSON")
+    _add_units(s, "the points")
     s.set_defaults(func=_cmd_hull)
 
     s = sub.add_parser("demo", help="the whole pipeline on the bundled fixtures")

@@ -54,9 +54,9 @@ def hull_report(points: np.ndarray, method: str = "qhull", extreme=None, contain
 
 def run_hull(args: argparse.Namespace) -> int:
     """Handler of ``worldmodel hull`` (args: points, method, extreme, contains, json)."""
-    from ..io import load_scan
+    from ..units import load_scan_in_metres
 
-    points = load_scan(args.points).points
+    points = load_scan_in_metres(args.points, getattr(args, "units", "auto") or "auto", "worldmodel hull").points
     try:
         rep = hull_report(points, args.method, args.extreme, args.contains)
     except FitError as e:
