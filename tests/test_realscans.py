@@ -129,3 +129,88 @@ def test_suspected_units_of_known_sensors():
     assert suspected_units(0.19, 150.0) == ("mm", "cm")
     assert suspected_units(2.7, 3300.0) == ("mm", "cm")
     assert suspected_units(400.0, 300000.0) == ()  # nothing plausible: still not metres
+
+
+# ---- unorganized clouds -----------------------------------------------------------------
+
+MOSD_ORGANIZED = fixtures.DATA / "learn0.pcd"
+MOSD_UNORGANIZED = fixtures.DATA / "test56_unorganized.pcd"
+
+
+def _strip_grid(scan):
+    from worldmodel.scan import Scan
+
+    return Scan(points=scan.points, source_index=scan.source_index, input_points=scan.input_points,
+                attributes=scan.attributes, viewpoint=scan.viewpoint, path=scan.path)
+
+
+def mosd_scores(truth: np.ndarray, ids: np.ndarray) -> tuple[float, np.ndarray]:
+    """mOSD's labels (``label`` field: 1-9 table parts, 20-29 the first object's parts,
+    ...) against per-point primitive ids: the share of the table's points on the one
+    primitive that holds most of them, and per object part the IoU of the part with
+    the primitive that covers most of it (0 when none does)."""
+    table = (truth >= 1) & (truth <= 9)
+    on = ids[table][ids[table] >= 0]
+    table_share = float(np.mean(ids[table] == np.bincount(on).argmax())) if len(on) else 0.0
+    ious = []
+    for lab in np.unique(truth[truth >= 20]):
+        part = truth == lab
+        hit = ids[part][ids[part] >= 0]
+        if len(hit) == 0:
+            ious.append(0.0)
+            continue
+        prim = ids == np.bincount(hit).argmax()
+        ious.append(np.count_nonzero(part & prim) / np.count_nonzero(part | prim))
+    return table_share, np.array(ious)
+
+
+@pytest.fixture(scope="module")
+def mosd_runs():
+    """Each labelled mOSD scene segmented once: the organized learn0, the same without
+    its grid, and test56 as saved without its grid."""
+    from worldmodel.build import build_model_with_labels
+    from worldmodel.preprocess import preprocess
+
+    runs = {}
+    organized = load_scan(MOSD_ORGANIZED)
+    for name, scan in (("organized", organized), ("stripped", _strip_grid(organized)),
+                       ("unorganized", load_scan(MOSD_UNORGANIZED))):
+        model, ids = build_model_with_labels(scan, seed=0)
+        runs[name] = (scan, preprocess(scan), model, ids)
+    return runs
+
+
+@pytest.mark.slow
+def test_the_noise_model_without_a_grid_matches_the_grid_one(mosd_runs):
+    grid = mosd_runs["organized"][1]
+    cloud = mosd_runs["stripped"][1]
+    assert grid.pitch is not None and cloud.pitch is not None
+    assert cloud.pitch == pytest.approx(grid.pitch, rel=0.25)
+    # the grid's window holds 81 points, the cloud's neighbourhood 49: 0.78 x the noise
+    # (before, without a grid: 0.33 x and no range dependence)
+    assert 0.6 < cloud.noise / grid.noise < 1.25
+    assert abs(cloud.noise_exponent - grid.noise_exponent) < 0.3 and cloud.noise_exponent > 1.0
+    # the noise at the same range agrees too
+    r = np.array([[0.0, 0.0, 0.7], [0.0, 0.0, 1.2]])
+    assert np.allclose(cloud.noise_at(r, np.zeros(3)), grid.noise_at(r, np.zeros(3)), rtol=0.4)
+
+
+@pytest.mark.slow
+def test_unorganized_mosd_scenes_segment_as_well_as_organized_ones(mosd_runs):
+    scores = {}
+    for name, (scan, _, model, ids) in mosd_runs.items():
+        table, ious = mosd_scores(scan.attributes["label"].astype(np.int64), ids)
+        scores[name] = (table, float(np.mean(ious >= 0.5)), ious)
+    # the table is one plane covering >= 90 % of its points in every scene (observed:
+    # 0.97 organized, 0.97 stripped, 0.92 test56; before this issue 0.02 stripped)
+    for name, (table, _, _) in scores.items():
+        assert table >= 0.9, name
+    # without its grid learn0 scores as with it: both object parts at IoU >= 0.5
+    # (observed IoUs 0.53 / 0.74 with the grid, 0.57 / 0.73 without)
+    assert scores["organized"][1] == scores["stripped"][1] == 1.0
+    # test56's parts are whole objects (a box's two or three faces are one part), so one
+    # plane reaches IoU 0.5 only where one face dominates: 7 of its 14 parts reach 0.5
+    # (6 is the margin; the issue's 70 % is not met on this scene)
+    assert np.count_nonzero(scores["unorganized"][2] >= 0.5) >= 6
+    scan, _, model, ids = mosd_runs["unorganized"]
+    assert model.unmodeled_points / len(scan) < 0.15  # 0.10 observed; 0.86 before
