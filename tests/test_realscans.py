@@ -214,3 +214,70 @@ def test_unorganized_mosd_scenes_segment_as_well_as_organized_ones(mosd_runs):
     assert np.count_nonzero(scores["unorganized"][2] >= 0.5) >= 6
     scan, _, model, ids = mosd_runs["unorganized"]
     assert model.unmodeled_points / len(scan) < 0.15  # 0.10 observed; 0.86 before
+
+
+# ---- quantized depth --------------------------------------------------------------------
+
+def _far_floor_scan(seed: int, depth_step: float):
+    """A Kinect-like scan of a long floor (to 10 m), a far wall and a box face, with
+    disparity-quantized depth: levels 0.3 m apart at the wall."""
+    import math
+
+    from fixtures.scanner import look_at, polygon_plane, rectangle, simulate_scan
+
+    x, y, z = np.eye(3)
+    floor = polygon_plane(rectangle([5.5, 0, 0], x, y, 4.5, 3.0))
+    wall = polygon_plane(rectangle([10, 0, 1.25], y, z, 3.0, 1.25))
+    box = polygon_plane(rectangle([6.0, 1.0, 0.5], y, z, 0.4, 0.5))
+    return simulate_scan([floor, wall, box], look_at([0, 0, 1.2], [6, 0, 0.4]), (240, 320),
+                         (math.radians(58), math.radians(45)), noise_sigma=0.002, depth_step=depth_step,
+                         seed=seed)
+
+
+def test_the_simulated_scanner_quantizes_disparity():
+    sim = _far_floor_scan(0, 0.003)
+    z = (sim.points - sim.pose[:3, 3]) @ sim.pose[:3, 2]
+    disparity = 1.0 / (0.003 * z)
+    assert np.allclose(disparity, np.rint(disparity), atol=1e-6)
+    assert len(np.unique(np.rint(disparity))) < 200
+    plain = _far_floor_scan(0, 0.0)
+    assert len(np.unique(np.round(plain.points[:, 0], 9))) > 0.9 * len(plain.points)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_no_depth_layer_planes_on_a_quantized_scan(seed):
+    from worldmodel.build import build_model_with_labels
+    from worldmodel.preprocess import preprocess
+
+    sim = _far_floor_scan(seed, 0.003)
+    pre = preprocess(sim.scan)
+    q = pre.quantization
+    assert q is not None and q.exponent == pytest.approx(2.0, abs=0.05)
+    assert q.coefficient == pytest.approx(0.003, rel=0.02)
+    assert float(q.axis @ sim.pose[:3, 2]) > 0.9999
+    model, ids = build_model_with_labels(sim.scan, seed=seed)
+    origin = sim.scan.viewpoint[:3]
+    for p in model.primitives:
+        pts = sim.points[ids == p.id]
+        levels = np.unique(np.rint(1.0 / (0.003 * q.depth(pts))))
+        # a depth layer lies on one level with rms 0 (before: four such planes, the wall
+        # in two layers at rms 0); here every primitive spans two levels or more and its
+        # rms is at least 0.3 x the noise model (observed 0.45-0.99 over seeds 0-1)
+        assert len(levels) >= 2
+        assert p.rms >= 0.1 * np.median(pre.noise_at(pts, origin))
+    # the floor and the far wall are one plane each
+    for surface in (0, 1):
+        on = ids[sim.labels == surface]
+        assert np.mean(on == np.bincount(on[on >= 0]).argmax()) > 0.95
+
+
+@pytest.mark.slow
+def test_kinect_planes_are_never_flatter_than_a_tenth_of_the_noise(mosd_runs):
+    # mOSD's scenes are Kinect scans with disparity-quantized depth
+    for name, (scan, pre, model, ids) in mosd_runs.items():
+        q = pre.quantization
+        assert q is not None and q.exponent > 1.9 and 0.002 < q.coefficient < 0.003, name
+        for p in model.primitives:
+            if p.type == "plane":
+                pts = scan.points[ids == p.id]
+                assert p.rms >= 0.1 * np.median(pre.noise_at(pts, scan.viewpoint[:3])), (name, p.id)

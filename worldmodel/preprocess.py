@@ -32,7 +32,7 @@ from .scan import Scan
 __all__ = [
     "Preprocessed", "preprocess", "point_spacing", "scan_extent", "statistical_outliers",
     "radius_outliers", "voxel_downsample", "estimate_normals", "grid_image", "smallest_eigenvectors",
-    "Duplicates", "find_duplicates",
+    "Duplicates", "find_duplicates", "Quantization", "detect_quantization",
 ]
 
 
@@ -602,6 +602,117 @@ def find_duplicates(points: np.ndarray, fraction: float = 0.02, k: int = 8, *,
     return Duplicates(kept, np.searchsorted(kept, group), int(exact))
 
 
+# ---- depth quantization -----------------------------------------------------------------
+
+@dataclass(frozen=True, eq=False)
+class Quantization:
+    """A quantized depth: measured depths take discrete levels ``step(d)`` apart.
+
+    Attributes
+    ----------
+    axis : (3,) float64 unit, or None
+        Depth is the coordinate along this axis from ``origin`` (a depth camera's optical
+        axis), or the range from ``origin`` when None (a laser's range bins).
+    origin : (3,) float64, metres
+    coefficient, exponent : float
+        ``step(d) = coefficient * d ** exponent`` metres (exponent 2: disparity-quantized
+        depth, as a Kinect's; 0: a constant step).
+    levels : int
+        Distinct depth levels in (a sample of) the scan.
+    """
+
+    axis: np.ndarray | None
+    origin: np.ndarray
+    coefficient: float
+    exponent: float
+    levels: int
+
+    def depth(self, points: np.ndarray) -> np.ndarray:
+        """(M,) the quantized coordinate of ``points`` (M, 3), metres."""
+        rel = np.asarray(points, float) - self.origin
+        return rel @ self.axis if self.axis is not None else np.linalg.norm(rel, axis=1)
+
+    def step_at(self, points: np.ndarray) -> np.ndarray:
+        """(M,) distance between depth levels at ``points``, metres."""
+        d = np.maximum(np.abs(self.depth(points)), 1e-9)
+        return self.coefficient * d ** self.exponent
+
+
+def detect_quantization(points: np.ndarray, origin: np.ndarray, axes: np.ndarray | None = None,
+                        max_share: float = 0.2, sample: int = 20_000) -> Quantization | None:
+    """Detect quantized depth: few distinct depth values with regular steps.
+
+    The depth is tried as the range from ``origin`` and as the coordinate along each of
+    ``axes`` (default the coordinate axes; callers add the sensor's optical axis). Depths
+    are compared at a millionth of their median (float32 files keep quantized levels
+    exact to about that). A depth with fewer distinct values than ``max_share`` of (a
+    fixed sample of ``sample``) points is quantized; the one with the fewest wins. The step between neighbouring
+    levels is fitted as ``coefficient * depth ** exponent`` (log-log over ten depth bins,
+    the exponent clamped to [0, 2]; the coefficient the lower quartile of the steps over
+    ``depth ** exponent``, so levels no point happened to take do not widen it).
+
+    Parameters
+    ----------
+    points : (N, 3) float64, metres
+    origin : (3,) float64, metres: the sensor's position
+    axes : (K, 3) float64, optional: candidate depth axes (unit)
+    max_share : float
+    sample : int
+
+    Returns
+    -------
+    Quantization or None
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> rng = np.random.default_rng(0)
+    >>> xy = rng.uniform(-1, 1, (5000, 2))
+    >>> z = 1 / (0.003 * np.rint(1 / (0.003 * rng.uniform(1.0, 3.0, 5000))))  # Kinect-like
+    >>> q = detect_quantization(np.column_stack([xy * z[:, None], z]), np.zeros(3))
+    >>> q.axis.tolist(), round(q.exponent, 1), round(q.coefficient, 4)
+    ([0.0, 0.0, 1.0], 2.0, 0.003)
+    """
+    p = _check_points(points)
+    if len(p) < 1000:
+        return None
+    if len(p) > sample:  # levels are counted on a fixed sample: a float cloud has no repeats
+        p = p[np.random.default_rng(0).choice(len(p), sample, replace=False)]
+    n = len(p)
+    o = np.asarray(origin, float)[:3]
+    cand = [None] + [np.asarray(a, float) / np.linalg.norm(a) for a in (np.eye(3) if axes is None else axes)]
+    best = None
+    for axis in cand:
+        d = (p - o) @ axis if axis is not None else np.linalg.norm(p - o, axis=1)
+        if axis is not None and np.median(d) < 0:
+            axis, d = -axis, -d
+        scale = float(np.median(np.abs(d)))
+        if not scale > 0:
+            continue
+        levels, counts = np.unique(np.rint(d / (1e-6 * scale)), return_counts=True)
+        if len(levels) > max_share * n or len(levels) < 3:
+            continue
+        if best is None or len(levels) < best[0]:
+            best = (len(levels), axis, levels[counts >= 2] * 1e-6 * scale)
+    if best is None:
+        return None
+    count, axis, u = best
+    u = u[u > 0]
+    if len(u) < 3:
+        return None
+    steps, mid = np.diff(u), 0.5 * (u[1:] + u[:-1])
+    alpha = 0.0
+    if len(steps) >= 20 and mid[-1] >= 1.25 * mid[0]:
+        edges = np.quantile(mid, np.linspace(0, 1, 11))
+        which = np.clip(np.searchsorted(edges, mid, side="right") - 1, 0, 9)
+        lm = [math.log(float(np.median(mid[which == b]))) for b in range(10) if np.count_nonzero(which == b) >= 2]
+        ls = [math.log(float(np.median(steps[which == b]))) for b in range(10) if np.count_nonzero(which == b) >= 2]
+        if len(lm) >= 3:
+            alpha = float(np.clip(np.polyfit(lm, ls, 1)[0], 0.0, 2.0))
+    coef = float(np.quantile(steps / mid ** alpha, 0.25))
+    return Quantization(axis=axis, origin=o, coefficient=coef, exponent=alpha, levels=int(count))
+
+
 # ---- normals ----------------------------------------------------------------------------
 
 def estimate_normals(points: np.ndarray, k: int = 16, viewpoint: np.ndarray | None = None,
@@ -663,6 +774,8 @@ class Preprocessed:
     window : int or None: half-width of the grid window used for the normals
     kept : (M,) int64 or None: indices of the points kept by voxel down-sampling
     seconds : dict of str to float: time per stage
+    quantization : Quantization or None: the depth's level steps, when quantized
+        (:func:`detect_quantization`); ``noise_at`` includes them
     """
 
     normals: np.ndarray
@@ -679,14 +792,26 @@ class Preprocessed:
     window: int | None = None
     kept: np.ndarray | None = None
     seconds: dict[str, float] = field(default_factory=dict)
+    quantization: Quantization | None = None
 
     def noise_at(self, points: np.ndarray, origin: np.ndarray) -> np.ndarray:
-        """(M,) expected noise (metres, along the normal) at ``points`` (M, 3)."""
+        """(M,) expected noise (metres, along the normal) at ``points`` (M, 3).
+
+        On a quantized depth the noise is at least the standard deviation of rounding to
+        the nearest level, ``step / sqrt(12)``, so a surface's points on neighbouring
+        levels are within a few noise of it and a depth layer is not flatter than the
+        noise. (It is a floor, not a sum: on sloped surfaces the measured noise already
+        holds the rounding; a window on one level, where a surface faces the sensor at
+        range, sees none of it.)"""
         pts = np.asarray(points, float)
         if self.noise_exponent == 0.0:
-            return np.full(len(pts), self.noise)
-        r = np.linalg.norm(pts - origin, axis=1)
-        return self.noise * (np.maximum(r, 1e-9) / self.noise_range) ** self.noise_exponent
+            out = np.full(len(pts), self.noise)
+        else:
+            r = np.linalg.norm(pts - origin, axis=1)
+            out = self.noise * (np.maximum(r, 1e-9) / self.noise_range) ** self.noise_exponent
+        if self.quantization is not None and len(pts):
+            out = np.maximum(out, self.quantization.step_at(pts) / math.sqrt(12.0))
+        return out
 
     def spacing_at(self, points: np.ndarray, origin: np.ndarray) -> np.ndarray | float:
         """Expected point spacing at ``points`` (grows with range on organized scans)."""
@@ -946,8 +1071,16 @@ def preprocess(scan: Scan, *, k: int | None = None, window: int | None = None, s
         cos = np.abs(np.einsum("ij,ij->i", normals, ray)) / np.maximum(ranges, 1e-12)
         along = np.where(cos > 0.34, sigma / np.maximum(cos, 0.34), np.inf)
     noise, alpha, r_ref = _noise_model(along, curvature, normal_valid, ranges)
+    t1 = time.perf_counter()
+    # the optical axis (the viewpoint's +z) and the frame's axes are the candidate depths
+    qw, qx, qy, qz = (float(v) for v in scan.viewpoint[3:])
+    optical = np.array([2 * (qx * qz + qw * qy), 2 * (qy * qz - qw * qx), 1 - 2 * (qx * qx + qy * qy)])
+    cand = np.vstack([optical, np.eye(3)]) if np.linalg.norm(optical) > 0.5 else np.eye(3)
+    quant = detect_quantization(pts, origin, cand)
+    times["quantization"] = time.perf_counter() - t1
     return Preprocessed(
         normals=normals, curvature=curvature, sigma=sigma, normal_valid=normal_valid,
         outliers=outliers, spacing=float(spacing), extent=scan_extent(pts), noise=noise,
         pitch=pitch, noise_exponent=alpha, noise_range=r_ref, window=half, kept=kept, seconds=times,
+        quantization=quant,
     )

@@ -1706,6 +1706,8 @@ def _segment_scan(scan: Scan, seed: int = 0, *, epsilon: float | None, normal_an
     shapes = _merge(found, ctx, rng)
     if quadric_regions:
         shapes = _merge_quadrics(shapes, ctx, rng)
+    if pre.quantization is not None:
+        shapes = [f for f in shapes if not _one_depth_level(f.members, work.points, pre.quantization)]
     times["merge"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
@@ -1754,6 +1756,18 @@ def _segment_scan(scan: Scan, seed: int = 0, *, epsilon: float | None, normal_an
     return Segmentation(labels=final, kinds=dict(sorted(kinds_map.items())),
                         shapes=dict(sorted(shape_map.items())), normals=normals, outliers=outliers,
                         epsilon=float(np.median(ctx.eps)), min_points=tau, seconds=times)
+
+
+def _one_depth_level(members: np.ndarray, points: np.ndarray, quant) -> bool:
+    """Whether a shape's points lie on a single level of a quantized depth (their central
+    90 % span less than half a level step): a depth layer, the quantization's artefact
+    (a far floor seen as a staircase of flat steps facing the sensor), never a surface."""
+    if len(members) < 3:
+        return False
+    pts = points[members]
+    d = quant.depth(pts)
+    lo, hi = np.percentile(d, [5, 95])
+    return bool(hi - lo < 0.5 * float(np.median(quant.step_at(pts))))
 
 
 def _assign_full(scan: Scan, kept: np.ndarray, shapes: list[_Found], ctx: _Context) -> np.ndarray:
