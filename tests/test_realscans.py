@@ -281,3 +281,51 @@ def test_kinect_planes_are_never_flatter_than_a_tenth_of_the_noise(mosd_runs):
             if p.type == "plane":
                 pts = scan.points[ids == p.id]
                 assert p.rms >= 0.1 * np.median(pre.noise_at(pts, scan.viewpoint[:3])), (name, p.id)
+
+
+# ---- scan-line strips -------------------------------------------------------------------
+
+def _line_scanned_pole(seed: int):
+    """A pole (radius 10 cm, 3 m tall, 5 m away) on the ground, seen by a line scanner:
+    64 scan lines 0.63 degrees apart (5.5 cm at the pole) of 600 points each (3 mm
+    apart), stored without the grid: rings of points around the cylinder."""
+    import math
+
+    from fixtures.scanner import look_at, polygon_plane, rectangle, simulate_scan
+    from worldmodel.primitives import Cylinder
+    from worldmodel.scan import Scan
+
+    x, y, z = np.eye(3)
+    pole = Cylinder(center=[5, 0, 1.5], axis=z, radius=0.1, height=3.0)
+    ground = polygon_plane(rectangle([5, 0, 0], x, y, 3, 3))
+    sim = simulate_scan([pole, ground], look_at([0, 0, 1.0], [5, 0, 1.0]), (64, 600),
+                        (math.radians(20), math.radians(40)), noise_sigma=0.003, seed=seed)
+    return sim, Scan(points=sim.points, viewpoint=sim.scan.viewpoint)
+
+
+def test_scan_line_gap_of_a_line_scan_and_of_other_clouds():
+    from worldmodel.preprocess import scan_line_gap
+
+    sim, cloud = _line_scanned_pole(0)
+    gap = scan_line_gap(cloud.points)
+    # the lines are 0.63 degrees apart: 3.3 cm at 3 m, 5.5 cm at 5 m, and farther apart
+    # on the ground seen at a grazing angle
+    assert gap is not None and 0.03 < gap < 0.09
+    assert scan_line_gap(load_scan(fixtures.MILK_SCAN).points) is None  # a Kinect cloud
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_a_line_scanned_pole_is_one_cylinder(seed):
+    from worldmodel.build import build_model_with_labels
+
+    sim, cloud = _line_scanned_pole(seed)
+    model, ids = build_model_with_labels(cloud, seed=seed)
+    on_pole = ids[sim.labels == 0]
+    best = np.bincount(on_pole[on_pole >= 0]).argmax()
+    prim = next(p for p in model.primitives if p.id == best)
+    # one cylinder holds the pole (before: 26 planar strips of one ring each)
+    assert prim.type == "cylinder"
+    assert np.mean(on_pole == best) > 0.9
+    assert not any(p.type == "plane" and np.mean(on_pole == p.id) > 0.02 for p in model.primitives)
+    assert abs(prim.radius - 0.1) < 0.002  # 2 %
+    assert np.degrees(np.arccos(min(1.0, abs(float(prim.axis[2]))))) < 2.0

@@ -32,7 +32,7 @@ from .scan import Scan
 __all__ = [
     "Preprocessed", "preprocess", "point_spacing", "scan_extent", "statistical_outliers",
     "radius_outliers", "voxel_downsample", "estimate_normals", "grid_image", "smallest_eigenvectors",
-    "Duplicates", "find_duplicates", "Quantization", "detect_quantization",
+    "Duplicates", "find_duplicates", "Quantization", "detect_quantization", "scan_line_gap",
 ]
 
 
@@ -602,6 +602,79 @@ def find_duplicates(points: np.ndarray, fraction: float = 0.02, k: int = 8, *,
     return Duplicates(kept, np.searchsorted(kept, group), int(exact))
 
 
+# ---- scan-line strips --------------------------------------------------------------------
+
+def scan_line_gap(points: np.ndarray, k: int = 16, sample: int = 2000, seed: int = 0,
+                  min_share: float = 0.3, min_ratio: float = 3.0) -> float | None:
+    """The gap between scan lines of a cloud sampled in lines, or None.
+
+    A line scanner (the rings of a rotating lidar, the rows of a push-broom scanner)
+    samples points densely along each line and its lines far apart: the k nearest
+    neighbours of a point then all lie on its own line, so normals, region growing and
+    connectivity never cross to the next line, and a pole comes out as a stack of planar
+    strips. Here, on a fixed sample of points, a neighbourhood is linear when its largest
+    eigenvalue is ten times the middle one; where at least ``min_share`` of the sampled
+    neighbourhoods are, the gap of a linear point is its distance to the nearest point
+    farther than three in-line spacings from its line (among 256 neighbours), and the
+    median gap is returned when it is at least ``min_ratio`` in-line spacings.
+
+    Parameters
+    ----------
+    points : (N, 3) float64, metres
+    k : int
+        Neighbours of the linearity test.
+    sample : int
+        Points tested (seeded by ``seed``).
+    min_share, min_ratio : float
+
+    Returns
+    -------
+    float, metres, or None when the cloud is not sampled in lines
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> u, v = np.meshgrid(np.arange(400) * 0.002, np.arange(20) * 0.05)  # 20 lines
+    >>> pts = np.column_stack([u.ravel(), v.ravel(), np.zeros(u.size)])
+    >>> round(scan_line_gap(pts), 3)
+    0.05
+    >>> xy = np.random.default_rng(0).uniform(0, 1, (8000, 2))  # no lines
+    >>> scan_line_gap(np.column_stack([xy, np.zeros(8000)])) is None
+    True
+    """
+    from scipy.spatial import cKDTree
+
+    p = _check_points(points)
+    if len(p) < 4 * k:
+        return None
+    rng = np.random.default_rng(seed)
+    q = np.arange(len(p)) if len(p) <= sample else rng.choice(len(p), sample, replace=False)
+    tree = cKDTree(p)
+    d, nb = tree.query(p[q], k=k, workers=-1)
+    near = p[nb] - p[q][:, None, :]
+    m = near.mean(axis=1)
+    cov = np.einsum("nki,nkj->nij", near, near) / k - m[:, :, None] * m[:, None, :]
+    w, vec = np.linalg.eigh(cov)
+    linear = w[:, 2] > 10.0 * np.maximum(w[:, 1], 1e-30)
+    if np.mean(linear) < min_share:
+        return None
+    s_in = float(np.median(d[linear, 1]))
+    if not s_in > 0:
+        return None
+    t = vec[linear, :, 2][:500]  # the gap's median needs no more
+    ql = q[linear][:500]
+    d, nb = tree.query(p[ql], k=min(256, len(p)), workers=-1)
+    r = p[nb] - p[ql][:, None, :]
+    along = np.einsum("nki,ni->nk", r, t)
+    off = np.linalg.norm(r - along[..., None] * t[:, None, :], axis=2)
+    dist = np.where(off > 3.0 * s_in, d, np.inf).min(axis=1)
+    dist = dist[np.isfinite(dist)]
+    if len(dist) < 0.5 * len(ql):
+        return None  # an isolated line (a wire) or lines farther apart than 256 points reach
+    gap = float(np.median(dist))
+    return gap if gap >= min_ratio * s_in else None
+
+
 # ---- depth quantization -----------------------------------------------------------------
 
 @dataclass(frozen=True, eq=False)
@@ -1064,12 +1137,12 @@ def preprocess(scan: Scan, *, k: int | None = None, window: int | None = None, s
     # origin where the file gives none), with or without a grid.
     ray = pts - origin
     ranges = np.linalg.norm(ray, axis=1)
-    along = sigma
-    if pitch is not None:
-        # A range sensor's noise is along the ray; a window sees it along the normal,
-        # shrunk by the cosine of the incidence (points beyond 70 degrees are not used).
-        cos = np.abs(np.einsum("ij,ij->i", normals, ray)) / np.maximum(ranges, 1e-12)
-        along = np.where(cos > 0.34, sigma / np.maximum(cos, 0.34), np.inf)
+    # A range sensor's noise is along the ray; a window sees it along the normal, shrunk
+    # by the cosine of the incidence (points beyond 70 degrees are not used). Without a
+    # grid the viewpoint (or the origin) is taken as the sensor's position too: a floor
+    # seen at a grazing angle must not make the noise look ten times smaller.
+    cos = np.abs(np.einsum("ij,ij->i", normals, ray)) / np.maximum(ranges, 1e-12)
+    along = np.where(cos > 0.34, sigma / np.maximum(cos, 0.34), np.inf)
     noise, alpha, r_ref = _noise_model(along, curvature, normal_valid, ranges)
     t1 = time.perf_counter()
     # the optical axis (the viewpoint's +z) and the frame's axes are the candidate depths

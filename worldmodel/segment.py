@@ -1632,6 +1632,17 @@ def _segment_scan(scan: Scan, seed: int = 0, *, epsilon: float | None, normal_an
 
     kept = None
     work = scan
+    if voxel is None and not scan.is_organized and epsilon is None:
+        from .preprocess import scan_line_gap
+
+        # a cloud sampled in scan lines is segmented on a copy thinned to about the gap
+        # between lines, where neighbourhoods reach across lines, and every point is
+        # assigned afterwards: a pole's rings become one cylinder, not a stack of strips
+        t0 = time.perf_counter()
+        line_gap = scan_line_gap(scan.points, seed=seed)
+        times["scan_lines"] = time.perf_counter() - t0
+        if line_gap is not None:
+            voxel = 0.7 * line_gap
     if voxel is not None and not scan.is_organized:
         from .preprocess import voxel_downsample
 
