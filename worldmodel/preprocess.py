@@ -32,6 +32,7 @@ from .scan import Scan
 __all__ = [
     "Preprocessed", "preprocess", "point_spacing", "scan_extent", "statistical_outliers",
     "radius_outliers", "voxel_downsample", "estimate_normals", "grid_image", "smallest_eigenvectors",
+    "Duplicates", "find_duplicates", "Quantization", "detect_quantization", "scan_line_gap",
 ]
 
 
@@ -265,17 +266,26 @@ def _grid_normals(img: np.ndarray, good: np.ndarray, jump: np.ndarray, half: int
     return vec, curv, sigma
 
 
-def _knn_normals(points: np.ndarray, nbr: np.ndarray, origin: np.ndarray,
-                 chunk: int = 100_000) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """PCA normals from neighbour index lists (N, k), in chunks to bound memory."""
+def _knn_normals(points: np.ndarray, nbr: np.ndarray, origin: np.ndarray, rows: np.ndarray | None = None,
+                 chunk: int = 20_000) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """PCA normals from neighbour index lists (N, k) of the points ``rows`` (all by
+    default), in chunks to bound memory."""
+    if rows is not None:
+        points_all, points = points, points[rows]
+    else:
+        points_all = points
     n = len(points)
+    k = nbr.shape[1]
     normals = np.empty((n, 3))
     curv = np.empty(n)
     sigma = np.empty(n)
+    rows, cols = [0, 0, 0, 1, 1, 2], [0, 1, 2, 1, 2, 2]
     for s in range(0, n, chunk):
         e = min(n, s + chunk)
-        d = points[nbr[s:e]] - points[s:e, None, :]
-        cov = _cov_from_sums(_moments(d).sum(axis=1), np.full(e - s, nbr.shape[1]))
+        d = points_all[nbr[s:e]] - points[s:e, None, :]
+        m = d.mean(axis=1)
+        # one einsum for the 3 x 3 second moments: twice the speed of nine products
+        cov = (np.einsum("nki,nkj->nij", d, d) / k - m[:, :, None] * m[:, None, :])[:, rows, cols]
         vec, l0, tr = smallest_eigenvectors(cov)
         flip = np.einsum("ij,ij->i", vec, origin - points[s:e]) < 0
         vec[flip] *= -1
@@ -485,6 +495,297 @@ def voxel_downsample(points: np.ndarray, voxel: float) -> np.ndarray:
     return np.sort(order[first])
 
 
+# ---- duplicates -------------------------------------------------------------------------
+
+@dataclass(frozen=True, eq=False)
+class Duplicates:
+    """Which points of a cloud repeat another one (exactly, or within a small fraction of
+    the local spacing).
+
+    Attributes
+    ----------
+    kept : (M,) int64
+        Sorted indices of the representatives (the first of each group in point order).
+    representative : (N,) int64
+        For every point, the position in ``kept`` of its representative, so per-kept-point
+        values ``v`` become per-point values as ``v[representative]``.
+    exact : int
+        How many points repeat an earlier one exactly.
+    """
+
+    kept: np.ndarray
+    representative: np.ndarray
+    exact: int = 0
+
+    @property
+    def count(self) -> int:
+        """Points merged into their representative (exact and near duplicates)."""
+        return len(self.representative) - len(self.kept)
+
+
+def find_duplicates(points: np.ndarray, fraction: float = 0.02, k: int = 8, *,
+                    near: bool = True) -> Duplicates:
+    """Exact and near-duplicate points, grouped with a representative each.
+
+    A repeated point adds no information but breaks every statistic of the neighbours
+    (nearest-neighbour spacing 0, planes through three copies of one point, noise 0), so
+    duplicates are merged before anything is estimated. Two points are near duplicates
+    when they are closer than ``fraction`` times the local spacing of both (the median
+    distance to their ``k`` nearest distinct neighbours); groups are the connected
+    components of that relation.
+
+    Parameters
+    ----------
+    points : (N, 3) float64, metres
+    fraction : float
+        Near-duplicate distance as a share of the local spacing (> 0 and < 1).
+    k : int
+        Neighbours for the local spacing (>= 2).
+    near : bool
+        Also look for near duplicates (a k-d tree query); otherwise exact ones only.
+
+    Returns
+    -------
+    Duplicates
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> p = np.array([[0., 0, 0], [1, 0, 0], [0, 0, 0], [0, 1, 0], [1, 1, 0], [1, 1e-6, 0]])
+    >>> d = find_duplicates(p, k=3)
+    >>> d.kept.tolist(), d.representative.tolist(), d.count, d.exact
+    ([0, 1, 3, 4], [0, 1, 0, 2, 3, 1], 2, 1)
+    """
+    p = _check_points(points)
+    if not 0 < fraction < 1:
+        raise InputError(f"fraction must be in (0, 1), got {fraction}")
+    if k < 2:
+        raise InputError(f"k must be at least 2, got {k}")
+    n = len(p)
+    if n == 0:
+        return Duplicates(np.zeros(0, np.int64), np.zeros(0, np.int64), 0)
+    # exact copies first: a sort of the rows, whatever their multiplicity
+    # (a lexicographic sort of the rows: several times faster than np.unique(axis=0))
+    order = np.lexsort((p[:, 2], p[:, 1], p[:, 0]))
+    sp = p[order]
+    starts = np.ones(n, bool)
+    starts[1:] = np.any(sp[1:] != sp[:-1], axis=1)
+    run = np.cumsum(starts) - 1
+    first_of_run = order[starts]  # lexsort is stable: a run's first is its lowest index
+    group = np.empty(n, np.int64)
+    group[order] = first_of_run[run]  # per point: the first index of its exact group
+    uniq = np.sort(first_of_run)
+    exact = n - len(uniq)
+    if near and len(uniq) > k:
+        from scipy.sparse import coo_matrix
+        from scipy.sparse.csgraph import connected_components
+        from scipy.spatial import cKDTree
+
+        q = p[uniq]
+        d, nb = cKDTree(q).query(q, k=k + 1, workers=-1)
+        local = np.median(d[:, 1:], axis=1)
+        lim = fraction * np.minimum(local[:, None], local[nb[:, 1:]])
+        hit = d[:, 1:] < lim
+        if np.any(hit):
+            a = np.repeat(np.arange(len(q)), k)[hit.ravel()]
+            b = nb[:, 1:].ravel()[hit.ravel()]
+            m = len(q)
+            _, comp = connected_components(coo_matrix((np.ones(len(a), np.int8), (a, b)), shape=(m, m)),
+                                           directed=False)
+            # the representative of a component: its first point in point order
+            _, at = np.unique(comp, return_index=True)  # ``uniq`` is ascending
+            rep = uniq[at]
+            to_rep = np.empty(n, np.int64)
+            to_rep[uniq] = rep[comp]
+            group = to_rep[group]
+    kept = np.unique(group)
+    return Duplicates(kept, np.searchsorted(kept, group), int(exact))
+
+
+# ---- scan-line strips --------------------------------------------------------------------
+
+def scan_line_gap(points: np.ndarray, k: int = 16, sample: int = 2000, seed: int = 0,
+                  min_share: float = 0.3, min_ratio: float = 3.0) -> float | None:
+    """The gap between scan lines of a cloud sampled in lines, or None.
+
+    A line scanner (the rings of a rotating lidar, the rows of a push-broom scanner)
+    samples points densely along each line and its lines far apart: the k nearest
+    neighbours of a point then all lie on its own line, so normals, region growing and
+    connectivity never cross to the next line, and a pole comes out as a stack of planar
+    strips. Here, on a fixed sample of points, a neighbourhood is linear when its largest
+    eigenvalue is ten times the middle one; where at least ``min_share`` of the sampled
+    neighbourhoods are, the gap of a linear point is its distance to the nearest point
+    farther than three in-line spacings from its line (among 256 neighbours), and the
+    median gap is returned when it is at least ``min_ratio`` in-line spacings.
+
+    Parameters
+    ----------
+    points : (N, 3) float64, metres
+    k : int
+        Neighbours of the linearity test.
+    sample : int
+        Points tested (seeded by ``seed``).
+    min_share, min_ratio : float
+
+    Returns
+    -------
+    float, metres, or None when the cloud is not sampled in lines
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> u, v = np.meshgrid(np.arange(400) * 0.002, np.arange(20) * 0.05)  # 20 lines
+    >>> pts = np.column_stack([u.ravel(), v.ravel(), np.zeros(u.size)])
+    >>> round(scan_line_gap(pts), 3)
+    0.05
+    >>> xy = np.random.default_rng(0).uniform(0, 1, (8000, 2))  # no lines
+    >>> scan_line_gap(np.column_stack([xy, np.zeros(8000)])) is None
+    True
+    """
+    from scipy.spatial import cKDTree
+
+    p = _check_points(points)
+    if len(p) < 4 * k:
+        return None
+    rng = np.random.default_rng(seed)
+    q = np.arange(len(p)) if len(p) <= sample else rng.choice(len(p), sample, replace=False)
+    tree = cKDTree(p)
+    d, nb = tree.query(p[q], k=k, workers=-1)
+    near = p[nb] - p[q][:, None, :]
+    m = near.mean(axis=1)
+    cov = np.einsum("nki,nkj->nij", near, near) / k - m[:, :, None] * m[:, None, :]
+    w, vec = np.linalg.eigh(cov)
+    linear = w[:, 2] > 10.0 * np.maximum(w[:, 1], 1e-30)
+    if np.mean(linear) < min_share:
+        return None
+    s_in = float(np.median(d[linear, 1]))
+    if not s_in > 0:
+        return None
+    t = vec[linear, :, 2][:500]  # the gap's median needs no more
+    ql = q[linear][:500]
+    d, nb = tree.query(p[ql], k=min(256, len(p)), workers=-1)
+    r = p[nb] - p[ql][:, None, :]
+    along = np.einsum("nki,ni->nk", r, t)
+    off = np.linalg.norm(r - along[..., None] * t[:, None, :], axis=2)
+    dist = np.where(off > 3.0 * s_in, d, np.inf).min(axis=1)
+    dist = dist[np.isfinite(dist)]
+    if len(dist) < 0.5 * len(ql):
+        return None  # an isolated line (a wire) or lines farther apart than 256 points reach
+    gap = float(np.median(dist))
+    return gap if gap >= min_ratio * s_in else None
+
+
+# ---- depth quantization -----------------------------------------------------------------
+
+@dataclass(frozen=True, eq=False)
+class Quantization:
+    """A quantized depth: measured depths take discrete levels ``step(d)`` apart.
+
+    Attributes
+    ----------
+    axis : (3,) float64 unit, or None
+        Depth is the coordinate along this axis from ``origin`` (a depth camera's optical
+        axis), or the range from ``origin`` when None (a laser's range bins).
+    origin : (3,) float64, metres
+    coefficient, exponent : float
+        ``step(d) = coefficient * d ** exponent`` metres (exponent 2: disparity-quantized
+        depth, as a Kinect's; 0: a constant step).
+    levels : int
+        Distinct depth levels in (a sample of) the scan.
+    """
+
+    axis: np.ndarray | None
+    origin: np.ndarray
+    coefficient: float
+    exponent: float
+    levels: int
+
+    def depth(self, points: np.ndarray) -> np.ndarray:
+        """(M,) the quantized coordinate of ``points`` (M, 3), metres."""
+        rel = np.asarray(points, float) - self.origin
+        return rel @ self.axis if self.axis is not None else np.linalg.norm(rel, axis=1)
+
+    def step_at(self, points: np.ndarray) -> np.ndarray:
+        """(M,) distance between depth levels at ``points``, metres."""
+        d = np.maximum(np.abs(self.depth(points)), 1e-9)
+        return self.coefficient * d ** self.exponent
+
+
+def detect_quantization(points: np.ndarray, origin: np.ndarray, axes: np.ndarray | None = None,
+                        max_share: float = 0.2, sample: int = 20_000) -> Quantization | None:
+    """Detect quantized depth: few distinct depth values with regular steps.
+
+    The depth is tried as the range from ``origin`` and as the coordinate along each of
+    ``axes`` (default the coordinate axes; callers add the sensor's optical axis). Depths
+    are compared at a millionth of their median (float32 files keep quantized levels
+    exact to about that). A depth with fewer distinct values than ``max_share`` of (a
+    fixed sample of ``sample``) points is quantized; the one with the fewest wins. The step between neighbouring
+    levels is fitted as ``coefficient * depth ** exponent`` (log-log over ten depth bins,
+    the exponent clamped to [0, 2]; the coefficient the lower quartile of the steps over
+    ``depth ** exponent``, so levels no point happened to take do not widen it).
+
+    Parameters
+    ----------
+    points : (N, 3) float64, metres
+    origin : (3,) float64, metres: the sensor's position
+    axes : (K, 3) float64, optional: candidate depth axes (unit)
+    max_share : float
+    sample : int
+
+    Returns
+    -------
+    Quantization or None
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> rng = np.random.default_rng(0)
+    >>> xy = rng.uniform(-1, 1, (5000, 2))
+    >>> z = 1 / (0.003 * np.rint(1 / (0.003 * rng.uniform(1.0, 3.0, 5000))))  # Kinect-like
+    >>> q = detect_quantization(np.column_stack([xy * z[:, None], z]), np.zeros(3))
+    >>> q.axis.tolist(), round(q.exponent, 1), round(q.coefficient, 4)
+    ([0.0, 0.0, 1.0], 2.0, 0.003)
+    """
+    p = _check_points(points)
+    if len(p) < 1000:
+        return None
+    if len(p) > sample:  # levels are counted on a fixed sample: a float cloud has no repeats
+        p = p[np.random.default_rng(0).choice(len(p), sample, replace=False)]
+    n = len(p)
+    o = np.asarray(origin, float)[:3]
+    cand = [None] + [np.asarray(a, float) / np.linalg.norm(a) for a in (np.eye(3) if axes is None else axes)]
+    best = None
+    for axis in cand:
+        d = (p - o) @ axis if axis is not None else np.linalg.norm(p - o, axis=1)
+        if axis is not None and np.median(d) < 0:
+            axis, d = -axis, -d
+        scale = float(np.median(np.abs(d)))
+        if not scale > 0:
+            continue
+        levels, counts = np.unique(np.rint(d / (1e-6 * scale)), return_counts=True)
+        if len(levels) > max_share * n or len(levels) < 3:
+            continue
+        if best is None or len(levels) < best[0]:
+            best = (len(levels), axis, levels[counts >= 2] * 1e-6 * scale)
+    if best is None:
+        return None
+    count, axis, u = best
+    u = u[u > 0]
+    if len(u) < 3:
+        return None
+    steps, mid = np.diff(u), 0.5 * (u[1:] + u[:-1])
+    alpha = 0.0
+    if len(steps) >= 20 and mid[-1] >= 1.25 * mid[0]:
+        edges = np.quantile(mid, np.linspace(0, 1, 11))
+        which = np.clip(np.searchsorted(edges, mid, side="right") - 1, 0, 9)
+        lm = [math.log(float(np.median(mid[which == b]))) for b in range(10) if np.count_nonzero(which == b) >= 2]
+        ls = [math.log(float(np.median(steps[which == b]))) for b in range(10) if np.count_nonzero(which == b) >= 2]
+        if len(lm) >= 3:
+            alpha = float(np.clip(np.polyfit(lm, ls, 1)[0], 0.0, 2.0))
+    coef = float(np.quantile(steps / mid ** alpha, 0.25))
+    return Quantization(axis=axis, origin=o, coefficient=coef, exponent=alpha, levels=int(count))
+
+
 # ---- normals ----------------------------------------------------------------------------
 
 def estimate_normals(points: np.ndarray, k: int = 16, viewpoint: np.ndarray | None = None,
@@ -546,6 +847,8 @@ class Preprocessed:
     window : int or None: half-width of the grid window used for the normals
     kept : (M,) int64 or None: indices of the points kept by voxel down-sampling
     seconds : dict of str to float: time per stage
+    quantization : Quantization or None: the depth's level steps, when quantized
+        (:func:`detect_quantization`); ``noise_at`` includes them
     """
 
     normals: np.ndarray
@@ -562,20 +865,82 @@ class Preprocessed:
     window: int | None = None
     kept: np.ndarray | None = None
     seconds: dict[str, float] = field(default_factory=dict)
+    quantization: Quantization | None = None
 
     def noise_at(self, points: np.ndarray, origin: np.ndarray) -> np.ndarray:
-        """(M,) expected noise (metres, along the normal) at ``points`` (M, 3)."""
+        """(M,) expected noise (metres, along the normal) at ``points`` (M, 3).
+
+        On a quantized depth the noise is at least the standard deviation of rounding to
+        the nearest level, ``step / sqrt(12)``, so a surface's points on neighbouring
+        levels are within a few noise of it and a depth layer is not flatter than the
+        noise. (It is a floor, not a sum: on sloped surfaces the measured noise already
+        holds the rounding; a window on one level, where a surface faces the sensor at
+        range, sees none of it.)"""
         pts = np.asarray(points, float)
         if self.noise_exponent == 0.0:
-            return np.full(len(pts), self.noise)
-        r = np.linalg.norm(pts - origin, axis=1)
-        return self.noise * (np.maximum(r, 1e-9) / self.noise_range) ** self.noise_exponent
+            out = np.full(len(pts), self.noise)
+        else:
+            r = np.linalg.norm(pts - origin, axis=1)
+            out = self.noise * (np.maximum(r, 1e-9) / self.noise_range) ** self.noise_exponent
+        if self.quantization is not None and len(pts):
+            out = np.maximum(out, self.quantization.step_at(pts) / math.sqrt(12.0))
+        return out
 
     def spacing_at(self, points: np.ndarray, origin: np.ndarray) -> np.ndarray | float:
         """Expected point spacing at ``points`` (grows with range on organized scans)."""
         if self.pitch is None:
             return self.spacing
         return np.maximum(self.pitch * np.linalg.norm(np.asarray(points) - origin, axis=-1), 1e-12)
+
+
+#: Range models (spacing, noise) are fitted only where the 95th percentile of the range
+#: is at least this multiple of the 5th: over a narrower spread the slope is noise.
+_MIN_RANGE_SPREAD = 1.25
+
+#: Largest neighbourhood of an unorganized cloud's normals (the cost grows with it).
+_MAX_CLOUD_K = 49
+
+
+def _cloud_neighbourhood(extent: float, spacing: float) -> tuple[int, int]:
+    """Neighbours for the PCA normals of an unorganized cloud: as many points as an
+    organized scan's window holds (about 1 % of the extent across, 5 x 5 to 17 x 17
+    cells), at most 49. A smaller neighbourhood sees less of the noise than the grid's
+    window (stereo and Kinect noise is correlated over a few pixels) and turns normals
+    noisy enough to break region growing apart."""
+    half = int(np.clip(round(0.01 * extent / (2 * max(spacing, 1e-12))), 2, 8))
+    return int(min((2 * half + 1) ** 2, _MAX_CLOUD_K)), half
+
+
+def _cloud_pitch(dist: np.ndarray, ranges: np.ndarray) -> float | None:
+    """An unorganized cloud's angular pitch (spacing / range), or None when its spacing
+    does not grow with the range (a merged or resampled cloud, a laser's scan lines).
+
+    ``dist`` (N, k) holds sorted distances to the k nearest points (the point itself
+    first). A range sensor's points are spaced in proportion to their range: the median
+    nearest-neighbour distance is fitted as a power of the range over ten range bins; an
+    exponent between 0.6 and 1.4 over a range spread of at least 1.25 x makes the cloud a
+    range image without its grid, and the pitch is then the median nearest-neighbour
+    distance over the range (as the grid's pitch is). Surfaces seen obliquely at range
+    spread faster along one direction only; the nearest neighbour lies along the other."""
+    if dist.shape[1] < 3 or len(dist) < 200:
+        return None
+    ok = (ranges > 0) & (dist[:, 1] > 0)
+    if np.count_nonzero(ok) < 200:
+        return None
+    r, loc = ranges[ok], dist[ok, 1]
+    lo, hi = np.quantile(r, [0.05, 0.95])
+    if not hi >= _MIN_RANGE_SPREAD * lo:
+        return None
+    edges = np.quantile(r, np.linspace(0, 1, 11))
+    which = np.clip(np.searchsorted(edges, r, side="right") - 1, 0, 9)
+    lr = [math.log(float(np.median(r[which == b]))) for b in range(10) if np.count_nonzero(which == b) >= 20]
+    ls = [math.log(float(np.median(loc[which == b]))) for b in range(10) if np.count_nonzero(which == b) >= 20]
+    if len(lr) < 3:
+        return None
+    slope = float(np.polyfit(lr, ls, 1)[0])
+    if not 0.6 <= slope <= 1.4:
+        return None
+    return float(np.median(dist[ok, 1] / r))
 
 
 def _noise_model(sigma: np.ndarray, curvature: np.ndarray, ok: np.ndarray,
@@ -596,6 +961,9 @@ def _noise_model(sigma: np.ndarray, curvature: np.ndarray, ok: np.ndarray,
         return float(np.median(s)), 0.0, 1.0
     r = ranges[flat]
     r_ref = float(np.median(r))
+    lo, hi = np.quantile(r, [0.05, 0.95])
+    if not hi >= _MIN_RANGE_SPREAD * lo:
+        return float(np.median(s)), 0.0, r_ref
     edges = np.quantile(r, np.linspace(0, 1, 11))
     which = np.clip(np.searchsorted(edges, r, side="right") - 1, 0, 9)
     lr, ls = [], []
@@ -613,7 +981,7 @@ def _noise_model(sigma: np.ndarray, curvature: np.ndarray, ok: np.ndarray,
     return level, alpha, r_ref
 
 
-def preprocess(scan: Scan, *, k: int = 16, window: int | None = None, std_ratio: float = 4.0,
+def preprocess(scan: Scan, *, k: int | None = None, window: int | None = None, std_ratio: float = 4.0,
                outlier_k: int | None = None, radius_factor: float = 4.0, min_neighbors: int = 2,
                voxel: float | None = None, jump_factor: float = 6.0,
                seed: int = 0) -> Preprocessed:
@@ -623,8 +991,9 @@ def preprocess(scan: Scan, *, k: int = 16, window: int | None = None, std_ratio:
     ----------
     scan : Scan
         Finite points; organized scans use their grid.
-    k : int
-        Unorganized scans: neighbours for the PCA normals.
+    k : int, optional
+        Unorganized scans: neighbours for the PCA normals. Default: as many as the
+        organized default window holds (25 to 49).
     window : int, optional
         Organized scans: half-width of the grid window for normals. Default: the window
         about 1 % of the scan's extent across (in median spacings), half-width 2 to 8.
@@ -727,33 +1096,64 @@ def preprocess(scan: Scan, *, k: int = 16, window: int | None = None, std_ratio:
         t1 = time.perf_counter()
         tree = cKDTree(pts)
         spacing = point_spacing(pts, seed=seed, tree=tree)
-        outliers = statistical_outliers(pts, k=8 if outlier_k is None else outlier_k, std_ratio=std_ratio, tree=tree)
-        if spacing > 0:
-            outliers |= radius_outliers(pts, radius_factor * spacing, min_neighbors, tree=tree)
+        extent = scan_extent(pts)
+        if k is None:
+            kk, half = _cloud_neighbourhood(extent, spacing)
+        else:
+            kk, half = int(k), None
+        if kk < 3:
+            raise InputError(f"k must be at least 3, got {kk}")
+        ko = 8 if outlier_k is None else int(outlier_k)
+        if ko < 1:
+            raise InputError(f"outlier_k must be at least 1, got {ko}")
+        # one neighbour query serves the outlier statistics and the normals
+        kq = min(max(kk, ko + 1, min_neighbors + 1), len(pts))
+        d, nbr = tree.query(pts, k=kq, workers=-1)
+        d = np.asarray(d, float).reshape(len(pts), kq)
+        nbr = np.asarray(nbr, np.int64).reshape(len(pts), kq)
+        outliers = np.zeros(len(pts), bool)
+        if len(pts) > ko:  # statistical_outliers on the same neighbours
+            mean_d = d[:, 1:ko + 1].mean(axis=1)
+            outliers = mean_d > _robust_threshold(mean_d, std_ratio)
+        if spacing > 0 and kq > min_neighbors:  # radius_outliers: the min_neighbors-th is too far
+            outliers |= d[:, min_neighbors] > radius_factor * spacing
         times["outliers"] = time.perf_counter() - t1
         t1 = time.perf_counter()
-        good = ~outliers
         normals = np.zeros((len(pts), 3))
         curvature = np.ones(len(pts))
         sigma = np.full(len(pts), np.inf)
-        gi = np.nonzero(good)[0]
+        gi = np.nonzero(~outliers)[0]
         if len(gi) >= 3:
-            n, c, s = estimate_normals(pts[gi], k=k, viewpoint=origin)
-            normals[gi], curvature[gi], sigma[gi] = n, c, s
+            nb = nbr[gi, :min(kk, kq)]
+            # an outlier among the neighbours is replaced by the point itself
+            nb = np.where(outliers[nb], gi[:, None], nb)
+            n, c, sg = _knn_normals(pts, nb, origin, rows=gi, chunk=max(1000, 1_000_000 // nb.shape[1]))
+            normals[gi], curvature[gi], sigma[gi] = n, c, sg
+            pitch = _cloud_pitch(d[gi], np.linalg.norm(pts[gi] - origin, axis=1))
+        del d, nbr
         times["normals"] = time.perf_counter() - t1
     normal_valid = np.isfinite(sigma) & ~outliers
-    ranges = None
-    along = sigma
-    if pitch is not None:
-        # A range sensor's noise is along the ray; a window sees it along the normal,
-        # shrunk by the cosine of the incidence (points beyond 70 degrees are not used).
-        ray = pts - origin
-        ranges = np.linalg.norm(ray, axis=1)
-        cos = np.abs(np.einsum("ij,ij->i", normals, ray)) / np.maximum(ranges, 1e-12)
-        along = np.where(cos > 0.34, sigma / np.maximum(cos, 0.34), np.inf)
+    # The noise's range dependence is fitted against the distance to the viewpoint (the
+    # origin where the file gives none), with or without a grid.
+    ray = pts - origin
+    ranges = np.linalg.norm(ray, axis=1)
+    # A range sensor's noise is along the ray; a window sees it along the normal, shrunk
+    # by the cosine of the incidence (points beyond 70 degrees are not used). Without a
+    # grid the viewpoint (or the origin) is taken as the sensor's position too: a floor
+    # seen at a grazing angle must not make the noise look ten times smaller.
+    cos = np.abs(np.einsum("ij,ij->i", normals, ray)) / np.maximum(ranges, 1e-12)
+    along = np.where(cos > 0.34, sigma / np.maximum(cos, 0.34), np.inf)
     noise, alpha, r_ref = _noise_model(along, curvature, normal_valid, ranges)
+    t1 = time.perf_counter()
+    # the optical axis (the viewpoint's +z) and the frame's axes are the candidate depths
+    qw, qx, qy, qz = (float(v) for v in scan.viewpoint[3:])
+    optical = np.array([2 * (qx * qz + qw * qy), 2 * (qy * qz - qw * qx), 1 - 2 * (qx * qx + qy * qy)])
+    cand = np.vstack([optical, np.eye(3)]) if np.linalg.norm(optical) > 0.5 else np.eye(3)
+    quant = detect_quantization(pts, origin, cand)
+    times["quantization"] = time.perf_counter() - t1
     return Preprocessed(
         normals=normals, curvature=curvature, sigma=sigma, normal_valid=normal_valid,
         outliers=outliers, spacing=float(spacing), extent=scan_extent(pts), noise=noise,
         pitch=pitch, noise_exponent=alpha, noise_range=r_ref, window=half, kept=kept, seconds=times,
+        quantization=quant,
     )
