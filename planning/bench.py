@@ -1,14 +1,18 @@
 """``worldmodel bench``: planning time and collision cost on the fitted model vs the raw scan.
 
-One scene (a fixture name or a scan file), one robot, five representations of the same
+One scene (a fixture name or a scan file), one robot, six representations of the same
 world, measured side by side in one process:
 
 ``model``
-    The fitted primitives as FCL geometry (:func:`planning.scene.model_scene`).
+    The default (conservative) model as FCL geometry (:func:`planning.scene.model_scene`):
+    every fitted primitive inflated by its certified margin, and the residual obstacles.
 ``model_fast``
     The same model through the compiled closed-form checker (:class:`planning.checker.FastChecker`).
 ``model_margin``
-    The model inflated by ``k x rms`` of every primitive, compiled checker (``--margin-k``).
+    The fitted primitives inflated by ``k x rms`` instead (``--margin-k``), residual
+    obstacles included, compiled checker.
+``model_bare``
+    The bare fitted surfaces: no margins, no residual obstacles, compiled checker.
 ``raw_mesh``
     The raw triangulated scan as one FCL BVH (:func:`planning.scene.raw_mesh_scene`).
 ``octree``
@@ -51,7 +55,7 @@ import numpy as np
 
 from worldmodel.errors import InputError
 
-REPRESENTATIONS = ("model", "model_fast", "model_margin", "raw_mesh", "octree")
+REPRESENTATIONS = ("model", "model_fast", "model_margin", "model_bare", "raw_mesh", "octree")
 FIXTURE_SCENES = ("corner", "bowl", "pipe_rack", "quadric_zoo", "mug")
 #: The representation every path is re-checked against, and the baseline of the ratios.
 BASELINE = "raw_mesh"
@@ -281,7 +285,7 @@ def bench_robot(spec: str, scene: BenchScene, base: Sequence[float] | None = Non
 
 def build_representations(scene: BenchScene, margin_k: float = DEFAULT_MARGIN_K,
                           octree_resolution: float | None = None, seed: int = 0) -> dict[str, Any]:
-    """The five checkers of :data:`REPRESENTATIONS`, each with ``size_stats()``."""
+    """The checkers of :data:`REPRESENTATIONS`, each with ``size_stats()``."""
     from .checker import FastChecker
     from .scene import model_scene, octree_scene, raw_mesh_scene
 
@@ -295,6 +299,7 @@ def build_representations(scene: BenchScene, margin_k: float = DEFAULT_MARGIN_K,
         "model": model_scene(scene.model),
         "model_fast": FastChecker(scene.model),
         "model_margin": FastChecker(scene.model, margin=margin_k),
+        "model_bare": FastChecker(scene.model, margin=0.0, residual=False),
         "raw_mesh": raw_mesh_scene(scene.vertices, scene.faces),
         "octree": octree_scene(scene.scan.points, res),
     }
@@ -1039,7 +1044,7 @@ def _results_document(config, scene, robot, checkers, queries, timings, batch, v
         reps.append(rep)
     by = {r["name"]: r for r in reps}
     comparisons = {}
-    for name in ("model", "model_fast", "model_margin", "octree"):
+    for name in ("model", "model_fast", "model_margin", "model_bare", "octree"):
         a, b = by[name], by[BASELINE]
         comparisons[f"{name}_vs_{BASELINE}"] = {
             "collision_check_speedup": _ratio(a["collision_check_us"]["median"], b["collision_check_us"]["median"]),

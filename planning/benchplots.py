@@ -10,7 +10,7 @@ import numpy as np
 
 PLOTS = ("planning_time.png", "collision_cost.png", "data_reduction.png")
 _COLORS = {"model": "#4c72b0", "model_fast": "#55a868", "model_margin": "#8172b2", "raw_mesh": "#c44e52",
-           "octree": "#dd8452"}
+           "octree": "#dd8452", "model_bare": "#937860"}
 
 
 def _figure(width: float = 7.0, height: float = 4.2):

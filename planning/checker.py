@@ -23,7 +23,7 @@ the same ones FCL is built from. Signed distances from a point (negative inside)
   treats the same mesh as a BVH);
 - half-space (a plane without extent): exact.
 
-A margin (k x rms) is subtracted from the distance: the rounded Minkowski sum, which FCL's
+A margin (each primitive's certified margin, or k x rms) is subtracted from the distance: the rounded Minkowski sum, which FCL's
 inflated shapes contain (see :func:`planning.scene.fcl_geometry`).
 
 A capsule (segment ``a-b``, radius ``r``) is checked against each convex piece by
@@ -61,7 +61,7 @@ from .kernels import (
     fused_check, geometry_views, pack_geometry,
 )
 from .robots import kernel_program
-from .scene import has_self_collision, ignored_links, state_array, within_bounds
+from .scene import _margin_label, has_self_collision, ignored_links, state_array, within_bounds
 from .validate import bisection_order, interpolate_states, motion_parameters
 
 _COVERS = ("spheres", "capsules")
@@ -161,8 +161,10 @@ class FastChecker:
     Parameters
     ----------
     model : WorldModel or sequence of Primitive
-    margin : float
-        Inflate every primitive by ``margin x its rms`` (the rounded Minkowski sum).
+    margin : float, optional
+        None: every primitive's own certified margin; a number ``k``: ``k x rms`` of every
+        fitted primitive (:func:`worldmodel.pieces.model_pieces`). Subtracted from the exact
+        distance (the rounded Minkowski sum).
     plane_thickness : float, metres
         Thickness of the prism of a bounded plane (behind its normal), as in FCL's scene.
     cover : {"spheres", "capsules"}
@@ -170,6 +172,10 @@ class FastChecker:
         ``robot.capsules``.
     quadric_sections : int, optional
         Grid resolution of general quadric patch meshes.
+    margin_metres : float, optional
+        One inflation in metres for every primitive instead.
+    residual : bool
+        Include the residual obstacles (``source == "residual"``).
 
     Attributes
     ----------
@@ -179,14 +185,16 @@ class FastChecker:
         Size of the representation, as for :class:`~planning.scene.CollisionScene`.
     """
 
-    def __init__(self, model: Any, margin: float = 0.0, plane_thickness: float = 0.01,
-                 cover: str = "spheres", quadric_sections: int | None = None) -> None:
+    def __init__(self, model: Any, margin: float | None = None, plane_thickness: float = 0.01,
+                 cover: str = "spheres", quadric_sections: int | None = None, *,
+                 margin_metres: float | None = None, residual: bool = True) -> None:
         if cover not in _COVERS:
             raise InputError(f"cover must be one of {', '.join(_COVERS)}, got {cover!r}")
         t0 = time.perf_counter()
         self.cover = cover
-        self.margin = float(margin)
-        self.pieces = model_pieces(model, margin, plane_thickness, quadric_sections)
+        self.margin = _margin_label(margin, margin_metres)
+        self.pieces = model_pieces(model, margin, plane_thickness, quadric_sections, margin_metres=margin_metres,
+                                   residual=residual)
         # the queries take the model as two buffers (planning.kernels.pack_geometry: two
         # arguments to unbox per call instead of ten); the arrays are views into them
         self._gi, self._gf = pack_geometry(*_pack(self.pieces))

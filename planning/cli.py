@@ -28,7 +28,7 @@ def workspace_bounds(model: Any, points: np.ndarray | None, extra: list[np.ndarr
     return allp.min(axis=0) - pad, allp.max(axis=0) + pad
 
 
-def _checker(kind: str, model: Any, margin: float, checker: str, scan: Any, resolution: float):
+def _checker(kind: str, model: Any, margin: float | None, checker: str, scan: Any, resolution: float):
     from .scene import model_scene, octree_scene, raw_mesh_scene
 
     if kind == "model":
@@ -61,8 +61,10 @@ def run_plan(args: argparse.Namespace) -> int:
     from .robots import make_robot
     from .validate import check_path
 
-    if not (math.isfinite(args.margin) and args.margin >= 0):
-        raise InputError(f"--margin must be a non-negative number of rms, got {args.margin}")
+    # None: every primitive's certified margin (the model's own); K: K x rms of each fit
+    margin = None if getattr(args, "margin", None) is None else float(args.margin)
+    if margin is not None and not (math.isfinite(margin) and margin >= 0):
+        raise InputError(f"--margin must be a non-negative number of rms, got {margin}")
     model = WorldModel.load(args.model)
     robot = make_robot(args.robot, base=args.base)
     scan = None
@@ -89,7 +91,7 @@ def run_plan(args: argparse.Namespace) -> int:
     against = args.against
     checker_kind = getattr(args, "checker", None) or "fast"
     res = getattr(args, "octree_resolution", None) or DEFAULT_OCTREE_RESOLUTION
-    checker = _checker(against, model, float(args.margin), checker_kind, scan, res)
+    checker = _checker(against, model, margin, checker_kind, scan, res)
     result = plan(robot, checker, start, goal, planner=args.planner, time_limit=args.time, seed=args.seed,
                   clearance=float(getattr(args, "clearance", 0.0) or 0.0))
 
@@ -98,7 +100,7 @@ def run_plan(args: argparse.Namespace) -> int:
         raw = checker if against == "raw" else _checker("raw", model, 0.0, "fcl", scan, res)
         raw_check = check_path(robot, raw, result.states, step=VALIDATION_STEP)
 
-    extra = {"margin": float(args.margin), "against": against,
+    extra = {"margin": "model" if margin is None else margin, "against": against,
              "checker": checker_kind if against == "model" else "fcl",
              "valid_against_raw": None if raw_check is None else raw_check.valid}
     if raw_check is not None:

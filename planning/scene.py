@@ -655,24 +655,32 @@ class CollisionScene:
         return True, len(states)
 
 
-def model_scene(model: Any, margin: float = 0.0, plane_thickness: float = 0.01,
-                quadric_sections: int | None = None) -> CollisionScene:
+def model_scene(model: Any, margin: float | None = None, plane_thickness: float = 0.01,
+                quadric_sections: int | None = None, *, margin_metres: float | None = None,
+                residual: bool = True) -> CollisionScene:
     """The world model as FCL geometry, one object per convex piece, in one manager.
 
     Parameters
     ----------
     model : WorldModel or sequence of Primitive
-    margin : float
-        Inflate every primitive by ``margin x its rms`` (see :func:`fcl_geometry`).
+    margin : float, optional
+        None: every primitive's own certified margin; a number ``k``: ``k x rms`` of every
+        fitted primitive (:func:`worldmodel.pieces.model_pieces`; FCL grows the shapes, see
+        :func:`fcl_geometry`).
     plane_thickness : float, metres
         Thickness of the prism a bounded plane becomes, behind its normal.
     quadric_sections : int, optional
         Grid resolution of general quadric patch meshes.
+    margin_metres : float, optional
+        One inflation in metres for every primitive instead.
+    residual : bool
+        Include the residual obstacles (``source == "residual"``).
     """
     import fcl
 
     t0 = time.perf_counter()
-    pieces = model_pieces(model, margin, plane_thickness, quadric_sections)
+    pieces = model_pieces(model, margin, plane_thickness, quadric_sections, margin_metres=margin_metres,
+                          residual=residual)
     objects, tris, mem = [], 0, 0
     for piece in pieces:
         geom, tf, nt, nb = fcl_geometry(piece)
@@ -681,9 +689,17 @@ def model_scene(model: Any, margin: float = 0.0, plane_thickness: float = 0.01,
         mem += nb
     prims = getattr(model, "primitives", model)
     scene = CollisionScene("model", objects, primitives=len(prims), triangles=tris, memory_bytes=mem,
-                           build_seconds=0.0, stats={"pieces": len(pieces), "margin": float(margin)})
+                           build_seconds=0.0, stats={"pieces": len(pieces), "margin": _margin_label(margin, margin_metres)})
     scene.build_seconds = time.perf_counter() - t0
     return scene
+
+
+def _margin_label(margin: float | None, margin_metres: float | None) -> str | float:
+    """How a scene's pieces were inflated, for its stats: ``"model"`` (own margins), k (x rms)
+    or ``"<x> m"``."""
+    if margin_metres is not None:
+        return f"{float(margin_metres):g} m"
+    return "model" if margin is None else float(margin)
 
 
 def raw_mesh_scene(vertices: np.ndarray, faces: np.ndarray) -> CollisionScene:

@@ -230,7 +230,7 @@ def test_summary_tables(result, capsys):
         assert name in text
     assert "data reduction" in text
     md = (out / "summary.md").read_text()
-    assert md.count("\n| model") == 3 and "| raw_mesh |" in md
+    assert md.count("\n| model") == 4 and "| raw_mesh |" in md  # model, model_fast, model_margin, model_bare
     combined = bench.combined_markdown([out / "results.json", out / "results.json"])
     for text in (md, combined):
         for block in text.split("\n\n"):

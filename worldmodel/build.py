@@ -88,6 +88,29 @@ def _detected_primitives(scan: Scan, seg) -> tuple[list[Primitive], np.ndarray]:
     return prims, ids
 
 
+def with_margins(prims: list[Primitive], points: np.ndarray, ids: np.ndarray) -> list[Primitive]:
+    """Each primitive with its certified ``margin`` (:func:`worldmodel.fit.margins.certified_margin`
+    of its inliers' orthogonal distances from its surface).
+
+    Parameters
+    ----------
+    prims : list of Primitive
+    points : (N, 3) float64, metres, scan frame
+    ids : (N,) int64
+        Per point: the id of the primitive it is an inlier of, -1 none.
+    """
+    from .fit.margins import certified_margin
+
+    order = np.argsort(ids, kind="stable")
+    sorted_ids = ids[order]
+    out = []
+    for p in prims:
+        lo, hi = np.searchsorted(sorted_ids, [p.id, p.id + 1])
+        d = p.distance(points[order[lo:hi]]) if hi > lo else np.zeros(0)
+        out.append(p.with_fit(margin=certified_margin(d)))
+    return out
+
+
 def build_model_with_labels(scan: Scan, labels: np.ndarray | None = None, seed: int = 0, *,
                             raw_triangles: int | None = None) -> tuple[WorldModel, np.ndarray]:
     """:func:`build_model` that also returns the per-finite-point primitive ids (-1 none)."""
@@ -122,6 +145,7 @@ def build_model_with_labels(scan: Scan, labels: np.ndarray | None = None, seed: 
     if detected:
         prims = sorted(prims + detected, key=lambda p: p.id)
         ids = np.where(detected_ids >= 0, detected_ids, ids)
+    prims = with_margins(prims, scan.points, ids)
     if failures:
         extra["unfitted_segments"] = {str(k): v for k, v in sorted(failures.items())}
     model = WorldModel(

@@ -165,7 +165,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--planner", default="RRTConnect")
     s.add_argument("--time", type=float, default=5.0, help="time limit, seconds")
     s.add_argument("--seed", type=int, default=0)
-    s.add_argument("--margin", type=float, default=0.0, help="inflate primitives by this many rms")
+    s.add_argument("--margin", type=float, default=None,
+                   help="inflate fitted primitives by this many rms instead of their certified margins "
+                        "(0: the bare fitted surfaces)")
     s.add_argument("--against", choices=["model", "raw", "octree"], default="model")
     s.add_argument("--scan", help="the scan the model came from (for raw/octree and validation)")
     s.add_argument("--base", type=_floats, default=None, help="robot base pose x,y,z[,roll,pitch,yaw]")

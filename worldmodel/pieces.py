@@ -18,7 +18,7 @@ from .errors import InputError
 from .polygon import convex_polygon_pieces
 from .primitives import Box, Cone, Convex, Cylinder, Ellipsoid, Plane, Primitive, Quadric, Sphere, orthonormal_frame
 
-__all__ = ["CONE_SECTIONS", "Piece", "hull_mesh", "icosahedron_vertices", "model_pieces", "piece_solid_vertices", "plane_frame"]
+__all__ = ["CONE_SECTIONS", "Piece", "hull_mesh", "icosahedron_vertices", "model_pieces", "piece_solid_vertices", "plane_frame", "primitive_margin"]
 
 # Sides of the polygon that stands for a cone's circular rims in FCL (circumscribed, so the
 # FCL solid contains the true frustum; the excess is r * (1/cos(pi/N) - 1) = 0.12 % of r).
@@ -45,7 +45,8 @@ class Piece:
     primitive_id : int
         The id of the primitive it comes from.
     margin : float, metres
-        The inflation the piece must be given (k x rms of its primitive): the fast checker
+        The inflation the piece must be given (its primitive's certified margin, or the
+        override of :func:`model_pieces`): the fast checker
         subtracts it from the exact distance (a rounded Minkowski sum); FCL, which has no
         rounded shapes, grows sizes and radii (a superset of that sum, see
         :func:`fcl_geometry`).
@@ -65,35 +66,73 @@ def plane_frame(plane: Plane) -> tuple[np.ndarray, np.ndarray]:
     return plane.normal * plane.offset, r
 
 
-def model_pieces(model_or_primitives: Any, margin: float = 0.0, plane_thickness: float = 0.01,
-                 quadric_sections: int | None = None) -> list[Piece]:
+def model_pieces(model_or_primitives: Any, margin: float | None = None, plane_thickness: float = 0.01,
+                 quadric_sections: int | None = None, *, margin_metres: float | None = None,
+                 residual: bool = True) -> list[Piece]:
     """Decompose a world model into :class:`Piece` solids.
+
+    Every consumer (FCL scenes, the compiled checker, exporters, previews) calls this with
+    the same margin choice, so they all answer for the same solids. The choices:
+
+    - default (``margin=None``, ``margin_metres=None``): each primitive's own certified
+      ``margin`` (metres, written by the build; see :mod:`worldmodel.fit.margins`), 0 where
+      the model states none (models written before margins existed);
+    - ``margin=k``: each fitted primitive inflated by ``k x its rms`` (the older rule; ``0``
+      gives the bare fitted surfaces); residual obstacles (``source == "residual"``) keep
+      their own margin, since they have no fitted surface whose rms could scale;
+    - ``margin_metres=x``: every primitive inflated by ``x`` metres.
 
     Parameters
     ----------
     model_or_primitives : WorldModel or sequence of Primitive
-    margin : float
-        Inflate each primitive by ``margin x its rms`` (metres); 0 for the fitted surfaces.
+    margin : float, optional
+        Inflation in units of each primitive's rms (see above).
     plane_thickness : float, metres
         A bounded plane becomes the prism of its extent polygon this thick, on the back
         side of its normal (the side the scanner did not see).
     quadric_sections : int, optional
         Grid resolution of the patch mesh of a general quadric (its ``to_mesh`` default).
+    margin_metres : float, optional
+        One inflation for every primitive, metres (excludes ``margin``).
+    residual : bool
+        Include the residual obstacles (False: the fitted surfaces only, the "bare" model).
 
     Returns
     -------
     list of Piece
+
+    Examples
+    --------
+    >>> from worldmodel.primitives import Sphere
+    >>> s = Sphere(id=0, rms=0.001, margin=0.004, center=[0, 0, 0], radius=1.0)
+    >>> [p.margin for p in model_pieces([s])], [p.margin for p in model_pieces([s], margin=3)]
+    ([0.004], [0.003])
     """
     prims = getattr(model_or_primitives, "primitives", model_or_primitives)
-    if not (math.isfinite(margin) and margin >= 0):
+    if margin is not None and margin_metres is not None:
+        raise InputError("give either margin (rms units) or margin_metres, not both")
+    if margin is not None and not (math.isfinite(margin) and margin >= 0):
         raise InputError(f"margin must be a non-negative number of rms, got {margin}")
+    if margin_metres is not None and not (math.isfinite(margin_metres) and margin_metres >= 0):
+        raise InputError(f"margin_metres must be a non-negative number of metres, got {margin_metres}")
     if not (math.isfinite(plane_thickness) and plane_thickness > 0):
         raise InputError(f"plane_thickness must be positive, got {plane_thickness}")
     out: list[Piece] = []
     for prim in prims:
-        m = float(margin) * float(prim.rms)
-        out.extend(_primitive_pieces(prim, m, plane_thickness, quadric_sections))
+        if prim.source == "residual" and not residual:
+            continue
+        out.extend(_primitive_pieces(prim, primitive_margin(prim, margin, margin_metres), plane_thickness,
+                                     quadric_sections))
     return out
+
+
+def primitive_margin(prim: Primitive, margin: float | None = None, margin_metres: float | None = None) -> float:
+    """The inflation (metres) :func:`model_pieces` gives ``prim`` for a margin choice."""
+    if margin_metres is not None:
+        return float(margin_metres)
+    if margin is None or prim.source == "residual":
+        return float(prim.margin or 0.0)
+    return float(margin) * float(prim.rms)
 
 
 def _primitive_pieces(prim: Primitive, m: float, thickness: float, sections: int | None) -> list[Piece]:
