@@ -72,12 +72,60 @@ _GEOMETRY_SLOTS = (S_G_KINDS, S_G_STARTS, S_G_MARGINS, S_G_DATA, S_G_LO, S_G_HI,
 
 # ---- packing the model -----------------------------------------------------------------
 
+#: Residual obstacles share one broad-phase box this many at a time.
+RESIDUAL_GROUP = 8
+
+
 def _frame(origin: np.ndarray, rotation: np.ndarray) -> list[float]:
     return list(np.asarray(origin, float)) + list(np.asarray(rotation, float).ravel())
 
 
-def _pack(pieces: list[Piece]):
-    """Flatten pieces into (kinds, starts, margins, data, lo, hi, group start/end/lo/hi)."""
+def spatial_order(pieces: list[Piece], leaf: int = RESIDUAL_GROUP) -> tuple[list[Piece], list[tuple[int, int]]]:
+    """Pieces reordered for the broad phase, and their groups as (start, end) index pairs.
+
+    Each fitted piece is a group of its own (a primitive's box is tight). Residual obstacles
+    are many small boxes: they are grouped ``leaf`` at a time by a k-d split of their
+    centres, so a query skips a whole group of far ones with one box test.
+    """
+    fits = [p for p in pieces if p.source == "fit"]
+    rest = [p for p in pieces if p.source != "fit"]
+    groups = [(i, i + 1) for i in range(len(fits))]
+    if not rest:
+        return fits, groups
+    centres = np.array([_piece_centre(p) for p in rest])
+    stack, leaves = [np.arange(len(rest))], []
+    while stack:
+        idx = stack.pop()
+        if len(idx) <= leaf:
+            leaves.append(idx)
+            continue
+        c = centres[idx]
+        axis = int(np.argmax(np.ptp(c, axis=0)))
+        order = idx[np.argsort(c[:, axis], kind="stable")]
+        half = len(order) // 2
+        stack.extend([order[half:], order[:half]])
+    out = list(fits)
+    for idx in leaves:
+        groups.append((len(out), len(out) + len(idx)))
+        out.extend(rest[i] for i in idx)
+    return out, groups
+
+
+def _piece_centre(piece: Piece) -> np.ndarray:
+    p = piece.params
+    for key in ("center", "origin", "apex"):
+        if key in p:
+            return np.asarray(p[key], dtype=np.float64)
+    if "vertices" in p:
+        return np.asarray(p["vertices"], dtype=np.float64).mean(axis=0)
+    return np.zeros(3)
+
+
+def _pack(pieces: list[Piece], piece_groups: list[tuple[int, int]] | None = None):
+    """Flatten pieces into (kinds, starts, margins, data, lo, hi, group start/end/lo/hi).
+
+    ``piece_groups``: (start, end) ranges of pieces that share a broad-phase box (default:
+    one group per piece)."""
     kinds: list[int] = []
     starts: list[int] = []
     margins: list[float] = []
@@ -85,6 +133,7 @@ def _pack(pieces: list[Piece]):
     lo: list[np.ndarray] = []
     hi: list[np.ndarray] = []
     groups: list[tuple[int, int]] = []
+    piece_rows: list[tuple[int, int]] = []
 
     def add(kind: int, values: list[float], box_lo: np.ndarray, box_hi: np.ndarray, m: float) -> None:
         kinds.append(kind)
@@ -142,8 +191,11 @@ def _pack(pieces: list[Piece]):
                 add(K_TRIANGLE, list(tri[t].ravel()), tlo[t], thi[t], m)
         else:
             raise ValueError(f"unknown piece kind {piece.kind!r}")
-        if len(kinds) > first:
-            groups.append((first, len(kinds)))
+        piece_rows.append((first, len(kinds)))
+    for s_, e_ in (piece_groups if piece_groups is not None else [(i, i + 1) for i in range(len(pieces))]):
+        first, last = piece_rows[s_][0], piece_rows[e_ - 1][1]
+        if last > first:
+            groups.append((first, last))
     lo_a = np.array(lo, dtype=np.float64).reshape(-1, 3)
     hi_a = np.array(hi, dtype=np.float64).reshape(-1, 3)
     gstart = np.array([g[0] for g in groups], dtype=np.int64)
@@ -193,11 +245,11 @@ class FastChecker:
         t0 = time.perf_counter()
         self.cover = cover
         self.margin = _margin_label(margin, margin_metres)
-        self.pieces = model_pieces(model, margin, plane_thickness, quadric_sections, margin_metres=margin_metres,
-                                   residual=residual)
+        self.pieces, piece_groups = spatial_order(model_pieces(model, margin, plane_thickness, quadric_sections,
+                                                               margin_metres=margin_metres, residual=residual))
         # the queries take the model as two buffers (planning.kernels.pack_geometry: two
         # arguments to unbox per call instead of ten); the arrays are views into them
-        self._gi, self._gf = pack_geometry(*_pack(self.pieces))
+        self._gi, self._gf = pack_geometry(*_pack(self.pieces, piece_groups))
         self._geometry = geometry_views.py_func(self._gi, self._gf)
         (self._kinds, self._starts, self._margins, self._data, self._lo, self._hi,
          self._glo, self._ghi, self._gstart, self._gend) = self._geometry

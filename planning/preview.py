@@ -12,6 +12,8 @@ Two outputs from one scene builder:
 Scene tree (every node is a toggleable layer in the viewer's "Open Controls -> Scene"):
 
 - ``/worldmodel/model/<type>_<id>``: each primitive's bounded display mesh, coloured by type;
+- ``/worldmodel/residual``: the residual obstacles (``"source": "residual"``), one object in
+  :data:`RESIDUAL_COLOR`;
 - ``/worldmodel/scan/modeled`` and ``/worldmodel/scan/unmodeled``: the (sub-sampled) scan
   points, coloured by segment, residual or their own rgb;
 - ``/worldmodel/raw_mesh``: the raw triangulated scan (optional, hidden at first);
@@ -69,6 +71,8 @@ TYPE_COLORS: dict[str, int] = {
     "quadric": 0xBCBD22,
 }
 UNMODELED_COLOR = 0x9A9A9A
+# Residual obstacles (points no fitted surface explains): a colour no primitive type uses.
+RESIDUAL_COLOR = 0xF0E442
 RAW_MESH_COLOR = 0xB4B4B4
 PATH_COLOR = 0xD62728
 ROBOT_COLOR = 0xE8E8E8
@@ -853,9 +857,14 @@ def build_scene(vis, model: WorldModel, scan: Scan | None = None, path: dict | N
     # -- primitives
     meshes = []
     _entry_primitive: dict[str, int] = {}
+    residual_meshes = []
     for prim in model.primitives:
         mesh, why = _safe_mesh(prim)
         meshes.append(mesh)
+        if prim.source == "residual":  # drawn together below, in their own colour
+            if mesh is not None:
+                residual_meshes.append(mesh)
+            continue
         name = f"/worldmodel/model/{primitive_name(prim)}"
         colour = TYPE_COLORS.get(prim.type, 0xFFFFFF)
         text = f"{_describe(prim)}; {prim.inliers} inliers, rms {prim.rms * 1000:.3g} mm"
@@ -867,6 +876,19 @@ def build_scene(vis, model: WorldModel, scan: Scan | None = None, path: dict | N
         _entry_primitive[name] = prim.id
         summary.paths.append(name)
         boxes.append(np.array([mesh.vertices.min(axis=0), mesh.vertices.max(axis=0)]))
+
+    if residual_meshes:
+        # hundreds of small obstacles: one object and one legend line
+        import trimesh
+
+        merged = trimesh.util.concatenate(residual_meshes)
+        name = "/worldmodel/residual"
+        vis[name].set_object(_mesh_object(merged.vertices, merged.faces, RESIDUAL_COLOR, PRIMITIVE_OPACITY))
+        n_pts = sum(p.inliers for p in model.primitives if p.source == "residual")
+        summary.entries.append(LegendEntry(name, RESIDUAL_COLOR, f"{len(residual_meshes)} residual obstacles "
+                                           f"covering {n_pts} points no fitted surface explains"))
+        summary.paths.append(name)
+        boxes.append(np.array([merged.vertices.min(axis=0), merged.vertices.max(axis=0)]))
 
     # -- levels of detail of convex primitives
     convex = [p for p in model.primitives if p.type == "convex"]

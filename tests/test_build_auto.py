@@ -133,5 +133,5 @@ def test_models_of_the_simulated_scenes_meet_the_issue_criteria(scene):
         if surf.type == "cylinder":
             assert abs(prim.axis @ surf.axis) > math.cos(math.radians(3))
     # anything else is the second plane of a two-plane class
-    extra = [p for p in model.primitives if p.id not in best]
+    extra = [p for p in model.primitives if p.id not in best and p.source == "fit"]  # residual obstacles are no fit
     assert len(extra) <= 2, [(p.type, p.inliers) for p in extra]

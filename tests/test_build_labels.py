@@ -33,7 +33,7 @@ def test_build_model_fits_each_label(rng):
     labels = labels.copy()
     labels[:4] = 9  # a 4-point segment cannot be fitted
     model, ids = build_model_with_labels(Scan(points=pts), labels, seed=0)
-    by_id = {p.id: p for p in model.primitives}
+    by_id = {p.id: p for p in model.primitives if p.source == "fit"}  # residual obstacles follow
     assert set(by_id) == {2, 5, 7}
     assert isinstance(by_id[7], Plane) and abs(by_id[7].normal[2]) > 0.9999
     assert isinstance(by_id[2], Cylinder) and by_id[2].radius == pytest.approx(0.2, rel=0.01)
@@ -44,7 +44,7 @@ def test_build_model_fits_each_label(rng):
     assert np.all(ids[:4] == -1)
     assert "9" in model.stats["unfitted_segments"]
     assert 34 <= model.unmodeled_points <= 34 + 0.01 * len(pts)
-    assert model.unmodeled_points == len(pts) - sum(p.inliers for p in model.primitives)
+    assert model.unmodeled_points == len(pts) - sum(p.inliers for p in by_id.values())
     assert model.stats["point_to_parameter_reduction"] > 50
     assert build_model(Scan(points=pts[4:]), labels[4:]).primitives[0].id in (2, 5, 7)
 
@@ -62,7 +62,13 @@ def test_fit_command_with_labels_and_point_labels(tmp_path, rng, capsys):
     text = capsys.readouterr().out
     assert "cylinder" in text and "sphere" in text and "plane" in text
     doc = json.loads(out.read_text())
-    assert doc["format"] == "worldmodel" and len(doc["primitives"]) == 3
+    fits = [p for p in doc["primitives"] if p.get("source", "fit") == "fit"]
+    assert doc["format"] == "worldmodel" and len(fits) == 3
+    # the 30 clutter points (one cloud over 2 m) are covered by residual obstacles
+    residual = [p for p in doc["primitives"] if p.get("source") == "residual"]
+    cov = doc["stats"]["coverage"]
+    assert len(residual) == cov["residual_obstacles"] and sum(p["inliers"] for p in residual) == cov["residual_points"]
+    assert all(p["margin"] > 0 for p in doc["primitives"])
     ids = np.load(pl)
     assert ids.dtype == np.int64 and ids.shape == (len(pts),)
     assert ids[10] == -2 and ids[1200] == -2

@@ -66,8 +66,9 @@ def test_build_writes_margins_that_bound_the_inliers():
 
     sim = load_scene("corner", seed=0)
     model, ids = build_model_with_labels(sim.scan, labels=sim.labels)
-    assert model.primitives
-    for p in model.primitives:
+    fits = [p for p in model.primitives if p.source == "fit"]
+    assert fits
+    for p in fits:
         d = p.distance(sim.scan.points[ids == p.id])
         assert p.margin is not None and p.margin > p.rms
         # at least 99.9 % of its own inliers within the margin (exact below 2995 inliers)

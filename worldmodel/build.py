@@ -112,8 +112,9 @@ def with_margins(prims: list[Primitive], points: np.ndarray, ids: np.ndarray) ->
 
 
 def build_model_with_labels(scan: Scan, labels: np.ndarray | None = None, seed: int = 0, *,
-                            raw_triangles: int | None = None) -> tuple[WorldModel, np.ndarray]:
-    """:func:`build_model` that also returns the per-finite-point primitive ids (-1 none)."""
+                            raw_triangles: int | None = None, cover: bool = True) -> tuple[WorldModel, np.ndarray]:
+    """:func:`build_model` that also returns the per-finite-point primitive ids (-1 none:
+    residual obstacles do not label points)."""
     t0 = time.perf_counter()
     kinds = None
     extra: dict = {}
@@ -148,6 +149,13 @@ def build_model_with_labels(scan: Scan, labels: np.ndarray | None = None, seed: 
     prims = with_margins(prims, scan.points, ids)
     if failures:
         extra["unfitted_segments"] = {str(k): v for k, v in sorted(failures.items())}
+    if cover:
+        from .cover import cover_points
+
+        first = max((p.id for p in prims), default=-1) + 1
+        cov = cover_points(scan.points, prims, first, viewpoint=scan.viewpoint[:3])
+        prims = prims + cov.obstacles
+        extra["coverage"] = cov.stats()
     model = WorldModel(
         primitives=prims,
         source={"path": scan.path or "", "points": int(scan.input_points), "finite_points": int(len(scan))},
@@ -160,7 +168,7 @@ def build_model_with_labels(scan: Scan, labels: np.ndarray | None = None, seed: 
 
 
 def build_model(scan: Scan, labels: np.ndarray | None = None, seed: int = 0, *,
-                raw_triangles: int | None = None) -> WorldModel:
+                raw_triangles: int | None = None, cover: bool = True) -> WorldModel:
     """Build a world model from a scan.
 
     Parameters
@@ -176,20 +184,32 @@ def build_model(scan: Scan, labels: np.ndarray | None = None, seed: int = 0, *,
         Seeds segmentation and the robust fits.
     raw_triangles : int, optional
         Triangles of the raw triangulated scan (for the reduction statistics).
+    cover : bool
+        Cover every point that no fitted solid holds (and that is not an isolated outlier)
+        with residual obstacles (:mod:`worldmodel.cover`); False leaves only the fits.
 
     Returns
     -------
     WorldModel
-        Points of unlabelled or unfittable segments, and segment outliers, count as
-        ``unmodeled_points``.
+        Every fitted primitive carries its certified ``margin``
+        (:mod:`worldmodel.fit.margins`); residual obstacles follow the fits
+        (``source="residual"``); ``stats["coverage"]`` counts them and the isolated
+        outliers. Points of unlabelled or unfittable segments, and segment outliers, count
+        as ``unmodeled_points`` (points no fitted surface explains).
     """
-    return build_model_with_labels(scan, labels, seed, raw_triangles=raw_triangles)[0]
+    return build_model_with_labels(scan, labels, seed, raw_triangles=raw_triangles, cover=cover)[0]
 
 
 def _table(model: WorldModel) -> str:
-    rows = [f"{'id':>5}  {'type':<10} {'class':<28} {'inliers':>8}  {'rms (m)':>10}"]
+    rows = [f"{'id':>5}  {'type':<10} {'class':<28} {'inliers':>8}  {'rms (m)':>10}  {'margin (m)':>10}"]
     for p in model.primitives:
-        rows.append(f"{p.id:>5}  {p.type:<10} {p.quadric_class or '-':<28} {p.inliers:>8}  {p.rms:>10.5f}")
+        if p.source == "fit":
+            rows.append(f"{p.id:>5}  {p.type:<10} {p.quadric_class or '-':<28} {p.inliers:>8}  {p.rms:>10.5f}  "
+                        f"{p.margin if p.margin is not None else float('nan'):>10.5f}")
+    cov = model.stats.get("coverage")
+    if cov:
+        rows.append(f"residual obstacles: {cov['residual_obstacles']} boxes covering {cov['residual_points']} points "
+                    f"no fitted solid holds; {cov['isolated_outliers']} isolated outliers left out")
     return "\n".join(rows)
 
 

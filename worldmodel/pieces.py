@@ -9,7 +9,7 @@ consumer answers for the same solids.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -52,12 +52,16 @@ class Piece:
         :func:`fcl_geometry`).
     params : dict
         The fields listed under ``kind``, as float64 arrays or floats.
+    source : str
+        Its primitive's ``source``: ``"fit"`` or ``"residual"`` (an obstacle covering
+        points no fitted surface explains; previews colour them apart).
     """
 
     kind: str
     primitive_id: int
     margin: float
     params: dict[str, Any] = field(default_factory=dict)
+    source: str = "fit"
 
 
 def plane_frame(plane: Plane) -> tuple[np.ndarray, np.ndarray]:
@@ -121,8 +125,11 @@ def model_pieces(model_or_primitives: Any, margin: float | None = None, plane_th
     for prim in prims:
         if prim.source == "residual" and not residual:
             continue
-        out.extend(_primitive_pieces(prim, primitive_margin(prim, margin, margin_metres), plane_thickness,
-                                     quadric_sections))
+        pieces = _primitive_pieces(prim, primitive_margin(prim, margin, margin_metres), plane_thickness,
+                                   quadric_sections)
+        if prim.source != "fit":
+            pieces = [replace(pc, source=prim.source) for pc in pieces]
+        out.extend(pieces)
     return out
 
 

@@ -1,0 +1,273 @@
+"""Complete coverage: every scan point that is not an isolated outlier lies in the obstacle set.
+
+After the fits (and their certified margins) some points are still outside every solid:
+clutter and small objects no primitive explains, segments too small or too irregular to fit,
+mixed pixels, the parts of a surface beyond its fitted extent. This stage
+
+1. finds them (:func:`worldmodel.solids.covered` against the fitted primitives' pieces,
+   each inflated by its margin);
+2. drops the *isolated outliers* among them by a documented test
+   (:func:`isolated_outliers`), whose count the model's stats report;
+3. covers the rest with *residual obstacles* (:func:`residual_boxes`): the points are split
+   recursively into compact cells, each cell becomes one oriented ``box`` around its points
+   (``"source": "residual"``, ``margin`` = the local point spacing, so the raw mesh's
+   triangles between neighbouring samples are inside too).
+
+Boxes, rather than convex hulls, because the compiled checker's box distance is the
+cheapest closed form it has (a few flops; a hull costs a plane test per face), and a cell
+that is thin in one direction (a patch of clutter seen from one side) is tight as a thin
+box. A cell is accepted when it is at most :data:`MAX_EXTENT_SPACINGS` point spacings long
+and at most :data:`MAX_THICKNESS_SPACINGS` thick, or at most :data:`MIN_EXTENT_SPACINGS`
+long whatever its shape, so no box reaches more than a few centimetres into space its
+points do not fill.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import InputError
+from .primitives import Box, Primitive
+
+__all__ = ["ISOLATION_FACTOR", "CoverResult", "cover_points", "isolated_outliers", "residual_boxes",
+           "second_neighbour_distance"]
+
+#: A point is isolated when its second-nearest neighbour is farther than this many times the
+#: scan's median angular spacing at the point's range. Points of real surfaces in the
+#: simulated scenes reach 9.4 (a rack post seen edge-on, 3 seeds of each scene); 15 leaves
+#: a factor 1.6 and still drops 40-70 % of the gross outliers (the rest are covered).
+ISOLATION_FACTOR = 15.0
+#: Residual cells: accepted when at most MAX_EXTENT long and MAX_THICKNESS thick, or at most
+#: MIN_EXTENT long (all in point spacings at the cell's range).
+MAX_EXTENT_SPACINGS = 40.0
+MAX_THICKNESS_SPACINGS = 4.0
+MIN_EXTENT_SPACINGS = 10.0
+
+
+@dataclass(frozen=True)
+class CoverResult:
+    """What :func:`cover_points` did.
+
+    Attributes
+    ----------
+    obstacles : list of Box
+        The residual obstacles (``source="residual"``), ids from ``first_id`` on.
+    uncovered : (N,) bool
+        Points outside every fitted solid (before the residual obstacles).
+    outliers : (N,) bool
+        The isolated outliers among them (left out of the obstacle set).
+    seconds : float
+    """
+
+    obstacles: list[Box]
+    uncovered: np.ndarray
+    outliers: np.ndarray
+    seconds: float
+
+    def stats(self) -> dict:
+        """The model's ``stats["coverage"]`` block."""
+        return {
+            "uncovered_points": int(self.uncovered.sum()),
+            "isolated_outliers": int(self.outliers.sum()),
+            "residual_obstacles": len(self.obstacles),
+            "residual_points": int(self.uncovered.sum() - self.outliers.sum()),
+            "outlier_test": (f"second-nearest neighbour farther than {ISOLATION_FACTOR:g} x the scan's median "
+                             "angular spacing at the point's range"),
+            "seconds": round(self.seconds, 4),
+        }
+
+
+def _ranges(points: np.ndarray, origin: np.ndarray) -> np.ndarray:
+    r = np.linalg.norm(points - origin, axis=1)
+    scale = float(np.median(r)) if len(r) else 1.0
+    return np.maximum(r, 1e-3 * max(scale, 1e-12))
+
+
+def second_neighbour_distance(points: np.ndarray, tree=None) -> np.ndarray:
+    """(N,) distance from each point to its second-nearest *distinct* other point, metres."""
+    from scipy.spatial import cKDTree
+
+    pts = np.asarray(points, dtype=np.float64)
+    uniq, inverse = np.unique(pts, axis=0, return_inverse=True)
+    inverse = inverse.ravel()
+    if len(uniq) < 3:
+        return np.full(len(pts), np.inf)
+    t = cKDTree(uniq)
+    d, _ = t.query(uniq, k=3)
+    return d[inverse, 2]
+
+
+def isolated_outliers(points: np.ndarray, candidates: np.ndarray, viewpoint: np.ndarray | None = None,
+                      d2: np.ndarray | None = None) -> np.ndarray:
+    """Which of the candidate points are isolated gross outliers.
+
+    The test: a range scanner samples surfaces at a fixed angular step, so the distance
+    from a surface point to its second-nearest distinct neighbour, divided by its range
+    from the sensor, is about the same everywhere (larger where a surface is seen
+    obliquely). A point whose second-neighbour distance exceeds ``ISOLATION_FACTOR`` times
+    the scan's median of that ratio, times its own range, has fewer than two points within
+    that distance: it is no part of a sampled surface, nor of a thin structure (a cable
+    and a table leg are lines of points, each with two neighbours about one step away).
+
+    Parameters
+    ----------
+    points : (N, 3) float64, metres
+    candidates : (N,) bool
+        The points to test (the uncovered ones).
+    viewpoint : (3,) float64, optional
+        The sensor position (the scan's frame origin when not given).
+    d2 : (N,) float64, optional
+        :func:`second_neighbour_distance` of ``points``, when already computed.
+
+    Returns
+    -------
+    (N,) bool
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> g = np.stack(np.meshgrid(np.arange(30), np.arange(30)), -1).reshape(-1, 2) * 0.01
+    >>> cable = np.column_stack([np.full(40, 0.5), np.zeros(40), 1 - 0.01 * np.arange(40)])
+    >>> pts = np.vstack([np.column_stack([g, np.ones(len(g))]), cable, [[0.15, 0.15, 0.5]]])
+    >>> isolated_outliers(pts, np.ones(len(pts), bool)).nonzero()[0].tolist()
+    [940]
+    """
+    pts = np.asarray(points, dtype=np.float64)
+    cand = np.asarray(candidates, dtype=bool)
+    if cand.shape != (len(pts),):
+        raise InputError(f"candidates must have one entry per point ({len(pts)}), got {cand.shape}")
+    out = np.zeros(len(pts), dtype=bool)
+    if not cand.any() or len(pts) < 3:
+        return out
+    if d2 is None:
+        d2 = second_neighbour_distance(pts)
+    origin = np.zeros(3) if viewpoint is None else np.asarray(viewpoint, dtype=np.float64)[:3]
+    r = _ranges(pts, origin)
+    finite = np.isfinite(d2)
+    if not finite.any():
+        return out
+    angular = float(np.median(d2[finite] / r[finite]))
+    out[cand] = d2[cand] > ISOLATION_FACTOR * angular * r[cand]
+    return out
+
+
+def _cells(points: np.ndarray, spacing: np.ndarray) -> list[np.ndarray]:
+    """Split point indices recursively (midpoint of the longest principal extent) until each
+    cell meets the acceptance rule of the module doc."""
+    stack = [np.arange(len(points))]
+    cells = []
+    while stack:
+        idx = stack.pop()
+        p = points[idx]
+        s = float(np.median(spacing[idx]))
+        if len(idx) <= 4:
+            cells.append(idx)
+            continue
+        c = p.mean(axis=0)
+        _, _, vt = np.linalg.svd(p - c, full_matrices=False)
+        proj = (p - c) @ vt.T
+        ext = np.ptp(proj, axis=0)
+        longest = float(ext.max())
+        if longest <= MIN_EXTENT_SPACINGS * s or (longest <= MAX_EXTENT_SPACINGS * s
+                                                   and float(ext.min()) <= MAX_THICKNESS_SPACINGS * s):
+            cells.append(idx)
+            continue
+        axis = int(np.argmax(ext))
+        mid = 0.5 * (proj[:, axis].min() + proj[:, axis].max())
+        left = proj[:, axis] <= mid
+        if left.all() or not left.any():  # coincident along the axis: cannot split further
+            cells.append(idx)
+            continue
+        stack.extend([idx[~left], idx[left]])
+    return cells
+
+
+def residual_boxes(points: np.ndarray, spacing: np.ndarray, first_id: int = 0) -> list[Box]:
+    """Oriented boxes covering points, one per compact cell (module doc).
+
+    Parameters
+    ----------
+    points : (N, 3) float64, metres
+    spacing : (N,) float64, metres
+        Each point's typical sample spacing (second-neighbour distance); sets the cell sizes,
+        the boxes' minimum thickness and their margins.
+    first_id : int
+        Id of the first box; the others follow.
+
+    Returns
+    -------
+    list of Box
+        Each contains its cell's points; ``inliers`` = their count, ``rms`` 0, ``margin`` =
+        the cell's median spacing, ``source="residual"``.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> pts = np.random.default_rng(0).uniform(0, 0.01, (50, 3))
+    >>> [(b.id, b.type, b.source, b.inliers) for b in residual_boxes(pts, np.full(50, 0.002), first_id=7)]
+    [(7, 'box', 'residual', 50)]
+    """
+    pts = np.asarray(points, dtype=np.float64)
+    sp = np.asarray(spacing, dtype=np.float64)
+    if len(pts) == 0:
+        return []
+    finite = np.isfinite(sp) & (sp > 0)
+    fill = float(np.median(sp[finite])) if finite.any() else 1e-3
+    sp = np.where(finite, sp, fill)
+    boxes = []
+    for idx in _cells(pts, sp):
+        p = pts[idx]
+        s = float(np.median(sp[idx]))
+        c = p.mean(axis=0)
+        if len(p) >= 3:
+            _, _, vt = np.linalg.svd(p - c, full_matrices=False)
+            rot = vt.T
+            if np.linalg.det(rot) < 0:
+                rot[:, 2] *= -1
+        else:
+            rot = np.eye(3)
+        proj = (p - c) @ rot
+        lo, hi = proj.min(axis=0), proj.max(axis=0)
+        centre = c + rot @ ((lo + hi) / 2)
+        size = np.maximum(hi - lo, 0.5 * s)  # a flat or single-point cell still has a volume
+        boxes.append(Box(id=first_id + len(boxes), inliers=len(idx), rms=0.0, margin=s, source="residual",
+                         center=centre, rotation=rot, size=size))
+    return boxes
+
+
+def cover_points(points: np.ndarray, fitted: list[Primitive], first_id: int,
+                 viewpoint: np.ndarray | None = None) -> CoverResult:
+    """Residual obstacles for the points no fitted primitive's solid (with its margin) holds.
+
+    Parameters
+    ----------
+    points : (N, 3) float64, metres, scan frame
+    fitted : list of Primitive
+        The fitted primitives, margins set.
+    first_id : int
+        Id of the first residual obstacle (above every fitted primitive's id).
+    viewpoint : (3,) float64, optional
+        The sensor position.
+
+    Returns
+    -------
+    CoverResult
+    """
+    import time
+
+    from .pieces import model_pieces
+    from .solids import covered
+
+    t0 = time.perf_counter()
+    pts = np.asarray(points, dtype=np.float64)
+    inside = covered(model_pieces(fitted), pts) if fitted else np.zeros(len(pts), bool)
+    uncovered = ~inside
+    if not uncovered.any():
+        return CoverResult([], uncovered, np.zeros(len(pts), bool), time.perf_counter() - t0)
+    d2 = second_neighbour_distance(pts)
+    outliers = isolated_outliers(pts, uncovered, viewpoint, d2=d2)
+    keep = uncovered & ~outliers
+    obstacles = residual_boxes(pts[keep], d2[keep], first_id=first_id)
+    return CoverResult(obstacles, uncovered, outliers, time.perf_counter() - t0)
