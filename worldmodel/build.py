@@ -88,6 +88,50 @@ def _detected_primitives(scan: Scan, seg) -> tuple[list[Primitive], np.ndarray]:
     return prims, ids
 
 
+def _inlier_groups(ids: np.ndarray):
+    order = np.argsort(ids, kind="stable")
+    sorted_ids = ids[order]
+
+    def of(pid: int) -> np.ndarray:
+        lo, hi = np.searchsorted(sorted_ids, [pid, pid + 1])
+        return order[lo:hi]
+
+    return of
+
+
+def with_support(prims: list[Primitive], points: np.ndarray, ids: np.ndarray,
+                 viewpoint: np.ndarray | None = None) -> tuple[list[Primitive], np.ndarray, dict]:
+    """Each primitive as its points support it (:mod:`worldmodel.fit.support`: flat cones and
+    strips become planes, far-reaching solids are trimmed, degenerate ones refused).
+
+    Returns
+    -------
+    prims : list of Primitive
+    ids : (N,) int64
+        The per-point ids with refused primitives' points set to -1.
+    stats : dict
+        ``{"max_ratio": float, "ratios": {id: float}, "changed": {id: action}}`` (the
+        model's ``stats["support"]``).
+    """
+    from .fit.support import supported_primitive
+
+    of = _inlier_groups(ids)
+    out, ratios, changed = [], {}, {}
+    ids = ids.copy()
+    for p in prims:
+        idx = of(p.id)
+        q, ratio, action = supported_primitive(p, points[idx], viewpoint)
+        if action != "kept":
+            changed[str(p.id)] = f"{action} ({p.type})"
+        if q is None:
+            ids[idx] = -1
+            continue
+        out.append(q)
+        ratios[str(p.id)] = round(float(ratio), 4)
+    worst = max(ratios.values(), default=None)
+    return out, ids, {"max_ratio": worst, "ratios": ratios, "changed": changed}
+
+
 def with_margins(prims: list[Primitive], points: np.ndarray, ids: np.ndarray) -> list[Primitive]:
     """Each primitive with its certified ``margin`` (:func:`worldmodel.fit.margins.certified_margin`
     of its inliers' orthogonal distances from its surface).
@@ -101,12 +145,11 @@ def with_margins(prims: list[Primitive], points: np.ndarray, ids: np.ndarray) ->
     """
     from .fit.margins import certified_margin
 
-    order = np.argsort(ids, kind="stable")
-    sorted_ids = ids[order]
+    of = _inlier_groups(ids)
     out = []
     for p in prims:
-        lo, hi = np.searchsorted(sorted_ids, [p.id, p.id + 1])
-        d = p.distance(points[order[lo:hi]]) if hi > lo else np.zeros(0)
+        idx = of(p.id)
+        d = p.distance(points[idx]) if len(idx) else np.zeros(0)
         out.append(p.with_fit(margin=certified_margin(d)))
     return out
 
@@ -146,6 +189,8 @@ def build_model_with_labels(scan: Scan, labels: np.ndarray | None = None, seed: 
     if detected:
         prims = sorted(prims + detected, key=lambda p: p.id)
         ids = np.where(detected_ids >= 0, detected_ids, ids)
+    prims, ids, support = with_support(prims, scan.points, ids, scan.viewpoint[:3])
+    extra["support"] = support
     prims = with_margins(prims, scan.points, ids)
     if failures:
         extra["unfitted_segments"] = {str(k): v for k, v in sorted(failures.items())}
@@ -159,7 +204,7 @@ def build_model_with_labels(scan: Scan, labels: np.ndarray | None = None, seed: 
     model = WorldModel(
         primitives=prims,
         source={"path": scan.path or "", "points": int(scan.input_points), "finite_points": int(len(scan))},
-        unmodeled_points=int(np.sum(ids < 0)),
+        unmodeled_points=int(np.sum(ids < 0)),  # points no fitted surface explains
         raw_triangles=int(raw_triangles or 0),
         seconds=time.perf_counter() - t0,
         extra_stats=extra,

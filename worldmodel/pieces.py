@@ -18,11 +18,13 @@ from .errors import InputError
 from .polygon import convex_polygon_pieces
 from .primitives import Box, Cone, Convex, Cylinder, Ellipsoid, Plane, Primitive, Quadric, Sphere, orthonormal_frame
 
-__all__ = ["CONE_SECTIONS", "Piece", "hull_mesh", "icosahedron_vertices", "model_pieces", "piece_solid_vertices", "plane_frame", "primitive_margin"]
+__all__ = ["CONE_SECTIONS", "Piece", "hull_mesh", "icosahedron_vertices", "model_pieces", "piece_solid_vertices", "clipped_solid", "plane_frame", "primitive_margin"]
 
 # Sides of the polygon that stands for a cone's circular rims in FCL (circumscribed, so the
 # FCL solid contains the true frustum; the excess is r * (1/cos(pi/N) - 1) = 0.12 % of r).
 CONE_SECTIONS = 64
+# Sides of the polygons that stand for curved solids cut by a primitive's ``clip`` (circumscribed).
+TRIM_SECTIONS = 48
 
 
 @dataclass(frozen=True)
@@ -144,6 +146,10 @@ def primitive_margin(prim: Primitive, margin: float | None = None, margin_metres
 
 def _primitive_pieces(prim: Primitive, m: float, thickness: float, sections: int | None) -> list[Piece]:
     pid = prim.id
+    if prim.clip is not None and isinstance(prim, (Cylinder, Cone, Sphere, Ellipsoid)):
+        solid = clipped_solid(prim)
+        if solid is not None:  # the part of the solid its points support
+            return [Piece("polytope", pid, m, {"vertices": solid[0], "faces": solid[1]})]
     if isinstance(prim, Plane):
         origin, rot = plane_frame(prim)
         if len(prim.polygon) < 3:
@@ -179,6 +185,75 @@ def _primitive_pieces(prim: Primitive, m: float, thickness: float, sections: int
             return []
         return [Piece("mesh", pid, m, {"vertices": v, "faces": f})]
     raise InputError(f"primitive {pid}: unsupported type {type(prim).__name__}")
+
+
+def _solid_halfspaces(prim: Primitive) -> np.ndarray | None:
+    """(K, 4) half-spaces ``a . x + b <= 0`` of a circumscribed polytope of the solid."""
+    if isinstance(prim, Cylinder):
+        n = TRIM_SECTIONS
+        ang = np.linspace(0, 2 * np.pi, n, endpoint=False)
+        ring = np.column_stack([np.cos(ang), np.sin(ang)]) * prim.radius / math.cos(math.pi / n)
+        frame = orthonormal_frame(prim.axis)
+        v = np.vstack([prim.center + ring @ frame[:, :2].T + s * prim.height / 2 * prim.axis for s in (-1, 1)])
+    elif isinstance(prim, Cone):
+        [piece] = _primitive_pieces(replace(prim, clip=None), 0.0, 0.01, None)
+        v = piece_solid_vertices(piece, sections=TRIM_SECTIONS)
+    elif isinstance(prim, Sphere):
+        v = prim.center + _dense_sphere(prim.radius)
+    elif isinstance(prim, Ellipsoid):
+        v = prim.center + (_dense_sphere(1.0) * prim.radii) @ prim.rotation.T
+    else:
+        return None
+    hv, hf = hull_mesh(v)
+    a, b, c = hv[hf[:, 0]], hv[hf[:, 1]], hv[hf[:, 2]]
+    n = np.cross(b - a, c - a)
+    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
+    return np.column_stack([n, -np.einsum("ij,ij->i", n, a)])
+
+
+def _dense_sphere(radius: float) -> np.ndarray:
+    """Vertices of a polytope that contains the sphere (a Fibonacci sphere, scaled out by
+    its worst gap)."""
+    n = 400
+    i = np.arange(n) + 0.5
+    phi = np.arccos(1 - 2 * i / n)
+    th = math.pi * (1 + 5**0.5) * i
+    v = np.column_stack([np.cos(th) * np.sin(phi), np.sin(th) * np.sin(phi), np.cos(phi)])
+    # the facets of a hull of n even points sag at most about 2 / n of the radius
+    return v * radius * (1 + 4.0 / n)
+
+
+def clipped_solid(prim: Primitive) -> tuple[np.ndarray, np.ndarray] | None:
+    """(vertices, outward faces) of a curved primitive's solid cut by its ``clip`` half-spaces.
+
+    The solid is first replaced by a circumscribed polytope (:data:`TRIM_SECTIONS`-gon rims
+    for cylinders and cones, a 400-point Fibonacci hull scaled out for spheres and
+    ellipsoids), so the result contains the true clipped solid. None when the intersection
+    is empty or flat, or the type has no closed solid.
+    """
+    from scipy.optimize import linprog
+    from scipy.spatial import HalfspaceIntersection, QhullError
+
+    hs = _solid_halfspaces(prim)
+    if hs is None or prim.clip is None:
+        return None
+    box = np.column_stack([prim.clip[:, :3], -prim.clip[:, 3]])
+    allhs = np.vstack([hs, box])
+    norm = np.linalg.norm(allhs[:, :3], axis=1)
+    # an interior point: the centre of the largest ball inside (Chebyshev centre)
+    res = linprog(np.r_[0, 0, 0, -1.0], A_ub=np.column_stack([allhs[:, :3], norm]), b_ub=-allhs[:, 3],
+                  bounds=[(None, None)] * 3 + [(0, None)], method="highs")
+    if not res.success or res.x[3] <= 1e-9:
+        return None
+    try:
+        verts = HalfspaceIntersection(allhs, res.x[:3]).intersections
+        verts = verts[np.all(np.isfinite(verts), axis=1)]
+        if len(verts) < 4:
+            return None
+        v, f = hull_mesh(verts)
+    except (QhullError, ValueError):
+        return None
+    return (v, f) if len(v) >= 4 and len(f) >= 4 else None
 
 
 def hull_mesh(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

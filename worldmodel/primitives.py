@@ -181,6 +181,10 @@ class Primitive:
     source : str
         ``"fit"`` (a fitted surface) or ``"residual"`` (an obstacle built from points that no
         fitted surface explains).
+    clip : (K, 4) float64 or None
+        Half-spaces ``n . x <= d`` (rows ``n_x n_y n_z d``, ``n`` unit) that bound the
+        primitive's solid where its points do not support all of it (a pipe seen over a
+        small arc: :mod:`worldmodel.fit.support`); the surface fields stay as fitted.
     """
 
     type: ClassVar[str] = ""
@@ -191,6 +195,7 @@ class Primitive:
     quadric_class: str | None = None
     margin: float | None = None
     source: str = "fit"
+    clip: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "id", int(self.id))
@@ -210,6 +215,11 @@ class Primitive:
             object.__setattr__(self, "margin", margin)
         if self.source not in SOURCES:
             raise InputError(f"field 'source' must be one of {', '.join(SOURCES)}, got {self.source!r:.60}")
+        if self.clip is not None:
+            clip = _arr(self.clip, (None, 4), "clip")
+            if len(clip) == 0 or np.any(np.abs(np.linalg.norm(clip[:, :3], axis=1) - 1) > 1e-6):
+                raise InputError("field 'clip' must hold half-spaces [nx, ny, nz, d] with unit normals")
+            object.__setattr__(self, "clip", clip)
         self._check()
 
     def _check(self) -> None:  # geometry validation, per type
@@ -229,6 +239,8 @@ class Primitive:
             d["margin"] = self.margin
         if self.source != "fit":
             d["source"] = self.source
+        if self.clip is not None:
+            d["clip"] = self.clip.tolist()
         for name in self._geometry:
             v = getattr(self, name)
             d[name] = v.tolist() if isinstance(v, np.ndarray) else float(v)
@@ -552,9 +564,7 @@ class Convex(Primitive):
 
     def distance(self, points: np.ndarray) -> np.ndarray:
         """Distance to the boundary: exact inside (nearest face plane); outside, the
-        distance to the nearest triangle (via trimesh)."""
-        import trimesh
-
+        distance to the nearest triangle."""
         p = _points(points)
         n, off = self.face_planes()
         signed = p @ n.T - off
@@ -562,9 +572,9 @@ class Convex(Primitive):
         out = np.abs(worst)
         outside = worst > 0
         if np.any(outside):
-            mesh = trimesh.Trimesh(self.vertices, self.faces, process=False)
-            _, dist, _ = trimesh.proximity.closest_point(mesh, p[outside])
-            out[outside] = dist
+            from .solids import triangles_distance
+
+            out[outside] = triangles_distance(p[outside], self.vertices[self.faces])
         return out
 
     def to_mesh(self, sections: int = DEFAULT_SECTIONS):

@@ -119,7 +119,9 @@ def piece_distance(piece: Piece, points: np.ndarray, within: float = np.inf) -> 
             n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
             worst = (p @ n.T - np.einsum("ij,ij->i", n, a)).max(axis=1)
             out[:] = worst
-            far = worst > 0
+            # outside, the farthest face plane is a lower bound of the distance (convexity):
+            # only points nearer than ``within`` need the exact one
+            far = (worst > 0) & (worst <= within)
         else:
             far = np.ones(len(p), bool)
         if np.any(far):
