@@ -87,6 +87,8 @@ def test_build_reports_support_ratios_within_the_bound(scene):
     model, ids = build_model_with_labels(sim.scan, seed=0, cover=False)
     sup = model.stats["support"]
     assert set(sup["ratios"]) == {str(p.id) for p in model.primitives}
+    boxes = model.stats.get("boxes", {})
     for p in model.primitives:  # recomputed independently of the stats
-        assert support_ratio(p, sim.scan.points[ids == p.id]) <= MAX_SUPPORT_RATIO + 0.01
+        mine = np.isin(ids, boxes[str(p.id)]) if str(p.id) in boxes else ids == p.id  # a box: its faces' points
+        assert support_ratio(p, sim.scan.points[mine]) <= MAX_SUPPORT_RATIO + 0.01
     assert sup["max_ratio"] <= MAX_SUPPORT_RATIO + 0.01

@@ -155,7 +155,8 @@ def with_margins(prims: list[Primitive], points: np.ndarray, ids: np.ndarray) ->
 
 
 def build_model_with_labels(scan: Scan, labels: np.ndarray | None = None, seed: int = 0, *,
-                            raw_triangles: int | None = None, cover: bool = True) -> tuple[WorldModel, np.ndarray]:
+                            raw_triangles: int | None = None, cover: bool = True,
+                            boxes: bool = True) -> tuple[WorldModel, np.ndarray]:
     """:func:`build_model` that also returns the per-finite-point primitive ids (-1 none:
     residual obstacles do not label points)."""
     t0 = time.perf_counter()
@@ -192,6 +193,18 @@ def build_model_with_labels(scan: Scan, labels: np.ndarray | None = None, seed: 
     prims, ids, support = with_support(prims, scan.points, ids, scan.viewpoint[:3])
     extra["support"] = support
     prims = with_margins(prims, scan.points, ids)
+    if boxes:
+        from .fit.boxes import assemble_boxes
+        from .fit.support import support_ratio
+
+        of = _inlier_groups(ids)
+        found, faces = assemble_boxes(prims, lambda pid: scan.points[of(pid)], scan.points, scan.viewpoint[:3],
+                                      max((p.id for p in prims), default=-1) + 1)
+        for b, f in zip(found, faces):
+            support["ratios"][str(b.id)] = round(support_ratio(b, np.vstack([scan.points[of(i)] for i in f])), 4)
+        support["max_ratio"] = max(support["ratios"].values(), default=None)
+        prims = prims + found
+        extra["boxes"] = {str(b.id): f for b, f in zip(found, faces)}
     if failures:
         extra["unfitted_segments"] = {str(k): v for k, v in sorted(failures.items())}
     if cover:
@@ -213,7 +226,7 @@ def build_model_with_labels(scan: Scan, labels: np.ndarray | None = None, seed: 
 
 
 def build_model(scan: Scan, labels: np.ndarray | None = None, seed: int = 0, *,
-                raw_triangles: int | None = None, cover: bool = True) -> WorldModel:
+                raw_triangles: int | None = None, cover: bool = True, boxes: bool = True) -> WorldModel:
     """Build a world model from a scan.
 
     Parameters
@@ -232,6 +245,9 @@ def build_model(scan: Scan, labels: np.ndarray | None = None, seed: int = 0, *,
     cover : bool
         Cover every point that no fitted solid holds (and that is not an isolated outlier)
         with residual obstacles (:mod:`worldmodel.cover`); False leaves only the fits.
+    boxes : bool
+        Add a ``box`` for every 2 or 3 mutually orthogonal faces that meet along edges
+        (:mod:`worldmodel.fit.boxes`; ``stats["boxes"]`` names their faces).
 
     Returns
     -------
@@ -242,7 +258,7 @@ def build_model(scan: Scan, labels: np.ndarray | None = None, seed: int = 0, *,
         outliers. Points of unlabelled or unfittable segments, and segment outliers, count
         as ``unmodeled_points`` (points no fitted surface explains).
     """
-    return build_model_with_labels(scan, labels, seed, raw_triangles=raw_triangles, cover=cover)[0]
+    return build_model_with_labels(scan, labels, seed, raw_triangles=raw_triangles, cover=cover, boxes=boxes)[0]
 
 
 def _table(model: WorldModel) -> str:

@@ -1,0 +1,192 @@
+"""Solids from faces: two or three mutually orthogonal planar faces that meet along edges
+become one ``box`` (the seed paper's world is boxes, cylinders and planes).
+
+A scanner sees at most three faces of a box. Fitted as planes, they are three thin slabs
+with nothing between them, and paths cross the box's unseen back. Here faces pair up when
+
+- their normals are orthogonal within :data:`ORTHOGONAL_DEGREES`;
+- their points come within :data:`EDGE_GAP_SPACINGS` point spacings of each other (they
+  meet along an edge);
+- each lies *behind* the other (a convex corner, seen from outside: the points of one face
+  are on the back side of the other's plane, the side away from the sensor). A room's
+  corner or a box standing on the floor is concave that way and never pairs.
+
+Three faces that pair with each other, or else two, give the box's axes (their normals,
+made exactly orthogonal) and its extent: the box spans its faces' points, each face on the
+box's boundary. Along a face's normal the box reaches back as far as the other faces'
+points do; that is also as far as the sensor can vouch for, so the box never extends past
+what was seen. It is then checked against the sensor's lines of sight: when rays to scan
+points beyond the box pass through its interior (the scanner saw through it), the box is
+refused and the faces stay as they are. The faces are kept as fitted surfaces (their
+points keep their labels); the box is added beside them.
+"""
+
+from __future__ import annotations
+
+import math
+from itertools import combinations
+
+import numpy as np
+
+from ..primitives import Box, Plane, Primitive
+
+__all__ = ["ORTHOGONAL_DEGREES", "assemble_boxes", "box_from_faces", "seen_through"]
+
+ORTHOGONAL_DEGREES = 5.0
+EDGE_GAP_SPACINGS = 5.0
+#: Share of a face's points allowed in front of the other face's plane (noise, mixed pixels).
+FRONT_SHARE = 0.02
+#: Rays through the box's interior (shrunk by this many spacings) that refuse it.
+SEE_THROUGH_RAYS = 5
+SHRINK_SPACINGS = 3.0
+
+
+def _spacing(points: np.ndarray) -> float:
+    from scipy.spatial import cKDTree
+
+    if len(points) < 2:
+        return 0.0
+    d, _ = cKDTree(points).query(points[: min(len(points), 2000)], k=2)
+    return float(np.median(d[:, 1]))
+
+
+def _behind(a: Plane, pts_b: np.ndarray, tol: float) -> bool:
+    """The points of face b lie on the back side of plane a (within ``tol``), and reach
+    behind it by more than ``tol``."""
+    s = pts_b @ a.normal - a.offset
+    return float(np.mean(s > tol)) <= FRONT_SHARE and float(np.quantile(s, 0.05)) < -tol
+
+
+def _pairs(planes: list[Plane], pts: list[np.ndarray], spacing: float) -> set[tuple[int, int]]:
+    from scipy.spatial import cKDTree
+
+    sin_tol = math.sin(math.radians(ORTHOGONAL_DEGREES))
+    trees = [cKDTree(p) for p in pts]
+    gap = EDGE_GAP_SPACINGS * spacing
+    tol = 2.0 * spacing + max(max((p.margin or 0.0) for p in planes), 0.0)
+    ok = set()
+    for i, j in combinations(range(len(planes)), 2):
+        if abs(float(planes[i].normal @ planes[j].normal)) > sin_tol:
+            continue
+        d, _ = trees[j].query(pts[i], k=1, distance_upper_bound=gap)
+        if not np.any(np.isfinite(d)):
+            continue
+        if _behind(planes[i], pts[j], tol) and _behind(planes[j], pts[i], tol):
+            ok.add((i, j))
+    return ok
+
+
+def box_from_faces(faces: list[Plane], points: list[np.ndarray], id: int = 0) -> Box:
+    """The box whose faces are ``faces`` (2 or 3 mutually orthogonal planes, normals toward
+    the sensor) and which spans their points.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from worldmodel.fit.plane import fit_plane
+    >>> g = np.stack(np.meshgrid(np.linspace(0, 1, 20), np.linspace(0, 0.5, 10)), -1).reshape(-1, 2)
+    >>> front = np.column_stack([g[:, 0], np.zeros(len(g)), g[:, 1]])        # y = 0, seen from -y
+    >>> side = np.column_stack([np.zeros(len(g)), g[:, 0] * 0.6, g[:, 1]])   # x = 0, seen from -x
+    >>> f1 = fit_plane(front, viewpoint=np.array([0.5, -3, 0.2]))
+    >>> f2 = fit_plane(side, viewpoint=np.array([-3, 0.3, 0.2]))
+    >>> b = box_from_faces([f1, f2], [front, side])
+    >>> np.round(np.sort(b.size), 3).tolist()
+    [0.5, 0.6, 1.0]
+    """
+    normals = [f.normal for f in faces]
+    if len(normals) == 2:
+        normals.append(np.cross(normals[0], normals[1]))
+    m = np.column_stack(normals)
+    u, _, vt = np.linalg.svd(m)
+    rot = u @ vt  # the nearest rotation (or reflection) to the face normals
+    if np.linalg.det(rot) < 0:
+        rot[:, 2] *= -1
+    allp = np.vstack(points)
+    proj = allp @ rot
+    lo, hi = proj.min(axis=0), proj.max(axis=0)
+    # each visible face is the box's boundary along its normal: the plane's offset, not the
+    # noisy extreme point
+    for k, f in enumerate(faces):
+        c = float(rot[:, k] @ f.normal)
+        if c > 0:
+            hi[k] = f.offset / c if abs(c) > 0.99 else hi[k]
+        else:
+            lo[k] = f.offset / c if abs(c) > 0.99 else lo[k]
+    size = np.maximum(hi - lo, 1e-3)
+    centre = rot @ ((lo + hi) / 2)
+    d = Box(center=centre, rotation=rot, size=size).distance(allp)
+    return Box(id=id, inliers=int(len(allp)), rms=float(np.sqrt(np.mean(d**2))), max_residual=float(d.max()),
+               center=centre, rotation=rot, size=size)
+
+
+def seen_through(box: Box, scan_points: np.ndarray, sensor: np.ndarray, shrink: float) -> int:
+    """How many scan points lie beyond the box on a ray from the sensor that crosses its
+    interior (the box shrunk by ``shrink`` metres on every side)."""
+    half = box.size / 2 - shrink
+    if np.any(half <= 0):
+        return 0
+    o = (np.asarray(sensor, dtype=np.float64) - box.center) @ box.rotation
+    p = (np.asarray(scan_points, dtype=np.float64) - box.center) @ box.rotation
+    d = p - o
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t1 = (-half - o) / d
+        t2 = (half - o) / d
+    tmin = np.max(np.where(np.isnan(t1), -np.inf, np.minimum(t1, t2)), axis=1)
+    tmax = np.min(np.where(np.isnan(t1), np.inf, np.maximum(t1, t2)), axis=1)
+    # the segment sensor -> point enters the interior and leaves it before the point
+    return int(np.sum((tmin < tmax) & (tmax > 0) & (tmin < 1.0) & (tmax < 1.0)))
+
+
+def assemble_boxes(prims: list[Primitive], points_of, scan_points: np.ndarray, sensor: np.ndarray | None,
+                   first_id: int) -> tuple[list[Box], list[list[int]]]:
+    """Boxes from the model's planar faces (module doc).
+
+    Parameters
+    ----------
+    prims : list of Primitive
+        The fitted primitives (margins set).
+    points_of : callable
+        ``points_of(primitive_id) -> (M, 3)`` its inlier points.
+    scan_points : (N, 3) float64
+        All scan points (for the line-of-sight check).
+    sensor : (3,) float64 or None
+    first_id : int
+        Id of the first box.
+
+    Returns
+    -------
+    boxes : list of Box
+    faces : list of list of int
+        The face ids of each box.
+    """
+    planes = [p for p in prims if isinstance(p, Plane) and len(p.polygon) >= 3 and p.inliers >= 20]
+    if len(planes) < 2:
+        return [], []
+    pts = [points_of(p.id) for p in planes]
+    eye = np.zeros(3) if sensor is None else np.asarray(sensor, dtype=np.float64)[:3]
+    # normals toward the sensor (outward for a box seen from outside), whatever the fit chose
+    planes = [p if (eye - q.mean(axis=0)) @ p.normal >= 0 else p.with_fit(normal=-p.normal, offset=-p.offset)
+              for p, q in zip(planes, pts)]
+    spacing = float(np.median([_spacing(p) for p in pts]))
+    ok = _pairs(planes, pts, spacing)
+    used: set[int] = set()
+    groups: list[tuple[int, ...]] = []
+    for tri in combinations(range(len(planes)), 3):
+        if all(pair in ok for pair in combinations(tri, 2)):
+            groups.append(tri)
+    groups.sort(key=lambda g: -sum(len(pts[i]) for i in g))
+    pairs = sorted(ok, key=lambda g: -sum(len(pts[i]) for i in g))
+    boxes, faces = [], []
+    for g in groups + pairs:
+        if used & set(g):
+            continue
+        box = box_from_faces([planes[i] for i in g], [pts[i] for i in g], id=first_id + len(boxes))
+        if sensor is not None and seen_through(box, scan_points, sensor, SHRINK_SPACINGS * spacing) >= SEE_THROUGH_RAYS:
+            continue
+        from .margins import certified_margin
+
+        allp = np.vstack([pts[i] for i in g])
+        boxes.append(box.with_fit(margin=certified_margin(box.distance(allp))))
+        faces.append([planes[i].id for i in g])
+        used |= set(g)
+    return boxes, faces
