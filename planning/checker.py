@@ -23,7 +23,7 @@ the same ones FCL is built from. Signed distances from a point (negative inside)
   treats the same mesh as a BVH);
 - half-space (a plane without extent): exact.
 
-A margin (k x rms) is subtracted from the distance: the rounded Minkowski sum, which FCL's
+A margin (each primitive's certified margin, or k x rms) is subtracted from the distance: the rounded Minkowski sum, which FCL's
 inflated shapes contain (see :func:`planning.scene.fcl_geometry`).
 
 A capsule (segment ``a-b``, radius ``r``) is checked against each convex piece by
@@ -61,7 +61,7 @@ from .kernels import (
     fused_check, geometry_views, pack_geometry,
 )
 from .robots import kernel_program
-from .scene import has_self_collision, ignored_links, state_array, within_bounds
+from .scene import _margin_label, has_self_collision, ignored_links, state_array, within_bounds
 from .validate import bisection_order, interpolate_states, motion_parameters
 
 _COVERS = ("spheres", "capsules")
@@ -72,12 +72,60 @@ _GEOMETRY_SLOTS = (S_G_KINDS, S_G_STARTS, S_G_MARGINS, S_G_DATA, S_G_LO, S_G_HI,
 
 # ---- packing the model -----------------------------------------------------------------
 
+#: Residual obstacles share one broad-phase box this many at a time.
+RESIDUAL_GROUP = 8
+
+
 def _frame(origin: np.ndarray, rotation: np.ndarray) -> list[float]:
     return list(np.asarray(origin, float)) + list(np.asarray(rotation, float).ravel())
 
 
-def _pack(pieces: list[Piece]):
-    """Flatten pieces into (kinds, starts, margins, data, lo, hi, group start/end/lo/hi)."""
+def spatial_order(pieces: list[Piece], leaf: int = RESIDUAL_GROUP) -> tuple[list[Piece], list[tuple[int, int]]]:
+    """Pieces reordered for the broad phase, and their groups as (start, end) index pairs.
+
+    Each fitted piece is a group of its own (a primitive's box is tight). Residual obstacles
+    are many small boxes: they are grouped ``leaf`` at a time by a k-d split of their
+    centres, so a query skips a whole group of far ones with one box test.
+    """
+    fits = [p for p in pieces if p.source == "fit"]
+    rest = [p for p in pieces if p.source != "fit"]
+    groups = [(i, i + 1) for i in range(len(fits))]
+    if not rest:
+        return fits, groups
+    centres = np.array([_piece_centre(p) for p in rest])
+    stack, leaves = [np.arange(len(rest))], []
+    while stack:
+        idx = stack.pop()
+        if len(idx) <= leaf:
+            leaves.append(idx)
+            continue
+        c = centres[idx]
+        axis = int(np.argmax(np.ptp(c, axis=0)))
+        order = idx[np.argsort(c[:, axis], kind="stable")]
+        half = len(order) // 2
+        stack.extend([order[half:], order[:half]])
+    out = list(fits)
+    for idx in leaves:
+        groups.append((len(out), len(out) + len(idx)))
+        out.extend(rest[i] for i in idx)
+    return out, groups
+
+
+def _piece_centre(piece: Piece) -> np.ndarray:
+    p = piece.params
+    for key in ("center", "origin", "apex"):
+        if key in p:
+            return np.asarray(p[key], dtype=np.float64)
+    if "vertices" in p:
+        return np.asarray(p["vertices"], dtype=np.float64).mean(axis=0)
+    return np.zeros(3)
+
+
+def _pack(pieces: list[Piece], piece_groups: list[tuple[int, int]] | None = None):
+    """Flatten pieces into (kinds, starts, margins, data, lo, hi, group start/end/lo/hi).
+
+    ``piece_groups``: (start, end) ranges of pieces that share a broad-phase box (default:
+    one group per piece)."""
     kinds: list[int] = []
     starts: list[int] = []
     margins: list[float] = []
@@ -85,6 +133,7 @@ def _pack(pieces: list[Piece]):
     lo: list[np.ndarray] = []
     hi: list[np.ndarray] = []
     groups: list[tuple[int, int]] = []
+    piece_rows: list[tuple[int, int]] = []
 
     def add(kind: int, values: list[float], box_lo: np.ndarray, box_hi: np.ndarray, m: float) -> None:
         kinds.append(kind)
@@ -142,8 +191,11 @@ def _pack(pieces: list[Piece]):
                 add(K_TRIANGLE, list(tri[t].ravel()), tlo[t], thi[t], m)
         else:
             raise ValueError(f"unknown piece kind {piece.kind!r}")
-        if len(kinds) > first:
-            groups.append((first, len(kinds)))
+        piece_rows.append((first, len(kinds)))
+    for s_, e_ in (piece_groups if piece_groups is not None else [(i, i + 1) for i in range(len(pieces))]):
+        first, last = piece_rows[s_][0], piece_rows[e_ - 1][1]
+        if last > first:
+            groups.append((first, last))
     lo_a = np.array(lo, dtype=np.float64).reshape(-1, 3)
     hi_a = np.array(hi, dtype=np.float64).reshape(-1, 3)
     gstart = np.array([g[0] for g in groups], dtype=np.int64)
@@ -161,8 +213,10 @@ class FastChecker:
     Parameters
     ----------
     model : WorldModel or sequence of Primitive
-    margin : float
-        Inflate every primitive by ``margin x its rms`` (the rounded Minkowski sum).
+    margin : float, optional
+        None: every primitive's own certified margin; a number ``k``: ``k x rms`` of every
+        fitted primitive (:func:`worldmodel.pieces.model_pieces`). Subtracted from the exact
+        distance (the rounded Minkowski sum).
     plane_thickness : float, metres
         Thickness of the prism of a bounded plane (behind its normal), as in FCL's scene.
     cover : {"spheres", "capsules"}
@@ -170,6 +224,10 @@ class FastChecker:
         ``robot.capsules``.
     quadric_sections : int, optional
         Grid resolution of general quadric patch meshes.
+    margin_metres : float, optional
+        One inflation in metres for every primitive instead.
+    residual : bool
+        Include the residual obstacles (``source == "residual"``).
 
     Attributes
     ----------
@@ -179,17 +237,19 @@ class FastChecker:
         Size of the representation, as for :class:`~planning.scene.CollisionScene`.
     """
 
-    def __init__(self, model: Any, margin: float = 0.0, plane_thickness: float = 0.01,
-                 cover: str = "spheres", quadric_sections: int | None = None) -> None:
+    def __init__(self, model: Any, margin: float | None = None, plane_thickness: float = 0.01,
+                 cover: str = "spheres", quadric_sections: int | None = None, *,
+                 margin_metres: float | None = None, residual: bool = True) -> None:
         if cover not in _COVERS:
             raise InputError(f"cover must be one of {', '.join(_COVERS)}, got {cover!r}")
         t0 = time.perf_counter()
         self.cover = cover
-        self.margin = float(margin)
-        self.pieces = model_pieces(model, margin, plane_thickness, quadric_sections)
+        self.margin = _margin_label(margin, margin_metres)
+        self.pieces, piece_groups = spatial_order(model_pieces(model, margin, plane_thickness, quadric_sections,
+                                                               margin_metres=margin_metres, residual=residual))
         # the queries take the model as two buffers (planning.kernels.pack_geometry: two
         # arguments to unbox per call instead of ten); the arrays are views into them
-        self._gi, self._gf = pack_geometry(*_pack(self.pieces))
+        self._gi, self._gf = pack_geometry(*_pack(self.pieces, piece_groups))
         self._geometry = geometry_views.py_func(self._gi, self._gf)
         (self._kinds, self._starts, self._margins, self._data, self._lo, self._hi,
          self._glo, self._ghi, self._gstart, self._gend) = self._geometry

@@ -92,9 +92,77 @@ def _detected_primitives(scan: Scan, seg) -> tuple[list[Primitive], np.ndarray]:
     return prims, ids
 
 
+def _inlier_groups(ids: np.ndarray):
+    order = np.argsort(ids, kind="stable")
+    sorted_ids = ids[order]
+
+    def of(pid: int) -> np.ndarray:
+        lo, hi = np.searchsorted(sorted_ids, [pid, pid + 1])
+        return order[lo:hi]
+
+    return of
+
+
+def with_support(prims: list[Primitive], points: np.ndarray, ids: np.ndarray,
+                 viewpoint: np.ndarray | None = None) -> tuple[list[Primitive], np.ndarray, dict]:
+    """Each primitive as its points support it (:mod:`worldmodel.fit.support`: flat cones and
+    strips become planes, far-reaching solids are trimmed, degenerate ones refused).
+
+    Returns
+    -------
+    prims : list of Primitive
+    ids : (N,) int64
+        The per-point ids with refused primitives' points set to -1.
+    stats : dict
+        ``{"max_ratio": float, "ratios": {id: float}, "changed": {id: action}}`` (the
+        model's ``stats["support"]``).
+    """
+    from .fit.support import supported_primitive
+
+    of = _inlier_groups(ids)
+    out, ratios, changed = [], {}, {}
+    ids = ids.copy()
+    for p in prims:
+        idx = of(p.id)
+        q, ratio, action = supported_primitive(p, points[idx], viewpoint)
+        if action != "kept":
+            changed[str(p.id)] = f"{action} ({p.type})"
+        if q is None:
+            ids[idx] = -1
+            continue
+        out.append(q)
+        ratios[str(p.id)] = round(float(ratio), 4)
+    worst = max(ratios.values(), default=None)
+    return out, ids, {"max_ratio": worst, "ratios": ratios, "changed": changed}
+
+
+def with_margins(prims: list[Primitive], points: np.ndarray, ids: np.ndarray) -> list[Primitive]:
+    """Each primitive with its certified ``margin`` (:func:`worldmodel.fit.margins.certified_margin`
+    of its inliers' orthogonal distances from its surface).
+
+    Parameters
+    ----------
+    prims : list of Primitive
+    points : (N, 3) float64, metres, scan frame
+    ids : (N,) int64
+        Per point: the id of the primitive it is an inlier of, -1 none.
+    """
+    from .fit.margins import certified_margin
+
+    of = _inlier_groups(ids)
+    out = []
+    for p in prims:
+        idx = of(p.id)
+        d = p.distance(points[idx]) if len(idx) else np.zeros(0)
+        out.append(p.with_fit(margin=certified_margin(d)))
+    return out
+
+
 def build_model_with_labels(scan: Scan, labels: np.ndarray | None = None, seed: int = 0, *,
-                            raw_triangles: int | None = None) -> tuple[WorldModel, np.ndarray]:
-    """:func:`build_model` that also returns the per-finite-point primitive ids (-1 none)."""
+                            raw_triangles: int | None = None, cover: bool = True,
+                            boxes: bool = True) -> tuple[WorldModel, np.ndarray]:
+    """:func:`build_model` that also returns the per-finite-point primitive ids (-1 none:
+    residual obstacles do not label points)."""
     t0 = time.perf_counter()
     kinds = None
     extra: dict = {}
@@ -128,12 +196,34 @@ def build_model_with_labels(scan: Scan, labels: np.ndarray | None = None, seed: 
     if detected:
         prims = sorted(prims + detected, key=lambda p: p.id)
         ids = np.where(detected_ids >= 0, detected_ids, ids)
+    prims, ids, support = with_support(prims, scan.points, ids, scan.viewpoint[:3])
+    extra["support"] = support
+    prims = with_margins(prims, scan.points, ids)
+    if boxes:
+        from .fit.boxes import assemble_boxes
+        from .fit.support import support_ratio
+
+        of = _inlier_groups(ids)
+        found, faces = assemble_boxes(prims, lambda pid: scan.points[of(pid)], scan.points, scan.viewpoint[:3],
+                                      max((p.id for p in prims), default=-1) + 1)
+        for b, f in zip(found, faces):
+            support["ratios"][str(b.id)] = round(support_ratio(b, np.vstack([scan.points[of(i)] for i in f])), 4)
+        support["max_ratio"] = max(support["ratios"].values(), default=None)
+        prims = prims + found
+        extra["boxes"] = {str(b.id): f for b, f in zip(found, faces)}
     if failures:
         extra["unfitted_segments"] = {str(k): v for k, v in sorted(failures.items())}
+    if cover:
+        from .cover import cover_points
+
+        first = max((p.id for p in prims), default=-1) + 1
+        cov = cover_points(scan.points, prims, first, viewpoint=scan.viewpoint[:3])
+        prims = prims + cov.obstacles
+        extra["coverage"] = cov.stats()
     model = WorldModel(
         primitives=prims,
         source={"path": scan.path or "", "points": int(scan.input_points), "finite_points": int(len(scan))},
-        unmodeled_points=int(np.sum(ids < 0)),
+        unmodeled_points=int(np.sum(ids < 0)),  # points no fitted surface explains
         raw_triangles=int(raw_triangles or 0),
         seconds=time.perf_counter() - t0,
         extra_stats=extra,
@@ -142,7 +232,7 @@ def build_model_with_labels(scan: Scan, labels: np.ndarray | None = None, seed: 
 
 
 def build_model(scan: Scan, labels: np.ndarray | None = None, seed: int = 0, *,
-                raw_triangles: int | None = None) -> WorldModel:
+                raw_triangles: int | None = None, cover: bool = True, boxes: bool = True) -> WorldModel:
     """Build a world model from a scan.
 
     Parameters
@@ -158,20 +248,35 @@ def build_model(scan: Scan, labels: np.ndarray | None = None, seed: int = 0, *,
         Seeds segmentation and the robust fits.
     raw_triangles : int, optional
         Triangles of the raw triangulated scan (for the reduction statistics).
+    cover : bool
+        Cover every point that no fitted solid holds (and that is not an isolated outlier)
+        with residual obstacles (:mod:`worldmodel.cover`); False leaves only the fits.
+    boxes : bool
+        Add a ``box`` for every 2 or 3 mutually orthogonal faces that meet along edges
+        (:mod:`worldmodel.fit.boxes`; ``stats["boxes"]`` names their faces).
 
     Returns
     -------
     WorldModel
-        Points of unlabelled or unfittable segments, and segment outliers, count as
-        ``unmodeled_points``.
+        Every fitted primitive carries its certified ``margin``
+        (:mod:`worldmodel.fit.margins`); residual obstacles follow the fits
+        (``source="residual"``); ``stats["coverage"]`` counts them and the isolated
+        outliers. Points of unlabelled or unfittable segments, and segment outliers, count
+        as ``unmodeled_points`` (points no fitted surface explains).
     """
-    return build_model_with_labels(scan, labels, seed, raw_triangles=raw_triangles)[0]
+    return build_model_with_labels(scan, labels, seed, raw_triangles=raw_triangles, cover=cover, boxes=boxes)[0]
 
 
 def _table(model: WorldModel) -> str:
-    rows = [f"{'id':>5}  {'type':<10} {'class':<28} {'inliers':>8}  {'rms (m)':>10}"]
+    rows = [f"{'id':>5}  {'type':<10} {'class':<28} {'inliers':>8}  {'rms (m)':>10}  {'margin (m)':>10}"]
     for p in model.primitives:
-        rows.append(f"{p.id:>5}  {p.type:<10} {p.quadric_class or '-':<28} {p.inliers:>8}  {p.rms:>10.5f}")
+        if p.source == "fit":
+            rows.append(f"{p.id:>5}  {p.type:<10} {p.quadric_class or '-':<28} {p.inliers:>8}  {p.rms:>10.5f}  "
+                        f"{p.margin if p.margin is not None else float('nan'):>10.5f}")
+    cov = model.stats.get("coverage")
+    if cov:
+        rows.append(f"residual obstacles: {cov['residual_obstacles']} boxes covering {cov['residual_points']} points "
+                    f"no fitted solid holds; {cov['isolated_outliers']} isolated outliers left out")
     return "\n".join(rows)
 
 

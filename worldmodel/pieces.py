@@ -9,7 +9,7 @@ consumer answers for the same solids.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -18,11 +18,13 @@ from .errors import InputError
 from .polygon import convex_polygon_pieces
 from .primitives import Box, Cone, Convex, Cylinder, Ellipsoid, Plane, Primitive, Quadric, Sphere, orthonormal_frame
 
-__all__ = ["CONE_SECTIONS", "Piece", "hull_mesh", "icosahedron_vertices", "model_pieces", "piece_solid_vertices", "plane_frame"]
+__all__ = ["CONE_SECTIONS", "Piece", "hull_mesh", "icosahedron_vertices", "model_pieces", "piece_solid_vertices", "clipped_solid", "plane_frame", "primitive_margin"]
 
 # Sides of the polygon that stands for a cone's circular rims in FCL (circumscribed, so the
 # FCL solid contains the true frustum; the excess is r * (1/cos(pi/N) - 1) = 0.12 % of r).
 CONE_SECTIONS = 64
+# Sides of the polygons that stand for curved solids cut by a primitive's ``clip`` (circumscribed).
+TRIM_SECTIONS = 48
 
 
 @dataclass(frozen=True)
@@ -45,18 +47,23 @@ class Piece:
     primitive_id : int
         The id of the primitive it comes from.
     margin : float, metres
-        The inflation the piece must be given (k x rms of its primitive): the fast checker
+        The inflation the piece must be given (its primitive's certified margin, or the
+        override of :func:`model_pieces`): the fast checker
         subtracts it from the exact distance (a rounded Minkowski sum); FCL, which has no
         rounded shapes, grows sizes and radii (a superset of that sum, see
         :func:`fcl_geometry`).
     params : dict
         The fields listed under ``kind``, as float64 arrays or floats.
+    source : str
+        Its primitive's ``source``: ``"fit"`` or ``"residual"`` (an obstacle covering
+        points no fitted surface explains; previews colour them apart).
     """
 
     kind: str
     primitive_id: int
     margin: float
     params: dict[str, Any] = field(default_factory=dict)
+    source: str = "fit"
 
 
 def plane_frame(plane: Plane) -> tuple[np.ndarray, np.ndarray]:
@@ -65,39 +72,84 @@ def plane_frame(plane: Plane) -> tuple[np.ndarray, np.ndarray]:
     return plane.normal * plane.offset, r
 
 
-def model_pieces(model_or_primitives: Any, margin: float = 0.0, plane_thickness: float = 0.01,
-                 quadric_sections: int | None = None) -> list[Piece]:
+def model_pieces(model_or_primitives: Any, margin: float | None = None, plane_thickness: float = 0.01,
+                 quadric_sections: int | None = None, *, margin_metres: float | None = None,
+                 residual: bool = True) -> list[Piece]:
     """Decompose a world model into :class:`Piece` solids.
+
+    Every consumer (FCL scenes, the compiled checker, exporters, previews) calls this with
+    the same margin choice, so they all answer for the same solids. The choices:
+
+    - default (``margin=None``, ``margin_metres=None``): each primitive's own certified
+      ``margin`` (metres, written by the build; see :mod:`worldmodel.fit.margins`), 0 where
+      the model states none (models written before margins existed);
+    - ``margin=k``: each fitted primitive inflated by ``k x its rms`` (the older rule; ``0``
+      gives the bare fitted surfaces); residual obstacles (``source == "residual"``) keep
+      their own margin, since they have no fitted surface whose rms could scale;
+    - ``margin_metres=x``: every primitive inflated by ``x`` metres.
 
     Parameters
     ----------
     model_or_primitives : WorldModel or sequence of Primitive
-    margin : float
-        Inflate each primitive by ``margin x its rms`` (metres); 0 for the fitted surfaces.
+    margin : float, optional
+        Inflation in units of each primitive's rms (see above).
     plane_thickness : float, metres
         A bounded plane becomes the prism of its extent polygon this thick, on the back
         side of its normal (the side the scanner did not see).
     quadric_sections : int, optional
         Grid resolution of the patch mesh of a general quadric (its ``to_mesh`` default).
+    margin_metres : float, optional
+        One inflation for every primitive, metres (excludes ``margin``).
+    residual : bool
+        Include the residual obstacles (False: the fitted surfaces only, the "bare" model).
 
     Returns
     -------
     list of Piece
+
+    Examples
+    --------
+    >>> from worldmodel.primitives import Sphere
+    >>> s = Sphere(id=0, rms=0.001, margin=0.004, center=[0, 0, 0], radius=1.0)
+    >>> [p.margin for p in model_pieces([s])], [p.margin for p in model_pieces([s], margin=3)]
+    ([0.004], [0.003])
     """
     prims = getattr(model_or_primitives, "primitives", model_or_primitives)
-    if not (math.isfinite(margin) and margin >= 0):
+    if margin is not None and margin_metres is not None:
+        raise InputError("give either margin (rms units) or margin_metres, not both")
+    if margin is not None and not (math.isfinite(margin) and margin >= 0):
         raise InputError(f"margin must be a non-negative number of rms, got {margin}")
+    if margin_metres is not None and not (math.isfinite(margin_metres) and margin_metres >= 0):
+        raise InputError(f"margin_metres must be a non-negative number of metres, got {margin_metres}")
     if not (math.isfinite(plane_thickness) and plane_thickness > 0):
         raise InputError(f"plane_thickness must be positive, got {plane_thickness}")
     out: list[Piece] = []
     for prim in prims:
-        m = float(margin) * float(prim.rms)
-        out.extend(_primitive_pieces(prim, m, plane_thickness, quadric_sections))
+        if prim.source == "residual" and not residual:
+            continue
+        pieces = _primitive_pieces(prim, primitive_margin(prim, margin, margin_metres), plane_thickness,
+                                   quadric_sections)
+        if prim.source != "fit":
+            pieces = [replace(pc, source=prim.source) for pc in pieces]
+        out.extend(pieces)
     return out
+
+
+def primitive_margin(prim: Primitive, margin: float | None = None, margin_metres: float | None = None) -> float:
+    """The inflation (metres) :func:`model_pieces` gives ``prim`` for a margin choice."""
+    if margin_metres is not None:
+        return float(margin_metres)
+    if margin is None or prim.source == "residual":
+        return float(prim.margin or 0.0)
+    return float(margin) * float(prim.rms)
 
 
 def _primitive_pieces(prim: Primitive, m: float, thickness: float, sections: int | None) -> list[Piece]:
     pid = prim.id
+    if prim.clip is not None and isinstance(prim, (Cylinder, Cone, Sphere, Ellipsoid)):
+        solid = clipped_solid(prim)
+        if solid is not None:  # the part of the solid its points support
+            return [Piece("polytope", pid, m, {"vertices": solid[0], "faces": solid[1]})]
     if isinstance(prim, Plane):
         origin, rot = plane_frame(prim)
         if len(prim.polygon) < 3:
@@ -133,6 +185,75 @@ def _primitive_pieces(prim: Primitive, m: float, thickness: float, sections: int
             return []
         return [Piece("mesh", pid, m, {"vertices": v, "faces": f})]
     raise InputError(f"primitive {pid}: unsupported type {type(prim).__name__}")
+
+
+def _solid_halfspaces(prim: Primitive) -> np.ndarray | None:
+    """(K, 4) half-spaces ``a . x + b <= 0`` of a circumscribed polytope of the solid."""
+    if isinstance(prim, Cylinder):
+        n = TRIM_SECTIONS
+        ang = np.linspace(0, 2 * np.pi, n, endpoint=False)
+        ring = np.column_stack([np.cos(ang), np.sin(ang)]) * prim.radius / math.cos(math.pi / n)
+        frame = orthonormal_frame(prim.axis)
+        v = np.vstack([prim.center + ring @ frame[:, :2].T + s * prim.height / 2 * prim.axis for s in (-1, 1)])
+    elif isinstance(prim, Cone):
+        [piece] = _primitive_pieces(replace(prim, clip=None), 0.0, 0.01, None)
+        v = piece_solid_vertices(piece, sections=TRIM_SECTIONS)
+    elif isinstance(prim, Sphere):
+        v = prim.center + _dense_sphere(prim.radius)
+    elif isinstance(prim, Ellipsoid):
+        v = prim.center + (_dense_sphere(1.0) * prim.radii) @ prim.rotation.T
+    else:
+        return None
+    hv, hf = hull_mesh(v)
+    a, b, c = hv[hf[:, 0]], hv[hf[:, 1]], hv[hf[:, 2]]
+    n = np.cross(b - a, c - a)
+    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
+    return np.column_stack([n, -np.einsum("ij,ij->i", n, a)])
+
+
+def _dense_sphere(radius: float) -> np.ndarray:
+    """Vertices of a polytope that contains the sphere (a Fibonacci sphere, scaled out by
+    its worst gap)."""
+    n = 400
+    i = np.arange(n) + 0.5
+    phi = np.arccos(1 - 2 * i / n)
+    th = math.pi * (1 + 5**0.5) * i
+    v = np.column_stack([np.cos(th) * np.sin(phi), np.sin(th) * np.sin(phi), np.cos(phi)])
+    # the facets of a hull of n even points sag at most about 2 / n of the radius
+    return v * radius * (1 + 4.0 / n)
+
+
+def clipped_solid(prim: Primitive) -> tuple[np.ndarray, np.ndarray] | None:
+    """(vertices, outward faces) of a curved primitive's solid cut by its ``clip`` half-spaces.
+
+    The solid is first replaced by a circumscribed polytope (:data:`TRIM_SECTIONS`-gon rims
+    for cylinders and cones, a 400-point Fibonacci hull scaled out for spheres and
+    ellipsoids), so the result contains the true clipped solid. None when the intersection
+    is empty or flat, or the type has no closed solid.
+    """
+    from scipy.optimize import linprog
+    from scipy.spatial import HalfspaceIntersection, QhullError
+
+    hs = _solid_halfspaces(prim)
+    if hs is None or prim.clip is None:
+        return None
+    box = np.column_stack([prim.clip[:, :3], -prim.clip[:, 3]])
+    allhs = np.vstack([hs, box])
+    norm = np.linalg.norm(allhs[:, :3], axis=1)
+    # an interior point: the centre of the largest ball inside (Chebyshev centre)
+    res = linprog(np.r_[0, 0, 0, -1.0], A_ub=np.column_stack([allhs[:, :3], norm]), b_ub=-allhs[:, 3],
+                  bounds=[(None, None)] * 3 + [(0, None)], method="highs")
+    if not res.success or res.x[3] <= 1e-9:
+        return None
+    try:
+        verts = HalfspaceIntersection(allhs, res.x[:3]).intersections
+        verts = verts[np.all(np.isfinite(verts), axis=1)]
+        if len(verts) < 4:
+            return None
+        v, f = hull_mesh(verts)
+    except (QhullError, ValueError):
+        return None
+    return (v, f) if len(v) >= 4 and len(f) >= 4 else None
 
 
 def hull_mesh(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
