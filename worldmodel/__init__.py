@@ -28,6 +28,7 @@ _LAZY = {
     "convex_hull": "worldmodel.convex",
     "ConvexPolyhedron": "worldmodel.convex",
     "ConvexHierarchy": "worldmodel.convex",
+    "export": "worldmodel.export",
 }
 
 __all__ = [
