@@ -4,7 +4,7 @@ import pytest
 
 from worldmodel.cli import main
 
-COMMANDS = ["fit", "fit-segment", "mesh", "plan", "bench", "preview", "hull", "demo"]
+COMMANDS = ["fit", "fit-segment", "mesh", "plan", "bench", "preview", "hull", "export", "demo"]
 
 
 def test_help_lists_every_command(capsys):

@@ -106,6 +106,12 @@ def _cmd_hull(args: argparse.Namespace) -> int:
     return run_hull(args)
 
 
+def _cmd_export(args: argparse.Namespace) -> int:
+    from .export import run_export_command
+
+    return run_export_command(args)
+
+
 def _cmd_demo(args: argparse.Namespace) -> int:
     from .demo import run_demo
 
@@ -212,6 +218,20 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--no-lod", action="store_true", help="skip the convex hierarchy levels of detail")
     s.add_argument("--seed", type=int, default=0, help="seed of the displayed point sample")
     s.set_defaults(func=_cmd_preview)
+
+    s = sub.add_parser("export", help="the model as URDF, SDF, MJCF, MoveIt .scene, glTF/GLB or USD")
+    s.add_argument("model", metavar="MODEL.json", help="a world model (or, with --check, a .scene file)")
+    s.add_argument("-o", "--output", metavar="OUT",
+                   help=".urdf, .sdf, .xml/.mjcf, .scene, .glb/.gltf, .usda/.usd (the suffix picks the format)")
+    s.add_argument("--format", choices=["urdf", "sdf", "mjcf", "scene", "glb", "usd"], help="override the suffix")
+    g = s.add_mutually_exclusive_group()
+    g.add_argument("--margin", type=float, default=None, metavar="K",
+                   help="inflate each primitive by K x its rms (default: the collision checks' default)")
+    g.add_argument("--no-margin", action="store_true", help="the bare fitted surfaces, no inflation")
+    s.add_argument("--plane-thickness", type=float, default=0.01, metavar="M",
+                   help="thickness of the slab behind each bounded plane, m (default 0.01)")
+    s.add_argument("--check", action="store_true", help="read MODEL as a MoveIt .scene file strictly and summarise it")
+    s.set_defaults(func=_cmd_export)
 
     s = sub.add_parser("hull", help="convex hull and its Dobkin-Kirkpatrick hierarchy")
     s.add_argument("points", metavar="POINTS")

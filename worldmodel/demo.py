@@ -83,8 +83,15 @@ def _scene_pipeline(st: _Stages, out: Path, name: str, scan, sim, hooks: dict[st
         write_text(d / "scene.html", html)
         return f"{d / 'scene.html'} ({len(html) // 1024} KiB)"
 
+    def export_worlds() -> str:
+        from .export import export
+
+        written = [export(state["model"], d / f"world{suffix}") for suffix in (".urdf", ".xml", ".glb")]
+        return ", ".join(f"{r.path.name} ({r.solids} solids)" for r in written)
+
     st.run(f"{name}: raw mesh", mesh)
     if st.run(f"{name}: fit", fit):
+        st.run(f"{name}: export", export_worlds)
         st.run(f"{name}: plan", plan)
         st.run(f"{name}: preview", preview)
 

@@ -75,7 +75,7 @@ class Solid:
         ``half_height``, along local z), ``"ellipsoid"`` (``radii`` (3,)), ``"convex"``
         (``vertices`` (V, 3) in the solid's frame, ``faces`` (F, 3) outward), ``"halfspace"``
         (``normal``, ``offset``: ``normal . x <= offset``, world frame), ``"patch"``
-        (``vertices``, ``faces``: the surface in the solid's frame, ``half_thickness``).
+        (``vertices``, ``faces``: the surface in the solid's frame, ``half_thickness``, ``margin``).
     rotation : (3, 3) float64
         World-from-solid rotation (columns = the solid's axes; a proper rotation).
     translation : (3,) float64, metres
@@ -192,7 +192,8 @@ def _solid(piece: Piece, name: str, ptype: str, source: str, color, plane_thickn
         v = np.asarray(p["vertices"], dtype=np.float64)
         c = v.mean(axis=0)
         h = m if m > 0 else plane_thickness / 2
-        return make("patch", eye, c, vertices=v - c, faces=np.asarray(p["faces"], dtype=np.int64), half_thickness=h)
+        return make("patch", eye, c, vertices=v - c, faces=np.asarray(p["faces"], dtype=np.int64), half_thickness=h,
+                    margin=m)
     raise InputError(f"piece {name}: unknown kind {k!r}")
 
 
