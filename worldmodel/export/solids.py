@@ -305,8 +305,19 @@ def _vertex_normals(v: np.ndarray, f: np.ndarray) -> np.ndarray:
 
 
 def patch_slab_mesh(solid: Solid) -> tuple[np.ndarray, np.ndarray]:
-    """The closed surface of a patch's slab: both offset sheets and the side walls along its rim."""
-    v, f, h = solid.params["vertices"], solid.params["faces"], solid.params["half_thickness"]
+    """The closed surface of a patch's slab: both offset sheets and the side walls along its rim.
+
+    The patch's coincident vertices are merged and its degenerate triangles dropped first
+    (marching tetrahedra leaves both), so the rim is the true boundary.
+    """
+    import trimesh
+
+    h = solid.params["half_thickness"]
+    mesh = trimesh.Trimesh(solid.params["vertices"], solid.params["faces"], process=False)
+    mesh.merge_vertices(digits_vertex=9)
+    mesh.update_faces(mesh.nondegenerate_faces())
+    mesh.remove_unreferenced_vertices()
+    v, f = np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces, dtype=np.int64)
     n = _vertex_normals(v, f)
     nv = len(v)
     verts = np.vstack([v + h * n, v - h * n])
@@ -324,12 +335,20 @@ def patch_slab_mesh(solid: Solid) -> tuple[np.ndarray, np.ndarray]:
 
 
 def patch_convex_pieces(solid: Solid) -> list[np.ndarray]:
-    """Convex parts of a patch's slab: one six-vertex prism per triangle (in the solid's frame)."""
+    """Convex parts of a patch's slab: one six-vertex prism per triangle (in the solid's frame).
+
+    Slivers (a height under 1e-6 of the patch's size, as marching tetrahedra leaves) are
+    skipped: they cover no area, and their prisms would be flat.
+    """
     v, f, h = solid.params["vertices"], solid.params["faces"], solid.params["half_thickness"]
     n = _vertex_normals(v, f)
     tri = v[f]                       # (F, 3, 3)
     off = h * n[f]                   # (F, 3, 3)
-    return list(np.concatenate([tri + off, tri - off], axis=1))
+    area2 = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    longest = np.max(np.linalg.norm(tri - np.roll(tri, 1, axis=1), axis=2), axis=1)
+    size = float(np.linalg.norm(np.ptp(v, axis=0))) if len(v) else 0.0
+    keep = area2 > 1e-6 * size * np.maximum(longest, 1e-300)
+    return list(np.concatenate([tri + off, tri - off], axis=1)[keep])
 
 
 # ---- rotations ---------------------------------------------------------------------------
