@@ -35,9 +35,12 @@ from worldmodel.primitives import Box, Cone, Convex, Cylinder, Ellipsoid, Plane,
 
 PROBE_RADIUS = 1e-5
 NEAR, FREE = 2000, 1000
-# The issue's bar: inside-or-not agrees with FCL on >= 99.9 % of the probes. Observed over
-# probe seeds 0-4 on all three models: 100 % for PyBullet, MuJoCo, SDF, .scene and USD, and
-# >= 99.93 % for GLB (its smooth shapes are circumscribed polytopes, 0.05 % of r too big).
+# The issue's bar: inside-or-not agrees with FCL on >= 99.9 % of the probes (3 of 3,000 may
+# differ). Worst seen over probe seeds 0-4, the three models and margins 0 and 5 x rms: MJCF,
+# SDF and USD 100 %; .scene 99.97 % (its ellipsoid is a circumscribed polytope); GLB and URDF
+# 99.93 % (2 of 3,000: GLB's smooth shapes are circumscribed polytopes; PyBullet answers
+# within ~1e-5 m of a surface as its GJK does). Every disagreement lies within 1e-4 m of a
+# surface, or inside the polytopes' documented excess.
 AGREEMENT = 0.999
 
 
@@ -143,11 +146,23 @@ def _inside_local(kind: str, local: np.ndarray, dims: dict) -> np.ndarray:
         return ((np.linalg.norm(local[:, :2], axis=1) <= dims["radius"] + PROBE_RADIUS)
                 & (np.abs(local[:, 2]) <= dims["half_height"] + PROBE_RADIUS))
     if kind == "ellipsoid":
-        return np.sum((local / np.asarray(dims["radii"])) ** 2, axis=1) <= 1.0
+        return np.sum((local / (np.asarray(dims["radii"]) + PROBE_RADIUS)) ** 2, axis=1) <= 1.0
     if kind == "mesh":
-        mesh = dims["mesh"]
-        return mesh.contains(local)
+        return mesh_inside(dims["mesh"], local)
     raise AssertionError(kind)
+
+
+def mesh_inside(mesh: trimesh.Trimesh, pts: np.ndarray) -> np.ndarray:
+    """Points within PROBE_RADIUS of a closed mesh's solid (FCL's probe test).
+
+    A convex mesh (every exported piece but a quadric patch's slab) by its face planes, the
+    others by trimesh's ray test (which misses points within float noise of thin slabs)."""
+    if mesh.is_convex:
+        from scipy.spatial import ConvexHull
+
+        eq = ConvexHull(np.asarray(mesh.vertices)).equations
+        return np.max(pts @ eq[:, :3].T + eq[:, 3], axis=1) <= PROBE_RADIUS
+    return mesh.contains(pts)
 
 
 def _to_local(pts: np.ndarray, world_from_local: np.ndarray) -> np.ndarray:
@@ -331,7 +346,7 @@ def glb_inside(path: Path, pts: np.ndarray) -> tuple[np.ndarray, trimesh.Scene]:
         transform, geom = scene.graph[node]
         mesh = scene.geometry[geom]
         assert mesh.is_watertight, node
-        inside |= mesh.contains(trimesh.transform_points(g, np.linalg.inv(transform)))
+        inside |= mesh_inside(mesh, trimesh.transform_points(g, np.linalg.inv(transform)))
     return inside, scene
 
 

@@ -6,7 +6,8 @@ Boxes, spheres, cylinders and ellipsoids are native; a half-space is a ``plane``
 (MuJoCo collides a plane as the half-space below it). Every other solid is a mesh asset with
 its vertices inline: plane slabs, convex hulls and cone frusta are convex already; a quadric
 patch is split into one convex prism per triangle, because MuJoCo collides a mesh as its
-convex hull. Bodies are static (no joints), so nothing moves when simulated.
+convex hull. Bodies are static (no joints), so nothing moves when simulated. Mesh
+inertia is ``shell`` (MuJoCo >= 3.2), so thin slabs compile whatever their volume.
 Loaded by ``mujoco.MjModel.from_xml_path``.
 """
 
