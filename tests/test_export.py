@@ -22,7 +22,6 @@ import pytest
 import trimesh
 
 import fixtures
-import worldmodel
 from planning.robots import make_robot
 from planning.scene import model_scene
 from worldmodel.cli import main
@@ -42,6 +41,9 @@ NEAR, FREE = 2000, 1000
 # within ~1e-5 m of a surface as its GJK does). Every disagreement lies within 1e-4 m of a
 # surface, or inside the polytopes' documented excess.
 AGREEMENT = 0.999
+
+# yourdfpy 0.0.60 calls a trimesh API that trimesh 4 deprecates; not ours to fix
+pytestmark = pytest.mark.filterwarnings("ignore:.*Scene.dump:DeprecationWarning")
 
 
 # ---- models ------------------------------------------------------------------------------
@@ -678,11 +680,19 @@ def test_quadric_patch_becomes_a_slab_in_every_format(tmp_path):
 # ---- command line, Python API, bad input ---------------------------------------------------------
 
 def test_python_api_is_callable_after_submodule_imports(models, tmp_path):
-    import worldmodel.export.urdf  # noqa: F401  (binds the package to worldmodel.export)
+    import sys
+
+    import worldmodel.export.urdf  # binds the package to the name worldmodel.export
 
     r = worldmodel.export(models["kinds"], tmp_path / "w.urdf")
     assert r.format == "urdf" and r.path.exists()
     assert all(f.exists() for f in r.files) and len(r.files) > 1
+    # a fresh process: the lazy attribute, before any submodule is imported
+    code = ("import worldmodel, sys; from worldmodel.primitives import Sphere; "
+            "r = worldmodel.export([Sphere(id=0, center=[0, 0, 0], radius=1)], sys.argv[1]); print(r.format, r.solids)")
+    out = subprocess.run([sys.executable, "-c", code, str(tmp_path / "s.glb")], capture_output=True, text=True,
+                         check=True, timeout=120)
+    assert out.stdout.split() == ["glb", "1"]
 
 
 @pytest.mark.parametrize("suffix, fmt", [(".urdf", "urdf"), (".sdf", "sdf"), (".xml", "mjcf"), (".mjcf", "mjcf"),

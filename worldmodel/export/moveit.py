@@ -239,7 +239,7 @@ def parse_scene(text: str, path: str | os.PathLike | None = None) -> MoveItScene
     Examples
     --------
     >>> s = parse_scene("demo\\n* box1\\n0 0 0\\n0 0 0 1\\n1\\nbox\\n1 2 3\\n0 0 0.5\\n0 0 0 1\\n0 0 0 0\\n0\\n.\\n")
-    >>> s.objects[0].id, s.objects[0].shapes[0].type, list(s.objects[0].shapes[0].dims)
+    >>> s.objects[0].id, s.objects[0].shapes[0].type, s.objects[0].shapes[0].dims.tolist()
     ('box1', 'box', [1.0, 2.0, 3.0])
     """
     p = None if path is None else os.fspath(path)
