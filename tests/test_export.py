@@ -3,7 +3,8 @@
 For each format, the bundled corner and mug models (built once for the module) and a
 synthetic model with every primitive type are exported, loaded by the tool the format is
 for (PyBullet and yourdfpy for URDF, MuJoCo for MJCF, trimesh and the Khronos validator for
-glTF, usd-core for USD; our strict reader for MoveIt's .scene and ElementTree for SDF), and
+glTF, usd-core for USD; our strict reader for MoveIt's .scene; ElementTree and
+python-sdformat's SDFormat 1.9 bindings for SDF), and
 asked, for 3,000 probe points near the surfaces and in free space, whether each point is
 inside a solid. The truth is our FCL scene (planning.scene.model_scene) of the same model
 with the same margin, probed with a sphere of radius 1e-5 m.
@@ -458,6 +459,27 @@ def test_sdf_geometry_is_the_same_solids(models, probes, name, tmp_path):
     assert n == r.solids == len(export_solids(model))
     assert len(list(root.iter("visual"))) == n
     assert _agreement(inside, ref) >= AGREEMENT
+    assert sdf_unknown_elements(r.path) == []
+
+
+def sdf_unknown_elements(path: Path) -> list[str]:
+    """Elements that python-sdformat (bindings of the SDFormat 1.9 spec) does not know."""
+    pysdf = pytest.importorskip("pysdf")
+
+    def walk(e):
+        for c in getattr(e, "children", []):
+            if isinstance(c, pysdf.base.UnknownElement):
+                yield str(c.tag)
+            yield from walk(c)
+
+    return list(walk(pysdf.SDF.from_file(path)))
+
+
+def test_sdf_spec_check_finds_unknown_elements(models, tmp_path):
+    """The spec check above can fail: a misspelt element is reported."""
+    path = export(models["kinds"], tmp_path / "w.sdf").path
+    path.write_text(path.read_text().replace("<radius>", "<radiuss>", 1).replace("</radius>", "</radiuss>", 1))
+    assert sdf_unknown_elements(path) == ["radiuss"]
 
 
 # ---- MoveIt .scene: strict reader, round trip, parsed geometry ----------------------------------
@@ -772,6 +794,7 @@ def test_bad_input_exit_2_one_line_nothing_written(models, tmp_path, capsys):
     _assert_bad(capsys, ["export", m, "-o", str(tmp_path / "x.xml"), "--plane-thickness", "0"], tmp_path,
                 "plane_thickness")
     _assert_bad(capsys, ["export", m], tmp_path, "--output")
+    _assert_bad(capsys, ["export", m, "-o", m, "--format", "urdf"], tmp_path, "overwrite the input")
     with pytest.raises(InputError, match="no primitives"):
         export([], tmp_path / "x.glb")
 
