@@ -340,9 +340,9 @@ def test_halfspace_is_a_plane_in_mujoco_and_a_large_box_elsewhere(models, tmp_pa
 
 def glb_inside(path: Path, pts: np.ndarray) -> tuple[np.ndarray, trimesh.Scene]:
     scene = trimesh.load(str(path), process=False)
-    # undo nothing by hand: the node transforms from the file include the root's Z-up -> Y-up
-    # turn, so points go to glTF's frame first
-    to_gltf = np.array([[1.0, 0, 0, 0], [0, 0, 1, 0], [0, -1, 0, 0], [0, 0, 0, 1]])
+    # the node transforms from the file include the root's turn of the scan frame to glTF's
+    # Y-up frame: probe points (scan frame) are turned the same way first
+    to_gltf = scene.graph["scan_frame"][0]
     g = trimesh.transform_points(pts, to_gltf)
     inside = np.zeros(len(pts), dtype=bool)
     for node in scene.graph.nodes_geometry:
@@ -365,6 +365,20 @@ def test_glb_loads_in_trimesh_with_the_same_solids(models, probes, name, tmp_pat
     names = set(scene.graph.nodes)
     for p in model.primitives:
         assert f"{p.type}_{p.id}" in names
+
+
+def test_glb_up_direction_becomes_gltf_y(models, probes, tmp_path, capsys):
+    """--up names the scan frame's up (a camera's -Y, say); the root turns it onto +Y."""
+    model_path = tmp_path / "m.json"
+    models["kinds"].save(model_path)
+    out = tmp_path / "w.glb"
+    assert main(["export", str(model_path), "-o", str(out), "--up=0,-1,0"]) == 0
+    pts, ref = probes["kinds"]
+    inside, scene = glb_inside(out, pts)
+    turn = scene.graph["scan_frame"][0]
+    assert turn[:3, :3] @ [0, -1, 0] == pytest.approx([0, 1, 0], abs=1e-12)
+    assert _agreement(inside, ref) >= AGREEMENT
+    _assert_bad(capsys, ["export", str(model_path), "-o", str(tmp_path / "x.glb"), "--up=0,0,0"], tmp_path, "up")
 
 
 def test_gltf_json_structure_units_and_colours(models, tmp_path):
@@ -845,3 +859,6 @@ def test_demo_writes_the_three_worlds(monkeypatch, tmp_path):
     for name in ("world.urdf", "world.xml", "world.glb"):
         assert (d / name).stat().st_size > 0
     assert ("kinds: export", "ok") == st.rows[2][:2]
+    # glTF up is the biggest plane's normal (the floor), on the sensor's side
+    turn = trimesh.load(str(d / "world.glb")).graph["scan_frame"][0]
+    assert turn[:3, :3] @ [0, 0, 1] == pytest.approx([0, 1, 0], abs=1e-12)

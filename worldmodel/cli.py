@@ -230,6 +230,8 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--no-margin", action="store_true", help="the bare fitted surfaces, no inflation")
     s.add_argument("--plane-thickness", type=float, default=0.01, metavar="M",
                    help="thickness of the slab behind each bounded plane, m (default 0.01)")
+    s.add_argument("--up", type=_vec3, default=[0.0, 0.0, 1.0], metavar="X,Y,Z",
+                   help="the scan frame's up direction; glTF's root turns it onto +Y (default 0,0,1)")
     s.add_argument("--check", action="store_true", help="read MODEL as a MoveIt .scene file strictly and summarise it")
     s.set_defaults(func=_cmd_export)
 

@@ -41,6 +41,19 @@ def _save_npy(path: Path, array: np.ndarray) -> None:
         np.save(tmp, array)
 
 
+def _floor_normal(model, scan) -> np.ndarray:
+    """The up direction for Y-up exports: the normal of the plane with the most inliers
+    (the floor or table the scanner looks at), turned to the sensor's side; +Z without planes."""
+    planes = [p for p in model.primitives if p.type == "plane"]
+    if not planes:
+        return np.array([0.0, 0.0, 1.0])
+    big = max(planes, key=lambda p: p.inliers)
+    vp = getattr(scan, "viewpoint", None)
+    eye = np.zeros(3) if vp is None else np.asarray(vp, dtype=np.float64)[:3]  # (tx ty tz qw qx qy qz)
+    n = np.asarray(big.normal, dtype=np.float64)
+    return n if n @ eye >= big.offset else -n
+
+
 def _scene_pipeline(st: _Stages, out: Path, name: str, scan, sim, hooks: dict[str, Callable]) -> None:
     from .build import build_model
     from .mesh import save_mesh, triangulate_scan
@@ -86,8 +99,11 @@ def _scene_pipeline(st: _Stages, out: Path, name: str, scan, sim, hooks: dict[st
     def export_worlds() -> str:
         from .export import export
 
-        written = [export(state["model"], d / f"world{suffix}") for suffix in (".urdf", ".xml", ".glb")]
-        return ", ".join(f"{r.path.name} ({r.solids} solids)" for r in written)
+        model = state["model"]
+        up = _floor_normal(model, scan)
+        written = [export(model, d / f"world{suffix}", up=up) for suffix in (".urdf", ".xml", ".glb")]
+        return (", ".join(f"{r.path.name} ({r.solids} solids)" for r in written)
+                + f"; glTF up = ({', '.join(f'{u:.2f}' for u in up)})")
 
     st.run(f"{name}: raw mesh", mesh)
     if st.run(f"{name}: fit", fit):

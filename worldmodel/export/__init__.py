@@ -29,6 +29,8 @@ from importlib import import_module
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from ..errors import InputError
 
 __all__ = ["FORMATS", "SUFFIXES", "ExportResult", "export", "format_for_path"]
@@ -95,6 +97,7 @@ class OutputFolder:
         self.tmp = tmp
         self.main = tmp / target.name
         self.sidecars: list[str] = []   # top-level folders beside the main file
+        self.up = np.array([0.0, 0.0, 1.0])  # the scan frame's up direction (for Y-up formats)
 
     def sidecar(self, name: str) -> Path:
         """A folder that ends up beside the main file (for mesh files)."""
@@ -155,7 +158,7 @@ def output_folder(path: str | os.PathLike) -> Iterator[OutputFolder]:
 
 
 def export(model: Any, path: str | os.PathLike, format: str | None = None, *, margin: float | None = None,
-           plane_thickness: float = 0.01) -> ExportResult:
+           plane_thickness: float = 0.01, up: Any = (0.0, 0.0, 1.0)) -> ExportResult:
     """Write a world model as a file another tool loads.
 
     Parameters
@@ -169,6 +172,10 @@ def export(model: Any, path: str | os.PathLike, format: str | None = None, *, ma
         primitive's rms); None keeps its default, 0 writes the bare fitted surfaces.
     plane_thickness : float, metres
         Thickness of the slab a bounded plane becomes, behind its normal.
+    up : (3,) float
+        The scan frame's up direction. glTF is +Y up: its root node turns ``up`` onto +Y
+        (the default, +Z, is a -90 degree turn about X). The other formats keep the scan's
+        frame (USD states ``upAxis = "Z"``).
 
     Returns
     -------
@@ -192,12 +199,16 @@ def export(model: Any, path: str | os.PathLike, format: str | None = None, *, ma
     from .solids import export_solids
 
     fmt = format_for_path(path, format)
+    up_vec = np.asarray(up, dtype=np.float64).reshape(-1)
+    if up_vec.shape != (3,) or not np.all(np.isfinite(up_vec)) or np.linalg.norm(up_vec) == 0:
+        raise InputError(f"up must be a non-zero direction x,y,z, got {up!r}")
     if isinstance(model, (str, os.PathLike)):
         model = WorldModel.load(model)
     writer: Callable = getattr(import_module(f".{FORMATS[fmt]}", __name__), "write")
     solids = export_solids(model, margin=margin, plane_thickness=plane_thickness)
     target = Path(path)
     with output_folder(target) as out:
+        out.up = up_vec / np.linalg.norm(up_vec)
         solid_count = writer(solids, out)
         files = [target] + [target.parent / name / f.name for name in out.sidecars
                             for f in sorted((out.tmp / name).iterdir())]
@@ -222,7 +233,7 @@ def run_export_command(args: Any) -> int:
         raise InputError("the output would overwrite the input model", dst)
     model = WorldModel.load(src)
     margin = 0.0 if args.no_margin else args.margin
-    r = export(model, dst, fmt, margin=margin, plane_thickness=args.plane_thickness)
+    r = export(model, dst, fmt, margin=margin, plane_thickness=args.plane_thickness, up=args.up)
     extra = f" + {len(r.files) - 1} mesh files" if len(r.files) > 1 else ""
     print(f"{r.path}: {r.format}, {r.bodies} bodies, {r.solids} collision solids{extra}")
     return 0
