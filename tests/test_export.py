@@ -42,6 +42,9 @@ NEAR, FREE = 2000, 1000
 # within ~1e-5 m of a surface as its GJK does). Every disagreement lies within 1e-4 m of a
 # surface, or inside the polytopes' documented excess.
 AGREEMENT = 0.999
+# The bare model (no inflation) is compared with FCL's bare scene; margins are tested
+# explicitly, so the comparisons hold whatever default margin the collision checks adopt.
+BARE = 0.0
 
 # yourdfpy 0.0.60 calls a trimesh API that trimesh 4 deprecates; not ours to fix
 pytestmark = pytest.mark.filterwarnings("ignore:.*Scene.dump:DeprecationWarning")
@@ -126,7 +129,7 @@ def probes(models):
     out = {}
     for name, model in models.items():
         pts = probe_points(model)
-        out[name] = (pts, fcl_inside(name, model, pts))
+        out[name] = (pts, fcl_inside(name, model, pts, margin=BARE))
     return out
 
 
@@ -221,10 +224,10 @@ def test_urdf_loads_in_pybullet_and_yourdfpy_with_the_same_solids(models, probes
     pytest.importorskip("pybullet")
     yourdfpy = pytest.importorskip("yourdfpy")
     model = models[name]
-    r = export(model, tmp_path / "world.urdf")
+    r = export(model, tmp_path / "world.urdf", margin=BARE)
     pts, ref = probes[name]
     inside, collision_links = pybullet_inside(r.path, pts)
-    solids = len(export_solids(model))
+    solids = len(export_solids(model, margin=BARE))
     assert collision_links == solids == r.solids
     assert _agreement(inside, ref) >= AGREEMENT
     u = yourdfpy.URDF.load(str(r.path), build_collision_scene_graph=True, load_collision_meshes=True)
@@ -233,7 +236,7 @@ def test_urdf_loads_in_pybullet_and_yourdfpy_with_the_same_solids(models, probes
     assert sum(len(link.collisions) for link in u.robot.links) == solids
     assert len(u.collision_scene.geometry) == solids  # every mesh file found and read
     # the files' native shapes are the model's own
-    for s in export_solids(model):
+    for s in export_solids(model, margin=BARE):
         g = links[s.name].collisions[0].geometry
         if s.kind == "cylinder":
             assert g.cylinder.radius == pytest.approx(s.params["radius"], abs=1e-12)
@@ -279,9 +282,9 @@ def mujoco_inside(path: Path, pts: np.ndarray) -> np.ndarray:
 def test_mjcf_loads_in_mujoco_with_the_same_solids(models, probes, name, tmp_path):
     mujoco = pytest.importorskip("mujoco")
     model = models[name]
-    r = export(model, tmp_path / "world.xml")
+    r = export(model, tmp_path / "world.xml", margin=BARE)
     m = mujoco.MjModel.from_xml_path(str(r.path))
-    assert m.ngeom == r.solids == len(export_solids(model))
+    assert m.ngeom == r.solids == len(export_solids(model, margin=BARE))
     assert m.nbody == 1 + len(model.primitives)
     assert m.nq == 0  # static: nothing moves
     pts, ref = probes[name]
@@ -356,10 +359,10 @@ def glb_inside(path: Path, pts: np.ndarray) -> tuple[np.ndarray, trimesh.Scene]:
 @pytest.mark.parametrize("name", MODELS)
 def test_glb_loads_in_trimesh_with_the_same_solids(models, probes, name, tmp_path):
     model = models[name]
-    r = export(model, tmp_path / "world.glb")
+    r = export(model, tmp_path / "world.glb", margin=BARE)
     pts, ref = probes[name]
     inside, scene = glb_inside(r.path, pts)
-    assert len(scene.graph.nodes_geometry) == r.solids == len(export_solids(model))
+    assert len(scene.graph.nodes_geometry) == r.solids == len(export_solids(model, margin=BARE))
     assert _agreement(inside, ref) >= AGREEMENT
     # one node per primitive named by type and id, the solids under it
     names = set(scene.graph.nodes)
@@ -462,7 +465,7 @@ def sdf_inside(path: Path, pts: np.ndarray) -> tuple[np.ndarray, int, ET.Element
 @pytest.mark.parametrize("name", MODELS)
 def test_sdf_geometry_is_the_same_solids(models, probes, name, tmp_path):
     model = models[name]
-    r = export(model, tmp_path / "world.sdf")
+    r = export(model, tmp_path / "world.sdf", margin=BARE)
     pts, ref = probes[name]
     inside, n, root = sdf_inside(r.path, pts)
     assert root.tag == "sdf" and float(root.get("version")) >= 1.9
@@ -470,7 +473,7 @@ def test_sdf_geometry_is_the_same_solids(models, probes, name, tmp_path):
     sdf_model = world.find("model")
     assert sdf_model.find("static").text == "true"
     assert len(sdf_model.findall("link")) == len(model.primitives)
-    assert n == r.solids == len(export_solids(model))
+    assert n == r.solids == len(export_solids(model, margin=BARE))
     assert len(list(root.iter("visual"))) == n
     assert _agreement(inside, ref) >= AGREEMENT
     assert sdf_unknown_elements(r.path) == []
@@ -522,9 +525,9 @@ def scene_inside(scene, pts: np.ndarray) -> np.ndarray:
 @pytest.mark.parametrize("name", MODELS)
 def test_scene_round_trips_and_holds_the_same_solids(models, probes, name, tmp_path):
     model = models[name]
-    r = export(model, tmp_path / "world.scene")
+    r = export(model, tmp_path / "world.scene", margin=BARE)
     scene = read_scene(r.path)
-    solids = export_solids(model)
+    solids = export_solids(model, margin=BARE)
     assert scene.new_format and scene.name == "worldmodel"
     assert [o.id for o in scene.objects] == list(dict.fromkeys(s.primitive_name for s in solids))
     assert scene.shape_count == r.solids == len(solids)
@@ -644,13 +647,13 @@ def test_usd_opens_with_the_same_solids(models, probes, name, tmp_path):
     from pxr import UsdGeom
 
     model = models[name]
-    r = export(model, tmp_path / ("world.usda" if name != "mug" else "world.usd"))
+    r = export(model, tmp_path / ("world.usda" if name != "mug" else "world.usd"), margin=BARE)
     pts, ref = probes[name]
     inside, stage, gprims = usd_inside(r.path, pts)
     assert UsdGeom.GetStageMetersPerUnit(stage) == 1.0
     assert UsdGeom.GetStageUpAxis(stage) == UsdGeom.Tokens.z
     assert stage.GetDefaultPrim().GetPath() == "/World"
-    assert len(gprims) == r.solids == len(export_solids(model))
+    assert len(gprims) == r.solids == len(export_solids(model, margin=BARE))
     assert len(stage.GetDefaultPrim().GetChildren()) == len(model.primitives)
     assert _agreement(inside, ref) >= AGREEMENT
 
@@ -689,24 +692,24 @@ def test_quadric_patch_becomes_a_slab_in_every_format(tmp_path):
     further than the half thickness is outside."""
     mujoco = pytest.importorskip("mujoco")
     model = _patch_model()
-    (solid,) = export_solids(model)
+    (solid,) = export_solids(model, margin=BARE)
     assert solid.kind == "patch"
     h = solid.params["half_thickness"]
     world = solid.params["vertices"] + solid.translation
     inner = np.max(np.abs(world[:, :2]), axis=1) < 0.28  # away from the rim (the slab's side walls)
     normals = trimesh.Trimesh(solid.params["vertices"], solid.params["faces"], process=False).vertex_normals
     surface, normals = world[inner][::5], normals[inner][::5]
-    ref = fcl_inside("patch", model, surface)
+    ref = fcl_inside("patch", model, surface, margin=BARE)
     assert ref.all()  # the patch's own vertices touch FCL's surface
     away = surface + 3 * h * normals
-    r = export(model, tmp_path / "p.xml")
+    r = export(model, tmp_path / "p.xml", margin=BARE)
     m = mujoco.MjModel.from_xml_path(str(r.path))
     assert len(solid.params["faces"]) * 0.8 < m.ngeom <= len(solid.params["faces"])  # a prism per triangle, no slivers
     assert mujoco_inside(r.path, surface).mean() > 0.99
     assert not mujoco_inside(r.path, away).any()
-    g, _ = glb_inside(export(model, tmp_path / "p.glb").path, np.vstack([surface, away]))
+    g, _ = glb_inside(export(model, tmp_path / "p.glb", margin=BARE).path, np.vstack([surface, away]))
     assert g[:len(surface)].mean() > 0.99 and not g[len(surface):].any()
-    scene = read_scene(export(model, tmp_path / "p.scene").path)
+    scene = read_scene(export(model, tmp_path / "p.scene", margin=BARE).path)
     sh = scene.objects[0].shapes[0]
     assert sh.type == "mesh" and len(sh.triangles) == len(solid.params["faces"])  # the surface, as FCL has it
     for suffix in (".urdf", ".sdf", ".usda"):
