@@ -805,7 +805,7 @@ def test_bad_input_exit_2_one_line_nothing_written(models, tmp_path, capsys):
     _assert_bad(capsys, ["export", m, "-o", str(tmp_path / "adir.urdf")], tmp_path, "adir.urdf")
     empty = tmp_path / "empty.json"
     WorldModel([]).save(empty)
-    _assert_bad(capsys, ["export", str(empty), "-o", str(tmp_path / "e.urdf")], tmp_path, "no primitives")
+    _assert_bad(capsys, ["export", str(empty), "-o", str(tmp_path / "e.urdf")], tmp_path, "empty.json: the model has no")
     _assert_bad(capsys, ["export", str(tmp_path / "missing.json"), "-o", str(tmp_path / "x.urdf")], tmp_path,
                 "missing.json")
     _assert_bad(capsys, ["export", m, "-o", str(tmp_path / "x.xml"), "--plane-thickness", "0"], tmp_path,

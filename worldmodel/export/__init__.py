@@ -35,7 +35,7 @@ from ..errors import InputError
 
 __all__ = ["FORMATS", "SUFFIXES", "ExportResult", "export", "format_for_path"]
 
-# format -> (module, writer function)
+# format -> the module (in this package) whose ``write(solids, out)`` writes it
 FORMATS: dict[str, str] = {
     "urdf": "urdf", "sdf": "sdf", "mjcf": "mjcf", "scene": "moveit", "glb": "gltf", "usd": "usd",
 }
@@ -203,7 +203,10 @@ def export(model: Any, path: str | os.PathLike, format: str | None = None, *, ma
     if up_vec.shape != (3,) or not np.all(np.isfinite(up_vec)) or np.linalg.norm(up_vec) == 0:
         raise InputError(f"up must be a non-zero direction x,y,z, got {up!r}")
     if isinstance(model, (str, os.PathLike)):
-        model = WorldModel.load(model)
+        source = model
+        model = WorldModel.load(source)
+        if not model.primitives:
+            raise InputError("the model has no primitives: nothing to export", source)
     writer: Callable = getattr(import_module(f".{FORMATS[fmt]}", __name__), "write")
     solids = export_solids(model, margin=margin, plane_thickness=plane_thickness)
     target = Path(path)
@@ -232,6 +235,8 @@ def run_export_command(args: Any) -> int:
     if dst.exists() and src.exists() and dst.resolve() == src.resolve():
         raise InputError("the output would overwrite the input model", dst)
     model = WorldModel.load(src)
+    if not model.primitives:
+        raise InputError("the model has no primitives: nothing to export", src)
     margin = 0.0 if args.no_margin else args.margin
     r = export(model, dst, fmt, margin=margin, plane_thickness=args.plane_thickness, up=args.up)
     extra = f" + {len(r.files) - 1} mesh files" if len(r.files) > 1 else ""
