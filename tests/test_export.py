@@ -403,12 +403,14 @@ def test_gltf_json_structure_units_and_colours(models, tmp_path):
 
 
 @pytest.fixture(scope="session")
-def gltf_validator(request):
-    """The Khronos glTF validator (npm ``gltf-validator``), installed once into pytest's cache."""
+def gltf_validator(request, tmp_path_factory):
+    """The Khronos glTF validator (npm ``gltf-validator``), installed once into pytest's cache
+    (a temporary folder when the cache is off)."""
     node, npm = shutil.which("node"), shutil.which("npm")
     if not node or not npm:
         pytest.skip("node/npm are not installed: the Khronos glTF validator (npm gltf-validator) cannot run")
-    d = Path(request.config.cache.mkdir("gltf-validator"))
+    cache = getattr(request.config, "cache", None)
+    d = Path(cache.mkdir("gltf-validator")) if cache is not None else tmp_path_factory.mktemp("gltf-validator")
     if not (d / "node_modules" / "gltf-validator" / "package.json").exists():
         subprocess.run([npm, "install", "--no-audit", "--no-fund", "--silent", "--prefix", str(d),
                         "gltf-validator@2.0.0-dev.3.10"], check=True, capture_output=True, timeout=300)

@@ -33,8 +33,9 @@ import numpy as np
 from ..errors import InputError
 from ..pieces import Piece, hull_mesh, icosahedron_vertices, model_pieces, piece_solid_vertices
 
-__all__ = ["Solid", "export_solids", "halfspace_box", "patch_convex_pieces", "patch_slab_mesh", "solid_mesh",
-           "rpy_from_matrix", "quat_wxyz_from_matrix", "PRIMITIVE_COLORS", "RESIDUAL_COLOR"]
+__all__ = ["PRIMITIVE_COLORS", "RESIDUAL_COLOR", "Solid", "export_solids", "fmt", "halfspace_box",
+           "patch_convex_pieces", "patch_slab_mesh", "quat_wxyz_from_matrix", "rpy_from_matrix", "scene_bounds",
+           "solid_mesh"]
 
 # Display colours (linear RGBA in [0, 1]) by primitive type; residual obstacles are grey.
 PRIMITIVE_COLORS: dict[str, tuple[float, float, float, float]] = {
