@@ -64,9 +64,21 @@ _NB_VOID_CAPSULE = b"nb_handle"
 _OMPL_SE3_ORDER = np.array([0, 1, 2, 6, 3, 4, 5])
 
 
+# OMPL's log level for this process: quiet unless asked (set_ompl_log); OMPL's own
+# default prints every planner's progress and warnings on stderr.
+_LOG_LEVEL = [ou.LOG_NONE]
+
+
+def set_ompl_log(verbose: bool) -> None:
+    """Show OMPL's own log (``LOG_INFO``) or silence it (the default: the commands say
+    in their own words what went wrong)."""
+    _LOG_LEVEL[0] = ou.LOG_INFO if verbose else ou.LOG_NONE
+    ou.setLogLevel(_LOG_LEVEL[0])
+
+
 def seed_ompl(seed: int) -> bool:
     """Seed OMPL's global generator if this process has not sampled yet; True if it took."""
-    ou.setLogLevel(ou.LOG_WARN)
+    ou.setLogLevel(_LOG_LEVEL[0])
     if _SEEDED:
         return _SEEDED[0] == int(seed)
     # OMPL rejects seed 0; seeds are shifted by one so that every int maps to a valid one
@@ -301,8 +313,14 @@ def plan(robot: Any, checker: Any, start: Sequence[float], goal: Sequence[float]
     motion_valid = checker.motion_valid
     # the first queries build the checker's per-robot state (FCL bodies, ignored links,
     # programs, numba dispatch): do them before the clock starts
-    valid_q(q_start)
+    start_ok = bool(valid_q(q_start))
     motion_valid(robot, q_start, q_start, res, clearance)
+    if not start_ok or not valid_q(q_goal):
+        # OMPL would report the invalid start at once but keep sampling for an invalid goal
+        # until the time limit: answer both at once, with OMPL's status texts
+        return PlanResult(solved=False, exact=False, states=[], seconds=0.0, validity_checks=2 if start_ok else 1,
+                          planner=planner, path_length=0.0,
+                          status="Invalid start" if not start_ok else "Invalid goal", resolution=res)
     counts = {"states": 0, "motions": 0}
 
     def is_valid(state) -> bool:

@@ -46,7 +46,8 @@ def test_stats_count_parameters_and_triangles():
     # plane: 2 ear-clipped triangles; cylinder: trimesh's 32-section cylinder with caps (4 x 32)
     assert s["model_triangles"] == 2 + 4 * 32 + len(m.primitives[2].to_mesh().faces)
     assert s["triangle_reduction"] == pytest.approx(3600 / s["model_triangles"])
-    assert s["point_to_parameter_reduction"] == pytest.approx(2000 * 3 / s["parameters"])
+    # finite points only: the 100 non-finite ones carry no data
+    assert s["point_to_parameter_reduction"] == pytest.approx(1900 * 3 / s["parameters"])
 
 
 @pytest.mark.parametrize("mutate, match", [

@@ -200,7 +200,8 @@ def run_fit_command(args: argparse.Namespace) -> int:
     tri = s.get("triangle_reduction")
     par = s.get("point_to_parameter_reduction")
     print(f"{args.output}: {len(model.primitives)} primitives, {model.unmodeled_points} unmodeled points; "
-          f"{s['input_points']} points -> {s['parameters']} parameters"
+          f"{s['input_points']} points ({model.source.get('finite_points', s['input_points'])} finite) -> "
+          f"{s['parameters']} parameters"
           + (f" ({par:.0f}:1)" if par else "")
           + f"; raw mesh {s['raw_triangles']} triangles -> model {s['model_triangles']}"
           + (f" ({tri:.0f}:1)" if tri else ""))

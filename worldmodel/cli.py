@@ -18,8 +18,27 @@ from .errors import InputError, NotAvailableError, WorldModelError
 from .progress import set_quiet
 
 
+class _HelpFormatter(argparse.HelpFormatter):
+    """Help that states every option's default: ``(default: X)`` is appended to an
+    option's help unless the option is required, a flag, has no default (None: its help
+    says what happens instead) or its help already says ``default``."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        if (action.default is None or action.default is False or action.default is argparse.SUPPRESS
+                or action.required
+                or "default" in text.lower() or not action.option_strings):
+            return text
+        return f"{text} (default: %(default)s)" if text else "default: %(default)s"
+
+
 class _Parser(argparse.ArgumentParser):
-    """argparse that reports usage errors in one line with exit code 2."""
+    """argparse that reports usage errors in one line with exit code 2, and states
+    defaults in ``--help`` (:class:`_HelpFormatter`, also for every sub-command)."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        kwargs.setdefault("formatter_class", _HelpFormatter)
+        super().__init__(*args, **kwargs)
 
     def error(self, message: str) -> None:  # type: ignore[override]
         self.exit(2, f"{self.prog}: error: {message}\n")
@@ -124,105 +143,167 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
 # ---- parser -----------------------------------------------------------------------------
 
+SCAN_FORMATS = ("PCD (ascii, binary, binary_compressed), PLY (ascii, binary), XYZ/CSV/TXT (3+ numeric "
+                "columns, optional header line) or NPY (N x 3); metres")
+ROBOTS = ("sphere:R (a ball of radius R m in R^3, q = x,y,z) | box:X,Y,Z (a box of full edges X,Y,Z m "
+          "in SE(3), q = x,y,z,qw,qx,qy,qz) | mesh:PATH (a rigid body from a mesh file, in SE(3)) | "
+          "urdf:PATH (an arm, one value per joint) | panda or panda:OPENING (the bundled Franka Panda, "
+          "7 joints, fingers OPENING m each, 0.04 if omitted)")
+BENCH_SCENES = "corner, bowl, pipe_rack, quadric_zoo (simulated, with ground truth), mug (the bundled real scan)"
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="worldmodel", description=(
         "Range scans to compact world models of fitted primitives; FCL collision scenes, "
-        "OMPL planning, benchmarks against the raw triangulated scan, meshcat previews."))
-    p.add_argument("--quiet", action="store_true", help="no progress bars")
+        "OMPL planning, benchmarks against the raw triangulated scan, meshcat previews."),
+        epilog="Exit codes: 0 success, 2 bad usage or bad input, 3 no path found (plan), 1 internal error. "
+               "'worldmodel COMMAND --help' describes each command.")
+    p.add_argument("--quiet", action="store_true", help="no progress bars (shown on a terminal only anyway)")
     p.add_argument("--version", action="version", version="worldmodel 0.1.0")
     sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
 
-    s = sub.add_parser("fit", help="scan -> world model (automatic segmentation unless --labels)")
-    s.add_argument("scan", metavar="SCAN")
-    s.add_argument("-o", "--output", required=True, metavar="MODEL.json")
-    s.add_argument("--labels", metavar="LABELS", help="per-point segment labels (NPY or text, -1 = unlabelled)")
-    s.add_argument("--point-labels", metavar="OUT.npy", help="write each input point's primitive id")
-    s.add_argument("--seed", type=int, default=0)
-    s.add_argument("--no-raw-mesh", action="store_true", help="skip counting the raw mesh triangles")
+    s = sub.add_parser("fit", help="scan -> world model (automatic segmentation unless --labels)",
+                       description="Fit a world model of primitives to a scan (automatic segmentation unless "
+                                   "--labels gives the segments).")
+    s.add_argument("scan", metavar="SCAN", help=f"the scan: {SCAN_FORMATS}")
+    s.add_argument("-o", "--output", required=True, metavar="MODEL.json",
+                   help="the world model to write (JSON, format worldmodel version 1)")
+    s.add_argument("--labels", metavar="LABELS",
+                   help="per-point segment labels, one integer per input point in file order (NPY or text; "
+                        "-1 = unlabelled); default: segment automatically")
+    s.add_argument("--point-labels", metavar="OUT.npy",
+                   help="write, for every input point in file order, the id of its primitive (int64 NPY: "
+                        "-1 unmodeled or outlier, -2 non-finite point); default: not written")
+    s.add_argument("--seed", type=int, default=0, help="seeds segmentation and the robust fits")
+    s.add_argument("--no-raw-mesh", action="store_true",
+                   help="skip counting the raw mesh's triangles (the reduction statistics then lack them)")
     s.set_defaults(func=_cmd_fit)
 
-    s = sub.add_parser("fit-segment", help="fit one segmented set of points; print the primitive as JSON")
-    s.add_argument("points", metavar="POINTS")
+    s = sub.add_parser("fit-segment", help="fit one segmented set of points; print the primitive as JSON",
+                       description="Fit one already-segmented set of points and print the primitive as JSON.")
+    s.add_argument("points", metavar="POINTS", help=f"the segment's points: {SCAN_FORMATS}")
     s.add_argument("--kind", default="auto",
-                   choices=["auto", "plane", "quadric", "sphere", "cylinder", "cone", "ellipsoid"])
-    s.add_argument("--seed", type=int, default=0)
+                   choices=["auto", "plane", "quadric", "sphere", "cylinder", "cone", "ellipsoid"],
+                   help="what to fit: auto (plane or quadric, by model selection), or one family")
+    s.add_argument("--seed", type=int, default=0, help="seeds the robust fit")
     s.set_defaults(func=_cmd_fit_segment)
 
-    s = sub.add_parser("mesh", help="the raw triangulated scan (the baseline)")
-    s.add_argument("scan", metavar="SCAN")
-    s.add_argument("-o", "--output", required=True, metavar="RAW.ply", help=".ply (binary), .stl or .obj")
+    s = sub.add_parser("mesh", help="the raw triangulated scan (the baseline)",
+                       description="Triangulate a scan without decimation: the baseline the model is compared with.")
+    s.add_argument("scan", metavar="SCAN", help=f"the scan: {SCAN_FORMATS}")
+    s.add_argument("-o", "--output", required=True, metavar="RAW.ply", help="the mesh: .ply (binary), .stl or .obj")
     s.add_argument("--max-edge-factor", type=float, default=None,
-                   help="skip triangles with an edge longer than this many local point spacings (default 5; inf keeps all)")
+                   help="skip triangles with an edge longer than this many local point spacings (default 5; "
+                        "inf keeps all)")
     s.set_defaults(func=_cmd_mesh)
 
-    s = sub.add_parser("plan", help="plan a motion around a world model")
-    s.add_argument("model", metavar="MODEL.json")
-    s.add_argument("--robot", required=True, help="sphere:R | box:X,Y,Z | urdf:PATH | panda")
-    s.add_argument("--start", required=True, type=_floats)
-    s.add_argument("--goal", required=True, type=_floats)
-    s.add_argument("-o", "--output", required=True, metavar="PATH.json")
-    s.add_argument("--planner", default="RRTConnect")
-    s.add_argument("--time", type=float, default=5.0, help="time limit, seconds")
-    s.add_argument("--seed", type=int, default=0)
-    s.add_argument("--margin", type=float, default=0.0, help="inflate primitives by this many rms")
-    s.add_argument("--against", choices=["model", "raw", "octree"], default="model")
-    s.add_argument("--scan", help="the scan the model came from (for raw/octree and validation)")
-    s.add_argument("--base", type=_floats, default=None, help="robot base pose x,y,z[,roll,pitch,yaw]")
+    s = sub.add_parser("plan", help="plan a motion around a world model",
+                       description="Plan a collision-free motion around a world model with OMPL, and re-check "
+                                   "it at 1 mm steps against the raw scan when --scan is given.",
+                       epilog="Exit codes: 0 a path was found; 3 no path (one line on stderr says why: start or "
+                              "goal in collision, time limit); 2 bad input; 1 internal error. The path file is "
+                              "written in every case ('solved': false when there is none).")
+    s.add_argument("model", metavar="MODEL.json", help="a world model (from worldmodel fit)")
+    s.add_argument("--robot", required=True, help=f"the robot: {ROBOTS}")
+    s.add_argument("--start", required=True, type=_floats, metavar="Q1,Q2,...",
+                   help="start configuration, comma-separated (a negative first value needs --start=-0.1,...)")
+    s.add_argument("--goal", required=True, type=_floats, metavar="Q1,Q2,...",
+                   help="goal configuration, comma-separated, as --start")
+    s.add_argument("-o", "--output", required=True, metavar="PATH.json",
+                   help="the path to write (JSON, format worldmodel-path version 1)")
+    s.add_argument("--planner", default="RRTConnect", help="an OMPL geometric planner by name (RRT, RRTstar, PRM, ...)")
+    s.add_argument("--time", type=float, default=5.0, help="planning time limit, seconds")
+    s.add_argument("--seed", type=int, default=0, help="OMPL's seed")
+    s.add_argument("--margin", type=float, default=0.0, help="inflate every primitive by this many of its rms")
+    s.add_argument("--against", choices=["model", "raw", "octree"], default="model",
+                   help="plan on the model, the raw triangulated scan or an octree of the scan (the latter two "
+                        "need --scan)")
+    s.add_argument("--scan", metavar="SCAN",
+                   help="the scan the model came from: the raw scan the path is re-checked against, and the "
+                        "geometry of --against raw/octree; default: no re-check")
+    s.add_argument("--base", type=_floats, default=None, metavar="X,Y,Z[,ROLL,PITCH,YAW]",
+                   help="robot base pose, metres and radians (URDF rpy); default: the origin")
     s.add_argument("--checker", choices=["fast", "fcl"], default="fast",
                    help="with --against model: the compiled closed-form checker or FCL")
-    s.add_argument("--octree-resolution", type=float, default=0.02, help="octree voxel size, m")
-    s.add_argument("--bounds", type=_floats, default=None,
-                   help="position bounds min x,y,z,max x,y,z for sphere/box robots (default: the scene's box)")
+    s.add_argument("--octree-resolution", type=float, default=0.02, help="with --against octree: voxel size, m")
+    s.add_argument("--bounds", type=_floats, default=None, metavar="MINX,MINY,MINZ,MAXX,MAXY,MAXZ",
+                   help="position bounds of sphere/box/mesh robots, m; default: the box around the model, the "
+                        "scan, start and goal, grown by 0.1 m")
     s.add_argument("--clearance", type=float, default=0.0, help="distance every checked state keeps, m")
+    s.add_argument("--verbose", action="store_true", help="show OMPL's own log (quiet otherwise)")
     s.set_defaults(func=_cmd_plan)
 
-    s = sub.add_parser("bench", help="planning and collision-cost benchmark: model vs raw scan")
-    s.add_argument("scene", nargs="?", default="corner", help="a scan file or a fixture scene name")
-    s.add_argument("-o", "--output", required=True, metavar="DIR")
-    s.add_argument("--robot", default="sphere:0.05")
-    s.add_argument("--planners", default="RRTConnect")
-    s.add_argument("--problems", type=int, default=5)
-    s.add_argument("--runs", type=int, default=3)
-    s.add_argument("--time", type=float, default=5.0)
-    s.add_argument("--seed", type=int, default=0)
-    s.add_argument("--queries", type=int, default=1000,
-                   help="configurations per collision-timing set (near surfaces, free space)")
+    s = sub.add_parser("bench", help="planning and collision-cost benchmark: model vs raw scan",
+                       description="Benchmark collision checking and planning on the fitted model against the raw "
+                                   "triangulated scan and an octree, on the same seeded configurations and problems. "
+                                   f"Scenes: {BENCH_SCENES}, or a scan file.")
+    s.add_argument("scene", nargs="?", default="corner",
+                   help=f"a fixture scene ({BENCH_SCENES}) or a scan file (default: corner)")
+    s.add_argument("-o", "--output", required=True, metavar="DIR",
+                   help="directory for results.json, results.csv, summary.md, OMPL logs and plots")
+    s.add_argument("--robot", default="sphere:0.05", help=f"the robot: {ROBOTS}")
+    s.add_argument("--planners", default="RRTConnect", help="comma-separated OMPL planner names")
+    s.add_argument("--quick", action="store_true",
+                   help="a short run (about a minute): fewer problems, runs, queries and a shorter time limit; "
+                        "explicit options still win")
+    s.add_argument("--problems", type=int, default=None,
+                   help="start/goal pairs (default: 4; 2 with --quick)")
+    s.add_argument("--runs", type=int, default=None, help="runs per problem and representation (default: 2; 1 with --quick)")
+    s.add_argument("--time", type=float, default=None,
+                   help="planning time limit per run, seconds (default: 5; 2 with --quick)")
+    s.add_argument("--seed", type=int, default=0, help="seeds the scan simulation, fit, problems, queries and OMPL")
+    s.add_argument("--queries", type=int, default=None,
+                   help="configurations per collision-timing set, near surfaces and in free space (default: 500; "
+                        "200 with --quick)")
     s.add_argument("--margin-k", type=float, default=3.0, help="model_margin: inflate primitives by k x rms")
     s.add_argument("--octree-resolution", type=float, default=None,
                    help="octree voxel size, m (default 1.5 x the median point spacing)")
     s.add_argument("--clearance", type=float, default=0.02, help="starts and goals keep this distance, m")
-    s.add_argument("--rays", type=int, default=None, help="fixture scenes: scan with about this many rays")
-    s.add_argument("--base", type=_floats, default=None,
-                   help="robot base pose x,y,z[,roll,pitch,yaw] (arms default to the scene's robot base)")
+    s.add_argument("--rays", type=int, default=None,
+                   help="simulated scenes: scan with about this many rays (default: the scene's own grid)")
+    s.add_argument("--base", type=_floats, default=None, metavar="X,Y,Z[,ROLL,PITCH,YAW]",
+                   help="robot base pose, metres and radians (default: arms stand on the scene's robot base)")
     s.set_defaults(func=_cmd_bench)
 
-    s = sub.add_parser("preview", help="self-contained meshcat scene (HTML) or a live viewer")
-    s.add_argument("model", metavar="MODEL.json")
-    s.add_argument("--scan", help="the scan the model came from (its points, sub-sampled)")
-    s.add_argument("--path", metavar="PATH.json", help="a planned path: drawn, with the robot animated along it")
+    s = sub.add_parser("preview", help="self-contained meshcat scene (HTML) or a live viewer",
+                       description="A meshcat scene of the model (and scan, path): a self-contained HTML file or a "
+                                   "live viewer.")
+    s.add_argument("model", metavar="MODEL.json", help="a world model (from worldmodel fit)")
+    s.add_argument("--scan", metavar="SCAN", help=f"the scan the model came from (its points, sub-sampled): "
+                                                  f"{SCAN_FORMATS}; default: no points")
+    s.add_argument("--path", metavar="PATH.json",
+                   help="a planned path: drawn, with the robot animated along it (default: none)")
     s.add_argument("--robot", help="robot spec for the path (default: the path's own 'robot')")
-    s.add_argument("-o", "--output", metavar="SCENE.html")
+    s.add_argument("-o", "--output", metavar="SCENE.html", help="the HTML file to write (default: none, with --serve)")
     s.add_argument("--serve", action="store_true", help="live viewer on 127.0.0.1 until Ctrl-C")
     s.add_argument("--color", default="auto", choices=["auto", "segment", "residual", "rgb"],
                    help="scan point colours (auto: the scan's rgb where it has colour, else segment)")
-    s.add_argument("--labels", metavar="LABELS", help="point labels (primitive ids, -1 unmodeled), NPY or text")
+    s.add_argument("--labels", metavar="LABELS",
+                   help="point labels (primitive ids, -1 unmodeled, -2 non-finite; NPY or text, e.g. from "
+                        "fit --point-labels); default: the nearest primitive within its tolerance")
     s.add_argument("--max-points", type=int, default=100_000, help="show at most this many scan points")
     s.add_argument("--raw-mesh", action="store_true", help="add the raw triangulated scan as a layer")
     s.add_argument("--no-lod", action="store_true", help="skip the convex hierarchy levels of detail")
     s.add_argument("--seed", type=int, default=0, help="seed of the displayed point sample")
     s.set_defaults(func=_cmd_preview)
 
-    s = sub.add_parser("hull", help="convex hull and its Dobkin-Kirkpatrick hierarchy")
-    s.add_argument("points", metavar="POINTS")
-    s.add_argument("--method", default="qhull", choices=["qhull", "incremental", "gift_wrapping"])
-    s.add_argument("--extreme", type=_vec3, metavar="DX,DY,DZ")
-    s.add_argument("--contains", type=_vec3, metavar="X,Y,Z")
+    s = sub.add_parser("hull", help="convex hull and its Dobkin-Kirkpatrick hierarchy",
+                       description="Convex hull of points and its Dobkin-Kirkpatrick hierarchy: statistics and "
+                                   "queries.")
+    s.add_argument("points", metavar="POINTS", help=f"the points: {SCAN_FORMATS}")
+    s.add_argument("--method", default="qhull", choices=["qhull", "incremental", "gift_wrapping"],
+                   help="hull algorithm")
+    s.add_argument("--extreme", type=_vec3, metavar="DX,DY,DZ",
+                   help="report the hull vertex farthest in this direction (default: no query)")
+    s.add_argument("--contains", type=_vec3, metavar="X,Y,Z",
+                   help="report whether the hull contains this point, and its distance (default: no query)")
     s.add_argument("--json", action="store_true", help="print the statistics and answers as JSON")
     s.set_defaults(func=_cmd_hull)
 
-    s = sub.add_parser("demo", help="the whole pipeline on the bundled fixtures")
-    s.add_argument("-o", "--output", default="out", metavar="DIR")
+    s = sub.add_parser("demo", help="the whole pipeline on the bundled fixtures",
+                       description="Mesh, fit, plan and preview the bundled fixture scenes and the real mug scan.")
+    s.add_argument("-o", "--output", default="out", metavar="DIR", help="output directory")
     s.set_defaults(func=_cmd_demo)
     return p
 

@@ -62,6 +62,8 @@ class WorldModel:
     def stats(self) -> dict[str, Any]:
         """The ``stats`` block of the JSON, with the seed paper's reduction ratios."""
         points = int(self.source.get("points", 0))
+        # the seed paper's ratio counts the measured points: non-finite ones carry no data
+        finite = int(self.source.get("finite_points", points) or 0)
         tris = self.model_triangles
         params = self.parameters
         s: dict[str, Any] = {
@@ -72,7 +74,7 @@ class WorldModel:
             "seconds": float(self.seconds),
             "primitives": len(self.primitives),
             "triangle_reduction": (self.raw_triangles / tris) if tris else None,
-            "point_to_parameter_reduction": (points * 3 / params) if params else None,
+            "point_to_parameter_reduction": (finite * 3 / params) if params else None,
         }
         s.update(self.extra_stats)
         return s
