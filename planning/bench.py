@@ -77,6 +77,10 @@ VALIDATION_STEP = 0.001
 WORKSPACE_PERCENTILES = (0.5, 99.5)
 # The seed paper's corner scene (Feddema & Little 1997, section 4): points, triangles of a
 # simple triangulation, polygons of the fitted model.
+# The command's presets: its defaults (a single-scene bench in about 3 minutes on 2 shared
+# cores, the Panda in the corner being the longest), and --quick (about a minute).
+DEFAULTS = {"problems": 4, "runs": 2, "time": 5.0, "queries": 500}
+QUICK = {"problems": 2, "runs": 1, "time": 2.0, "queries": 200}
 PAPER_CORNER = {"input_points": 48000, "raw_triangles": 96000, "model_polygons": 500}
 
 
@@ -115,11 +119,11 @@ class BenchConfig:
     scene: str = "corner"
     robot: str = "sphere:0.05"
     planners: list[str] = field(default_factory=lambda: ["RRTConnect"])
-    problems: int = 5
-    runs: int = 3
+    problems: int = 4
+    runs: int = 2
     time_limit: float = 5.0
     seed: int = 0
-    queries: int = 1000
+    queries: int = 500
     margin_k: float = DEFAULT_MARGIN_K
     octree_resolution: float | None = None
     clearance: float = DEFAULT_CLEARANCE
@@ -1294,12 +1298,19 @@ def print_summary(results: dict[str, Any], file=None) -> None:
 
 
 def config_from_args(args: argparse.Namespace) -> BenchConfig:
-    """A :class:`BenchConfig` from the ``worldmodel bench`` arguments."""
+    """A :class:`BenchConfig` from the ``worldmodel bench`` arguments: an option left out
+    (None) takes the :data:`DEFAULTS`, or the :data:`QUICK` preset with ``--quick``."""
     planners = [p.strip() for p in str(args.planners).split(",") if p.strip()]
+    preset = QUICK if getattr(args, "quick", False) else DEFAULTS
+
+    def pick(name: str) -> Any:
+        value = getattr(args, name, None)
+        return preset[name] if value is None else value
+
     return BenchConfig(
-        scene=args.scene, robot=args.robot, planners=planners, problems=int(args.problems), runs=int(args.runs),
-        time_limit=float(args.time), seed=int(args.seed),
-        queries=int(getattr(args, "queries", None) or BenchConfig.queries),
+        scene=args.scene, robot=args.robot, planners=planners, problems=int(pick("problems")),
+        runs=int(pick("runs")), time_limit=float(pick("time")), seed=int(args.seed),
+        queries=int(pick("queries")),
         margin_k=float(DEFAULT_MARGIN_K if getattr(args, "margin_k", None) is None else args.margin_k),
         octree_resolution=getattr(args, "octree_resolution", None),
         clearance=float(DEFAULT_CLEARANCE if getattr(args, "clearance", None) is None else args.clearance),

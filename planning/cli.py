@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import sys
 from typing import Any
 
 import numpy as np
@@ -15,12 +16,76 @@ from worldmodel.errors import InputError
 WORKSPACE_PAD = 0.1
 DEFAULT_OCTREE_RESOLUTION = 0.02
 VALIDATION_STEP = 0.001
+# Exit code of a plan that finds no path (interfaces.md).
+NO_PATH_EXIT = 3
+
+
+def no_path_reason(result: Any, robot: Any, start: np.ndarray, goal: np.ndarray, against: str, margin: float,
+                   clearance: float, time_limit: float) -> str:
+    """One line saying why ``result`` (a :class:`~planning.planner.PlanResult` without an
+    exact path) has none: the start or goal in collision (with the obstacles or the robot
+    itself), or the time limit."""
+    from .scene import has_self_collision
+
+    status = result.status.lower()
+    for what, q in (("start", start), ("goal", goal)):
+        if status.startswith(f"invalid {what}"):
+            if has_self_collision(robot) and robot.in_self_collision(q):
+                return f"the {what} configuration is in self-collision"
+            where = "the model" if against == "model" else ("the raw scan" if against == "raw" else "the octree")
+            if against == "model" and margin > 0:
+                where += f" inflated by {margin:g} x rms (--margin)"
+            close = f" or closer than --clearance {clearance:g} m to it" if clearance > 0 else ""
+            return f"the {what} configuration is in collision with {where}{close}"
+    if result.solved:
+        gap = float(np.linalg.norm(np.asarray(result.states[-1], dtype=np.float64) - goal))
+        return (f"no exact path within the time limit of {time_limit:g} s (--time): the best path found ends "
+                f"{gap:.3g} from the goal in configuration space")
+    return f"no path found within the time limit of {time_limit:g} s ({result.status}; try a longer --time)"
+
+
+def primitive_bounds(prim: Any) -> tuple[np.ndarray, np.ndarray]:
+    """Axis-aligned box (lo, hi) containing a primitive's solid, from its parameters
+    (no display mesh)."""
+    d = prim.to_dict()
+    t = d["type"]
+    if t == "plane":
+        v = np.asarray(d["polygon"], dtype=np.float64).reshape(-1, 3)
+        return v.min(axis=0), v.max(axis=0)
+    if t in ("sphere",):
+        c = np.asarray(d["center"], dtype=np.float64)
+        return c - d["radius"], c + d["radius"]
+    if t == "box":
+        c, r = np.asarray(d["center"], dtype=np.float64), np.asarray(d["rotation"], dtype=np.float64)
+        ext = np.abs(r) @ (0.5 * np.asarray(d["size"], dtype=np.float64))
+        return c - ext, c + ext
+    if t == "ellipsoid":
+        c, r = np.asarray(d["center"], dtype=np.float64), np.asarray(d["rotation"], dtype=np.float64)
+        ext = np.sqrt((r ** 2) @ (np.asarray(d["radii"], dtype=np.float64) ** 2))
+        return c - ext, c + ext
+    if t == "cylinder":
+        c, a = np.asarray(d["center"], dtype=np.float64), np.asarray(d["axis"], dtype=np.float64)
+        ext = d["radius"] * np.sqrt(np.maximum(1 - a ** 2, 0)) + 0.5 * d["height"] * np.abs(a)
+        return c - ext, c + ext
+    if t == "cone":
+        apex, a = np.asarray(d["apex"], dtype=np.float64), np.asarray(d["axis"], dtype=np.float64)
+        ends = [apex + h * a for h in d["range"]]
+        rad = [h * np.tan(d["half_angle"]) * np.sqrt(np.maximum(1 - a ** 2, 0)) for h in d["range"]]
+        return np.minimum(ends[0] - rad[0], ends[1] - rad[1]), np.maximum(ends[0] + rad[0], ends[1] + rad[1])
+    if t == "convex":
+        v = np.asarray(d["vertices"], dtype=np.float64).reshape(-1, 3)
+        return v.min(axis=0), v.max(axis=0)
+    if t == "quadric":
+        b = np.asarray(d["bounds"], dtype=np.float64)
+        return b[0], b[1]
+    v = np.asarray(prim.to_mesh().vertices, dtype=np.float64).reshape(-1, 3)  # a type without a rule here
+    return v.min(axis=0), v.max(axis=0)
 
 
 def workspace_bounds(model: Any, points: np.ndarray | None, extra: list[np.ndarray], pad: float) -> tuple[np.ndarray, np.ndarray]:
-    """Axis-aligned box around the model's display meshes, the scan points and ``extra``
-    positions, grown by ``pad`` metres."""
-    chunks = [np.asarray(p.to_mesh().vertices, dtype=np.float64).reshape(-1, 3) for p in model.primitives]
+    """Axis-aligned box around the model's primitives (:func:`primitive_bounds`), the scan
+    points and ``extra`` positions, grown by ``pad`` metres."""
+    chunks = [np.vstack(primitive_bounds(p)) for p in model.primitives]
     if points is not None:
         chunks.append(np.asarray(points, dtype=np.float64).reshape(-1, 3))
     chunks.extend(np.asarray(e, dtype=np.float64).reshape(-1, 3) for e in extra)
@@ -57,12 +122,13 @@ def run_plan(args: argparse.Namespace) -> int:
     from worldmodel.model import WorldModel
 
     from .pathio import path_dict, write_path
-    from .planner import plan
+    from .planner import plan, set_ompl_log
     from .robots import make_robot
     from .validate import check_path
 
     if not (math.isfinite(args.margin) and args.margin >= 0):
         raise InputError(f"--margin must be a non-negative number of rms, got {args.margin}")
+    set_ompl_log(bool(getattr(args, "verbose", False)))
     model = WorldModel.load(args.model)
     robot = make_robot(args.robot, base=args.base)
     scan = None
@@ -95,7 +161,15 @@ def run_plan(args: argparse.Namespace) -> int:
 
     raw_check = None
     if scan is not None and result.solved and result.states:
-        raw = checker if against == "raw" else _checker("raw", model, 0.0, "fcl", scan, res)
+        if against == "raw":
+            raw = checker
+        else:
+            # the path's neighbourhood only (planning.rawcheck): as safe as the whole scan
+            from worldmodel.mesh import triangulate_scan
+
+            from .rawcheck import RawScanChecker
+
+            raw = RawScanChecker(*triangulate_scan(scan))
         raw_check = check_path(robot, raw, result.states, step=VALIDATION_STEP)
 
     extra = {"margin": float(args.margin), "against": against,
@@ -116,10 +190,17 @@ def run_plan(args: argparse.Namespace) -> int:
         why = "no --scan given" if scan is None else "no path"
         print(f"raw-scan validation: not run ({why})")
     elif raw_check.valid:
+        dist = (f"min distance {raw_check.min_distance:.4f} m" if raw_check.min_distance is not None
+                else f"min distance > {raw_check.distance_reach:g} m")
         print(f"raw-scan validation: collision-free at {VALIDATION_STEP * 1000:g} mm steps "
-              f"({raw_check.checked} states, min distance {raw_check.min_distance:.4f} m)")
+              f"({raw_check.checked} states, {dist})")
     else:
         print(f"raw-scan validation: COLLIDES in segment {raw_check.first_invalid} "
               f"({raw_check.checked} states checked at {VALIDATION_STEP * 1000:g} mm steps)")
     print(f"wrote {args.output}")
+    if not result.exact:
+        reason = no_path_reason(result, robot, start, goal, against, float(args.margin),
+                                float(getattr(args, "clearance", 0.0) or 0.0), float(args.time))
+        print(f"worldmodel plan: no path: {reason}", file=sys.stderr)
+        return NO_PATH_EXIT
     return 0

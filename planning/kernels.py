@@ -1202,3 +1202,134 @@ def fused_pose_state(q, fb, ib):  # pragma: no cover - compiled
         out[k, 2] = m[2, 3]
         _quaternion(m, out[k], 3)
     return True
+
+
+# ---- the raw scan's triangle grid (planning.rawcheck) --------------------------------------
+# A uniform grid of cells of side h over the triangles' bounding boxes: each triangle is
+# listed in every cell its box overlaps (CSR: cell_start, items). A query box visits only
+# the cells it overlaps, so re-checking a path costs in proportion to the path, not the scan.
+
+@njit(cache=True)
+def _cell_range(lo, hi, origin, h, shape, out):  # pragma: no cover - compiled
+    """Cell index ranges [out[a, 0], out[a, 1]] (inclusive) of the box lo..hi, clipped to
+    the grid; False when the box misses the grid."""
+    for a in range(3):
+        i0 = int(math.floor((lo[a] - origin[a]) / h))
+        i1 = int(math.floor((hi[a] - origin[a]) / h))
+        if i1 < 0 or i0 >= shape[a]:
+            return False
+        out[a, 0] = max(i0, 0)
+        out[a, 1] = min(i1, shape[a] - 1)
+    return True
+
+
+@njit(cache=True)
+def triangle_boxes(vertices, faces):  # pragma: no cover - compiled
+    """Bounding boxes (F, 3) lo and hi of the triangles."""
+    nf = faces.shape[0]
+    tlo = np.empty((nf, 3))
+    thi = np.empty((nf, 3))
+    for t in range(nf):
+        for a in range(3):
+            x0 = vertices[faces[t, 0], a]
+            x1 = vertices[faces[t, 1], a]
+            x2 = vertices[faces[t, 2], a]
+            tlo[t, a] = min(x0, min(x1, x2))
+            thi[t, a] = max(x0, max(x1, x2))
+    return tlo, thi
+
+
+@njit(cache=True)
+def triangle_grid_build(tlo, thi, origin, h, shape):  # pragma: no cover - compiled
+    """The grid's CSR lists of triangle boxes tlo/thi (F, 3): cell_start (C+1,) and items,
+    cells in x-major order ``(i * shape[1] + j) * shape[2] + k``."""
+    nf = tlo.shape[0]
+    ncell = shape[0] * shape[1] * shape[2]
+    count = np.zeros(ncell + 1, dtype=np.int64)
+    r = np.empty((3, 2), dtype=np.int64)
+    for t in range(nf):
+        if not _cell_range(tlo[t], thi[t], origin, h, shape, r):
+            continue
+        for i in range(r[0, 0], r[0, 1] + 1):
+            for j in range(r[1, 0], r[1, 1] + 1):
+                for k in range(r[2, 0], r[2, 1] + 1):
+                    count[(i * shape[1] + j) * shape[2] + k + 1] += 1
+    for c in range(ncell):
+        count[c + 1] += count[c]
+    items = np.empty(count[ncell], dtype=np.int64)
+    fill = count[:ncell].copy()
+    for t in range(nf):
+        if not _cell_range(tlo[t], thi[t], origin, h, shape, r):
+            continue
+        for i in range(r[0, 0], r[0, 1] + 1):
+            for j in range(r[1, 0], r[1, 1] + 1):
+                for k in range(r[2, 0], r[2, 1] + 1):
+                    c = (i * shape[1] + j) * shape[2] + k
+                    items[fill[c]] = t
+                    fill[c] += 1
+    return count, items
+
+
+@njit(cache=True)
+def _box_overlap(tlo, thi, t, lo, hi):  # pragma: no cover - compiled
+    for a in range(3):
+        if tlo[t, a] > hi[a] or thi[t, a] < lo[a]:
+            return False
+    return True
+
+
+@njit(cache=True)
+def triangle_grid_query(lo, hi, tlo, thi, origin, h, shape, cell_start, items, mark):  # pragma: no cover - compiled
+    """Indices (sorted) of the triangles whose boxes overlap any query box lo[b]..hi[b]
+    (B, 3). ``mark`` (F,) uint8 scratch, zero on entry and on return."""
+    found = np.empty(1024, dtype=np.int64)
+    n = 0
+    r = np.empty((3, 2), dtype=np.int64)
+    for b in range(lo.shape[0]):
+        if not _cell_range(lo[b], hi[b], origin, h, shape, r):
+            continue
+        for i in range(r[0, 0], r[0, 1] + 1):
+            for j in range(r[1, 0], r[1, 1] + 1):
+                for k in range(r[2, 0], r[2, 1] + 1):
+                    c = (i * shape[1] + j) * shape[2] + k
+                    for p in range(cell_start[c], cell_start[c + 1]):
+                        t = items[p]
+                        if mark[t] == 0 and _box_overlap(tlo, thi, t, lo[b], hi[b]):
+                            mark[t] = 1
+                            if n == found.shape[0]:
+                                grown = np.empty(2 * n, dtype=np.int64)
+                                grown[:n] = found
+                                found = grown
+                            found[n] = t
+                            n += 1
+    out = np.sort(found[:n])
+    for t in out:
+        mark[t] = 0
+    return out
+
+
+@njit(cache=True)
+def triangle_grid_touch(lo, hi, tlo, thi, origin, h, shape, cell_start, items):  # pragma: no cover - compiled
+    """(B,) bool: whether any triangle's box overlaps query box b."""
+    out = np.zeros(lo.shape[0], dtype=np.bool_)
+    r = np.empty((3, 2), dtype=np.int64)
+    for b in range(lo.shape[0]):
+        if not _cell_range(lo[b], hi[b], origin, h, shape, r):
+            continue
+        hit = False
+        for i in range(r[0, 0], r[0, 1] + 1):
+            for j in range(r[1, 0], r[1, 1] + 1):
+                for k in range(r[2, 0], r[2, 1] + 1):
+                    c = (i * shape[1] + j) * shape[2] + k
+                    for p in range(cell_start[c], cell_start[c + 1]):
+                        if _box_overlap(tlo, thi, items[p], lo[b], hi[b]):
+                            hit = True
+                            break
+                    if hit:
+                        break
+                if hit:
+                    break
+            if hit:
+                break
+        out[b] = hit
+    return out

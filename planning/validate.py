@@ -24,6 +24,14 @@ from .kernels import bisection_order_kernel
 
 # States per collide_batch call while re-checking (bounds memory for long paths).
 _CHUNK = 4096
+# Checkers that index their geometry (planning.rawcheck.RawScanChecker) report minimum
+# distances up to this far (metres); beyond it a path counts as that far clear. The local
+# scene grows through these reaches until the minimum lies within one (a path close to the
+# scan needs only the triangles close to it).
+DISTANCE_REACHES = (0.005, 0.01, 0.02, 0.05)
+DISTANCE_REACH = DISTANCE_REACHES[-1]
+# Coarse stride of min_over_path (states).
+_STRIDE = 16
 
 
 def bisection_order(n: int) -> np.ndarray:
@@ -96,9 +104,13 @@ class PathCheck:
         The first colliding configuration found.
     min_distance : float or None
         Smallest robot-obstacle distance over the checked states (metres, 0.0 in
-        contact), when distances were asked for.
+        contact), when distances were asked for; None also when it is beyond
+        ``distance_reach``.
     step : float
         The robot-motion step used, metres.
+    distance_reach : float or None
+        Distances were computed up to this far only (an indexed checker such as
+        :class:`~planning.rawcheck.RawScanChecker`); None: without limit.
     """
 
     valid: bool
@@ -107,10 +119,14 @@ class PathCheck:
     first_invalid_state: list[float] | None
     min_distance: float | None
     step: float
+    distance_reach: float | None = None
 
     def to_dict(self) -> dict:
-        return {"valid": self.valid, "checked": self.checked, "first_invalid": self.first_invalid,
-                "min_distance": self.min_distance, "step": self.step}
+        d = {"valid": self.valid, "checked": self.checked, "first_invalid": self.first_invalid,
+             "min_distance": self.min_distance, "step": self.step}
+        if self.distance_reach is not None:
+            d["distance_reach"] = self.distance_reach
+        return d
 
 
 def dense_states(robot: Any, states: Sequence[Sequence[float]], step: float) -> tuple[np.ndarray, np.ndarray]:
@@ -134,6 +150,57 @@ def dense_states(robot: Any, states: Sequence[Sequence[float]], step: float) -> 
     return np.vstack(out), np.concatenate(seg)
 
 
+def min_over_path(distance: Any, n: int, step: float, stride: int = _STRIDE) -> float:
+    """The minimum of ``distance(i)`` over states ``i = 0 .. n-1`` of a densely sampled
+    path, evaluating few of them.
+
+    Consecutive states are at most ``step`` metres of robot motion apart, so a distance
+    changes by at most ``step`` from one to the next (it is 1-Lipschitz in the motion).
+    Every ``stride``-th state is evaluated; a stretch between two evaluated states ``a <
+    b`` cannot go below ``(d_a + d_b - (b - a) step) / 2``, and only stretches whose bound
+    is below the best value so far are split further (branch and bound). The result is the
+    minimum over all ``n`` states, as a full scan would find.
+
+    Examples
+    --------
+    >>> d = [abs(i - 40) * 0.001 + 0.01 for i in range(100)]
+    >>> min_over_path(lambda i: d[i], len(d), 0.001)
+    0.01
+    """
+    import heapq
+
+    if n <= 0:
+        return math.inf
+    values: dict[int, float] = {}
+
+    def value(i: int) -> float:
+        if i not in values:
+            values[i] = float(distance(i))
+        return values[i]
+
+    marks = sorted(set(range(0, n, max(1, int(stride)))) | {n - 1})
+    best = min(value(i) for i in marks)
+    heap = []
+
+    def push(a: int, b: int) -> None:
+        if b - a > 1:
+            bound = (value(a) + value(b) - (b - a) * step) / 2
+            if bound < best:
+                heapq.heappush(heap, (bound, a, b))
+
+    for a, b in zip(marks[:-1], marks[1:]):
+        push(a, b)
+    while heap:
+        bound, a, b = heapq.heappop(heap)
+        if bound >= best:
+            break
+        m = (a + b) // 2
+        best = min(best, value(m))
+        push(a, m)
+        push(m, b)
+    return best
+
+
 def check_path(robot: Any, scene_or_checker: Any, states: Sequence[Sequence[float]], step: float = 0.001,
                distances: bool = True) -> PathCheck:
     """Re-check a path densely against a scene or checker.
@@ -141,9 +208,11 @@ def check_path(robot: Any, scene_or_checker: Any, states: Sequence[Sequence[floa
     Parameters
     ----------
     robot : planning.robots.Robot
-    scene_or_checker : CollisionScene or FastChecker
+    scene_or_checker : CollisionScene, FastChecker or RawScanChecker
         Anything with ``collide_batch(robot, qs)`` (and ``distance(robot, q)`` when
-        ``distances``).
+        ``distances``), or with ``localized(robot, qs, reach)`` returning such a scene for
+        the path's states (:class:`~planning.rawcheck.RawScanChecker`: the cost then
+        follows the path, not the scan; distances up to :data:`DISTANCE_REACH`).
     states : sequence of (dof,) float
         The waypoints.
     step : float, metres
@@ -165,6 +234,11 @@ def check_path(robot: Any, scene_or_checker: Any, states: Sequence[Sequence[floa
         if len(s) != dof:
             raise InputError(f"path state {list(s)!r} has {len(s)} values, the robot has {dof}")
     qs, seg = dense_states(robot, states, step)
+    reach = None
+    localize = getattr(scene_or_checker, "localized", None)
+    if localize is not None:
+        reach = 0.0
+        indexed, scene_or_checker = scene_or_checker, localize(robot, qs, 0.0)
     first_invalid, first_state, checked = None, None, 0
     for lo in range(0, len(qs), _CHUNK):
         chunk = qs[lo:lo + _CHUNK]
@@ -175,6 +249,17 @@ def check_path(robot: Any, scene_or_checker: Any, states: Sequence[Sequence[floa
             first_invalid, first_state = int(seg[k]), qs[k].tolist()
             break
     min_d = None
-    if distances:
-        min_d = 0.0 if first_invalid is not None else float(min(scene_or_checker.distance(robot, q) for q in qs))
-    return PathCheck(first_invalid is None, checked, first_invalid, first_state, min_d, float(step))
+    if distances and first_invalid is not None:
+        min_d = 0.0
+    elif distances and reach is None:
+        min_d = float(min(scene_or_checker.distance(robot, q) for q in qs))
+    elif distances:
+        for reach in DISTANCE_REACHES:
+            local = indexed.localized(robot, qs, reach)
+            min_d = min_over_path(lambda i: local.distance(robot, qs[i]), len(qs), float(step))
+            if min_d <= reach:
+                break
+        if min_d > reach:
+            min_d = None  # farther than the indexed reach: clear by at least that
+    return PathCheck(first_invalid is None, checked, first_invalid, first_state, min_d, float(step),
+                     reach if distances and reach is not None else None)
