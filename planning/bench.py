@@ -79,8 +79,8 @@ WORKSPACE_PERCENTILES = (0.5, 99.5)
 # simple triangulation, polygons of the fitted model.
 # The command's presets: its defaults (a single-scene bench in about 3 minutes on 2 shared
 # cores, the Panda in the corner being the longest), and --quick (about a minute).
-DEFAULTS = {"problems": 4, "runs": 2, "time": 5.0, "queries": 500}
-QUICK = {"problems": 2, "runs": 1, "time": 2.0, "queries": 200}
+DEFAULTS = {"problems": 3, "runs": 2, "time": 5.0, "queries": 500, "motions": 100}
+QUICK = {"problems": 2, "runs": 1, "time": 2.0, "queries": 200, "motions": 30}
 PAPER_CORNER = {"input_points": 48000, "raw_triangles": 96000, "model_polygons": 500}
 
 
@@ -114,6 +114,9 @@ class BenchConfig:
         Fixture scenes only: scan with about this many rays (fast tests).
     base : list of float or None
         Robot base pose (arms default to the scene's ``robot_base``).
+    motions : int
+        Straight motions timed through every representation's motion validator (for an
+        arm the largest part of the collision timing).
     """
 
     scene: str = "corner"
@@ -129,6 +132,7 @@ class BenchConfig:
     clearance: float = DEFAULT_CLEARANCE
     rays: int | None = None
     base: list[float] | None = None
+    motions: int = 100
 
     def check(self) -> None:
         from .planner import PLANNERS
@@ -138,7 +142,7 @@ class BenchConfig:
                 raise InputError(f"unknown planner {p!r} (available: {', '.join(sorted(PLANNERS))})")
         if not self.planners:
             raise InputError("--planners: give at least one planner")
-        for name in ("problems", "runs", "queries"):
+        for name in ("problems", "runs", "queries", "motions"):
             if int(getattr(self, name)) < 1:
                 raise InputError(f"--{name} must be at least 1, got {getattr(self, name)}")
         if not (math.isfinite(self.time_limit) and self.time_limit > 0):
@@ -772,13 +776,16 @@ def status_index(status: str) -> int:
 
 def run_planning(checkers: dict[str, Any], robot: Any, problems: Sequence[Problem], planners: Sequence[str],
                  runs: int, time_limit: float, seed: int, raw: Any, truth: Any = None,
-                 progress_desc: str = "plan") -> list[dict]:
+                 progress_desc: str = "plan", say: Any = None) -> list[dict]:
     """Plan every problem ``runs`` times with every planner on every checker.
 
     The loops interleave the representations (problem, run, representation, planner), so
     machine load falls on all of them alike. Every exact solution is re-checked densely
     against ``raw`` (:func:`planning.validate.check_path`, 1 mm of robot motion), and
     against ``truth`` (the simulated scene's ground truth) when given.
+
+    ``say``, when given, gets one progress line per problem (all its runs on every
+    representation).
 
     Returns
     -------
@@ -817,6 +824,10 @@ def run_planning(checkers: dict[str, Any], robot: Any, problems: Sequence[Proble
                                 rec["valid_against_truth"] = tc.valid
                         records.append(rec)
                         bar.update(1)
+            if say is not None:
+                mine = [r for r in records if r["problem"] == p_i]
+                say(f"problem {p_i + 1}/{len(problems)}: {sum(r['exact'] for r in mine)} of {len(mine)} runs solved "
+                    f"({runs} runs x {len(checkers)} representations x {len(planners)} planners)")
     finally:
         bar.close()
     return records
@@ -931,7 +942,7 @@ class BenchResult:
 
 def run_benchmark(config: BenchConfig) -> BenchResult:
     """Measure one scene and robot (module doc); nothing is written."""
-    from worldmodel.progress import progress
+    from worldmodel.progress import progress, status
 
     from .planner import seed_ompl
 
@@ -942,40 +953,56 @@ def run_benchmark(config: BenchConfig) -> BenchResult:
     stage_seconds: dict[str, float] = {}
     clock = [time.perf_counter()]
 
+    def say(message: str) -> None:
+        status(f"bench {config.scene} [{time.perf_counter() - t_start:6.1f} s] {message}")
+
     def done(name: str) -> None:
         now = time.perf_counter()
         stage_seconds[name] = now - clock[0]
         clock[0] = now
         stages.update(1)
 
+    say(f"robot {config.robot}: {config.problems} problems x {config.runs} runs, {config.time_limit:g} s limit, "
+        f"{config.queries} queries per set, {config.motions} motions")
     try:
         scene = load_bench_scene(config.scene, config.seed, config.rays)
         done("scene")
+        say(f"scene: {len(scene.scan.points)} points, {len(scene.faces)} raw triangles, "
+            f"{len(scene.model.primitives)} primitives ({stage_seconds['scene']:.1f} s)")
         robot = bench_robot(config.robot, scene, config.base)
         checkers = build_representations(scene, config.margin_k, config.octree_resolution, config.seed)
+        for name, c in checkers.items():
+            say(f"representation {name}: built in {c.build_seconds:.2f} s")
         screen = ScreenedMesh(checkers[BASELINE], scene.vertices, scene.faces, robot)
         truth = TruthScene(scene.sim) if scene.sim is not None else None
         done("representations")
         queries = sample_query_sets(robot, checkers["model_fast"], config.queries, config.seed)
         keys = {name: digest(qs) for name, qs in queries.items()}
-        timings = {name: time_collision_queries(checkers, robot, qs) for name, qs in queries.items()}
+        timings = {}
+        for set_name, qs in queries.items():
+            timings[set_name] = time_collision_queries(checkers, robot, qs)
+            say(f"collision timing, {set_name} set: {len(qs)} configurations x {len(checkers)} representations")
         for set_name, per in timings.items():
             got = {t.digest for t in per.values()}
             if got != {keys[set_name]}:
                 raise AssertionError(f"query set {set_name!r} differs between representations: {got}")
         all_qs = np.vstack([queries["near"], queries["free"]])
         batch = time_batch_queries(checkers, robot, all_qs)
+        say("batched collision timing done")
         pick = np.random.default_rng([config.seed, 3]).permutation(len(all_qs))[:VALIDITY_QUERIES]
         validity_us = time_validity_queries(checkers, robot, all_qs[pick])
         profile = {"kinematics_us": profile_kinematics(robot, all_qs[pick])}
-        motion_us = time_motion_checks(checkers, robot, sample_motions(robot, queries["free"], seed=config.seed))
+        motion_us = time_motion_checks(checkers, robot, sample_motions(robot, queries["free"], n=config.motions,
+                                                                          seed=config.seed))
         overhead = timer_overhead_us()
         done("collision_timing")
+        say(f"validity and motion-check timing done ({stage_seconds['collision_timing']:.1f} s of timing)")
         problems = make_problems(checkers, robot, config.problems, config.seed, config.clearance, truth=truth)
         done("problems")
+        say(f"{len(problems)} problems chosen ({stage_seconds['problems']:.1f} s)")
         seeded = seed_ompl(config.seed)
         records = run_planning(checkers, robot, problems, config.planners, config.runs, config.time_limit,
-                               config.seed, screen, truth)
+                               config.seed, screen, truth, say=say)
         done("planning")
     finally:
         stages.close()
@@ -1310,7 +1337,7 @@ def config_from_args(args: argparse.Namespace) -> BenchConfig:
     return BenchConfig(
         scene=args.scene, robot=args.robot, planners=planners, problems=int(pick("problems")),
         runs=int(pick("runs")), time_limit=float(pick("time")), seed=int(args.seed),
-        queries=int(pick("queries")),
+        queries=int(pick("queries")), motions=int(pick("motions")),
         margin_k=float(DEFAULT_MARGIN_K if getattr(args, "margin_k", None) is None else args.margin_k),
         octree_resolution=getattr(args, "octree_resolution", None),
         clearance=float(DEFAULT_CLEARANCE if getattr(args, "clearance", None) is None else args.clearance),

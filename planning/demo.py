@@ -47,7 +47,8 @@ def demo_plan(model: Any, scan: Any, sim: Any, outdir: Path) -> str:
     from .pathio import path_dict, write_path
     from .planner import plan
     from .robots import make_robot
-    from .scene import model_scene, raw_mesh_scene
+    from .rawcheck import RawScanChecker
+    from .scene import model_scene
     from .validate import check_path
 
     # The model's extent, not the scan's: gross outliers lie behind walls, and a robot
@@ -58,7 +59,7 @@ def demo_plan(model: Any, scan: Any, sim: Any, outdir: Path) -> str:
     checker = FastChecker(model, margin=DEMO_MARGIN_K)
     start, goal = pick_problem(robot, checker, np.random.default_rng(0))
     result = plan(robot, checker, start, goal, time_limit=5.0, seed=0)
-    raw = raw_mesh_scene(*triangulate_scan(scan))
+    raw = RawScanChecker(*triangulate_scan(scan))  # the path's neighbourhood of the raw scan
     notes = []
     extra: dict[str, Any] = {"against": "model", "checker": "fast", "margin": DEMO_MARGIN_K}
     if result.solved:

@@ -58,15 +58,16 @@ def test_bench_help_states_the_presets_it_uses():
     from planning import bench
 
     parser = _subparsers()["bench"]
-    for dest, key in (("problems", "problems"), ("runs", "runs"), ("time", "time"), ("queries", "queries")):
+    for dest, key in (("problems", "problems"), ("runs", "runs"), ("time", "time"), ("queries", "queries"),
+                      ("motions", "motions")):
         action = next(a for a in parser._actions if a.dest == dest)
         m = re.search(r"default: ([\d.]+); ([\d.]+) with --quick", _help_of(parser, action))
         assert m, action.help
         assert float(m.group(1)) == bench.DEFAULTS[key] and float(m.group(2)) == bench.QUICK[key]
     args = build_parser().parse_args(["bench", "corner", "-o", "x"])
     c = bench.config_from_args(args)
-    assert (c.problems, c.runs, c.time_limit, c.queries) == (4, 2, 5.0, 500)
+    assert (c.problems, c.runs, c.time_limit, c.queries, c.motions) == (3, 2, 5.0, 500, 100)
     quick = bench.config_from_args(build_parser().parse_args(["bench", "corner", "-o", "x", "--quick"]))
-    assert (quick.problems, quick.runs, quick.time_limit, quick.queries) == (2, 1, 2.0, 200)
+    assert (quick.problems, quick.runs, quick.time_limit, quick.queries, quick.motions) == (2, 1, 2.0, 200, 30)
     mixed = bench.config_from_args(build_parser().parse_args(["bench", "-o", "x", "--quick", "--runs", "3"]))
     assert (mixed.problems, mixed.runs) == (2, 3)  # an explicit option wins over the preset

@@ -248,7 +248,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="a short run (about a minute): fewer problems, runs, queries and a shorter time limit; "
                         "explicit options still win")
     s.add_argument("--problems", type=int, default=None,
-                   help="start/goal pairs (default: 4; 2 with --quick)")
+                   help="start/goal pairs (default: 3; 2 with --quick)")
     s.add_argument("--runs", type=int, default=None, help="runs per problem and representation (default: 2; 1 with --quick)")
     s.add_argument("--time", type=float, default=None,
                    help="planning time limit per run, seconds (default: 5; 2 with --quick)")
@@ -256,6 +256,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--queries", type=int, default=None,
                    help="configurations per collision-timing set, near surfaces and in free space (default: 500; "
                         "200 with --quick)")
+    s.add_argument("--motions", type=int, default=None,
+                   help="straight motions timed through each representation's motion validator (default: 100; "
+                        "30 with --quick)")
     s.add_argument("--margin-k", type=float, default=3.0, help="model_margin: inflate primitives by k x rms")
     s.add_argument("--octree-resolution", type=float, default=None,
                    help="octree voxel size, m (default 1.5 x the median point spacing)")

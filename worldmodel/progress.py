@@ -26,3 +26,18 @@ def progress(iterable: Iterable | None = None, *, total: int | None = None, desc
     from tqdm.auto import tqdm
 
     return tqdm(iterable, total=total, desc=desc, file=sys.stderr, disable=not enabled(), leave=False, **kw)
+
+
+def status(message: str) -> None:
+    """One progress line on stderr, flushed at once, whether or not stderr is a terminal
+    (a long command writing to a file or pipe still shows it is alive); silent with
+    ``--quiet``. On a terminal it is written above any active bar."""
+    if _QUIET:
+        return
+    if sys.stderr.isatty():
+        from tqdm.auto import tqdm
+
+        tqdm.write(message, file=sys.stderr)
+        sys.stderr.flush()
+        return
+    print(message, file=sys.stderr, flush=True)
