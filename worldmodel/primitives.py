@@ -81,10 +81,17 @@ def _positive(value: Any, name: str) -> float:
 def orthonormal_frame(axis: np.ndarray) -> np.ndarray:
     """(3, 3) rotation whose third column is the unit ``axis``."""
     z = np.asarray(axis, float) / np.linalg.norm(axis)
-    helper = np.array([1.0, 0, 0]) if abs(z[0]) < 0.9 else np.array([0, 1.0, 0])
-    x = np.cross(helper, z)
+    z0, z1, z2 = float(z[0]), float(z[1]), float(z[2])
+    # the cross products written out (np.cross costs ten times more on 3-vectors; the
+    # fitting loops call this hundreds of times per segment)
+    if abs(z0) < 0.9:  # helper (1, 0, 0)
+        x = np.array([0.0, -z2, z1])
+    else:  # helper (0, 1, 0)
+        x = np.array([z2, 0.0, -z0])
     x /= np.linalg.norm(x)
-    return np.column_stack([x, np.cross(z, x), z])
+    x0, x1, x2 = float(x[0]), float(x[1]), float(x[2])
+    y = np.array([z1 * x2 - z2 * x1, z2 * x0 - z0 * x2, z0 * x1 - z1 * x0])
+    return np.column_stack([x, y, z])
 
 
 def ellipsoid_signed_distance(local: np.ndarray, radii: np.ndarray) -> np.ndarray:

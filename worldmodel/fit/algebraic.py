@@ -127,7 +127,7 @@ def frame_map(rotation: np.ndarray, origin: np.ndarray | None = None) -> np.ndar
     ti[:3, :3] = rotation.T
     if origin is not None:
         ti[:3, 3] = -rotation.T @ origin
-    e = np.einsum("ji,kjl,lm->kim", ti, _BASIS, ti)
+    e = ti.T @ _BASIS @ ti  # (10, 4, 4): every basis quadric at once
     return e[:, _PICK[0], _PICK[1]].T
 
 

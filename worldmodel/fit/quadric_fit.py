@@ -38,7 +38,7 @@ import numpy as np
 from ..errors import FitError, InputError
 from ..primitives import Cone, Cylinder, Ellipsoid, Primitive, Quadric, Sphere, orthonormal_frame
 from ..quadric import (canonical_form, class_from_canonical, classify_quadric, orthogonal_distance,
-                       quadric_matrix, transform_quadric)
+                       quadric_matrix, sampson_distance, transform_quadric)
 from . import refine, shapes
 from .refine import least_squares
 from . import robust as _robust
@@ -60,6 +60,10 @@ NOISE_FACTOR = 1.3
 PRUNE_FACTOR = 3.0
 #: The selected family is refitted on at most this many inliers (a seeded subsample).
 REFIT_POINTS = 20000
+#: Candidates ranked by their cheap (Sampson) rms get their orthogonal rms computed when
+#: that is within this factor of the acceptance limit (the finalists): at scanner noise
+#: the two agree to a few per cent, far inside this factor.
+FINALIST_FACTOR = 2.0
 _SHAPE_CLASS = {"coincident": "coincident_planes", "sphere": "real_ellipsoid", "ellipsoid": "real_ellipsoid",
                 "cylinder": "real_elliptic_cylinder", "cone": "real_cone"}
 
@@ -72,13 +76,20 @@ _COLS_PARALLEL = (2, 8, 9)
 
 @dataclass
 class Candidate:
-    """One fitted model, in the normalised frame."""
+    """One fitted model, in the normalised frame.
+
+    ``rms`` is the orthogonal rms once :func:`family_candidates` has ranked the candidates;
+    a candidate far from the finalists keeps the rms of its ``cheap`` residual (the
+    first-order Sampson distance of its quadric, when the orthogonal one is an iteration).
+    """
 
     family: str
     coefficients: np.ndarray
     residual: Callable[[np.ndarray], np.ndarray]  # signed orthogonal distance
     params: tuple = ()
     rms: float = math.inf
+    cheap: Callable[[np.ndarray], np.ndarray] | None = None  # an estimate of it, much cheaper
+    exact: bool = True  # rms is of ``residual`` (not of ``cheap``)
 
     @property
     def dof(self) -> int:
@@ -108,7 +119,9 @@ class QuadricFit:
     method : str
         Which algebraic fit seeded the general quadric ("taubin" or "paper").
     candidates : dict of str to float
-        Orthogonal rms (metres) of every family that was fitted.
+        Orthogonal rms (metres) of every family that was fitted; the cheaper Sampson
+        estimate for those ranked out before their orthogonal residual was needed (far
+        from the acceptance limit, or outranked by a simpler family within the noise).
     """
 
     coefficients: np.ndarray
@@ -190,7 +203,9 @@ def _in_frame(mom: Moments, d: np.ndarray, cols: tuple[int, ...]) -> np.ndarray:
 
 
 def _quadric_residual(q: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
-    return lambda p: orthogonal_distance(q, p)
+    def orthogonal(p: np.ndarray) -> np.ndarray:
+        return orthogonal_distance(q, p)
+    return orthogonal
 
 
 def _separated(planes, x: np.ndarray, rms: float) -> bool:
@@ -246,7 +261,8 @@ def _general(x: np.ndarray, method: str, mom: Moments | None = None) -> tuple[np
     design = None if mom is None else (mom.z, mom.g)
     for q, name in found:
         q = refine.refine_quadric(x, q, design=design)
-        r = float(np.sqrt(np.mean(orthogonal_distance(q, x) ** 2)))
+        # both are refined on the Sampson distance: compare them on it
+        r = float(np.sqrt(np.mean((sampson_distance(q, x) if mom is None else mom.sampson(q)) ** 2)))
         if best is None or r < best[0]:
             best = (r, q, name)
     return best[1], best[2]
@@ -290,7 +306,10 @@ def family_candidates(x: np.ndarray, method: str = "auto", families: tuple[str, 
         return float(np.sqrt(np.mean(r * r))) if np.all(np.isfinite(r)) else math.inf
 
     def add(c: Candidate) -> None:
-        c.rms = rms_of(c.residual)
+        if c.cheap is None and c.residual.__name__ == "orthogonal":
+            c.cheap = lambda p, q=c.coefficients: mom.sampson(q) if p is x else sampson_distance(q, p)
+        c.exact = c.cheap is None
+        c.rms = rms_of(c.residual if c.exact else c.cheap)
         if c.family in ("parallel", "intersecting") and not _separated(c.params, x, c.rms):
             return
         out.append(c)
@@ -301,19 +320,18 @@ def family_candidates(x: np.ndarray, method: str = "auto", families: tuple[str, 
         best = min(c.rms for c in out)
         return start_rms > PRUNE_FACTOR * max(best * (1 + parsimony), NOISE_FACTOR * noise)
 
+    def settled(dof: int) -> bool:
+        """A family of ``dof`` degrees of freedom cannot be selected: a simpler candidate's
+        orthogonal rms is within the noise acceptance already (the acceptance limit never
+        falls below it, and the selection prefers fewer degrees of freedom)."""
+        return noise is not None and any(c.exact and c.dof < dof and c.rms <= NOISE_FACTOR * noise for c in out)
+
+    def sampson_of(q: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
+        return lambda p: mom.sampson(q) if p is x else sampson_distance(q, p)
+
+    # Cheap, simple families first, so that settled() can skip the costly complex ones.
     if "central" in want:
         add(Candidate("central", qg, _quadric_residual(qg)))
-    if "ellipsoid" in want:
-        try:
-            c0, rot0, radii0 = shapes.ellipsoid_from_quadric(qg)
-            # A short refinement ranks the ellipsoid (its finite-difference Jacobian is the
-            # costliest); a winning ellipsoid is refined fully by refit_candidate.
-            c1, rot1, radii1 = refine.refine_ellipsoid(x, c0, rot0, radii0, max_nfev=4)
-            add(Candidate("ellipsoid", _from_center(rot1 @ np.diag(radii1**-2.0) @ rot1.T, c1, 1.0),
-                          lambda p, c1=c1, rot1=rot1, radii1=radii1: refine.ellipsoid_residual(p, c1, rot1, radii1),
-                          (c1, rot1, radii1)))
-        except FitError:
-            pass
     if "coincident" in want:
         n, o = plane_tls(x, w)
         add(Candidate("coincident", _plane_pair(n, o, n, o), lambda p, n=n, o=o: p @ n - o, (n, o)))
@@ -323,7 +341,7 @@ def family_candidates(x: np.ndarray, method: str = "auto", families: tuple[str, 
             c1, r1 = refine.refine_sphere(x, c1, r1)
         add(_sphere_candidate(c1, r1))
     qcyl = None
-    if want & {"conic_cylinder", "cylinder", "intersecting"}:
+    if want & {"conic_cylinder", "cylinder", "intersecting"} and not settled(FAMILIES["cylinder"]):
         axis, qcyl = _varpro_direction(mom, v_small, lambda d: _in_frame(mom, d, _COLS_CYL))
         cc = Candidate("conic_cylinder", qcyl, _quadric_residual(qcyl), (axis,))
         if "conic_cylinder" in want:
@@ -337,19 +355,28 @@ def family_candidates(x: np.ndarray, method: str = "auto", families: tuple[str, 
                     # A shallow noisy arc can make the best conic a hyperbola; its axis is
                     # still the cylinder's, and a circle fit across it starts the cylinder.
                     p1, ax1, r1 = _circle_across(x, axis)
-                if not hopeless(cc.rms if "conic_cylinder" in want else rms_of(cc.residual)):
+                if not hopeless(cc.rms if "conic_cylinder" in want else rms_of(sampson_of(qcyl))):
                     p1, ax1, r1 = refine.refine_cylinder(x, p1, ax1, r1)
                 add(_cylinder_candidate(p1, ax1, r1))
             except FitError:
                 pass
-        if "intersecting" in want:
+        if "intersecting" in want and not settled(FAMILIES["intersecting"]):
             cand = _intersecting(x, qcyl, axis)
             if cand is not None:
                 add(cand)
-    if "paraboloid" in want:
-        axis, q = _varpro_direction(mom, v_small, lambda d: _in_frame(mom, d, _COLS_PARABOLOID))
-        add(Candidate("paraboloid", q, _quadric_residual(q), (axis,)))
-    if want & {"quadric_cone", "cone"}:
+    def hopeless_start(residual: Callable[[np.ndarray], np.ndarray]) -> bool:
+        # the start's scale (its median residual, as a Gaussian sigma): truncation caps a
+        # robust rms near the truncation level, where it no longer tells a poor start
+        if not math.isfinite(truncate):
+            return hopeless(rms_of(residual))
+        r = np.abs(residual(x))
+        return bool(np.all(np.isfinite(r))) and hopeless(1.4826 * float(np.median(r)))
+
+    if "parallel" in want and not settled(FAMILIES["parallel"]):
+        cand = _parallel(x, v_big, mom, hopeless_start)
+        if cand is not None:
+            add(cand)
+    if want & {"quadric_cone", "cone"} and not settled(FAMILIES["cone"]):
         found = _quadric_cone(x, qg, lam, vec, mom)
         if found is not None:
             cone, apex = found
@@ -361,20 +388,59 @@ def family_candidates(x: np.ndarray, method: str = "auto", families: tuple[str, 
                     a0, ax0, halves = shapes.cone_from_quadric(cone)
                     ax0, _ = shapes.cone_extent(x, a0, ax0)
                     a1, ax1, h1 = a0, ax0, shapes.circular_half_angle(halves)
-                    if not hopeless(qc.rms if "quadric_cone" in want else rms_of(qc.residual)):
+                    if not hopeless(qc.rms if "quadric_cone" in want else rms_of(sampson_of(cone))):
                         a1, ax1, h1 = refine.refine_cone(x, a1, ax1, h1)
                     if 0 < h1 < math.pi / 2:
                         add(_cone_candidate(a1, ax1, h1))
                 except FitError:
                     pass
-    if "parabolic" in want:
+    if "parabolic" in want and not settled(FAMILIES["parabolic"]):
         n, q = _varpro_direction(mom, v_big, lambda d: _in_frame(mom, d, _COLS_PARABOLIC))
         add(Candidate("parabolic", q, _quadric_residual(q), (n,)))
-    if "parallel" in want:
-        cand = _parallel(x, v_big, mom)
-        if cand is not None:
-            add(cand)
+    if "paraboloid" in want and not settled(FAMILIES["paraboloid"]):
+        axis, q = _varpro_direction(mom, v_small, lambda d: _in_frame(mom, d, _COLS_PARABOLOID))
+        add(Candidate("paraboloid", q, _quadric_residual(q), (axis,)))
+    if "ellipsoid" in want and not settled(FAMILIES["ellipsoid"]):
+        try:
+            c0, rot0, radii0 = shapes.ellipsoid_from_quadric(qg)
+            q0 = _from_center(rot0 @ np.diag(radii0**-2.0) @ rot0.T, c0, 1.0)
+            if hopeless(rms_of(sampson_of(q0))):
+                # far from the finalists: ranked by its start's Sampson rms, not refined
+                add(Candidate("ellipsoid", q0, lambda p: refine.ellipsoid_residual(p, c0, rot0, radii0),
+                              (c0, rot0, radii0), cheap=sampson_of(q0)))
+            else:
+                # A short refinement ranks the ellipsoid (its finite-difference Jacobian is
+                # the costliest); a winning ellipsoid is refined fully by refit_candidate.
+                c1, rot1, radii1 = refine.refine_ellipsoid(x, c0, rot0, radii0, max_nfev=4)
+                add(Candidate("ellipsoid", _from_center(rot1 @ np.diag(radii1**-2.0) @ rot1.T, c1, 1.0),
+                              lambda p, c1=c1, rot1=rot1, radii1=radii1: refine.ellipsoid_residual(p, c1, rot1,
+                                                                                                   radii1),
+                              (c1, rot1, radii1)))
+        except FitError:
+            pass
+    _rank_finalists(out, rms_of, noise, parsimony)
     return out, seed_method
+
+
+def _rank_finalists(cands: list[Candidate], rms_of: Callable, noise: float | None, parsimony: float) -> None:
+    """Give every candidate that may be selected its orthogonal rms: those whose cheap rms is
+    within :data:`FINALIST_FACTOR` of the acceptance limit, repeated while the limit moves
+    (the selection then compares orthogonal residuals only, as without the cheap ranking)."""
+    while True:
+        finite = [c.rms for c in cands if math.isfinite(c.rms)]
+        if not finite:
+            return
+        limit = max(min(finite) * (1 + parsimony), NOISE_FACTOR * (noise or 0.0))
+        # a candidate that a simpler one within the noise acceptance outranks cannot be
+        # selected whatever its exact rms (the limit never falls below that acceptance)
+        floor_dof = min((c.dof for c in cands if c.exact and noise is not None and c.rms <= NOISE_FACTOR * noise),
+                        default=math.inf)
+        todo = [c for c in cands if not c.exact and c.rms <= FINALIST_FACTOR * limit and c.dof <= floor_dof]
+        if not todo:
+            return
+        for c in todo:
+            c.rms = rms_of(c.residual)
+            c.exact = True
 
 
 def _circle_across(x: np.ndarray, axis: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
@@ -496,11 +562,17 @@ def _intersecting(x, qcyl, axis) -> Candidate | None:
                      tuple(pl))
 
 
-def _parallel(x, n0, mom) -> Candidate | None:
-    """Two parallel planes: the normal searched, ``c t^2 + 2 w t + d = 0`` along it linear."""
+def _parallel(x, n0, mom, hopeless: Callable | None = None) -> Candidate | None:
+    """Two parallel planes: the normal searched, ``c t^2 + 2 w t + d = 0`` along it linear,
+    the two planes then refined by orthogonal least squares unless ``hopeless(residual)`` of
+    the starting pair says it cannot come near the finalists."""
     def inner(n):
         return _in_frame(mom, n, _COLS_PARALLEL)
 
+    if hopeless is not None:
+        q0 = inner(n0)
+        if hopeless(lambda p: mom.sampson(q0)):
+            return None  # the pair along the general fit's normal is far from the finalists
     n, q = _varpro_direction(mom, n0, inner)
     frame = orthonormal_frame(n)
     ql = transform_quadric(q, np.block([[frame.T, np.zeros((3, 1))], [np.zeros((1, 3)), np.ones((1, 1))]]))
@@ -519,8 +591,12 @@ def _parallel(x, n0, mom) -> Candidate | None:
         tj = refine.direction_jacobian(frame, p[:2])
         return _planes_jacobian(x, unpack(p), [tj, tj], [((0, 1), 2), ((0, 1), 3)])
 
-    res = least_squares(lambda p: _planes_residual(unpack(p))(x), np.zeros(4), jac=jac, method="lm", max_nfev=60)
-    planes = unpack(res.x if np.all(np.isfinite(res.x)) else np.zeros(4))
+    if hopeless is not None and hopeless(_planes_residual(unpack(np.zeros(4)))):
+        planes = unpack(np.zeros(4))
+    else:
+        res = least_squares(lambda p: _planes_residual(unpack(p))(x), np.zeros(4), jac=jac, method="lm",
+                            max_nfev=60)
+        planes = unpack(res.x if np.all(np.isfinite(res.x)) else np.zeros(4))
     return Candidate("parallel", _plane_pair(planes[0][0], planes[0][1], planes[1][0], planes[1][1]),
                      _planes_residual(planes), tuple(planes))
 
