@@ -12,6 +12,7 @@ $(BIN)/python:
 
 $(VENV)/.installed: $(BIN)/python pyproject.toml
 	$(BIN)/python -m pip install --quiet -e .
+	$(BIN)/worldmodel warmup
 	touch $@
 
 $(VENV)/.installed-test: $(VENV)/.installed

@@ -125,6 +125,12 @@ def _cmd_hull(args: argparse.Namespace) -> int:
     return run_hull(args)
 
 
+def _cmd_warmup(args: argparse.Namespace) -> int:
+    from planning.warmup import run_warmup
+
+    return run_warmup(args)
+
+
 def _cmd_demo(args: argparse.Namespace) -> int:
     from .demo import run_demo
 
@@ -303,6 +309,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="report whether the hull contains this point, and its distance (default: no query)")
     s.add_argument("--json", action="store_true", help="print the statistics and answers as JSON")
     s.set_defaults(func=_cmd_hull)
+
+    s = sub.add_parser("warmup", help="compile the numba kernels once (make install runs it)",
+                       description="Compile every numba kernel the commands use (cached on disk, so a first "
+                                   "demo or plan does not pay it); one progress line per stage on stderr.")
+    s.set_defaults(func=_cmd_warmup)
 
     s = sub.add_parser("demo", help="the whole pipeline on the bundled fixtures",
                        description="Mesh, fit, plan and preview the bundled fixture scenes and the real mug scan.")

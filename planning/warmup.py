@@ -1,0 +1,166 @@
+"""Compile every numba kernel the commands use, once, ahead of their first real use.
+
+The kernels are compiled with ``cache=True`` (planning/kernels.py, worldmodel/convex/), so
+a compiled kernel is reused by every later process; but the first call of each in a fresh
+checkout compiles it (tens of seconds in all on two shared cores), which a first
+``worldmodel demo`` or ``plan`` would otherwise pay silently. :func:`warm_up` runs each
+family of kernels on tiny inputs through the same public calls (so with the same argument
+types) the commands make, and reports each stage with its time. ``worldmodel warmup`` is
+the command (``make install`` runs it after pip).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+
+def _model():
+    from worldmodel.model import WorldModel
+    from worldmodel.primitives import Box, Cone, Cylinder, Ellipsoid, Plane, Sphere
+
+    prims = [
+        Plane(id=0, normal=[0, 0, 1], offset=0.0, polygon=[[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]],
+              rms=0.001, inliers=10),
+        Box(id=1, center=[0.5, 0.5, 0.2], size=[0.2, 0.2, 0.4], rms=0.001, inliers=10),
+        Sphere(id=2, center=[-0.5, 0.5, 0.3], radius=0.1, rms=0.001, inliers=10),
+        Cylinder(id=3, center=[0.5, -0.5, 0.3], axis=[0, 0, 1], radius=0.1, height=0.6, rms=0.001, inliers=10),
+        Cone(id=4, apex=[-0.5, -0.5, 0.6], axis=[0, 0, -1], half_angle=0.4, range=[0.1, 0.5], rms=0.001,
+             inliers=10),
+        Ellipsoid(id=5, center=[0.0, 0.8, 0.3], rotation=np.eye(3), radii=[0.1, 0.05, 0.08], rms=0.001,
+                  inliers=10),
+    ]
+    return WorldModel(primitives=prims)
+
+
+def _mesh() -> tuple[np.ndarray, np.ndarray]:
+    """A small height-field grid mesh (a raw scan's kind of triangles)."""
+    n = 12
+    u, v = np.meshgrid(np.linspace(-1, 1, n), np.linspace(-1, 1, n))
+    verts = np.column_stack([u.ravel(), v.ravel(), 0.02 * np.sin(3 * u.ravel())])
+    faces = []
+    for i in range(n - 1):
+        for j in range(n - 1):
+            a = i * n + j
+            faces += [[a, a + 1, a + n], [a + 1, a + n + 1, a + n]]
+    return verts, np.array(faces, dtype=np.int64)
+
+
+def _convex() -> None:
+    from worldmodel.convex import ConvexHierarchy, convex_hull
+
+    pts = np.random.default_rng(0).normal(size=(300, 3))
+    for method in ("qhull", "incremental", "gift_wrapping"):
+        poly = convex_hull(pts[:60] if method != "qhull" else pts, method=method)
+    hier = ConvexHierarchy(convex_hull(pts))
+    hier.extreme_vertex(np.array([0.0, 0.0, 1.0]))
+    hier.contains(np.array([0.0, 0.0, 0.0]))
+    hier.distance(np.array([5.0, 0.0, 0.0]))
+    del poly
+
+
+def _robots(robots: list) -> None:
+    rng = np.random.default_rng(0)
+    for robot in robots:
+        qs = robot.random_configurations(rng, 4)
+        robot.shape_transforms_batch(qs)
+        robot.shape_transforms(qs[0])
+        robot.spheres(qs[0])
+        robot.spheres_batch(qs)
+        robot.capsules(qs[0])
+        robot.capsules_batch(qs)
+        robot.max_displacement(qs[0], qs[1])
+        if getattr(robot, "self_collision_pairs", None) is not None and len(robot.self_collision_pairs):
+            robot.in_self_collision(qs[0])
+
+
+def _checkers(robots: list) -> None:
+    from .checker import FastChecker
+
+    model = _model()
+    rng = np.random.default_rng(1)
+    for margin in (0.0, 3.0):
+        for cover in ("spheres", "capsules"):
+            checker = FastChecker(model, margin=margin, cover=cover)
+            for robot in robots:
+                qs = robot.random_configurations(rng, 4)
+                valid = checker.validity_checker(robot)
+                valid(qs[0])
+                checker.validity_checker(robot, 0.02)(qs[0])
+                checker.motion_valid(robot, qs[0], qs[1], 0.01)
+                checker.collide_batch(robot, qs)
+                checker.min_distance_batch(robot, qs)
+                checker.collide_prepared(robot, checker.prepare(robot, qs), 0)
+                checker.distance(robot, qs[0])
+
+
+def _scenes(robots: list) -> None:
+    from .rawcheck import RawScanChecker
+    from .scene import model_scene, octree_scene, raw_mesh_scene
+    from .validate import check_path
+
+    v, f = _mesh()
+    scenes = [model_scene(_model()), raw_mesh_scene(v, f), octree_scene(v, 0.05)]
+    raw = RawScanChecker(v, f)
+    rng = np.random.default_rng(2)
+    for robot in robots:
+        qs = robot.random_configurations(rng, 3)
+        for scene in scenes:
+            scene.validity_checker(robot)(qs[0])
+            scene.motion_valid(robot, qs[0], qs[1], 0.05)
+            scene.collide_batch(robot, qs)
+        check_path(robot, raw, qs.tolist(), step=0.05)
+
+
+def _plan(robots: list) -> None:
+    from .checker import FastChecker
+    from .planner import plan
+
+    checker = FastChecker(_model())
+    sphere = robots[0]
+    plan(sphere, checker, [-0.8, -0.8, 0.5], [0.8, 0.8, 0.5], time_limit=0.5, seed=0)
+
+
+def warm_up(say: Callable[[str], None] = print) -> float:
+    """Compile (or load from numba's cache) every kernel the commands use; one line per
+    stage through ``say``. Returns the seconds it took.
+
+    Examples
+    --------
+    >>> seconds = warm_up(say=lambda line: None)  # doctest: +SKIP
+    """
+    from .robots import make_robot
+
+    t_all = time.perf_counter()
+    robots: list = []
+    stages: list[tuple[str, Callable[[], None]]] = [
+        ("convex hulls and the Dobkin-Kirkpatrick hierarchy", _convex),
+        ("robots: sphere, rigid box and the Panda arm", lambda: robots.extend([
+            make_robot("sphere:0.05").with_bounds([-1, -1, 0], [1, 1, 1]),
+            make_robot("box:0.1,0.05,0.02").with_bounds([-1, -1, 0], [1, 1, 1]),
+            make_robot("panda")]) or _robots(robots)),
+        ("the compiled closed-form checker", lambda: _checkers(robots)),
+        ("FCL scenes and the raw-scan grid", lambda: _scenes(robots)),
+        ("OMPL planning", lambda: _plan(robots)),
+    ]
+    for k, (name, fn) in enumerate(stages, start=1):
+        t0 = time.perf_counter()
+        fn()
+        say(f"warm-up {k}/{len(stages)}: {name} ({time.perf_counter() - t0:.1f} s)")
+    total = time.perf_counter() - t_all
+    say(f"warm-up done in {total:.1f} s: later runs load the compiled kernels from numba's cache")
+    return total
+
+
+def run_warmup(args) -> int:
+    """The ``worldmodel warmup`` handler."""
+    from worldmodel.progress import status
+
+    warm_up(say=status)
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    warm_up()
