@@ -16,6 +16,7 @@ $(BIN)/python:
 
 $(VENV)/.installed: $(BIN)/python pyproject.toml $(CONSTRAINTS)
 	$(PIP) -e .
+	$(BIN)/worldmodel warmup
 	touch $@
 
 $(VENV)/.installed-test: $(VENV)/.installed
