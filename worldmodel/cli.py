@@ -61,8 +61,16 @@ def _cmd_mesh(args: argparse.Namespace) -> int:
 
 
 def _cmd_fit(args: argparse.Namespace) -> int:
+    from .batch import is_batch, run_batch_fit_command
+
+    if is_batch(args):
+        return run_batch_fit_command(args)
+    if args.workers is not None or args.scheduler is not None or args.resume:
+        raise InputError("--workers, --scheduler and --resume are for a batch: several scans, a directory, "
+                         "a glob, or -o DIR/")
     from .build import run_fit_command
 
+    args.scan = args.scan[0]
     return run_fit_command(args)
 
 
@@ -136,12 +144,15 @@ def build_parser() -> argparse.ArgumentParser:
     sub.required = True
 
     s = sub.add_parser("fit", help="scan -> world model (automatic segmentation unless --labels)")
-    s.add_argument("scan", metavar="SCAN")
-    s.add_argument("-o", "--output", required=True, metavar="MODEL.json")
+    s.add_argument("scan", metavar="SCAN", nargs="+", help="a scan file; several, a directory or a quoted glob make a batch")
+    s.add_argument("-o", "--output", required=True, metavar="MODEL.json|DIR/")
     s.add_argument("--labels", metavar="LABELS", help="per-point segment labels (NPY or text, -1 = unlabelled)")
-    s.add_argument("--point-labels", metavar="OUT.npy", help="write each input point's primitive id")
+    s.add_argument("--point-labels", metavar="OUT.npy|DIR/", help="write each input point's primitive id")
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--no-raw-mesh", action="store_true", help="skip counting the raw mesh triangles")
+    from .batch import add_batch_arguments
+
+    add_batch_arguments(s)
     s.set_defaults(func=_cmd_fit)
 
     s = sub.add_parser("fit-segment", help="fit one segmented set of points; print the primitive as JSON")
