@@ -768,13 +768,16 @@ def status_index(status: str) -> int:
 
 def run_planning(checkers: dict[str, Any], robot: Any, problems: Sequence[Problem], planners: Sequence[str],
                  runs: int, time_limit: float, seed: int, raw: Any, truth: Any = None,
-                 progress_desc: str = "plan") -> list[dict]:
+                 progress_desc: str = "plan", first_problem: int = 0) -> list[dict]:
     """Plan every problem ``runs`` times with every planner on every checker.
 
     The loops interleave the representations (problem, run, representation, planner), so
     machine load falls on all of them alike. Every exact solution is re-checked densely
     against ``raw`` (:func:`planning.validate.check_path`, 1 mm of robot motion), and
-    against ``truth`` (the simulated scene's ground truth) when given.
+    against ``truth`` (the simulated scene's ground truth) when given. Every plan starts
+    OMPL's seed stream afresh for its run (:func:`planning.planner.restart_ompl_stream`),
+    so a plan does not depend on the plans before it: a chunk of the problems (numbered
+    from ``first_problem``) planned in another process gives the same records.
 
     Returns
     -------
@@ -783,7 +786,7 @@ def run_planning(checkers: dict[str, Any], robot: Any, problems: Sequence[Proble
     """
     from worldmodel.progress import progress
 
-    from .planner import plan
+    from .planner import plan, restart_ompl_stream
     from .validate import check_path
 
     records = []
@@ -794,9 +797,10 @@ def run_planning(checkers: dict[str, Any], robot: Any, problems: Sequence[Proble
             for run in range(runs):
                 for name, checker in checkers.items():
                     for planner in planners:
+                        restart_ompl_stream(seed, run)
                         r = plan(robot, checker, prob.start, prob.goal, planner=planner, time_limit=time_limit,
                                  seed=seed)
-                        rec = {"problem": p_i, "run": run, "representation": name, "planner": planner,
+                        rec = {"problem": first_problem + p_i, "run": run, "representation": name, "planner": planner,
                                "solved": r.solved, "exact": r.exact, "status": r.status,
                                "plan_seconds": r.plan_seconds, "simplify_seconds": r.simplify_seconds,
                                "seconds": r.seconds, "validity_checks": r.validity_checks,
@@ -925,8 +929,12 @@ class BenchResult:
     seconds: float
 
 
-def run_benchmark(config: BenchConfig) -> BenchResult:
-    """Measure one scene and robot (module doc); nothing is written."""
+def run_benchmark(config: BenchConfig, planning_runner: Any = None) -> BenchResult:
+    """Measure one scene and robot (module doc); nothing is written.
+
+    ``planning_runner``, when given, replaces :func:`run_planning` (same arguments and
+    records): :mod:`planning.bench_batch` plans the problems on a Dask cluster with it.
+    """
     from worldmodel.progress import progress
 
     from .planner import seed_ompl
@@ -970,8 +978,8 @@ def run_benchmark(config: BenchConfig) -> BenchResult:
         problems = make_problems(checkers, robot, config.problems, config.seed, config.clearance, truth=truth)
         done("problems")
         seeded = seed_ompl(config.seed)
-        records = run_planning(checkers, robot, problems, config.planners, config.runs, config.time_limit,
-                               config.seed, screen, truth)
+        records = (planning_runner or run_planning)(checkers, robot, problems, config.planners, config.runs,
+                                                    config.time_limit, config.seed, screen, truth)
         done("planning")
     finally:
         stages.close()

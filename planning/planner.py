@@ -75,6 +75,41 @@ def seed_ompl(seed: int) -> bool:
     return True
 
 
+#: Seeds of OMPL's generator that one plan's stream may use before the next run's starts.
+STREAM_STRIDE = 64
+
+
+def restart_ompl_stream(seed: int, run: int = 0) -> bool:
+    """Start OMPL's seed stream afresh for one plan: the plan is then the same whatever the
+    process planned before (a benchmark's plans on any worker, in any order).
+
+    OMPL seeds every generator it creates from one global stream that can be seeded only
+    once per process, but re-seeding with that seed restarts the stream (OMPL logs an error,
+    silenced here). ``run`` skips ``run * STREAM_STRIDE`` seeds, so the repeated runs of a
+    problem differ. Returns False when this process was first seeded with another seed
+    (then the plan is not reproducible from ``seed``).
+
+    Examples
+    --------
+    >>> restart_ompl_stream(0)
+    True
+    >>> a = ou.RNG().uniform01()
+    >>> _ = restart_ompl_stream(0)
+    >>> a == ou.RNG().uniform01()
+    True
+    """
+    if not seed_ompl(seed):
+        return False
+    ou.setLogLevel(ou.LOG_NONE)
+    try:
+        ou.RNG.setSeed((int(_SEEDED[0]) & 0x3FFFFFFF) + 1)
+    finally:
+        ou.setLogLevel(ou.LOG_WARN)
+    for _ in range(int(run) * STREAM_STRIDE):
+        ou.RNG()  # each new generator draws the stream's next seed
+    return True
+
+
 def default_resolution(robot: Any, clearance: float = 0.0, intrusion: float = DEFAULT_INTRUSION) -> float:
     """Robot motion (metres) allowed between two checked states of a motion (module doc)."""
     r = float(getattr(robot, "characteristic_length", 0.0) or 0.0)

@@ -246,9 +246,7 @@ def fit_one(job: FitJob) -> FitResult:
     ('failed', True)
     """
     from .build import run_fit_command
-    from .progress import set_quiet
 
-    set_quiet(True)  # a worker's bars would interleave with the client's
     t0 = time.perf_counter()
     base = Path(job.model).parent
     options = dict(job.options)
@@ -258,7 +256,7 @@ def fit_one(job: FitJob) -> FitResult:
     args = argparse.Namespace(**options, scan=job.scan, output=job.model, point_labels=job.point_labels,
                               labels=None)
     try:
-        with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+        with _silenced():
             run_fit_command(args)
         model = read_json(job.model)
         finite = int(model["source"].get("finite_points", 0))
@@ -277,6 +275,21 @@ def fit_one(job: FitJob) -> FitResult:
     except Exception as e:  # any other failure of one scan must not stop the batch
         message = f"{job.scan}: internal error: {e.__class__.__name__}: {e}"
     return FitResult(status="failed", error=message, **{**common, "seconds": time.perf_counter() - t0})
+
+
+@contextlib.contextmanager
+def _silenced() -> Iterator[None]:
+    """No progress bars and no printing from a task: a worker's output would interleave with
+    the client's bar (and in a serial batch the table of each scan is the batch's summary)."""
+    from . import progress
+
+    quiet = progress._QUIET
+    progress.set_quiet(True)
+    try:
+        with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+            yield
+    finally:
+        progress.set_quiet(quiet)
 
 
 def _worker_name() -> str | None:
@@ -644,6 +657,18 @@ def add_batch_arguments(parser: argparse.ArgumentParser) -> None:
                    help="skip scans whose model in DIR is up to date (per DIR/index.json)")
     g.add_argument("--dashboard", action="store_true", help="with --workers: serve Dask's dashboard")
     parser.epilog = EXIT_CODES_HELP
+
+
+def add_bench_batch_arguments(parser: argparse.ArgumentParser) -> None:
+    """``worldmodel bench``'s engine options (:mod:`planning.bench_batch` runs them); here, so
+    that building the parser imports nothing heavy."""
+    g = parser.add_argument_group("scale-out (several SCENEs: one benchmark each into DIR/<scene>/, "
+                                  "DIR/summary.md over all)")
+    g.add_argument("--workers", type=int, default=None, metavar="N",
+                   help="run on a local Dask cluster of N worker processes (one thread each)")
+    g.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT", help="run on an existing Dask cluster")
+    g.add_argument("--chunk", type=int, default=None, metavar="K",
+                   help="one scene on a cluster: problems per planning task (default: about 4 tasks per worker)")
 
 
 def is_batch(args: argparse.Namespace) -> bool:

@@ -97,6 +97,11 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         from planning.bench import run_bench
     except ModuleNotFoundError as e:
         raise NotAvailableError("worldmodel bench: the planning benchmark has not landed yet (issue 7)") from e
+    if len(args.scene) > 1 or args.workers is not None or args.scheduler is not None:
+        from planning.bench_batch import run_batch_bench
+
+        return run_batch_bench(args)
+    args.scene = args.scene[0]
     return run_bench(args)
 
 
@@ -191,7 +196,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.set_defaults(func=_cmd_plan)
 
     s = sub.add_parser("bench", help="planning and collision-cost benchmark: model vs raw scan")
-    s.add_argument("scene", nargs="?", default="corner", help="a scan file or a fixture scene name")
+    s.add_argument("scene", nargs="*", default=["corner"], metavar="SCENE",
+                   help="a scan file or a fixture scene name (several: one benchmark each, DIR/summary.md over all)")
     s.add_argument("-o", "--output", required=True, metavar="DIR")
     s.add_argument("--robot", default="sphere:0.05")
     s.add_argument("--planners", default="RRTConnect")
@@ -208,6 +214,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--rays", type=int, default=None, help="fixture scenes: scan with about this many rays")
     s.add_argument("--base", type=_floats, default=None,
                    help="robot base pose x,y,z[,roll,pitch,yaw] (arms default to the scene's robot base)")
+    from .batch import add_bench_batch_arguments
+
+    add_bench_batch_arguments(s)
     s.set_defaults(func=_cmd_bench)
 
     s = sub.add_parser("preview", help="self-contained meshcat scene (HTML) or a live viewer")
