@@ -145,6 +145,9 @@ def test_batch_usage_errors_exit_2(scans, tmp_path, capsys):
         (["fit", str(scans), "-o", f"{tmp_path}/o/", "--labels", "x.npy"], "--labels"),
         (["fit", str(scans), "-o", f"{tmp_path}/o/", "--workers", "0"], "at least 1"),
         (["fit", str(scans), "-o", f"{tmp_path}/o/", "--scheduler", "nohost"], "not a scheduler address"),
+        (["bench", "corner", "bowl", "-o", f"{tmp_path}/o/", "--workers", "0"], "at least 1"),
+        (["bench", "corner", "-o", f"{tmp_path}/o/", "--workers", "1", "--chunk", "0"], "--chunk"),
+        (["bench", "corner", "-o", f"{tmp_path}/o/", "--scheduler", "tcp://h:x"], "not a scheduler address"),
     ]
     twin = tmp_path / "twin"
     twin.mkdir()
@@ -221,3 +224,52 @@ def test_fit_on_separate_scheduler_and_worker_processes(scans, single_fits, tmp_
             p.kill()
         for p in procs:
             p.wait(timeout=30)
+
+
+# ---- the benchmark on the cluster ----------------------------------------------------------
+
+#: Timing fields of a run record; everything else (paths, lengths, checks, validity) must agree.
+TIMING = ("plan_seconds", "simplify_seconds", "seconds")
+
+
+def _records(results):
+    return [{k: v for k, v in r.items() if k not in TIMING} for r in results["run_records"]]
+
+
+def test_chunked_planning_on_the_cluster_equals_a_serial_run(dask_client):
+    """The planning stage of ``bench_distributed``: chunks of problems on the workers (each
+    builds the scene itself) against ``run_planning`` of the same problems in this process."""
+    from planning.bench import BenchConfig, make_problems, run_planning
+    from planning.bench_batch import chunked_planning, worker_scene
+
+    config = BenchConfig(scene="corner", problems=3, runs=2, rays=RAYS, seed=3)
+    robot, checkers, screen, truth = worker_scene(config)
+    problems = make_problems(checkers, robot, config.problems, config.seed, config.clearance, truth=truth)
+    args = (checkers, robot, problems, config.planners, config.runs, config.time_limit, config.seed, screen, truth)
+    s0 = screen.screened
+    serial = run_planning(*args)
+    s1 = screen.screened
+    spread = chunked_planning(config, dask_client, chunk=1)(*args)  # 3 chunks over the 2 workers
+    assert len(serial) == 3 * 2 * 5 and sum(r["exact"] for r in serial) >= 25
+    assert [{k: v for k, v in r.items() if k not in TIMING} for r in spread] == [
+        {k: v for k, v in r.items() if k not in TIMING} for r in serial]
+    assert screen.screened - s1 == s1 - s0  # the workers' dense re-checks, added up
+    # the two runs of a problem plan on different OMPL streams (records: problem, run, representation)
+    assert sum(a["validity_checks"] != b["validity_checks"] for a, b in zip(serial[0::10], serial[5::10])) >= 2
+
+
+@pytest.mark.slow
+def test_bench_of_several_scenes_writes_one_summary(dask_client, tmp_path):
+    from planning.bench import BenchConfig
+    from planning.bench_batch import bench_many
+
+    configs = [BenchConfig(scene=s, problems=1, runs=1, queries=10, rays=RAYS) for s in ("corner", "pipe_rack")]
+    configs.append(BenchConfig(scene=str(tmp_path / "missing.pcd"), problems=1, runs=1, queries=10))
+    done = bench_many(configs, tmp_path / "out", dask_client)
+    assert [d["status"] for d in done] == ["ok", "ok", "failed"]
+    assert "missing.pcd" in done[2]["error"]
+    rows = [line for line in (tmp_path / "out" / "summary.md").read_text().splitlines() if line.startswith("| ")]
+    assert [r.split("|")[1].strip() for r in rows[2:]] == ["corner", "pipe_rack"]
+    for scene in ("corner", "pipe_rack"):
+        doc = json.loads((tmp_path / "out" / scene / "results.json").read_text())
+        assert doc["scene"] == scene and doc["problems"] == 1

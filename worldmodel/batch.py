@@ -669,6 +669,10 @@ def add_bench_batch_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT", help="run on an existing Dask cluster")
     g.add_argument("--chunk", type=int, default=None, metavar="K",
                    help="one scene on a cluster: problems per planning task (default: about 4 tasks per worker)")
+    parser.epilog = ("One SCENE with --workers or --scheduler: its problems are planned in chunks on the cluster "
+                     "(records equal a serial run's, timings aside). Several SCENEs: one benchmark each, on the "
+                     "cluster or serially. Exit codes: 0 done, 4 some scenes failed (each named on stderr; the "
+                     "others are written), 2 bad usage or input, an unreachable scheduler.")
 
 
 def is_batch(args: argparse.Namespace) -> bool:
