@@ -88,8 +88,16 @@ def _cmd_mesh(args: argparse.Namespace) -> int:
 
 
 def _cmd_fit(args: argparse.Namespace) -> int:
+    from .batch import is_batch, run_batch_fit_command
+
+    if is_batch(args):
+        return run_batch_fit_command(args)
+    if args.workers is not None or args.scheduler is not None or args.resume:
+        raise InputError("--workers, --scheduler and --resume are for a batch: several scans, a directory, "
+                         "a glob, or -o DIR/")
     from .build import run_fit_command
 
+    args.scan = args.scan[0]
     return run_fit_command(args)
 
 
@@ -116,6 +124,11 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         from planning.bench import run_bench
     except ModuleNotFoundError as e:
         raise NotAvailableError("worldmodel bench: the planning benchmark has not landed yet (issue 7)") from e
+    if len(args.scene) > 1 or args.workers is not None or args.scheduler is not None:
+        from planning.bench_batch import run_batch_bench
+
+        return run_batch_bench(args)
+    args.scene = args.scene[0]
     return run_bench(args)
 
 
@@ -188,19 +201,24 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("fit", help="scan -> world model (automatic segmentation unless --labels)",
                        description="Fit a world model of primitives to a scan (automatic segmentation unless "
                                    "--labels gives the segments).")
-    s.add_argument("scan", metavar="SCAN", help=f"the scan: {SCAN_FORMATS}")
-    s.add_argument("-o", "--output", required=True, metavar="MODEL.json",
-                   help="the world model to write (JSON, format worldmodel version 1)")
+    s.add_argument("scan", metavar="SCAN", nargs="+",
+                   help=f"the scan: {SCAN_FORMATS}; several files, a directory or a quoted glob make a batch")
+    s.add_argument("-o", "--output", required=True, metavar="MODEL.json|DIR/",
+                   help="the world model to write (JSON, format worldmodel version 1); for a batch, the "
+                        "directory of DIR/<stem>.json and DIR/index.json")
     s.add_argument("--labels", metavar="LABELS",
                    help="per-point segment labels, one integer per input point in file order (NPY or text; "
                         "-1 = unlabelled); default: segment automatically")
-    s.add_argument("--point-labels", metavar="OUT.npy",
+    s.add_argument("--point-labels", metavar="OUT.npy|DIR/",
                    help="write, for every input point in file order, the id of its primitive (int64 NPY: "
                         "-1 unmodeled or outlier, -2 non-finite point); default: not written")
     s.add_argument("--seed", type=int, default=0, help="seeds segmentation and the robust fits")
     s.add_argument("--no-raw-mesh", action="store_true",
                    help="skip counting the raw mesh's triangles (the reduction statistics then lack them)")
     _add_units(s)
+    from .batch import add_batch_arguments
+
+    add_batch_arguments(s)
     s.set_defaults(func=_cmd_fit)
 
     s = sub.add_parser("fit-segment", help="fit one segmented set of points; print the primitive as JSON",
@@ -266,8 +284,9 @@ def build_parser() -> argparse.ArgumentParser:
                        description="Benchmark collision checking and planning on the fitted model against the raw "
                                    "triangulated scan and an octree, on the same seeded configurations and problems. "
                                    f"Scenes: {BENCH_SCENES}, or a scan file.")
-    s.add_argument("scene", nargs="?", default="corner",
-                   help=f"a fixture scene ({BENCH_SCENES}) or a scan file (default: corner)")
+    s.add_argument("scene", nargs="*", default=["corner"], metavar="SCENE",
+                   help=f"a fixture scene ({BENCH_SCENES}) or a scan file (default: corner); several: one "
+                        "benchmark each into DIR/<scene>/, and DIR/summary.md over all")
     s.add_argument("-o", "--output", required=True, metavar="DIR",
                    help="directory for results.json, results.csv, summary.md, OMPL logs and plots")
     s.add_argument("--robot", default="sphere:0.05", help=f"the robot: {ROBOTS}")
@@ -295,6 +314,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="simulated scenes: scan with about this many rays (default: the scene's own grid)")
     s.add_argument("--base", type=_floats, default=None, metavar="X,Y,Z[,ROLL,PITCH,YAW]",
                    help="robot base pose, metres and radians (default: arms stand on the scene's robot base)")
+    from .batch import add_bench_batch_arguments
+
+    add_bench_batch_arguments(s)
     s.set_defaults(func=_cmd_bench)
 
     s = sub.add_parser("preview", help="self-contained meshcat scene (HTML) or a live viewer",
