@@ -22,6 +22,10 @@ the same ones FCL is built from. Signed distances from a point (negative inside)
 - quadric patch: unsigned distance to the triangles of its patch mesh (a surface, as FCL
   treats the same mesh as a BVH);
 - half-space (a plane without extent): exact.
+- torus sector (a pipe elbow, see :func:`worldmodel.pieces.torus_pieces`): exact,
+  ``sqrt((rho - R)^2 + h^2) - r`` inside its angular range, the distance to the nearer end
+  of the arc of tube centres minus ``r`` outside it. Not convex: a capsule is checked
+  against the sector's convex hull (the solid FCL checks), which contains it.
 
 A margin (k x rms) is subtracted from the distance: the rounded Minkowski sum, which FCL's
 inflated shapes contain (see :func:`planning.scene.fcl_geometry`).
@@ -55,7 +59,7 @@ from worldmodel.pieces import Piece, model_pieces, piece_solid_vertices
 
 from .kernels import (
     _BIG, COVER_CAPSULES, COVER_SPHERES, K_BOX, K_CONE, K_CYLINDER, K_ELLIPSOID, K_HALFSPACE, K_POLYTOPE, K_PRISM,
-    K_SPHERE, K_TRIANGLE, M_COVER, M_GEOMETRY, S_CV_A, S_CV_B, S_CV_LINKS, S_CV_OUTA, S_CV_OUTB, S_CV_R,
+    K_SPHERE, K_TORUS, K_TRIANGLE, M_COVER, M_GEOMETRY, S_CV_A, S_CV_B, S_CV_LINKS, S_CV_OUTA, S_CV_OUTB, S_CV_R,
     S_G_DATA, S_G_GEND, S_G_GHI, S_G_GLO, S_G_GSTART, S_G_HI, S_G_KINDS, S_G_LO, S_G_MARGINS, S_G_STARTS,
     _capsules_batch, _capsules_collide, _capsules_query, _points_sdf, _spheres_batch, _spheres_collide, _spheres_query,
     fused_check, geometry_views, pack_geometry,
@@ -74,6 +78,15 @@ _GEOMETRY_SLOTS = (S_G_KINDS, S_G_STARTS, S_G_MARGINS, S_G_DATA, S_G_LO, S_G_HI,
 
 def _frame(origin: np.ndarray, rotation: np.ndarray) -> list[float]:
     return list(np.asarray(origin, float)) + list(np.asarray(rotation, float).ravel())
+
+
+def _polytope_data(v: np.ndarray, f: np.ndarray) -> list[float]:
+    """K_POLYTOPE data: counts, face planes, vertices, faces."""
+    a, b, c = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
+    n = np.cross(b - a, c - a)
+    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
+    planes = np.column_stack([n, np.einsum("ij,ij->i", n, a)])
+    return [len(f), len(v)] + list(planes.ravel()) + list(v.ravel()) + list(f.ravel())
 
 
 def _pack(pieces: list[Piece]):
@@ -126,12 +139,11 @@ def _pack(pieces: list[Piece]):
                 v.min(axis=0), v.max(axis=0), m)
         elif piece.kind == "polytope":
             v, f = p["vertices"], p["faces"]
-            a, b, c = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
-            n = np.cross(b - a, c - a)
-            n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
-            planes = np.column_stack([n, np.einsum("ij,ij->i", n, a)])
-            add(K_POLYTOPE, [len(f), len(v)] + list(planes.ravel()) + list(v.ravel()) + list(f.ravel()),
-                v.min(axis=0), v.max(axis=0), m)
+            add(K_POLYTOPE, _polytope_data(v, f), v.min(axis=0), v.max(axis=0), m)
+        elif piece.kind == "torus":
+            v, f = p["vertices"], p["faces"]
+            head = _frame(p["center"], p["rotation"]) + [p["major_radius"], p["minor_radius"], p["start"], p["end"]]
+            add(K_TORUS, head + _polytope_data(v, f), v.min(axis=0), v.max(axis=0), m)
         elif piece.kind == "halfspace":
             add(K_HALFSPACE, list(p["normal"]) + [p["offset"]], np.full(3, -_BIG), np.full(3, _BIG), m)
         elif piece.kind == "mesh":

@@ -247,7 +247,10 @@ def _arm_displacement_kernel(links, centres, radii, joint_links, jtype, axis, re
     return worst
 
 
-K_SPHERE, K_BOX, K_CYLINDER, K_ELLIPSOID, K_CONE, K_PRISM, K_POLYTOPE, K_HALFSPACE, K_TRIANGLE = range(9)
+K_SPHERE, K_BOX, K_CYLINDER, K_ELLIPSOID, K_CONE, K_PRISM, K_POLYTOPE, K_HALFSPACE, K_TRIANGLE, K_TORUS = range(10)
+# data of a K_TORUS piece: frame (12), major and minor radius, start and end angle, then the
+# K_POLYTOPE data of its hull (capsule queries use the hull: the sector is not convex)
+TORUS_HULL_OFFSET = 16
 _BIG = 1e300
 _GOLDEN_ITERATIONS = 40
 _NEWTON_ITERATIONS = 60
@@ -395,6 +398,33 @@ def _ellipsoid_sdf(y0, y1, y2, e0, e1, e2):
 
 
 @njit(cache=True, fastmath=False)
+def _torus_sector_sdf(data, off, x):
+    """Signed distance to the points within r of the arc of tube centres (radius R, angles
+    start..end about the frame's z from its x): inside the angular range the nearest arc
+    point is in the section plane, d = sqrt((rho - R)^2 + h^2) - r; outside it, the arc's
+    distance increases with the angle away from the point's, so the nearest arc point is an
+    end of the arc (the nearer of the two)."""
+    lx, ly, lz = _local(data, off, x)
+    big = data[off + 12]
+    small = data[off + 13]
+    a0 = data[off + 14]
+    a1 = data[off + 15]
+    theta = math.atan2(ly, lx)
+    u = (theta - a0) % (2.0 * math.pi)
+    if u <= a1 - a0:
+        rho = math.sqrt(lx * lx + ly * ly)
+        return math.sqrt((rho - big) ** 2 + lz * lz) - small
+    best = _BIG
+    for a in (a0, a1):
+        dx = lx - big * math.cos(a)
+        dy = ly - big * math.sin(a)
+        d = math.sqrt(dx * dx + dy * dy + lz * lz)
+        if d < best:
+            best = d
+    return best - small
+
+
+@njit(cache=True, fastmath=False)
 def _sdf(kind, data, off, x):
     """Signed distance from point x (3,) to the piece stored at data[off:]."""
     if kind == K_SPHERE:
@@ -465,6 +495,8 @@ def _sdf(kind, data, off, x):
         return best
     if kind == K_HALFSPACE:
         return data[off] * x[0] + data[off + 1] * x[1] + data[off + 2] * x[2] - data[off + 3]
+    if kind == K_TORUS:
+        return _torus_sector_sdf(data, off, x)
     # K_TRIANGLE
     return _triangle_distance(x[0], x[1], x[2], data[off], data[off + 1], data[off + 2],
                               data[off + 3], data[off + 4], data[off + 5],
@@ -524,7 +556,11 @@ def _spheres_min(centres, radii, kinds, starts, margins, data, lo, hi, glo, ghi,
 @njit(cache=True, fastmath=False)
 def _segment_sdf_min(kind, data, off, a, b):
     """min over t in [0, 1] of the piece's signed distance at a + t (b - a) (golden section,
-    exact for convex pieces)."""
+    exact for convex pieces; a torus sector answers for its convex hull, the solid FCL
+    checks, which contains it)."""
+    if kind == K_TORUS:
+        kind = K_POLYTOPE
+        off = off + TORUS_HULL_OFFSET
     x = np.empty(3)
     invphi = 0.6180339887498949
     lo_t = 0.0

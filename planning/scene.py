@@ -94,7 +94,7 @@ def fcl_geometry(piece: Piece) -> tuple[Any, Any, int, int]:
     Inflation by ``piece.margin`` m (FCL has no rounded shapes, so each becomes a superset
     of the rounded Minkowski sum): sphere radius + m (exact); box half sizes + m;
     cylinder radius + m and half height + m; ellipsoid semi-axes + m (contains the offset
-    surface); polyhedra (plane prisms, convex, cone frusta) as the hull of their vertices
+    surface); polyhedra (plane prisms, convex, cone frusta, torus sectors) as the hull of their vertices
     each expanded by an icosahedron circumscribing the m-ball (excess <= 0.26 m);
     half-space offset + m; a quadric patch mesh is thickened into two offset sheets
     +-m along the vertex normals.
@@ -122,7 +122,7 @@ def fcl_geometry(piece: Piece) -> tuple[Any, Any, int, int]:
     if k == "halfspace":
         return (fcl.Halfspace(np.asarray(p["normal"], dtype=np.float64), float(p["offset"] + m)),
                 _tf(None, np.zeros(3)), 0, 32)
-    if k in ("prism", "polytope", "cone"):
+    if k in ("prism", "polytope", "cone", "torus"):
         v = piece_solid_vertices(piece)
         if m > 0:
             v = (v[:, None, :] + icosahedron_vertices(m)[None, :, :]).reshape(-1, 3)

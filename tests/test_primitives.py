@@ -111,7 +111,7 @@ def test_json_round_trip_is_lossless(seed):
 
 
 @pytest.mark.parametrize("bad, match", [
-    ({"type": "torus", "id": 0, "inliers": 1, "rms": 0}, "unknown primitive type 'torus'"),
+    ({"type": "helix", "id": 0, "inliers": 1, "rms": 0}, "unknown primitive type 'helix'"),
     ({"type": "sphere", "id": 0, "inliers": 1, "rms": 0, "center": [0, 0, 0]}, "missing field 'radius'"),
     ({"type": "sphere", "id": 0, "inliers": 1, "rms": 0, "center": [0, 0], "radius": 1}, r"'center' must have shape \(3\)"),
     ({"type": "sphere", "id": 0, "inliers": 1, "rms": 0, "center": [0, 0, 0], "radius": -1}, "'radius' must be positive"),

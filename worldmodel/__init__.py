@@ -11,7 +11,7 @@ from typing import Any
 
 from .errors import FitError, InputError, WorldModelError
 from .model import WorldModel
-from .primitives import Box, Cone, Convex, Cylinder, Ellipsoid, Plane, Primitive, Quadric, Sphere
+from .primitives import Box, Cone, Convex, Cylinder, Ellipsoid, Plane, Primitive, Quadric, Sphere, Torus
 from .scan import Scan
 
 __version__ = "0.1.0"
@@ -32,7 +32,7 @@ _LAZY = {
 
 __all__ = [
     "Box", "Cone", "Convex", "Cylinder", "Ellipsoid", "FitError", "InputError", "Plane",
-    "Primitive", "Quadric", "Scan", "Sphere", "WorldModel", "WorldModelError", *_LAZY,
+    "Primitive", "Quadric", "Scan", "Sphere", "Torus", "WorldModel", "WorldModelError", *_LAZY,
 ]
 
 

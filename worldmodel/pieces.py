@@ -16,13 +16,20 @@ import numpy as np
 
 from .errors import InputError
 from .polygon import convex_polygon_pieces
-from .primitives import Box, Cone, Convex, Cylinder, Ellipsoid, Plane, Primitive, Quadric, Sphere, orthonormal_frame
+from .primitives import Box, Cone, Convex, Cylinder, Ellipsoid, Plane, Primitive, Quadric, Sphere, Torus, orthonormal_frame
 
-__all__ = ["CONE_SECTIONS", "Piece", "hull_mesh", "icosahedron_vertices", "model_pieces", "piece_solid_vertices", "plane_frame"]
+__all__ = ["CONE_SECTIONS", "TORUS_SECTIONS", "TORUS_SECTOR", "Piece", "hull_mesh", "icosahedron_vertices", "model_pieces", "piece_solid_vertices", "plane_frame"]
 
 # Sides of the polygon that stands for a cone's circular rims in FCL (circumscribed, so the
 # FCL solid contains the true frustum; the excess is r * (1/cos(pi/N) - 1) = 0.12 % of r).
 CONE_SECTIONS = 64
+# A torus (pipe elbow) is not convex: it becomes sectors of at most TORUS_SECTOR radians, each
+# the hull of its end sections (polygons of TORUS_SECTIONS sides circumscribing the tube
+# circle, excess r * (1/cos(pi/N) - 1) = 0.5 % of r) and of their mid-sector copies pushed
+# out to the tangents' intersection (1/cos(half the sector)), so each hull contains its
+# sector of the swept tube.
+TORUS_SECTIONS = 32
+TORUS_SECTOR = math.pi / 12
 
 
 @dataclass(frozen=True)
@@ -36,7 +43,11 @@ class Piece:
         ``"cylinder"`` (``center``, ``rotation`` with the axis as third column, ``radius``,
         ``half_height``), ``"ellipsoid"`` (``center``, ``rotation``, ``radii``), ``"cone"``
         (``apex``, ``rotation`` with the axis as third column, ``half_angle``, ``near``,
-        ``far``: the solid frustum), ``"prism"`` (``origin``, ``rotation`` = plane frame
+        ``far``: the solid frustum), ``"torus"`` (``center``, ``rotation`` = torus frame with the
+        axis as third column, ``major_radius``, ``minor_radius``, ``start``, ``end``: one
+        sector, the points within ``minor_radius`` of the arc of tube centres from ``start``
+        to ``end``, with ``vertices``, ``faces``: a convex polytope containing that sector
+        bar its rounded ends, which are sphere pieces of their own), ``"prism"`` (``origin``, ``rotation`` = plane frame
         with the normal as third column, ``polygon`` (K, 2) convex CCW, ``thickness``: the
         solid ``polygon x [-thickness, 0]`` along the normal), ``"polytope"``
         (``vertices`` (V, 3), ``faces`` (F, 3) outward), ``"halfspace"`` (``normal``,
@@ -122,6 +133,8 @@ def _primitive_pieces(prim: Primitive, m: float, thickness: float, sections: int
         return [Piece("cone", pid, m, {"apex": prim.apex.copy(), "rotation": orthonormal_frame(prim.axis),
                                         "half_angle": prim.half_angle, "near": float(prim.range[0]),
                                         "far": float(prim.range[1])})]
+    if isinstance(prim, Torus):
+        return torus_pieces(prim, m)
     if isinstance(prim, Convex):
         v, f = hull_mesh(prim.vertices)
         return [Piece("polytope", pid, m, {"vertices": v, "faces": f})]
@@ -133,6 +146,36 @@ def _primitive_pieces(prim: Primitive, m: float, thickness: float, sections: int
             return []
         return [Piece("mesh", pid, m, {"vertices": v, "faces": f})]
     raise InputError(f"primitive {pid}: unsupported type {type(prim).__name__}")
+
+
+def torus_pieces(prim: Torus, m: float = 0.0) -> list[Piece]:
+    """A torus's sectors (``"torus"`` pieces) and, when it does not close, the spheres of its
+    rounded ends: their union is the primitive's solid (see :class:`~worldmodel.primitives.Torus`).
+    """
+    a0, a1 = prim.span
+    rot = prim.frame()
+    big, small = prim.major_radius, prim.minor_radius
+    n = max(1, int(math.ceil((a1 - a0) / TORUS_SECTOR - 1e-9)))
+    edges = np.linspace(a0, a1, n + 1)
+    psi = np.linspace(0, 2 * np.pi, TORUS_SECTIONS, endpoint=False)
+    ring_r = small / math.cos(math.pi / TORUS_SECTIONS)
+    rho = big + ring_r * np.cos(psi)
+    z = ring_r * np.sin(psi)
+    out = []
+    for lo, hi in zip(edges[:-1], edges[1:]):
+        mid, half = (lo + hi) / 2, (hi - lo) / 2
+        rings = []
+        for ang, scale in ((lo, 1.0), (hi, 1.0), (mid, 1.0 / math.cos(half))):
+            rings.append(np.column_stack([scale * rho * math.cos(ang), scale * rho * math.sin(ang), z]))
+        v, f = hull_mesh(np.vstack(rings) @ rot.T + prim.center)
+        out.append(Piece("torus", prim.id, m, {"center": prim.center.copy(), "rotation": rot, "major_radius": big,
+                                               "minor_radius": small, "start": float(lo), "end": float(hi),
+                                               "vertices": v, "faces": f}))
+    if a1 - a0 < 2 * math.pi - 1e-9:
+        for ang in (a0, a1):
+            c = prim.center + rot @ np.array([big * math.cos(ang), big * math.sin(ang), 0.0])
+            out.append(Piece("sphere", prim.id, m, {"center": c, "radius": small}))
+    return out
 
 
 def hull_mesh(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -169,7 +212,7 @@ def piece_solid_vertices(piece: Piece, sections: int = CONE_SECTIONS) -> np.ndar
         top = origin + poly @ rot[:, :2].T
         bottom = top - p["thickness"] * rot[:, 2]
         return np.vstack([top, bottom])
-    if piece.kind == "polytope":
+    if piece.kind in ("polytope", "torus"):
         return p["vertices"]
     if piece.kind == "cone":
         tan = math.tan(p["half_angle"])

@@ -614,8 +614,151 @@ class Quadric(Primitive):
         return quadric_patch_mesh(self.coefficients, self.bounds, sections)
 
 
+@dataclass(frozen=True, eq=False)
+class Torus(Primitive):
+    """A ring torus (a pipe elbow): the circle of ``minor_radius`` swept about ``axis``
+    through ``center`` at distance ``major_radius``, over ``angle_range`` (radians about
+    ``axis`` from the unit ``ref`` in the torus plane; the whole ring when not given).
+
+    The bounded solid collision checks use is the set of points within ``minor_radius``
+    of the swept arc of the tube's centre line (the swept disc with rounded ends).
+    Spindle tori (``major_radius <= minor_radius``) are rejected: a pipe bends about an
+    axis outside the pipe.
+    """
+
+    type: ClassVar[str] = "torus"
+    _geometry: ClassVar[tuple[str, ...]] = ("center", "axis", "major_radius", "minor_radius")
+    _optional: ClassVar[tuple[str, ...]] = ("ref", "angle_range")
+    center: np.ndarray = None  # type: ignore[assignment]
+    axis: np.ndarray = None  # type: ignore[assignment]
+    major_radius: float = 1.0
+    minor_radius: float = 0.1
+    ref: np.ndarray | None = None
+    angle_range: np.ndarray | None = None
+
+    def _check(self) -> None:
+        object.__setattr__(self, "center", _arr(self.center, (3,), "center"))
+        axis = _unit(_arr(self.axis, (3,), "axis"), "axis")
+        object.__setattr__(self, "axis", axis)
+        big = _positive(self.major_radius, "major_radius")
+        small = _positive(self.minor_radius, "minor_radius")
+        if small >= big:
+            raise InputError(f"field 'minor_radius' ({small}) must be below 'major_radius' ({big})")
+        object.__setattr__(self, "major_radius", big)
+        object.__setattr__(self, "minor_radius", small)
+        if self.ref is not None:
+            ref = _unit(_arr(self.ref, (3,), "ref"), "ref")
+            if abs(float(ref @ axis)) > 1e-6:
+                raise InputError("field 'ref' must be perpendicular to 'axis' (in the torus plane)")
+            object.__setattr__(self, "ref", ref)
+        if self.angle_range is not None:
+            rng = _arr(self.angle_range, (2,), "angle_range")
+            if not (rng[0] < rng[1] <= rng[0] + 2 * math.pi + 1e-9):
+                raise InputError("field 'angle_range' must be [start, end] with start < end <= start + 2 pi")
+            object.__setattr__(self, "angle_range", rng)
+
+    def to_dict(self) -> dict:
+        d = super().to_dict()
+        for name in self._optional:
+            v = getattr(self, name)
+            if v is not None:
+                d[name] = v.tolist()
+        return d
+
+    @property
+    def parameters(self) -> int:
+        return super().parameters + int(sum(np.size(getattr(self, n)) for n in self._optional
+                                            if getattr(self, n) is not None))
+
+    def frame(self) -> np.ndarray:
+        """(3, 3) rotation: ``ref`` (or a fixed perpendicular), ``axis x ref``, ``axis``."""
+        if self.ref is None:
+            return orthonormal_frame(self.axis)
+        return np.column_stack([self.ref, np.cross(self.axis, self.ref), self.axis])
+
+    @property
+    def span(self) -> tuple[float, float]:
+        """``(start, end)`` of the swept angle about ``axis`` from the frame's first column."""
+        if self.angle_range is None:
+            return 0.0, 2 * math.pi
+        return float(self.angle_range[0]), float(self.angle_range[1])
+
+    def signed_distance(self, points: np.ndarray) -> np.ndarray:
+        """Signed distance (negative inside) to the unbounded torus surface,
+        ``sqrt((rho - R)^2 + h^2) - r``."""
+        d = _points(points) - self.center
+        h = d @ self.axis
+        rho = np.linalg.norm(d - np.outer(h, self.axis), axis=1)
+        return np.hypot(rho - self.major_radius, h) - self.minor_radius
+
+    def distance(self, points: np.ndarray) -> np.ndarray:
+        """Exact orthogonal distance to the unbounded torus surface."""
+        return np.abs(self.signed_distance(points))
+
+    def solid_signed_distance(self, points: np.ndarray) -> np.ndarray:
+        """Signed distance to the bounded solid: within ``minor_radius`` of the arc of tube
+        centres over the angular range (outside the range the nearest arc point is an end)."""
+        local = (_points(points) - self.center) @ self.frame()
+        a0, a1 = self.span
+        big = self.major_radius
+        theta = np.arctan2(local[:, 1], local[:, 0])
+        inside = np.mod(theta - a0, 2 * math.pi) <= (a1 - a0) + 1e-12
+        rho = np.hypot(local[:, 0], local[:, 1])
+        d_in = np.hypot(rho - big, local[:, 2])
+        ends = [np.linalg.norm(local - big * np.array([math.cos(a), math.sin(a), 0.0]), axis=1) for a in (a0, a1)]
+        return np.where(inside, d_in, np.minimum(*ends)) - self.minor_radius
+
+    def to_mesh(self, sections: int = DEFAULT_SECTIONS):
+        """The tube over the angular range (``sections`` around the tube, rings every
+        ``2 pi / sections`` along the sweep), closed by flat end discs when partial."""
+        import trimesh
+
+        verts, faces = self._mesh_arrays(sections)
+        return trimesh.Trimesh(verts, faces, process=False)
+
+    def _rings(self, sections: int) -> int:
+        a0, a1 = self.span
+        return max(2, int(math.ceil(sections * (a1 - a0) / (2 * math.pi))) + 1)
+
+    def _mesh_arrays(self, sections: int) -> tuple[np.ndarray, np.ndarray]:
+        a0, a1 = self.span
+        full = a1 - a0 >= 2 * math.pi - 1e-9
+        n_rings = self._rings(sections) - (1 if full else 0)
+        phi = np.linspace(a0, a1, n_rings, endpoint=not full)
+        psi = np.linspace(0, 2 * math.pi, sections, endpoint=False)
+        rad = self.major_radius + self.minor_radius * np.cos(psi)
+        z = self.minor_radius * np.sin(psi)
+        local = np.stack([np.outer(np.cos(phi), rad), np.outer(np.sin(phi), rad), np.broadcast_to(z, (n_rings, sections))],
+                         axis=-1).reshape(-1, 3)
+        i = np.arange(n_rings if full else n_rings - 1)[:, None]
+        j = np.arange(sections)[None, :]
+        a = i * sections + j
+        b = i * sections + (j + 1) % sections
+        c = ((i + 1) % n_rings) * sections + j
+        d = ((i + 1) % n_rings) * sections + (j + 1) % sections
+        faces = [np.stack([a, c, b], -1).reshape(-1, 3), np.stack([b, c, d], -1).reshape(-1, 3)]
+        verts = local
+        if not full:
+            centres = self.major_radius * np.array([[math.cos(a0), math.sin(a0), 0.0], [math.cos(a1), math.sin(a1), 0.0]])
+            base = len(verts)
+            verts = np.vstack([verts, centres])
+            jj = np.arange(sections)
+            jn = (jj + 1) % sections
+            last = (n_rings - 1) * sections
+            faces.append(np.column_stack([np.full(sections, base), jj, jn]))
+            faces.append(np.column_stack([np.full(sections, base + 1), last + jn, last + jj]))
+        verts = verts @ self.frame().T + self.center
+        return verts, np.vstack(faces).astype(np.int64)
+
+    def display_triangles(self, sections: int = DEFAULT_SECTIONS) -> int:
+        a0, a1 = self.span
+        full = a1 - a0 >= 2 * math.pi - 1e-9
+        n_rings = self._rings(sections) - (1 if full else 0)
+        return 2 * sections * (n_rings if full else n_rings - 1) + (0 if full else 2 * sections)
+
+
 PRIMITIVE_TYPES: dict[str, type[Primitive]] = {
-    cls.type: cls for cls in (Plane, Box, Cylinder, Sphere, Ellipsoid, Cone, Convex, Quadric)
+    cls.type: cls for cls in (Plane, Box, Cylinder, Sphere, Ellipsoid, Cone, Convex, Quadric, Torus)
 }
 
 
