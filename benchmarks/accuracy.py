@@ -22,8 +22,8 @@ from scipy.spatial.transform import Rotation
 
 from worldmodel.atomic import atomic_path, write_text
 from worldmodel.errors import FitError
-from worldmodel.fit import fit_quadric
-from worldmodel.primitives import Cone, Cylinder, Plane, Sphere
+from worldmodel.fit import fit_quadric, fit_segment
+from worldmodel.primitives import Cone, Cylinder, Plane, Sphere, Torus
 from worldmodel.progress import progress
 
 CLASSES = [
@@ -35,6 +35,9 @@ CLASSES = [
 SHAPES = {"sphere": "real_ellipsoid", "cylinder": "real_elliptic_cylinder", "cone": "real_cone",
           "plane": "coincident_planes"}
 CONE_HALF_ANGLE = 0.4
+# The pipe elbow (torus) patch: a 90-degree bend, tube radius / bend radius as a 1.5-D elbow,
+# the 220 degrees of the tube a scanner sees from outside the bend.
+TORUS_MINOR = 1.0 / 3.0
 
 
 def patch(kind: str, rng: np.random.Generator, n: int) -> np.ndarray:
@@ -83,6 +86,10 @@ def patch(kind: str, rng: np.random.Generator, n: int) -> np.ndarray:
         return np.column_stack([3 * (2 * (u % 0.5) - 0.5), 3 * (v - 0.5), s])
     if kind in ("coincident_planes", "plane"):
         return np.column_stack([3 * (u - 0.5), 3 * (v - 0.5), np.zeros(n)])
+    if kind == "torus":
+        a, b = 0.5 * np.pi * u, (2 * v - 1) * math.radians(110)
+        rad = 1 + TORUS_MINOR * np.cos(b)
+        return np.column_stack([rad * np.cos(a), rad * np.sin(a), TORUS_MINOR * np.sin(b)])
     raise ValueError(kind)
 
 
@@ -118,7 +125,29 @@ def parameter_errors(kind: str, prim, r: np.ndarray, s: float) -> dict:
                 "axis_deg": _angle(prim.axis, axis)}
     if kind == "plane" and isinstance(prim, Plane):
         return {"normal_deg": _angle(prim.normal, axis)}
+    if kind == "torus" and isinstance(prim, Torus):
+        return {"major_rel": abs(prim.major_radius - s) / s,
+                "minor_rel": abs(prim.minor_radius - TORUS_MINOR * s) / (TORUS_MINOR * s),
+                "axis_deg": _angle(prim.axis, axis)}
     return {}
+
+
+def run_torus(noise: float, outliers: float, trials: int, n: int, seed: int) -> list[dict]:
+    """The geometric torus fit (``fit_segment(kind="torus")``; a torus is not a quadric, so
+    the quadric model selection does not see it) on elbow patches."""
+    rows = []
+    rng = np.random.default_rng([seed, 99, int(noise * 1e5), int(outliers * 100)])
+    for _ in range(trials):
+        pts, r, s, _ = sample("torus", rng, n, noise, outliers)
+        t0 = time.perf_counter()
+        try:
+            prim = fit_segment(pts, kind="torus", seed=seed, robust_fit=outliers > 0)
+            got = "torus" if isinstance(prim, Torus) else prim.type
+        except FitError:
+            got, prim = "error", None
+        rows.append({"kind": "torus", "truth": "torus", "predicted": got, "noise": noise, "outliers": outliers,
+                     "seconds": time.perf_counter() - t0, **parameter_errors("torus", prim, r, s)})
+    return rows
 
 
 def run_condition(kinds, noise: float, outliers: float, trials: int, n: int, seed: int):
@@ -147,7 +176,7 @@ def summarise(rows: list[dict]) -> list[dict]:
         s = {"kind": kind, "noise": noise, "outliers": outl, "trials": len(sel),
              "class_accuracy": float(np.mean([r["predicted"] == r["truth"] for r in sel])),
              "seconds_median": float(np.median([r["seconds"] for r in sel]))}
-        for p in ("radius_rel", "axis_deg", "half_angle_deg", "normal_deg"):
+        for p in ("radius_rel", "axis_deg", "half_angle_deg", "normal_deg", "major_rel", "minor_rel"):
             vals = [r[p] for r in sel if p in r]
             if vals:
                 s[p + "_median"] = float(np.median(vals))
@@ -274,13 +303,18 @@ def main(argv=None) -> int:
     for of in outls:
         rows += run_condition(kinds, noise0, of, args.trials, args.points, args.seed)
     summary = summarise(rows)
+    torus_rows = []
+    for nz in noises:
+        torus_rows += run_torus(nz, 0.0, args.trials, args.points, args.seed)
+    for of in outls:
+        torus_rows += run_torus(noise0, of, args.trials, args.points, args.seed)
     corner = None if args.no_corner else corner_reduction(args.seed)
     doc = {"format": "worldmodel-accuracy", "version": 1,
            "command": " ".join(["python", "benchmarks/accuracy.py", *(argv if argv is not None else sys.argv[1:])]),
            "machine": {"python": platform.python_version(), "platform": platform.platform(),
                        "processor": platform.processor()},
            "points_per_patch": args.points, "trials": args.trials, "seconds": time.perf_counter() - t0,
-           "summary": summary, "corner": corner}
+           "summary": summary, "torus": summarise(torus_rows), "corner": corner}
     write_text(outdir / "accuracy.json", json.dumps(doc, indent=1) + "\n")
     plot(summary, rows, outdir, noise0)
     print(f"{outdir}/accuracy.json, confusion.png, accuracy.png ({doc['seconds']:.0f} s)")

@@ -11,7 +11,7 @@ from ._common import check_points, check_spread, extent_size, is_flat, point_sca
 from .plane import fit_plane, orient_normal, plane_primitive
 from .quadric_fit import fit_quadric
 
-SEGMENT_KINDS = ("auto", "plane", "quadric", "sphere", "cylinder", "cone", "ellipsoid")
+SEGMENT_KINDS = ("auto", "plane", "quadric", "sphere", "cylinder", "cone", "ellipsoid", "torus")
 _MIN_POINTS = {"plane": 3, "sphere": 4, "cylinder": 6, "cone": 7}
 
 
@@ -22,7 +22,7 @@ def fit_segment(points: np.ndarray, kind: str = "auto", seed: int = 0, *, robust
     Parameters
     ----------
     points : (N, 3) float64, metres
-    kind : {"auto", "plane", "quadric", "sphere", "cylinder", "cone", "ellipsoid"}
+    kind : {"auto", "plane", "quadric", "sphere", "cylinder", "cone", "ellipsoid", "torus"}
         ``"auto"``: model selection by orthogonal residual and parsimony over planes,
         spheres, cylinders, cones, ellipsoids and every quadric family (see
         :mod:`worldmodel.fit.quadric_fit`); a slightly noisy plane is a plane. The special
@@ -30,7 +30,9 @@ def fit_segment(points: np.ndarray, kind: str = "auto", seed: int = 0, *, robust
         :class:`~worldmodel.primitives.Quadric`. ``"quadric"``: always the bounded general
         quadric patch of the selected class. ``"plane"``, ``"sphere"``, ``"cylinder"``,
         ``"cone"``: MSAC with minimal samples, then orthogonal least squares on the
-        inliers. ``"ellipsoid"``: the ellipsoid family only.
+        inliers. ``"ellipsoid"``: the ellipsoid family only. ``"torus"``: the geometric
+        torus fit of :mod:`worldmodel.fit.torus` (a pipe elbow; not a quadric, so
+        ``"auto"`` does not consider it).
     seed : int
         Seeds the MSAC sampler.
     robust_fit : bool
@@ -52,6 +54,10 @@ def fit_segment(points: np.ndarray, kind: str = "auto", seed: int = 0, *, robust
 def fit_segment_with_inliers(points: np.ndarray, kind: str = "auto", seed: int = 0, *,
                              robust_fit: bool = True, id: int = 0) -> tuple[Primitive, np.ndarray]:
     """:func:`fit_segment` that also returns the (N,) bool inlier mask."""
+    if kind == "torus":
+        from .torus import fit_torus
+
+        return fit_torus(points, robust_fit=robust_fit, id=id)
     if kind in _MIN_POINTS:
         return _msac_primitive(points, kind, seed, robust_fit, id)
     p = check_points(points, 9, "quadric")
