@@ -62,8 +62,8 @@ def zoo():
     return load_scene("quadric_zoo", noise_sigma=0.0, outlier_fraction=0.0, dropout=0.0)
 
 
-def test_registry_lists_the_four_scenes():
-    assert set(SCENES) == {"corner", "bowl", "pipe_rack", "quadric_zoo"}
+def test_registry_lists_the_scenes():
+    assert set(SCENES) == {"corner", "bowl", "pipe_rack", "quadric_zoo", "elbow", "pipe_rack_elbows"}
 
 
 def test_corner_is_the_seed_papers_scene(corner):
