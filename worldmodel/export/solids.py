@@ -4,7 +4,7 @@
 :func:`~worldmodel.pieces.model_pieces` into :class:`Solid` records with a pose and sizes,
 applying each piece's margin exactly as the FCL scene does (``planning.scene.fcl_geometry``):
 sphere radius + m; box half sizes + m; cylinder radius + m and half height + m; ellipsoid
-semi-axes + m; polyhedra (plane prisms, convex hulls, cone frusta) as the hull of their
+semi-axes + m; polyhedra (plane prisms, convex hulls, cone frusta, torus sectors) as the hull of their
 vertices each grown by the icosahedron that circumscribes the m-ball; half-space offset + m.
 So an exported world blocks what the planner avoids.
 
@@ -47,6 +47,7 @@ PRIMITIVE_COLORS: dict[str, tuple[float, float, float, float]] = {
     "cone": (0.95, 0.80, 0.25, 1.0),
     "convex": (0.35, 0.75, 0.45, 1.0),
     "quadric": (0.30, 0.75, 0.75, 1.0),
+    "torus": (0.20, 0.45, 0.75, 1.0),
 }
 RESIDUAL_COLOR = (0.45, 0.45, 0.45, 1.0)
 # Tessellation of smooth shapes that a format has no native form for.
@@ -182,7 +183,7 @@ def _solid(piece: Piece, name: str, ptype: str, source: str, color, plane_thickn
     if k == "halfspace":
         return make("halfspace", eye, zero, normal=np.asarray(p["normal"], dtype=np.float64),
                     offset=float(p["offset"]) + m)
-    if k in ("prism", "polytope", "cone"):
+    if k in ("prism", "polytope", "cone", "torus"):  # a torus piece: the hull of its sector
         v = piece_solid_vertices(piece)
         if m > 0:
             v = (v[:, None, :] + icosahedron_vertices(m)[None, :, :]).reshape(-1, 3)
