@@ -3,8 +3,7 @@
 For each format, the bundled corner and mug models (built once for the module) and a
 synthetic model with every primitive type are exported, loaded by the tool the format is
 for (PyBullet and yourdfpy for URDF, MuJoCo for MJCF, trimesh and the Khronos validator for
-glTF, usd-core for USD; our strict reader for MoveIt's .scene; ElementTree and
-python-sdformat's SDFormat 1.9 bindings for SDF), and
+glTF, usd-core for USD; our strict reader for MoveIt's .scene and ElementTree for SDF), and
 asked, for 3,000 probe points near the surfaces and in free space, whether each point is
 inside a solid. The truth is our FCL scene (planning.scene.model_scene) of the same model
 with the same margin, probed with a sphere of radius 1e-5 m.
@@ -13,6 +12,7 @@ with the same margin, probed with a sphere of radius 1e-5 m.
 from __future__ import annotations
 
 import json
+import math
 import shutil
 import subprocess
 import xml.etree.ElementTree as ET
@@ -478,27 +478,31 @@ def test_sdf_geometry_is_the_same_solids(models, probes, name, tmp_path):
     assert n == r.solids == len(export_solids(model, margin=BARE))
     assert len(list(root.iter("visual"))) == n
     assert _agreement(inside, ref) >= AGREEMENT
-    assert sdf_unknown_elements(r.path) == []
+    _check_sdf_nesting(root)
 
 
-def sdf_unknown_elements(path: Path) -> list[str]:
-    """Elements that python-sdformat (bindings of the SDFormat 1.9 spec) does not know."""
-    pysdf = pytest.importorskip("pysdf")
+# The elements the exporter uses and where SDFormat 1.9's specification allows them
+# (sdformat.org/spec?ver=1.9: world.sdf, model.sdf, link.sdf, collision.sdf, visual.sdf,
+# geometry.sdf, box/sphere/cylinder/ellipsoid/mesh_shape.sdf, material.sdf).
+SDF_CHILDREN = {
+    "sdf": {"world"}, "world": {"model"}, "model": {"static", "link"},
+    "link": {"collision", "visual"}, "collision": {"pose", "geometry"}, "visual": {"pose", "geometry", "material"},
+    "geometry": {"box", "sphere", "cylinder", "ellipsoid", "mesh"}, "box": {"size"}, "sphere": {"radius"},
+    "cylinder": {"radius", "length"}, "ellipsoid": {"radii"}, "mesh": {"uri"}, "material": {"ambient", "diffuse"},
+}
+SDF_NUMBERS = {"size": 3, "radius": 1, "length": 1, "radii": 3, "pose": 6, "ambient": 4, "diffuse": 4}
 
-    def walk(e):
-        for c in getattr(e, "children", []):
-            if isinstance(c, pysdf.base.UnknownElement):
-                yield str(c.tag)
-            yield from walk(c)
 
-    return list(walk(pysdf.SDF.from_file(path)))
-
-
-def test_sdf_spec_check_finds_unknown_elements(models, tmp_path):
-    """The spec check above can fail: a misspelt element is reported."""
-    path = export(models["kinds"], tmp_path / "w.sdf").path
-    path.write_text(path.read_text().replace("<radius>", "<radiuss>", 1).replace("</radius>", "</radiuss>", 1))
-    assert sdf_unknown_elements(path) == ["radiuss"]
+def _check_sdf_nesting(e: ET.Element) -> None:
+    allowed = SDF_CHILDREN.get(e.tag, set())
+    for c in e:
+        assert c.tag in allowed, f"<{c.tag}> inside <{e.tag}>"
+        if c.tag in SDF_NUMBERS:
+            values = [float(x) for x in c.text.split()]
+            assert len(values) == SDF_NUMBERS[c.tag] and all(map(math.isfinite, values)), c.tag
+        _check_sdf_nesting(c)
+    if e.tag in ("collision", "visual", "link", "model", "world"):
+        assert e.get("name"), e.tag
 
 
 # ---- MoveIt .scene: strict reader, round trip, parsed geometry ----------------------------------
