@@ -21,9 +21,6 @@ $(VENV)/.installed: $(BIN)/python pyproject.toml $(CONSTRAINTS)
 
 $(VENV)/.installed-test: $(VENV)/.installed
 	$(PIP) -e ".[test]"
-	# The SDF tests read our files with python-sdformat, whose metadata pins numpy < 2 (its
-	# XML parsing does not need numpy): installed without its dependencies.
-	$(PIP) --no-deps python-sdformat==0.4.0
 	touch $@
 
 install: $(VENV)/.installed
@@ -53,7 +50,6 @@ constraints:
 	$(PYTHON) -m venv $(REFRESH)
 	$(REFRESH)/bin/python -m pip install --disable-pip-version-check --progress-bar off --upgrade pip
 	$(REFRESH)/bin/python -m pip install --disable-pip-version-check --progress-bar off -e ".[test]"
-	$(REFRESH)/bin/python -m pip install --disable-pip-version-check --progress-bar off --no-deps python-sdformat
 	$(REFRESH)/bin/python -m pytest -q -p no:cacheprovider
 	{ echo "# Exact versions the test suite passed with (make constraints, $$(date -u +%F), Python $$($(REFRESH)/bin/python -c 'import platform; print(platform.python_version())'))."; \
 	  $(REFRESH)/bin/python -m pip freeze --all --exclude-editable | grep -viE '^(worldmodel|-e |setuptools==|wheel==)'; } > $(CONSTRAINTS).new
