@@ -37,6 +37,7 @@ from worldmodel.pieces import (  # noqa: F401  (plane_frame, convex_polygon_piec
     CONE_SECTIONS, Piece, hull_mesh, icosahedron_vertices, model_pieces, piece_solid_vertices, plane_frame,
 )
 from worldmodel.polygon import convex_polygon_pieces  # noqa: F401
+from worldmodel.primitives import orthonormal_frame
 
 from .kernels import (
     S_P_LINKS, S_P_LOCAL, S_P_OUT, ProgramBuilder, fused_motion_states, fused_pose_state, poses_from_transforms,
@@ -44,6 +45,8 @@ from .kernels import (
 )
 from .robots import kernel_program
 
+#: Half the side of the box that stands for a half-space (a plane without extent) in FCL, m.
+HALFSPACE_HALF = 1000.0
 # Rough sizes of FCL's data structures (bytes), for the ``memory_bytes`` estimate.
 _BV_NODE_OBBRSS = 264      # BVNode<OBBRSS>: OBB (15 doubles) + RSS (16 doubles) + 2 ints
 _AABB_TREE_NODE = 96       # DynamicAABBTree node: AABB (6 doubles) + parent/children/data
@@ -96,7 +99,7 @@ def fcl_geometry(piece: Piece) -> tuple[Any, Any, int, int]:
     cylinder radius + m and half height + m; ellipsoid semi-axes + m (contains the offset
     surface); polyhedra (plane prisms, convex, cone frusta, torus sectors) as the hull of their vertices
     each expanded by an icosahedron circumscribing the m-ball (excess <= 0.26 m);
-    half-space offset + m; a quadric patch mesh is thickened into two offset sheets
+    half-space offset + m (as a box of side 2 x :data:`HALFSPACE_HALF` behind the plane); a quadric patch mesh is thickened into two offset sheets
     +-m along the vertex normals.
 
     Returns
@@ -120,8 +123,12 @@ def fcl_geometry(piece: Piece) -> tuple[Any, Any, int, int]:
         r = p["radii"] + m
         return fcl.Ellipsoid(*r), _tf(p["rotation"], p["center"]), 0, 48
     if k == "halfspace":
-        return (fcl.Halfspace(np.asarray(p["normal"], dtype=np.float64), float(p["offset"] + m)),
-                _tf(None, np.zeros(3)), 0, 32)
+        # FCL's Halfspace has an infinite bounding box, which crashes its broad phase next to any
+        # other object: the half-space becomes the box of side 2 x HALFSPACE_HALF behind its plane.
+        n = np.asarray(p["normal"], dtype=np.float64)
+        frame = orthonormal_frame(n)
+        centre = n * (float(p["offset"]) + m - HALFSPACE_HALF)
+        return fcl.Box(*([2 * HALFSPACE_HALF] * 3)), _tf(frame, centre), 0, 48
     if k in ("prism", "polytope", "cone", "torus"):
         v = piece_solid_vertices(piece)
         if m > 0:

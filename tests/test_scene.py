@@ -227,3 +227,18 @@ def test_validity_checker_includes_bounds():
     ok, n = scene.motion_valid(robot, [0.5, -0.5, 0], [0.5, 0.5, 0], 0.01)
     assert ok and n == 100
     assert not scene.motion_valid(robot, [-0.5, 0, 0], [0.5, 0, 0], 0.01)[0]
+
+
+def test_unbounded_plane_beside_other_objects_is_its_half_space(rng):
+    """A plane without extent is the half-space behind it, also next to other objects (FCL's
+    own Halfspace crashed the broad phase there)."""
+    plane = Plane(id=8, normal=[0, 1, 0], offset=-1.9, polygon=np.zeros((0, 3)))
+    ball = Sphere(id=0, center=[0, 0, 1], radius=0.2)
+    scene = model_scene([ball, plane])
+    robot = make_robot("sphere:0.05")
+    qs = rng.uniform([-3, -2.2, -1], [3, 0.5, 2], size=(2000, 3))
+    truth = (qs[:, 1] - 0.05 <= -1.9) | (np.linalg.norm(qs - ball.center, axis=1) <= 0.25)
+    margin = np.minimum(np.abs(qs[:, 1] + 1.85), np.abs(np.linalg.norm(qs - ball.center, axis=1) - 0.25))
+    hits = scene.collide_batch(robot, qs)
+    clear = margin > 1e-6
+    assert truth.sum() > 100 and np.array_equal(hits[clear], truth[clear])
