@@ -1,0 +1,145 @@
+"""Real scans as they come: ``worldmodel fit`` on every scan of a folder, one table per scan.
+
+For each PCD under the scans folder (default ``../shared/scans``, mOSD's in ``mosd/``) and,
+for organized mOSD scans, the same scan with its grid stripped (``*-nogrid``), the scan is
+fitted as ``worldmodel fit SCAN -o MODEL.json --no-raw-mesh`` would (load, duplicates,
+preprocessing, segmentation, fitting; timed from loading to the model, in this process)
+and reported: points, organized or not, seconds, primitives by type, the unmodelled
+share, duplicates merged, the units check, the detected depth quantization, the smallest
+plane rms over the noise model at its points (median over the plane's points of
+``Preprocessed.noise_at``), and on mOSD's labelled scenes the table's share on one plane
+and the IoU of every labelled object part with the primitive covering most of it.
+
+Usage: ``python benchmarks/real_scans.py [SCANS_DIR] [-o OUT_DIR]`` (default
+``out/benchmarks/real_scans/``); writes ``real_scans.json`` and ``real_scans.md`` there and
+prints the Markdown table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import time
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+
+from worldmodel.atomic import write_text
+from worldmodel.build import build_model_with_labels
+from worldmodel.io import load_scan
+from worldmodel.preprocess import preprocess
+from worldmodel.progress import set_quiet
+from worldmodel.scan import Scan
+from worldmodel.units import units_warning
+
+
+def strip_grid(scan: Scan) -> Scan:
+    """The same points without their sensor grid (what an unorganized file gives)."""
+    return Scan(points=scan.points, source_index=scan.source_index, input_points=scan.input_points,
+                attributes=scan.attributes, viewpoint=scan.viewpoint, path=scan.path)
+
+
+def mosd_scores(truth: np.ndarray, ids: np.ndarray) -> tuple[float, list[float]]:
+    """mOSD labels (1-9 table, 20-29 first object's parts, ...) against primitive ids:
+    the table's share on its main primitive; per object part the IoU with the primitive
+    that covers most of it (0 when none does)."""
+    table = (truth >= 1) & (truth <= 9)
+    on = ids[table][ids[table] >= 0]
+    share = float(np.mean(ids[table] == np.bincount(on).argmax())) if len(on) else 0.0
+    ious = []
+    for lab in np.unique(truth[truth >= 20]):
+        part = truth == lab
+        hit = ids[part][ids[part] >= 0]
+        if len(hit) == 0:
+            ious.append(0.0)
+            continue
+        prim = ids == np.bincount(hit).argmax()
+        ious.append(float(np.count_nonzero(part & prim) / np.count_nonzero(part | prim)))
+    return share, ious
+
+
+def run_one(name: str, scan: Scan, seed: int = 0) -> dict:
+    t0 = time.perf_counter()
+    model, ids = build_model_with_labels(scan, seed=seed)
+    seconds = time.perf_counter() - t0
+    pre = preprocess(scan)  # the noise model the ratio refers to (the segmentation's own)
+    origin = scan.viewpoint[:3]
+    ratios = []
+    for p in model.primitives:
+        if p.type == "plane":
+            pts = scan.points[ids == p.id]
+            ratios.append(p.rms / float(np.median(pre.noise_at(pts, origin))))
+    q = pre.quantization
+    row = {
+        "scan": name, "points": int(scan.input_points), "finite_points": int(len(scan)),
+        "organized": scan.grid_shape is not None, "seconds": round(seconds, 2),
+        "primitives": len(model.primitives),
+        "by_type": dict(sorted(Counter(p.type for p in model.primitives).items())),
+        "unmodelled": round(float(np.mean(ids < 0)), 4),
+        "duplicates": int(model.stats.get("duplicate_points", 0)),
+        "units_warning": units_warning(scan),
+        "noise_m": pre.noise, "noise_exponent": pre.noise_exponent, "noise_range_m": pre.noise_range,
+        "quantization": None if q is None else {
+            "depth": "range" if q.axis is None else "axis", "coefficient": q.coefficient,
+            "exponent": q.exponent, "levels": q.levels},
+        "min_plane_rms_over_noise": round(min(ratios), 3) if ratios else None,
+    }
+    if "label" in scan.attributes:
+        share, ious = mosd_scores(scan.attributes["label"].astype(np.int64), ids)
+        row["mosd"] = {"table_share": round(share, 3), "part_ious": [round(v, 3) for v in ious],
+                       "parts_at_iou_0_5": int(sum(v >= 0.5 for v in ious)), "parts": len(ious)}
+    return row
+
+
+def markdown(rows: list[dict]) -> str:
+    lines = ["| scan | points (finite) | organized | fit s | primitives by type | unmodelled | duplicates "
+             "| quantized depth | min plane rms / noise | mOSD: table on one plane, parts with IoU >= 0.5 |",
+             "| --- | ---: | --- | ---: | --- | ---: | ---: | --- | ---: | --- |"]
+    for r in rows:
+        types = ", ".join(f"{v} {k}" for k, v in r["by_type"].items()) or "-"
+        q = r["quantization"]
+        qs = "-" if q is None else (f"{q['depth']}, step {q['coefficient'] * 1000:.2g} mm"
+                                    + (f" x d^{q['exponent']:.1f}" if q["exponent"] > 0.05 else ""))
+        m = r.get("mosd")
+        ms = "-" if m is None else f"{m['table_share']:.1%}, {m['parts_at_iou_0_5']} / {m['parts']}"
+        ratio = "-" if r["min_plane_rms_over_noise"] is None else f"{r['min_plane_rms_over_noise']:.2f}"
+        lines.append(f"| {r['scan']} | {r['points']:,} ({r['finite_points']:,}) | "
+                     f"{'yes' if r['organized'] else 'no'} | {r['seconds']:.1f} | {types} | "
+                     f"{r['unmodelled']:.1%} | {r['duplicates']:,} | {qs} | {ratio} | {ms} |")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("scans", nargs="?", default=str(Path(__file__).resolve().parents[1] / ".." / "shared" / "scans"))
+    ap.add_argument("-o", "--output", default="out/benchmarks/real_scans")
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args(argv)
+    set_quiet(True)
+    root = Path(args.scans)
+    files = sorted(root.glob("*.pcd")) + sorted(root.glob("mosd/*.pcd"))
+    rows = []
+    for f in files:
+        scan = load_scan(f)
+        cases = [(f.name, scan)]
+        if scan.grid_shape is not None and "label" in scan.attributes:
+            cases.append((f.stem + "-nogrid", strip_grid(scan)))
+        for name, s in cases:
+            rows.append(run_one(name, s, args.seed))
+            print(json.dumps(rows[-1]), flush=True)
+    out = Path(args.output)
+    out.mkdir(parents=True, exist_ok=True)
+    doc = {"machine": {"python": platform.python_version(), "cpus": os.cpu_count(),
+                       "load_average": os.getloadavg()}, "rows": rows}
+    write_text(out / "real_scans.json", json.dumps(doc, indent=1))
+    table = markdown(rows)
+    write_text(out / "real_scans.md", table)
+    print(table)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
