@@ -29,6 +29,7 @@ def _same_primitive(a, b, tol: float) -> bool:
     return ca is None or float(np.linalg.norm(np.asarray(ca) - np.asarray(cb))) < tol
 
 
+@pytest.mark.slow
 def test_duplicated_room_scan_gives_the_model_of_its_deduplicated_copy(tmp_path, capfd):
     scan = load_scan(ROOM_SCAN)
     model_path, labels_path = tmp_path / "room.json", tmp_path / "labels.npy"
