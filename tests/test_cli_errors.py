@@ -242,13 +242,15 @@ def test_absurd_magnitudes_are_an_input_error(tmp_path, capsys, name, command):
 
 def test_fit_of_a_collinear_scan_models_nothing_and_says_so(tmp_path, capsys):
     """A whole scan on a line is degenerate geometry, not bad input: the fit succeeds with no
-    primitive and every point unmodelled (no plane through a line)."""
+    fitted primitive (no surface through a line) and every point unmodelled by a fit; the
+    points are still obstacles, covered by residual ones."""
     scan = tmp_path / "line.xyz"
     scan.write_bytes(DEGENERATE["line_9_digits.xyz"])
     out = tmp_path / "model.json"
     assert main(["--quiet", "fit", str(scan), "-o", str(out), "--no-raw-mesh"]) == 0
     model = json.loads(out.read_text())
-    assert model["primitives"] == [] and model["unmodeled_points"] == 1000
+    assert model["unmodeled_points"] == 1000
+    assert model["primitives"] and all(p.get("source") == "residual" for p in model["primitives"])
 
 
 HUGE_HEADERS = {
