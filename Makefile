@@ -31,8 +31,8 @@ demo: $(VENV)/.installed
 test: $(VENV)/.installed-test
 	$(BIN)/python -m pytest -q
 
-# The standard benchmark set (about 10 minutes on 2 cores); the table lands in out/bench/summary.md.
-BENCH := $(BIN)/worldmodel --quiet bench
+# The standard benchmark set (its progress lines on stderr); the table lands in out/bench/summary.md.
+BENCH := $(BIN)/worldmodel bench
 bench: $(VENV)/.installed
 	$(BENCH) corner -o out/bench/corner-sphere --robot sphere:0.05 --problems 10 --runs 2 --time 5
 	$(BENCH) corner -o out/bench/corner-panda --robot panda --problems 4 --runs 2 --time 10 --queries 500
