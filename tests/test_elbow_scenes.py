@@ -80,3 +80,38 @@ def test_labelled_elbow_points_fit_the_ground_truth_torus():
         assert abs(fit.major_radius / truth.major_radius - 1) < 0.02
         assert abs(fit.minor_radius / truth.minor_radius - 1) < 0.02
         assert math.degrees(math.acos(min(1.0, abs(float(fit.axis @ truth.axis))))) < 2.0
+
+
+def test_automatic_segmentation_finds_the_elbow_as_one_torus():
+    # benchmarks/elbows.py over seeds 0-2 at 1 and 2.5 mm noise: worst major 0.23 %, minor
+    # 0.31 %, axis 0.29 deg, always two cylinders; the 2 % / 2 deg keep a factor >= 6.
+    from worldmodel.build import build_model_with_labels
+
+    sim = load_scene("elbow", sweep(1))
+    model, ids = build_model_with_labels(sim.scan, seed=1)
+    truth = next(s for s in sim.surfaces if isinstance(s, Torus))
+    tori = [p for p in model.primitives if isinstance(p, Torus)]
+    assert len(tori) == 1
+    t = tori[0]
+    assert abs(t.major_radius / truth.major_radius - 1) < 0.02
+    assert abs(t.minor_radius / truth.minor_radius - 1) < 0.02
+    assert math.degrees(math.acos(min(1.0, abs(float(t.axis @ truth.axis))))) < 2.0
+    # its points are the bend's (most of the truth's, few of anything else)
+    on = sim.labels[ids == t.id]
+    assert np.mean(on == truth.id) > 0.95 and np.sum(on == truth.id) > 0.9 * truth.inliers
+    # each straight pipe is still one cylinder, ending at the bend
+    cyls = [p for p in model.primitives if isinstance(p, Cylinder)]
+    assert len(cyls) == 2
+    for c in (s for s in sim.surfaces if isinstance(s, Cylinder)):
+        assert sum(abs(abs(f.axis @ c.axis) - 1) < 1e-3 and abs(f.radius - c.radius) < 0.05 * c.radius for f in cyls) == 1
+
+
+def test_find_elbows_leaves_a_segmentation_without_pipe_pairs_alone():
+    from worldmodel.elbows import find_elbows
+    from worldmodel.segment import DetectedShape, Segmentation
+
+    pts = np.random.default_rng(sweep(22)).normal(size=(100, 3))
+    seg = Segmentation(labels=np.zeros(100, np.int64), kinds={0: "cylinder"},
+                       shapes={0: DetectedShape("cylinder", np.array([0, 0, 0, 0, 0, 1.0, 1.0]), 100, 0.1)},
+                       epsilon=0.01, min_points=30)
+    assert find_elbows(pts, seg) is seg

@@ -224,6 +224,8 @@ def _signed_residual(kind: str, params: np.ndarray, pts: np.ndarray) -> np.ndarr
         return rho - pr[6]
     if kind == "cone":
         return rho * math.cos(pr[6]) - h * math.sin(pr[6])
+    if kind == "torus":  # (centre, axis, R, r): worldmodel.elbows
+        return np.hypot(rho - pr[6], h) - pr[7]
     raise InputError(f"unknown shape kind {kind!r}")
 
 
@@ -1515,7 +1517,7 @@ def segment_scan(scan: Scan, seed: int = 0, *, epsilon: float | None = None,
                  region_angle: float = math.radians(12.0), gap: int = 2,
                  cluster_epsilon: float | None = None, min_coverage: float = 0.6,
                  voxel: float | None = None, quadric_regions: bool = True,
-                 preprocessed: Preprocessed | None = None) -> Segmentation:
+                 preprocessed: Preprocessed | None = None, elbows: bool = True) -> Segmentation:
     """Segment a scan into primitive surfaces automatically.
 
     Parameters
@@ -1554,6 +1556,9 @@ def segment_scan(scan: Scan, seed: int = 0, *, epsilon: float | None = None,
         primitives found in it as one segment of kind None.
     preprocessed : Preprocessed, optional
         Reuse a :func:`~worldmodel.preprocess.preprocess` result of this scan.
+    elbows : bool
+        Find each bend between two cylinders of one radius as one torus segment (kind
+        ``"torus"``, :func:`worldmodel.elbows.find_elbows`).
 
     Returns
     -------
@@ -1701,9 +1706,16 @@ def segment_scan(scan: Scan, seed: int = 0, *, epsilon: float | None = None,
         normals[kept] = pre.normals
         outliers = np.zeros(n, bool)
         outliers[kept] = pre.outliers
-    return Segmentation(labels=final, kinds=dict(sorted(kinds_map.items())),
-                        shapes=dict(sorted(shape_map.items())), normals=normals, outliers=outliers,
-                        epsilon=float(np.median(ctx.eps)), min_points=tau, seconds=times)
+    seg = Segmentation(labels=final, kinds=dict(sorted(kinds_map.items())),
+                       shapes=dict(sorted(shape_map.items())), normals=normals, outliers=outliers,
+                       epsilon=float(np.median(ctx.eps)), min_points=tau, seconds=times)
+    if elbows:  # pipe elbows between two cylinders: one torus each (worldmodel.elbows)
+        from .elbows import find_elbows
+
+        t0 = time.perf_counter()
+        seg = find_elbows(scan.points, seg, rng)
+        seg.seconds["elbows"] = time.perf_counter() - t0
+    return seg
 
 
 def _assign_full(scan: Scan, kept: np.ndarray, shapes: list[_Found], ctx: _Context) -> np.ndarray:
@@ -1758,4 +1770,11 @@ def detected_primitive(shape: DetectedShape, points: np.ndarray, id: int = 0,
     if shape.kind == "cone":
         axis, rng = fit_shapes.cone_extent(pts, p[:3], p[3:6])
         return Cone(apex=p[:3], axis=axis, half_angle=float(p[6]), range=rng, quadric_class="real_cone", **kw)
+    if shape.kind == "torus":
+        from .fit.torus import torus_angle_range
+        from .primitives import Torus
+
+        ref, span = torus_angle_range(pts, p[:3], p[3:6])
+        return Torus(center=p[:3], axis=p[3:6], major_radius=float(p[6]), minor_radius=float(p[7]), ref=ref,
+                     angle_range=span, **kw)
     raise InputError(f"unknown shape kind {shape.kind!r}")

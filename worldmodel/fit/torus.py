@@ -161,11 +161,26 @@ def torus_from_normals(points: np.ndarray, normals: np.ndarray, robust_fit: bool
 
 
 def torus_from_cylinders(points: np.ndarray, point1: np.ndarray, axis1: np.ndarray, point2: np.ndarray,
-                         axis2: np.ndarray) -> TorusParams:
+                         axis2: np.ndarray, radius: float | None = None,
+                         threshold: float | None = None) -> TorusParams:
     """Initial torus of an elbow between two pipes of axes ``(point1, axis1)``, ``(point2,
-    axis2)``: its axis is the normal of the plane of the two pipe axes, its centre the point
-    of that plane about which the elbow's points have the most constant radius, searched on
-    the bisector of the two axes' corner.
+    axis2)``: its axis is the normal of the plane of the two pipe axes, its centre on the
+    bisector of their corner at the distance ``s`` where the torus tangent to both axes
+    (bend radius ``s sin(half the corner angle)``) has the most ``points`` within
+    ``threshold`` of it inside its wedge (between the tangent points), an MSAC score, so
+    the pipes' own points beyond the bend do not count.
+
+    Parameters
+    ----------
+    points : (N, 3) float64
+        Points around the bend (may include some of the pipes' points).
+    point1, axis1, point2, axis2 : (3,) float64
+        The two pipe axes (they nearly meet at the corner); each point on the pipe's side
+        of the corner (e.g. the middle of the pipe's points).
+    radius : float, optional
+        The tube radius (the pipes'); by default fitted in the meridian plane at each ``s``.
+    threshold : float, optional
+        Inlier distance of the score (default 5 % of the points' extent).
 
     Examples
     --------
@@ -173,9 +188,9 @@ def torus_from_cylinders(points: np.ndarray, point1: np.ndarray, axis1: np.ndarr
     >>> p = np.column_stack([((2 + 0.5 * np.cos(v)) * np.cos(u)).ravel(), ((2 + 0.5 * np.cos(v)) * np.sin(u)).ravel(),
     ...                      (0.5 * np.sin(v)).ravel()])
     >>> t = torus_from_cylinders(p, np.array([2.0, 0, 0]), np.array([0, 1.0, 0]), np.array([0, 2.0, 0]),
-    ...                          np.array([1.0, 0, 0]))
-    >>> np.round(t.center, 6) + 0.0, round(t.major_radius, 6), round(t.minor_radius, 6)
-    (array([0., 0., 0.]), 2.0, 0.5)
+    ...                          np.array([1.0, 0, 0]), radius=0.5, threshold=0.01)
+    >>> bool(np.allclose(t.center, 0, atol=1e-3)), round(t.major_radius, 3), t.minor_radius
+    (True, 2.0, 0.5)
     """
     a1, a2 = np.asarray(axis1, float), np.asarray(axis2, float)
     a1, a2 = a1 / np.linalg.norm(a1), a2 / np.linalg.norm(a2)
@@ -190,36 +205,61 @@ def torus_from_cylinders(points: np.ndarray, point1: np.ndarray, axis1: np.ndarr
     t1 = (b * (a2 @ w) - (a1 @ w)) / (1 - b * b)
     t2 = ((a2 @ w) - b * (a1 @ w)) / (1 - b * b)
     corner = 0.5 * ((p1 + t1 * a1) + (p2 + t2 * a2))
-    # directions from the corner toward each pipe's points
+    # directions from the corner toward each pipe
     d1 = a1 if (p1 - corner) @ a1 >= 0 else -a1
     d2 = a2 if (p2 - corner) @ a2 >= 0 else -a2
     bis = d1 + d2
     if np.linalg.norm(bis) < 1e-9:
         raise FitError("the two pipe axes are anti-parallel: they bound no elbow")
     bis /= np.linalg.norm(bis)
-    # the centre at distance s along the bisector: pick s minimising the spread of the
-    # points' meridian circle residual (a 1-D search over the data's scale)
-    from scipy.optimize import minimize_scalar
-
+    half_sin = math.sqrt(max(0.0, 1.0 - float(bis @ d1) ** 2))  # sin of half the corner angle
+    frame = orthonormal_frame(axis)
     size = max(extent_size(points), 1e-12)
+    thr = 0.05 * size if threshold is None else float(threshold)
 
-    def cost(s: float) -> float:
-        try:
-            t = _from_axis_line(points, axis, corner + s * bis)
-        except FitError:
-            return math.inf
-        r = torus_residual(points, t.center, t.axis, t.major_radius, t.minor_radius)
-        return float(np.mean(r * r))
+    def torus_at(s: float) -> TorusParams | None:
+        c = corner + s * bis
+        big = float(s * half_sin)
+        if radius is not None:
+            return TorusParams(c, axis, big, float(radius)) if big > radius else None
+        d = points - c
+        h = d @ axis
+        rho = np.linalg.norm(d - np.outer(h, axis), axis=1)
+        small = float(np.sqrt(np.median((rho - big) ** 2 + h**2)))
+        return TorusParams(c, axis, big, small) if big > small else None
+
+    def score(s: float) -> float:
+        t = torus_at(s)
+        if t is None:
+            return 0.0
+        # wedge between the tangent points c + s cos(.) (d_i - ...) : the feet on the axes
+        feet = [corner + (s * float(bis @ d)) * d for d in (d1, d2)]
+        ang = [math.atan2(*(((f - t.center) @ frame)[1::-1])) for f in feet]
+        span = (ang[1] - ang[0]) % (2 * math.pi)
+        a0 = ang[0]
+        if span > math.pi:
+            a0, span = ang[1], 2 * math.pi - span
+        loc = (points - t.center) @ frame
+        inside = np.mod(np.arctan2(loc[:, 1], loc[:, 0]) - a0, 2 * math.pi) <= span
+        r = np.abs(torus_residual(points, t.center, t.axis, t.major_radius, t.minor_radius))
+        return float(np.sum(inside * np.maximum(0.0, 1.0 - (r / thr) ** 2)))
 
     grid = np.linspace(0.02, 3.0, 150) * size
-    costs = np.array([cost(s) for s in grid])
-    k = int(np.argmin(costs))
-    if not np.isfinite(costs[k]):
+    scores = np.array([score(s) for s in grid])
+    k = int(np.argmax(scores))
+    if scores[k] <= 0:
         raise FitError("no torus fits between these two pipes")
+    from scipy.optimize import minimize_scalar
+
     step = grid[1] - grid[0]
-    s = minimize_scalar(cost, bounds=(max(grid[k] - step, 0.0), grid[k] + step), method="bounded",
-                        options={"xatol": 1e-9 * size}).x
-    return _from_axis_line(points, axis, corner + s * bis)
+    s = minimize_scalar(lambda v: -score(v), bounds=(max(grid[k] - step, 1e-12), grid[k] + step), method="bounded",
+                        options={"xatol": 1e-6 * size}).x
+    if score(s) < scores[k]:
+        s = grid[k]
+    out = torus_at(s)
+    if out is None:
+        raise FitError("no torus fits between these two pipes")
+    return out
 
 
 def refine_torus(points: np.ndarray, init: TorusParams, loss: str = "linear", f_scale: float = 1.0) -> TorusParams:
