@@ -93,7 +93,7 @@ def _detected_primitives(scan: Scan, seg) -> tuple[list[Primitive], np.ndarray]:
 
 
 def build_model_with_labels(scan: Scan, labels: np.ndarray | None = None, seed: int = 0, *,
-                            raw_triangles: int | None = None) -> tuple[WorldModel, np.ndarray]:
+                            raw_triangles: int | None = None, regularize: bool = True) -> tuple[WorldModel, np.ndarray]:
     """:func:`build_model` that also returns the per-finite-point primitive ids (-1 none)."""
     t0 = time.perf_counter()
     kinds = None
@@ -128,6 +128,11 @@ def build_model_with_labels(scan: Scan, labels: np.ndarray | None = None, seed: 
         ids = np.where(detected_ids >= 0, detected_ids, ids)
     if failures:
         extra["unfitted_segments"] = {str(k): v for k, v in sorted(failures.items())}
+    if regularize:  # as-built regularity: worldmodel.fit.regularize
+        from .fit.regularize import regularize as _regularize, snap_stats
+
+        prims, snaps = _regularize(prims, scan.points, ids)
+        extra["regularization"] = snap_stats(snaps)
     model = WorldModel(
         primitives=prims,
         source={"path": scan.path or "", "points": int(scan.input_points), "finite_points": int(len(scan))},
@@ -140,7 +145,7 @@ def build_model_with_labels(scan: Scan, labels: np.ndarray | None = None, seed: 
 
 
 def build_model(scan: Scan, labels: np.ndarray | None = None, seed: int = 0, *,
-                raw_triangles: int | None = None) -> WorldModel:
+                raw_triangles: int | None = None, regularize: bool = True) -> WorldModel:
     """Build a world model from a scan.
 
     Parameters
@@ -156,6 +161,9 @@ def build_model(scan: Scan, labels: np.ndarray | None = None, seed: int = 0, *,
         Seeds segmentation and the robust fits.
     raw_triangles : int, optional
         Triangles of the raw triangulated scan (for the reduction statistics).
+    regularize : bool
+        Snap near-parallel/orthogonal planes and cylinder/torus axes to one frame and refit
+        (:func:`worldmodel.fit.regularize.regularize`; reported in ``stats["regularization"]``).
 
     Returns
     -------
@@ -163,7 +171,7 @@ def build_model(scan: Scan, labels: np.ndarray | None = None, seed: int = 0, *,
         Points of unlabelled or unfittable segments, and segment outliers, count as
         ``unmodeled_points``.
     """
-    return build_model_with_labels(scan, labels, seed, raw_triangles=raw_triangles)[0]
+    return build_model_with_labels(scan, labels, seed, raw_triangles=raw_triangles, regularize=regularize)[0]
 
 
 def _table(model: WorldModel) -> str:
@@ -190,7 +198,8 @@ def run_fit_command(args: argparse.Namespace) -> int:
         pool = ThreadPoolExecutor(max_workers=1)
         raw = pool.submit(raw_triangle_count, scan)
         pool.shutdown(wait=False)
-    model, ids = build_model_with_labels(scan, labels, seed=args.seed)
+    model, ids = build_model_with_labels(scan, labels, seed=args.seed,
+                                         regularize=not getattr(args, "no_regularize", False))
     if raw is not None:
         model = dataclasses.replace(model, raw_triangles=int(raw.result()))
     point_labels = getattr(args, "point_labels", None)

@@ -142,6 +142,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--point-labels", metavar="OUT.npy", help="write each input point's primitive id")
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--no-raw-mesh", action="store_true", help="skip counting the raw mesh triangles")
+    s.add_argument("--no-regularize", action="store_true",
+                   help="keep every fit as it is (default: snap near-parallel/orthogonal planes and axes to one frame)")
     s.set_defaults(func=_cmd_fit)
 
     s = sub.add_parser("fit-segment", help="fit one segmented set of points; print the primitive as JSON")
