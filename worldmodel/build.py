@@ -160,7 +160,7 @@ def with_margins(prims: list[Primitive], points: np.ndarray, ids: np.ndarray) ->
 
 def build_model_with_labels(scan: Scan, labels: np.ndarray | None = None, seed: int = 0, *,
                             raw_triangles: int | None = None, cover: bool = True,
-                            boxes: bool = True) -> tuple[WorldModel, np.ndarray]:
+                            boxes: bool = True, regularize: bool = True) -> tuple[WorldModel, np.ndarray]:
     """:func:`build_model` that also returns the per-finite-point primitive ids (-1 none:
     residual obstacles do not label points)."""
     t0 = time.perf_counter()
@@ -198,6 +198,11 @@ def build_model_with_labels(scan: Scan, labels: np.ndarray | None = None, seed: 
         ids = np.where(detected_ids >= 0, detected_ids, ids)
     prims, ids, support = with_support(prims, scan.points, ids, scan.viewpoint[:3])
     extra["support"] = support
+    if regularize:  # as-built regularity (worldmodel.fit.regularize), before the margins it moves
+        from .fit.regularize import regularize as _regularize, snap_stats
+
+        prims, snaps = _regularize(prims, scan.points, ids)
+        extra["regularization"] = snap_stats(snaps)
     prims = with_margins(prims, scan.points, ids)
     if boxes:
         from .fit.boxes import assemble_boxes
@@ -232,7 +237,8 @@ def build_model_with_labels(scan: Scan, labels: np.ndarray | None = None, seed: 
 
 
 def build_model(scan: Scan, labels: np.ndarray | None = None, seed: int = 0, *,
-                raw_triangles: int | None = None, cover: bool = True, boxes: bool = True) -> WorldModel:
+                raw_triangles: int | None = None, cover: bool = True, boxes: bool = True,
+                regularize: bool = True) -> WorldModel:
     """Build a world model from a scan.
 
     Parameters
@@ -254,6 +260,9 @@ def build_model(scan: Scan, labels: np.ndarray | None = None, seed: int = 0, *,
     boxes : bool
         Add a ``box`` for every 2 or 3 mutually orthogonal faces that meet along edges
         (:mod:`worldmodel.fit.boxes`; ``stats["boxes"]`` names their faces).
+    regularize : bool
+        Snap near-parallel/orthogonal planes and cylinder/torus axes to one frame and refit
+        (:func:`worldmodel.fit.regularize.regularize`; reported in ``stats["regularization"]``).
 
     Returns
     -------
@@ -264,7 +273,8 @@ def build_model(scan: Scan, labels: np.ndarray | None = None, seed: int = 0, *,
         outliers. Points of unlabelled or unfittable segments, and segment outliers, count
         as ``unmodeled_points`` (points no fitted surface explains).
     """
-    return build_model_with_labels(scan, labels, seed, raw_triangles=raw_triangles, cover=cover, boxes=boxes)[0]
+    return build_model_with_labels(scan, labels, seed, raw_triangles=raw_triangles, cover=cover, boxes=boxes,
+                                   regularize=regularize)[0]
 
 
 def _table(model: WorldModel) -> str:
@@ -298,7 +308,8 @@ def run_fit_command(args: argparse.Namespace) -> int:
         pool = ThreadPoolExecutor(max_workers=1)
         raw = pool.submit(raw_triangle_count, scan)
         pool.shutdown(wait=False)
-    model, ids = build_model_with_labels(scan, labels, seed=args.seed)
+    model, ids = build_model_with_labels(scan, labels, seed=args.seed,
+                                         regularize=not getattr(args, "no_regularize", False))
     if raw is not None:
         model = dataclasses.replace(model, raw_triangles=int(raw.result()))
     point_labels = getattr(args, "point_labels", None)

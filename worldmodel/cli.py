@@ -215,6 +215,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--seed", type=int, default=0, help="seeds segmentation and the robust fits")
     s.add_argument("--no-raw-mesh", action="store_true",
                    help="skip counting the raw mesh's triangles (the reduction statistics then lack them)")
+    s.add_argument("--no-regularize", action="store_true",
+                   help="keep every fit as it is (default: snap near-parallel/orthogonal planes and axes to one frame)")
     _add_units(s)
     from .batch import add_batch_arguments
 
@@ -225,7 +227,7 @@ def build_parser() -> argparse.ArgumentParser:
                        description="Fit one already-segmented set of points and print the primitive as JSON.")
     s.add_argument("points", metavar="POINTS", help=f"the segment's points: {SCAN_FORMATS}")
     s.add_argument("--kind", default="auto",
-                   choices=["auto", "plane", "quadric", "sphere", "cylinder", "cone", "ellipsoid"],
+                   choices=["auto", "plane", "quadric", "sphere", "cylinder", "cone", "ellipsoid", "torus"],
                    help="what to fit: auto (plane or quadric, by model selection), or one family")
     s.add_argument("--seed", type=int, default=0, help="seeds the robust fit")
     _add_units(s, "the points")

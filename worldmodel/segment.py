@@ -228,6 +228,8 @@ def _signed_residual(kind: str, params: np.ndarray, pts: np.ndarray) -> np.ndarr
         return rho - pr[6]
     if kind == "cone":
         return rho * math.cos(pr[6]) - h * math.sin(pr[6])
+    if kind == "torus":  # (centre, axis, R, r): worldmodel.elbows
+        return np.hypot(rho - pr[6], h) - pr[7]
     raise InputError(f"unknown shape kind {kind!r}")
 
 
@@ -1520,7 +1522,7 @@ def segment_scan(scan: Scan, seed: int = 0, *, epsilon: float | None = None,
                  cluster_epsilon: float | None = None, min_coverage: float = 0.6,
                  voxel: float | None = None, quadric_regions: bool = True,
                  preprocessed: Preprocessed | None = None,
-                 merge_duplicates: bool = True) -> Segmentation:
+                 merge_duplicates: bool = True, elbows: bool = True) -> Segmentation:
     """Segment a scan into primitive surfaces automatically.
 
     Parameters
@@ -1564,6 +1566,9 @@ def segment_scan(scan: Scan, seed: int = 0, *, epsilon: float | None = None,
         Merge exact duplicates (and, on unorganized scans, points closer than 2 % of the
         local spacing, :func:`~worldmodel.preprocess.find_duplicates`) before anything is
         estimated; they get their representative's label. Counted in ``duplicates``.
+    elbows : bool
+        Find each bend between two cylinders of one radius as one torus segment (kind
+        ``"torus"``, :func:`worldmodel.elbows.find_elbows`).
 
     Returns
     -------
@@ -1589,7 +1594,7 @@ def segment_scan(scan: Scan, seed: int = 0, *, epsilon: float | None = None,
             seg = _segment_scan(scan.subset(dup.kept), seed, epsilon=epsilon, normal_angle=normal_angle,
                                 min_points=min_points, kinds=kinds, p_miss=p_miss, region_angle=region_angle,
                                 gap=gap, cluster_epsilon=cluster_epsilon, min_coverage=min_coverage,
-                                voxel=voxel, quadric_regions=quadric_regions)
+                                voxel=voxel, quadric_regions=quadric_regions, elbows=elbows)
             rep = dup.representative
             shapes = {k: dataclasses.replace(v, inliers=int(np.count_nonzero(seg.labels[rep] == k)))
                       for k, v in seg.shapes.items()}
@@ -1601,13 +1606,14 @@ def segment_scan(scan: Scan, seed: int = 0, *, epsilon: float | None = None,
     return _segment_scan(scan, seed, epsilon=epsilon, normal_angle=normal_angle, min_points=min_points,
                          kinds=kinds, p_miss=p_miss, region_angle=region_angle, gap=gap,
                          cluster_epsilon=cluster_epsilon, min_coverage=min_coverage, voxel=voxel,
-                         quadric_regions=quadric_regions, preprocessed=preprocessed)
+                         quadric_regions=quadric_regions, preprocessed=preprocessed, elbows=elbows)
 
 
 def _segment_scan(scan: Scan, seed: int = 0, *, epsilon: float | None, normal_angle: float,
                   min_points: int | None, kinds: tuple[str, ...], p_miss: float, region_angle: float,
                   gap: int, cluster_epsilon: float | None, min_coverage: float, voxel: float | None,
-                  quadric_regions: bool, preprocessed: Preprocessed | None = None) -> Segmentation:
+                  quadric_regions: bool, preprocessed: Preprocessed | None = None,
+                  elbows: bool = True) -> Segmentation:
     """:func:`segment_scan` on a scan without duplicates."""
     t_all = time.perf_counter()
     unknown = [k for k in kinds if k not in KINDS]
@@ -1764,9 +1770,16 @@ def _segment_scan(scan: Scan, seed: int = 0, *, epsilon: float | None, normal_an
         normals[kept] = pre.normals
         outliers = np.zeros(n, bool)
         outliers[kept] = pre.outliers
-    return Segmentation(labels=final, kinds=dict(sorted(kinds_map.items())),
-                        shapes=dict(sorted(shape_map.items())), normals=normals, outliers=outliers,
-                        epsilon=float(np.median(ctx.eps)), min_points=tau, seconds=times)
+    seg = Segmentation(labels=final, kinds=dict(sorted(kinds_map.items())),
+                       shapes=dict(sorted(shape_map.items())), normals=normals, outliers=outliers,
+                       epsilon=float(np.median(ctx.eps)), min_points=tau, seconds=times)
+    if elbows:  # pipe elbows between two cylinders: one torus each (worldmodel.elbows)
+        from .elbows import find_elbows
+
+        t0 = time.perf_counter()
+        seg = find_elbows(scan.points, seg, rng)
+        seg.seconds["elbows"] = time.perf_counter() - t0
+    return seg
 
 
 def _one_depth_level(members: np.ndarray, points: np.ndarray, quant) -> bool:
@@ -1833,4 +1846,11 @@ def detected_primitive(shape: DetectedShape, points: np.ndarray, id: int = 0,
     if shape.kind == "cone":
         axis, rng = fit_shapes.cone_extent(pts, p[:3], p[3:6])
         return Cone(apex=p[:3], axis=axis, half_angle=float(p[6]), range=rng, quadric_class="real_cone", **kw)
+    if shape.kind == "torus":
+        from .fit.torus import torus_angle_range
+        from .primitives import Torus
+
+        ref, span = torus_angle_range(pts, p[:3], p[3:6])
+        return Torus(center=p[:3], axis=p[3:6], major_radius=float(p[6]), minor_radius=float(p[7]), ref=ref,
+                     angle_range=span, **kw)
     raise InputError(f"unknown shape kind {shape.kind!r}")
