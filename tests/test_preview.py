@@ -464,6 +464,7 @@ def _refused(url: str) -> bool:
 
 
 def test_live_server_binds_loopback_serves_and_stops():
+    before = set(psutil.Process().children(recursive=True))
     server = pv.LiveServer()
     try:
         assert server.web_url.startswith("http://127.0.0.1:") and server.zmq_url.startswith("tcp://127.0.0.1:")
@@ -483,8 +484,10 @@ def test_live_server_binds_loopback_serves_and_stops():
         blobs = re.findall(r'fetch\("data:application/octet-binary;base64,([A-Za-z0-9+/=]+)"', snapshot)
         paths = {umsgpack.unpackb(base64.b64decode(b))["path"] for b in blobs}
         assert "/worldmodel/model/sphere_5" in paths
-        children = psutil.Process().children(recursive=True)
-        assert children == []  # no server subprocess: the bridge is a thread
+        # no server subprocess: the bridge is a thread (other tests' session fixtures, a Dask
+        # cluster, may own processes of their own: only new ones count)
+        children = set(psutil.Process().children(recursive=True)) - before
+        assert children == set()
     finally:
         server.stop()
     assert not server.running

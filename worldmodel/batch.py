@@ -650,9 +650,10 @@ def add_batch_arguments(parser: argparse.ArgumentParser) -> None:
     """The batch options of ``worldmodel fit`` (the parser's other options apply to every scan)."""
     g = parser.add_argument_group("batch (several scans, a directory or a glob, -o DIR/)")
     g.add_argument("--workers", type=int, default=None, metavar="N",
-                   help="fit on a local Dask cluster of N worker processes (one thread each)")
+                   help="fit on a local Dask cluster of N worker processes (one thread each); default: serially, "
+                        "in this process")
     g.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
-                   help="fit on an existing Dask cluster (workers must see the same paths)")
+                   help="fit on an existing Dask cluster (workers must see the same paths); default: no cluster")
     g.add_argument("--resume", action="store_true",
                    help="skip scans whose model in DIR is up to date (per DIR/index.json)")
     g.add_argument("--dashboard", action="store_true", help="with --workers: serve Dask's dashboard")
@@ -665,8 +666,9 @@ def add_bench_batch_arguments(parser: argparse.ArgumentParser) -> None:
     g = parser.add_argument_group("scale-out (several SCENEs: one benchmark each into DIR/<scene>/, "
                                   "DIR/summary.md over all)")
     g.add_argument("--workers", type=int, default=None, metavar="N",
-                   help="run on a local Dask cluster of N worker processes (one thread each)")
-    g.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT", help="run on an existing Dask cluster")
+                   help="run on a local Dask cluster of N worker processes (one thread each); default: serially, "
+                        "in this process")
+    g.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT", help="run on an existing Dask cluster; default: no cluster")
     g.add_argument("--chunk", type=int, default=None, metavar="K",
                    help="one scene on a cluster: problems per planning task (default: about 4 tasks per worker)")
     parser.epilog = ("One SCENE with --workers or --scheduler: its problems are planned in chunks on the cluster "

@@ -347,8 +347,10 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("export", help="the model as URDF, SDF, MJCF, MoveIt .scene, glTF/GLB or USD")
     s.add_argument("model", metavar="MODEL.json", help="a world model (or, with --check, a .scene file)")
     s.add_argument("-o", "--output", metavar="OUT",
-                   help=".urdf, .sdf, .xml/.mjcf, .scene, .glb/.gltf, .usda/.usd (the suffix picks the format)")
-    s.add_argument("--format", choices=["urdf", "sdf", "mjcf", "scene", "glb", "usd"], help="override the suffix")
+                   help=".urdf, .sdf, .xml/.mjcf, .scene, .glb/.gltf, .usda/.usd (the suffix picks the format); "
+                        "no default (needed unless --check)")
+    s.add_argument("--format", choices=["urdf", "sdf", "mjcf", "scene", "glb", "usd"],
+                   help="override the suffix (default: the format the suffix names)")
     g = s.add_mutually_exclusive_group()
     g.add_argument("--margin", type=float, default=None, metavar="K",
                    help="inflate each primitive by K x its rms (default: the collision checks' default)")
