@@ -28,9 +28,9 @@ def _face(rng, axis, sign, step=0.01):
 
 def _floor(rng, sensor):
     """The floor around the box, without the part the box hides from the sensor."""
-    g = np.stack(np.meshgrid(np.arange(-0.5, 2.5, 0.02), np.arange(-1.0, 2.0, 0.02)), -1).reshape(-1, 2)
+    g = np.stack(np.meshgrid(np.arange(-0.5, 2.5, 0.03), np.arange(-1.0, 2.0, 0.03)), -1).reshape(-1, 2)
     p = np.column_stack([g, np.zeros(len(g))])
-    t = np.linspace(0, 1, 400)[:, None, None]
+    t = np.linspace(0, 1, 300)[:, None, None]
     ray = sensor + t * (p - sensor)  # (400, N, 3) samples of each line of sight
     hidden = np.any(np.all(np.abs(ray - CENTRE) <= SIZE / 2 + 0.005, axis=2), axis=0)
     return p[~hidden] + rng.normal(0, 0.001, (int((~hidden).sum()), 3))

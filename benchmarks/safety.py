@@ -1,0 +1,126 @@
+"""Safety of the world model on scans: coverage, support ratios, missed and over-conservative
+collisions of a sphere against the model and the raw triangulated scan.
+
+    python benchmarks/safety.py SCAN... -o out/benchmarks/safety [--radius 0.05] [--queries 2000]
+
+For each scan (a file, or a fixture scene name): build the model (timed), then
+
+- coverage: finite points outside the obstacle set (the compiled checker's distance to the
+  model, margins applied, above 0), and the isolated outliers the build dropped;
+- support: the largest support ratio of any primitive (solid extent / inliers' extent along
+  their principal axes, ``stats["support"]``) and what the post-fit stage changed;
+- sphere queries (radius ``--radius``), half whose sphere comes within 5 cm of the scan
+  points (or touches them) and half farther, uniformly in the scan's bounding box (as
+  ``worldmodel bench`` samples its near and free sets): the share where
+  the raw mesh collides and the model is free (missed), and where the model collides and the
+  raw mesh is free (over-conservative), for the default conservative model and the bare fits.
+
+Writes ``safety.json`` and prints a Markdown table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+
+import numpy as np
+
+
+def _scan(name: str):
+    import fixtures
+    from worldmodel.io import load_scan
+
+    if name == "mug":
+        return load_scan(fixtures.MUG_SCAN)
+    if os.path.exists(name):
+        return load_scan(name)
+    from fixtures.scenes import load_scene
+
+    return load_scene(name, seed=0).scan
+
+
+def queries(points: np.ndarray, n: int, seed: int, radius: float, near: float = 0.05) -> tuple[np.ndarray, np.ndarray]:
+    """n/2 sphere centres whose sphere comes within ``near`` of the points (or touches them)
+    and n/2 farther, uniformly in the points' box (0.5-99.5 percentiles), as the bench's
+    near and free sets."""
+    from scipy.spatial import cKDTree
+
+    rng = np.random.default_rng(seed)
+    lo, hi = np.percentile(points, [0.5, 99.5], axis=0)
+    tree = cKDTree(points[rng.choice(len(points), min(len(points), 200_000), replace=False)])
+    got_near, got_far = [], []
+    while sum(map(len, got_near)) < n // 2 or sum(map(len, got_far)) < n // 2:
+        c = rng.uniform(lo, hi, (20 * n, 3))
+        d, _ = tree.query(c, k=1)
+        got_near.append(c[d - radius <= near])
+        got_far.append(c[d - radius > near])
+    return np.vstack(got_near)[: n // 2], np.vstack(got_far)[: n // 2]
+
+
+def measure(name: str, radius: float, n: int, seed: int) -> dict:
+    from planning.checker import FastChecker
+    from planning.robots import make_robot
+    from planning.scene import raw_mesh_scene
+    from worldmodel.build import build_model
+    from worldmodel.mesh import triangulate_scan
+
+    scan = _scan(name)
+    t0 = time.perf_counter()
+    model = build_model(scan, seed=seed)
+    build_s = time.perf_counter() - t0
+    fast = FastChecker(model)
+    bare = FastChecker(model, margin=0.0, residual=False)
+    outside = fast.point_distance(scan.points) > 1e-9
+    cov = model.stats.get("coverage", {})
+    sup = model.stats.get("support", {})
+    v, f = triangulate_scan(scan)
+    raw = raw_mesh_scene(v, f)
+    robot = make_robot(f"sphere:{radius}")
+    out = {"scan": name, "finite_points": int(len(scan)), "build_seconds": build_s,
+           "fits": sum(p.source == "fit" for p in model.primitives),
+           "residual_obstacles": cov.get("residual_obstacles"), "isolated_outliers": cov.get("isolated_outliers"),
+           "points_outside": int(outside.sum()),
+           "points_outside_not_dropped": int(outside.sum()) - int(cov.get("isolated_outliers", 0)),
+           "max_support_ratio": sup.get("max_ratio"), "support_changes": sup.get("changed"),
+           "boxes": model.stats.get("boxes", {}), "raw_triangles": int(len(f))}
+    for set_name, qs in zip(("near", "away"), queries(scan.points, n, seed, radius)):
+        r = raw.collide_batch(robot, qs)
+        for label, c in (("model", fast), ("bare", bare)):
+            m = c.collide_batch(robot, qs)
+            out[f"{set_name}_{label}_missed"] = float(np.mean(r & ~m))
+            out[f"{set_name}_{label}_over"] = float(np.mean(m & ~r))
+        out[f"{set_name}_raw_collides"] = float(np.mean(r))
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("scans", nargs="+")
+    ap.add_argument("-o", "--output", default="out/benchmarks/safety")
+    ap.add_argument("--radius", type=float, default=0.05)
+    ap.add_argument("--queries", type=int, default=2000)
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args(argv)
+    rows = []
+    for s in args.scans:
+        rows.append(measure(s, args.radius, args.queries, args.seed))
+        print(json.dumps(rows[-1]), file=sys.stderr)
+    os.makedirs(args.output, exist_ok=True)
+    from worldmodel.atomic import write_text
+
+    write_text(os.path.join(args.output, "safety.json"), json.dumps({"radius": args.radius, "rows": rows}, indent=1))
+    print("| scan | points | fits + residual | outside (dropped outliers) | max support ratio | missed near / away: model (bare) | over-conservative near / away: model (bare) |")
+    print("| --- | ---: | ---: | ---: | ---: | --- | --- |")
+    for r in rows:
+        print(f"| {os.path.basename(r['scan'])} | {r['finite_points']:,} | {r['fits']} + {r['residual_obstacles']} "
+              f"| {r['points_outside']} ({r['isolated_outliers']}) | {r['max_support_ratio']:.2f} "
+              f"| {r['near_model_missed']:.1%} / {r['away_model_missed']:.1%} ({r['near_bare_missed']:.1%} / {r['away_bare_missed']:.1%}) "
+              f"| {r['near_model_over']:.1%} / {r['away_model_over']:.1%} ({r['near_bare_over']:.1%} / {r['away_bare_over']:.1%}) |")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
