@@ -883,6 +883,19 @@ def reduction_table(scene: BenchScene) -> dict[str, Any]:
     return out
 
 
+def model_safety(model: Any) -> dict[str, Any]:
+    """What the build did for safety: residual obstacles, isolated outliers, support ratios,
+    boxes from faces (the model's ``stats``)."""
+    st = model.stats
+    cov = st.get("coverage") or {}
+    sup = st.get("support") or {}
+    return {"fits": sum(p.source == "fit" for p in model.primitives),
+            "residual_obstacles": sum(p.source == "residual" for p in model.primitives),
+            "residual_points": cov.get("residual_points"), "isolated_outliers": cov.get("isolated_outliers"),
+            "max_support_ratio": sup.get("max_ratio"), "support_changes": sup.get("changed") or {},
+            "boxes_from_faces": len(st.get("boxes") or {})}
+
+
 def machine_info() -> dict[str, Any]:
     """The machine the numbers come from."""
     import fcl
@@ -1080,6 +1093,7 @@ def _results_document(config, scene, robot, checkers, queries, timings, batch, v
         "fit_seconds": scene.fit_seconds,
         "mesh_seconds": scene.mesh_seconds,
         "data_reduction": reduction_table(scene),
+        "model_safety": model_safety(scene.model),
         "queries": {s: int(len(q)) for s, q in queries.items()},
         "query_digests": {s: digest(q) for s, q in queries.items()},
         "near_band": NEAR_BAND,
@@ -1365,6 +1379,29 @@ def combined_markdown(result_files: Sequence[str | os.PathLike]) -> str:
             f"{_f(by['raw_mesh'].get('valid_against_truth'))} "
             f"| {red['input_points']} / {red['raw_triangles']} -> {red['model_primitives']} "
             f"({_f(red['triangle_reduction'], 0)}:1) |")
+    lines += ["", "| scene | robot | success: model / bare / raw | valid vs raw: model / bare / raw "
+              "| valid vs truth: model / bare / raw | missed (raw collides, model free): model / bare "
+              "| over-conservative (model collides, raw free): model / bare | residual obstacles (points) "
+              "| check us: model / bare | max support ratio |",
+              "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    for d in docs:
+        by = {r["name"]: r for r in d["representations"]}
+        if "model_bare" not in by:
+            continue
+        saf = d.get("model_safety") or {}
+
+        def three(key: str) -> str:
+            return " / ".join(_f(by[n].get(key)) for n in ("model_fast", "model_bare", "raw_mesh"))
+
+        def agree(key: str) -> str:
+            return " / ".join(f"{100 * (by[n]['agreement_with_raw'][key] or 0):.1f} %" for n in ("model_fast", "model_bare"))
+
+        lines.append(
+            f"| {d['scene']} | {d['robot']} | {three('success_rate')} | {three('valid_against_raw')} "
+            f"| {three('valid_against_truth')} | {agree('collides_only_in_raw')} | {agree('collides_only_here')} "
+            f"| {saf.get('residual_obstacles', '-')} ({saf.get('residual_points', '-')}) "
+            f"| {_f(by['model_fast']['collision_check_us']['median'], 1)} / "
+            f"{_f(by['model_bare']['collision_check_us']['median'], 1)} | {_f(saf.get('max_support_ratio'))} |")
     if docs:
         m = docs[0]["machine"]
         lines += ["", f"Machine: {m['cpu']}, {m['nproc']} cores, Python {m['python']}, OMPL {m['ompl']}, "

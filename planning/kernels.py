@@ -453,7 +453,9 @@ def _sdf(kind, data, off, x):
         for f in range(nf):
             p = planes + 4 * f
             s = data[p] * x[0] + data[p + 1] * x[1] + data[p + 2] * x[2] - data[p + 3]
-            if s <= 0.0 or s >= best:
+            # a face the point is behind cannot hold the nearest point, but one it lies on
+            # within rounding can: skip only those clearly behind (1 nm)
+            if s < -1e-9 or s >= best:
                 continue
             i = verts + 3 * int(data[faces + 3 * f])
             j = verts + 3 * int(data[faces + 3 * f + 1])

@@ -9,17 +9,20 @@ mixed pixels, the parts of a surface beyond its fitted extent. This stage
 2. drops the *isolated outliers* among them by a documented test
    (:func:`isolated_outliers`), whose count the model's stats report;
 3. covers the rest with *residual obstacles* (:func:`residual_boxes`): the points are split
-   recursively into compact cells, each cell becomes one oriented ``box`` around its points
-   (``"source": "residual"``, ``margin`` = the local point spacing, so the raw mesh's
-   triangles between neighbouring samples are inside too).
+   recursively into compact, filled cells, each cell becomes one oriented ``box`` around its
+   points (``"source": "residual"``, ``margin`` = the points' second-neighbour distance, at
+   most :data:`REACH_SPACINGS` typical spacings, so the raw mesh's triangles between
+   neighbouring samples are inside too).
 
 Boxes, rather than convex hulls, because the compiled checker's box distance is the
 cheapest closed form it has (a few flops; a hull costs a plane test per face), and a cell
 that is thin in one direction (a patch of clutter seen from one side) is tight as a thin
-box. A cell is accepted when it is at most :data:`MAX_EXTENT_SPACINGS` point spacings long
-and at most :data:`MAX_THICKNESS_SPACINGS` thick, or at most :data:`MIN_EXTENT_SPACINGS`
-long whatever its shape, so no box reaches more than a few centimetres into space its
-points do not fill.
+box. A cell is accepted when it is at most :data:`MAX_EXTENT_SPACINGS` point spacings long,
+at most :data:`MAX_THICKNESS_SPACINGS` thick and filled (one point per
+:data:`FILL_SPACINGS` squared spacings of its area), or at most :data:`MIN_EXTENT_SPACINGS`
+long whatever its shape, so no box reaches more than a few spacings into space its points
+do not fill. Spacings are those of a surface seen face-on at the cell's range
+(:func:`typical_spacing`), so sparse points get small boxes.
 """
 
 from __future__ import annotations
@@ -32,7 +35,7 @@ from .errors import InputError
 from .primitives import Box, Primitive
 
 __all__ = ["ISOLATION_FACTOR", "CoverResult", "cover_points", "isolated_outliers", "residual_boxes",
-           "second_neighbour_distance"]
+           "second_neighbour_distance", "typical_spacing"]
 
 #: A point is isolated when its second-nearest neighbour is farther than this many times the
 #: scan's median angular spacing at the point's range. Points of real surfaces in the
@@ -43,7 +46,12 @@ ISOLATION_FACTOR = 15.0
 #: MIN_EXTENT long (all in point spacings at the cell's range).
 MAX_EXTENT_SPACINGS = 40.0
 MAX_THICKNESS_SPACINGS = 4.0
-MIN_EXTENT_SPACINGS = 10.0
+MIN_EXTENT_SPACINGS = 4.0
+#: A residual box's margin: its points' second-neighbour distance, at most this many typical
+#: spacings (the raw mesh's triangles span neighbouring samples; sparse points' are long).
+REACH_SPACINGS = 2.0
+#: A residual cell holds at least one point per (FILL_SPACINGS spacings)^2 of its area.
+FILL_SPACINGS = 3.0
 
 
 @dataclass(frozen=True)
@@ -99,6 +107,16 @@ def second_neighbour_distance(points: np.ndarray, tree=None) -> np.ndarray:
     return d[inverse, 2]
 
 
+def typical_spacing(points: np.ndarray, viewpoint: np.ndarray | None, d2: np.ndarray) -> np.ndarray:
+    """(N,) the scan's median angular spacing (second-neighbour distance / range) times each
+    point's range from the sensor: the spacing of a surface seen face-on at that range."""
+    origin = np.zeros(3) if viewpoint is None else np.asarray(viewpoint, dtype=np.float64)[:3]
+    r = _ranges(points, origin)
+    finite = np.isfinite(d2)
+    angular = float(np.median(d2[finite] / r[finite])) if finite.any() else np.inf
+    return angular * r
+
+
 def isolated_outliers(points: np.ndarray, candidates: np.ndarray, viewpoint: np.ndarray | None = None,
                       d2: np.ndarray | None = None) -> np.ndarray:
     """Which of the candidate points are isolated gross outliers.
@@ -143,35 +161,36 @@ def isolated_outliers(points: np.ndarray, candidates: np.ndarray, viewpoint: np.
         return out
     if d2 is None:
         d2 = second_neighbour_distance(pts)
-    origin = np.zeros(3) if viewpoint is None else np.asarray(viewpoint, dtype=np.float64)[:3]
-    r = _ranges(pts, origin)
-    finite = np.isfinite(d2)
-    if not finite.any():
+    if not np.isfinite(d2).any():
         return out
-    angular = float(np.median(d2[finite] / r[finite]))
-    out[cand] = d2[cand] > ISOLATION_FACTOR * angular * r[cand]
+    out[cand] = d2[cand] > ISOLATION_FACTOR * typical_spacing(pts, viewpoint, d2)[cand]
     return out
 
 
 def _cells(points: np.ndarray, spacing: np.ndarray) -> list[np.ndarray]:
     """Split point indices recursively (midpoint of the longest principal extent) until each
-    cell meets the acceptance rule of the module doc."""
+    cell meets the acceptance rule of the module doc and is filled: a cell longer than
+    :data:`MIN_EXTENT_SPACINGS` must hold at least one point per ``(FILL_SPACINGS s)^2`` of
+    its two largest extents, so a sparse streak of points (mixed pixels along a ray) ends up
+    as small boxes around its points, not as one box along it."""
     stack = [np.arange(len(points))]
     cells = []
     while stack:
         idx = stack.pop()
         p = points[idx]
         s = float(np.median(spacing[idx]))
-        if len(idx) <= 4:
-            cells.append(idx)
-            continue
         c = p.mean(axis=0)
-        _, _, vt = np.linalg.svd(p - c, full_matrices=False)
-        proj = (p - c) @ vt.T
+        if len(idx) >= 3:
+            _, _, vt = np.linalg.svd(p - c, full_matrices=False)
+            proj = (p - c) @ vt.T
+        else:
+            proj = p - c
         ext = np.ptp(proj, axis=0)
-        longest = float(ext.max())
-        if longest <= MIN_EXTENT_SPACINGS * s or (longest <= MAX_EXTENT_SPACINGS * s
-                                                   and float(ext.min()) <= MAX_THICKNESS_SPACINGS * s):
+        order = np.sort(ext)[::-1]
+        longest = float(order[0])
+        filled = len(idx) >= (max(order[0], s) * max(order[1], s)) / (FILL_SPACINGS * s) ** 2
+        if longest <= MIN_EXTENT_SPACINGS * s or (filled and longest <= MAX_EXTENT_SPACINGS * s
+                                                   and float(order[2]) <= MAX_THICKNESS_SPACINGS * s):
             cells.append(idx)
             continue
         axis = int(np.argmax(ext))
@@ -184,7 +203,8 @@ def _cells(points: np.ndarray, spacing: np.ndarray) -> list[np.ndarray]:
     return cells
 
 
-def residual_boxes(points: np.ndarray, spacing: np.ndarray, first_id: int = 0) -> list[Box]:
+def residual_boxes(points: np.ndarray, spacing: np.ndarray, first_id: int = 0,
+                   reach: np.ndarray | None = None) -> list[Box]:
     """Oriented boxes covering points, one per compact cell (module doc).
 
     Parameters
@@ -195,18 +215,21 @@ def residual_boxes(points: np.ndarray, spacing: np.ndarray, first_id: int = 0) -
         the boxes' minimum thickness and their margins.
     first_id : int
         Id of the first box; the others follow.
+    reach : (N,) float64, metres, optional
+        How far from each point the raw mesh's triangles can reach (its second-neighbour
+        distance); a box's margin is the median over its cell (default: ``spacing``).
 
     Returns
     -------
     list of Box
         Each contains its cell's points; ``inliers`` = their count, ``rms`` 0, ``margin`` =
-        the cell's median spacing, ``source="residual"``.
+        the cell's median ``reach``, ``source="residual"``.
 
     Examples
     --------
     >>> import numpy as np
     >>> pts = np.random.default_rng(0).uniform(0, 0.01, (50, 3))
-    >>> [(b.id, b.type, b.source, b.inliers) for b in residual_boxes(pts, np.full(50, 0.002), first_id=7)]
+    >>> [(b.id, b.type, b.source, b.inliers) for b in residual_boxes(pts, np.full(50, 0.003), first_id=7)]
     [(7, 'box', 'residual', 50)]
     """
     pts = np.asarray(points, dtype=np.float64)
@@ -216,6 +239,7 @@ def residual_boxes(points: np.ndarray, spacing: np.ndarray, first_id: int = 0) -
     finite = np.isfinite(sp) & (sp > 0)
     fill = float(np.median(sp[finite])) if finite.any() else 1e-3
     sp = np.where(finite, sp, fill)
+    rc = sp if reach is None else np.where(np.isfinite(reach), np.asarray(reach, dtype=np.float64), sp)
     boxes = []
     for idx in _cells(pts, sp):
         p = pts[idx]
@@ -232,7 +256,8 @@ def residual_boxes(points: np.ndarray, spacing: np.ndarray, first_id: int = 0) -
         lo, hi = proj.min(axis=0), proj.max(axis=0)
         centre = c + rot @ ((lo + hi) / 2)
         size = np.maximum(hi - lo, 0.5 * s)  # a flat or single-point cell still has a volume
-        boxes.append(Box(id=first_id + len(boxes), inliers=len(idx), rms=0.0, margin=s, source="residual",
+        boxes.append(Box(id=first_id + len(boxes), inliers=len(idx), rms=0.0, margin=float(np.median(rc[idx])),
+                         source="residual",
                          center=centre, rotation=rot, size=size))
     return boxes
 
@@ -269,5 +294,9 @@ def cover_points(points: np.ndarray, fitted: list[Primitive], first_id: int,
     d2 = second_neighbour_distance(pts)
     outliers = isolated_outliers(pts, uncovered, viewpoint, d2=d2)
     keep = uncovered & ~outliers
-    obstacles = residual_boxes(pts[keep], d2[keep], first_id=first_id)
+    # cell sizes and margins from the spacing a surface at that range is sampled at, not
+    # the (larger) spacing of sparse points themselves
+    typical = np.minimum(d2, typical_spacing(pts, viewpoint, d2))
+    reach = np.minimum(d2, REACH_SPACINGS * typical)
+    obstacles = residual_boxes(pts[keep], typical[keep], first_id=first_id, reach=reach[keep])
     return CoverResult(obstacles, uncovered, outliers, time.perf_counter() - t0)
