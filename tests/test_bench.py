@@ -236,7 +236,7 @@ def test_summary_tables(result, capsys):
         for block in text.split("\n\n"):
             rows = [line for line in block.splitlines() if line.startswith("|")]
             assert len({line.count("|") for line in rows}) <= 1, block
-    assert combined.count("| corner | sphere:0.05 |") == 2
+    assert combined.count("| corner | sphere:0.05 |") == 4  # the speed table and the safety table
 
 
 def test_no_free_configurations_is_an_input_error(result):
