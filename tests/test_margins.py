@@ -68,8 +68,11 @@ def test_build_writes_margins_that_bound_the_inliers():
     model, ids = build_model_with_labels(sim.scan, labels=sim.labels)
     fits = [p for p in model.primitives if p.source == "fit"]
     assert fits
+    boxes = model.stats.get("boxes", {})
     for p in fits:
-        d = p.distance(sim.scan.points[ids == p.id])
+        # a box from faces: the points of its faces
+        mine = np.isin(ids, boxes[str(p.id)]) if str(p.id) in boxes else ids == p.id
+        d = p.distance(sim.scan.points[mine])
         assert p.margin is not None and p.margin > p.rms
         # at least 99.9 % of its own inliers within the margin (exact below 2995 inliers)
         assert np.mean(d <= p.margin) >= (SHARE if len(d) >= 2995 else 1.0)
