@@ -20,11 +20,12 @@ VALIDATION_STEP = 0.001
 NO_PATH_EXIT = 3
 
 
-def no_path_reason(result: Any, robot: Any, start: np.ndarray, goal: np.ndarray, against: str, margin: float,
-                   clearance: float, time_limit: float) -> str:
+def no_path_reason(result: Any, robot: Any, start: np.ndarray, goal: np.ndarray, against: str,
+                   margin: float | None, clearance: float, time_limit: float) -> str:
     """One line saying why ``result`` (a :class:`~planning.planner.PlanResult` without an
     exact path) has none: the start or goal in collision (with the obstacles or the robot
-    itself), or the time limit."""
+    itself), or the time limit. ``margin``: None for the primitives' certified margins, else
+    the ``--margin`` K (x rms)."""
     from .scene import has_self_collision
 
     status = result.status.lower()
@@ -33,7 +34,9 @@ def no_path_reason(result: Any, robot: Any, start: np.ndarray, goal: np.ndarray,
             if has_self_collision(robot) and robot.in_self_collision(q):
                 return f"the {what} configuration is in self-collision"
             where = "the model" if against == "model" else ("the raw scan" if against == "raw" else "the octree")
-            if against == "model" and margin > 0:
+            if against == "model" and margin is None:
+                where += " inflated by its certified margins"
+            elif against == "model" and margin > 0:
                 where += f" inflated by {margin:g} x rms (--margin)"
             close = f" or closer than --clearance {clearance:g} m to it" if clearance > 0 else ""
             return f"the {what} configuration is in collision with {where}{close}"
@@ -201,7 +204,7 @@ def run_plan(args: argparse.Namespace) -> int:
               f"({raw_check.checked} states checked at {VALIDATION_STEP * 1000:g} mm steps)")
     print(f"wrote {args.output}")
     if not result.exact:
-        reason = no_path_reason(result, robot, start, goal, against, float(args.margin),
+        reason = no_path_reason(result, robot, start, goal, against, margin,
                                 float(getattr(args, "clearance", 0.0) or 0.0), float(args.time))
         print(f"worldmodel plan: no path: {reason}", file=sys.stderr)
         return NO_PATH_EXIT
