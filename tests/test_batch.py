@@ -273,3 +273,27 @@ def test_bench_of_several_scenes_writes_one_summary(dask_client, tmp_path):
     for scene in ("corner", "pipe_rack"):
         doc = json.loads((tmp_path / "out" / scene / "results.json").read_text())
         assert doc["scene"] == scene and doc["problems"] == 1
+
+
+def test_a_task_that_fails_on_the_cluster_is_reported_and_the_others_go_on(dask_client, scans, tmp_path,
+                                                                           monkeypatch):
+    """A task that raises past fit_one's own handling (as Dask's KilledWorker does once a
+    scan has killed its worker often enough) fails that scan only."""
+    import worldmodel.batch as batch
+
+    real = batch.fit_one
+
+    def fit_or_fail(job):
+        if "pipe_rack" in job.scan:
+            raise MemoryError("simulated: the worker ran out of memory")
+        return real(job)
+
+    monkeypatch.setattr(batch, "fit_one", fit_or_fail)
+    out = tmp_path / "models"
+    result = batch.fit_many([scans / "corner_1.pcd", scans / "pipe_rack_3.pcd", scans / "bowl_2.pcd"], out,
+                            dask_client, raw_mesh=False)
+    assert [r.status for r in result.results] == ["ok", "failed", "ok"]
+    assert str(scans / "pipe_rack_3.pcd") in result.results[1].error and "MemoryError" in result.results[1].error
+    assert (out / "corner_1.json").exists() and (out / "bowl_2.json").exists()
+    index = json.loads((out / INDEX_NAME).read_text())
+    assert index["summary"]["failed"] == 1 and index["summary"]["ok"] == 2

@@ -508,13 +508,14 @@ def engine_name(client: Any) -> str:
 
 
 def run_tasks(func: Callable[[Any], Any], items: Sequence[Any], client: Any = None, *, desc: str = "",
-              keys: Sequence[str] | None = None, on_result: Callable[[int, Any], None] | None = None) -> list[Any]:
+              keys: Sequence[str] | None = None, on_result: Callable[[int, Any], None] | None = None,
+              on_error: Callable[[int, BaseException], Any] | None = None) -> list[Any]:
     """``[func(item) for item in items]`` serially, or as one Dask task each on ``client``.
 
     Results come back in ``items``' order; ``on_result(i, result)`` is called as each one
-    finishes (in completion order on a cluster), with a progress bar over them. A task whose
-    worker died (Dask gives up after its retries) raises here: callers whose tasks report
-    their own failures pass ``func`` that never raises.
+    finishes (in completion order on a cluster), with a progress bar over them. A task that
+    fails on the cluster (its worker died, say, and Dask gave up after its retries) raises
+    here unless ``on_error(i, exception)`` turns it into that item's result.
     """
     from .progress import progress
 
@@ -533,7 +534,12 @@ def run_tasks(func: Callable[[Any], Any], items: Sequence[Any], client: Any = No
     try:
         for fut in as_completed(futures, loop=client.loop):
             i = index[fut.key]
-            results[i] = fut.result()
+            try:
+                results[i] = fut.result()
+            except Exception as e:  # noqa: BLE001 - handed to the caller's on_error
+                if on_error is None:
+                    raise
+                results[i] = on_error(i, e)
             bar.update(1)
             if on_result:
                 on_result(i, results[i])
@@ -636,7 +642,13 @@ def fit_many(paths: Iterable[str | os.PathLike], out_dir: str | os.PathLike, cli
         # Rewritten as each scan finishes: an interrupted batch keeps what it did.
         write_index(out, [r for r in results if r is not None], time.perf_counter() - t0, engine)
 
-    run_tasks(fit_one, [jobs[i] for i in todo], client, desc="scans", on_result=finished,
+    def lost(k: int, e: BaseException) -> FitResult:
+        # the task never reported: its worker died (out of memory, killed) every time Dask tried
+        job = jobs[todo[k]]
+        return FitResult(scan=job.scan, status="failed", options=dict(job.options),
+                         error=f"{job.scan}: the Dask task failed ({e.__class__.__name__}: {e})".splitlines()[0])
+
+    run_tasks(fit_one, [jobs[i] for i in todo], client, desc="scans", on_result=finished, on_error=lost,
               keys=[f"fit-{jobs[i].stem}-{os.urandom(4).hex()}" for i in todo])
     seconds = time.perf_counter() - t0
     final = [r for r in results if r is not None]
