@@ -481,8 +481,18 @@ def batch_client(workers: int | None = None, scheduler: str | None = None, *, da
             raise InputError(f"--workers must be at least 1, got {workers}")
         # The cluster's own start-up chatter is not the user's business; errors still show.
         logging.getLogger("distributed").setLevel(logging.ERROR)
-        cluster = LocalCluster(n_workers=workers, processes=True, threads_per_worker=1,
-                               dashboard_address=":0" if dashboard else None)
+        import warnings
+
+        import dask
+
+        # Dask's nanny sets MALLOC_TRIM_THRESHOLD_ in its workers, which turns off glibc's
+        # dynamic mmap threshold: every large numpy temporary is then mmap'ed, faulted in and
+        # unmapped again, and a fit runs about 2x slower than in this process. Unset here.
+        with dask.config.set({"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}), \
+                warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # "port 8787 is in use" when another cluster runs
+            cluster = LocalCluster(n_workers=workers, processes=True, threads_per_worker=1,
+                                   dashboard_address=":0" if dashboard else None)
         client = Client(cluster, set_as_default=False)
         if dashboard:
             print(f"dask dashboard: {client.dashboard_link}", file=sys.stderr)
