@@ -250,12 +250,14 @@ def test_chunked_planning_on_the_cluster_equals_a_serial_run(dask_client):
     serial = run_planning(*args)
     s1 = screen.screened
     spread = chunked_planning(config, dask_client, chunk=1)(*args)  # 3 chunks over the 2 workers
-    assert len(serial) == 3 * 2 * 5 and sum(r["exact"] for r in serial) >= 25
+    reps = len(checkers)
+    assert len(serial) == 3 * 2 * reps and sum(r["exact"] for r in serial) >= 5 * reps
     assert [{k: v for k, v in r.items() if k not in TIMING} for r in spread] == [
         {k: v for k, v in r.items() if k not in TIMING} for r in serial]
     assert screen.screened - s1 == s1 - s0  # the workers' dense re-checks, added up
     # the two runs of a problem plan on different OMPL streams (records: problem, run, representation)
-    assert sum(a["validity_checks"] != b["validity_checks"] for a, b in zip(serial[0::10], serial[5::10])) >= 2
+    assert sum(a["validity_checks"] != b["validity_checks"]
+               for a, b in zip(serial[0::2 * reps], serial[reps::2 * reps])) >= 2
 
 
 @pytest.mark.slow
@@ -268,7 +270,8 @@ def test_bench_of_several_scenes_writes_one_summary(dask_client, tmp_path):
     done = bench_many(configs, tmp_path / "out", dask_client)
     assert [d["status"] for d in done] == ["ok", "ok", "failed"]
     assert "missing.pcd" in done[2]["error"]
-    rows = [line for line in (tmp_path / "out" / "summary.md").read_text().splitlines() if line.startswith("| ")]
+    first_table = (tmp_path / "out" / "summary.md").read_text().split("\n\n")[0]
+    rows = [line for line in first_table.splitlines() if line.startswith("| ")]
     assert [r.split("|")[1].strip() for r in rows[2:]] == ["corner", "pipe_rack"]
     for scene in ("corner", "pipe_rack"):
         doc = json.loads((tmp_path / "out" / scene / "results.json").read_text())

@@ -630,7 +630,9 @@ def fit_many(paths: Iterable[str | os.PathLike], out_dir: str | os.PathLike, cli
     scans = expand_scans(paths)
     if not scans:
         raise InputError("no scans given")
-    options = {"seed": int(seed), "no_raw_mesh": not raw_mesh, **fit_options}
+    # every option of the single-scan command, at its default unless given, so a batch started
+    # from Python and one from the command line record the same options (--resume compares them)
+    options = {**fit_option_defaults(), "seed": int(seed), "no_raw_mesh": not raw_mesh, **fit_options}
     jobs = make_jobs(scans, out_dir, point_labels_dir, options)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -667,6 +669,13 @@ def fit_many(paths: Iterable[str | os.PathLike], out_dir: str | os.PathLike, cli
 
 
 # ---- the command ------------------------------------------------------------------------
+
+def fit_option_defaults() -> dict[str, Any]:
+    """The per-scan options of ``worldmodel fit`` at their defaults (batch-only ones aside)."""
+    from .cli import build_parser
+
+    args = build_parser().parse_args(["fit", "SCAN", "-o", "MODEL.json"])
+    return {k: v for k, v in vars(args).items() if k not in _BATCH_ONLY}
 
 def add_batch_arguments(parser: argparse.ArgumentParser) -> None:
     """The batch options of ``worldmodel fit`` (the parser's other options apply to every scan)."""
