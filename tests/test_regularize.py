@@ -82,7 +82,7 @@ def test_corner_scene_pairs_become_exact_and_rms_barely_grows():
             worst_before = max(worst_before, abs(math.degrees(math.acos(min(1.0, abs(float(db[0] @ db[1]))))) - ta))
     assert worst_before > 0.01  # independent fits are off
     assert worst_after < 0.001
-    for p in after.primitives:
+    for p in (p for p in after.primitives if p.id in rb and p.source == "fit"):  # boxes, residuals: new ids
         assert p.rms <= 1.10 * rb[p.id].rms
         if str(p.id) in reg:
             assert reg[str(p.id)]["kept"] and reg[str(p.id)]["relation"] != "none"

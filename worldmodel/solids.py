@@ -110,10 +110,10 @@ def piece_distance(piece: Piece, points: np.ndarray, within: float = np.inf) -> 
         return _extrusion(d2, dz)
     if k == "halfspace":
         return p @ par["normal"] - par["offset"]
-    if k in ("polytope", "mesh"):
+    if k in ("polytope", "mesh", "torus"):  # a torus sector: the hull FCL and the exports use
         v, f = par["vertices"], par["faces"]
         out = np.empty(len(p))
-        if k == "polytope":
+        if k != "mesh":
             a, b, c = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
             n = np.cross(b - a, c - a)
             n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
@@ -223,7 +223,7 @@ def _piece_box(piece: Piece) -> tuple[np.ndarray, np.ndarray]:
     if k == "ellipsoid":
         ext = np.sqrt((par["rotation"] ** 2) @ (par["radii"] ** 2))
         return par["center"] - ext, par["center"] + ext
-    if k in ("cone", "prism", "polytope"):
+    if k in ("cone", "prism", "polytope", "torus"):
         v = piece_solid_vertices(piece)
         return v.min(axis=0), v.max(axis=0)
     if k == "mesh":

@@ -69,7 +69,7 @@ def _support(piece, u: np.ndarray) -> float:
     if k == "ellipsoid":
         w = p["rotation"].T @ u
         return float(p["center"] @ u + math.sqrt(float(np.sum((p["radii"] * w) ** 2))))
-    if k in ("prism", "polytope", "cone"):
+    if k in ("prism", "polytope", "cone", "torus"):  # a torus sector: the hull it is checked as
         return float((piece_solid_vertices(piece) @ u).max())
     if k == "mesh":
         return float((p["vertices"] @ u).max())
