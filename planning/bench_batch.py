@@ -18,8 +18,6 @@ benchmark written to ``DIR/<scene>/`` by its worker, and ``DIR/summary.md`` over
 from __future__ import annotations
 
 import argparse
-import contextlib
-import io
 import math
 import os
 import sys
@@ -30,6 +28,7 @@ from typing import Any, Callable, Sequence
 
 from worldmodel.batch import EXIT_OK, EXIT_SOME_FAILED, batch_client, engine_name, run_tasks
 from worldmodel.errors import InputError
+from worldmodel.progress import silenced
 
 from .bench import (
     BASELINE, BenchConfig, Problem, ScreenedMesh, TruthScene, bench_robot, build_representations, config_from_args,
@@ -50,25 +49,12 @@ def _scene_key(config: BenchConfig) -> tuple:
             config.octree_resolution)
 
 
-@contextlib.contextmanager
-def _quiet() -> Any:
-    from worldmodel import progress
-
-    quiet = progress._QUIET
-    progress.set_quiet(True)
-    try:
-        with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
-            yield
-    finally:
-        progress.set_quiet(quiet)
-
-
 def worker_scene(config: BenchConfig) -> tuple[Any, dict[str, Any], ScreenedMesh, Any]:
     """The robot, representations, raw-path screen and ground truth of ``config``'s scene,
     built once per process (as :func:`planning.bench.run_benchmark` builds them)."""
     key = _scene_key(config)
     if key not in _SCENES:
-        with _quiet():
+        with silenced():
             scene = load_bench_scene(config.scene, config.seed, config.rays)
             robot = bench_robot(config.robot, scene, config.base)
             checkers = build_representations(scene, config.margin_k, config.octree_resolution, config.seed)
@@ -97,7 +83,7 @@ def plan_chunk(chunk: PlanChunk) -> dict[str, Any]:
     cfg = chunk.config
     robot, checkers, screen, truth = worker_scene(cfg)
     s0, p0 = screen.screened, screen.passed
-    with _quiet():
+    with silenced():
         records = run_planning(checkers, robot, list(chunk.problems), cfg.planners, cfg.runs, cfg.time_limit,
                                cfg.seed, screen, truth, first_problem=chunk.first_problem)
     return {"records": records, "screened": screen.screened - s0, "passed": screen.passed - p0,
@@ -157,7 +143,7 @@ def bench_scene(job: SceneJob) -> dict[str, Any]:
 
     t0 = time.perf_counter()
     try:
-        with _quiet():
+        with silenced():
             result = run_benchmark(job.config)
             write_outputs(result, job.output)
         return {"scene": job.config.scene, "status": "ok", "output": job.output, "seconds": time.perf_counter() - t0,

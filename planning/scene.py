@@ -35,6 +35,7 @@ import numpy as np
 from worldmodel.errors import InputError
 from worldmodel.pieces import (  # noqa: F401  (plane_frame, convex_polygon_pieces: re-exported)
     CONE_SECTIONS, Piece, hull_mesh, icosahedron_vertices, model_pieces, piece_solid_vertices, plane_frame,
+    vertex_normals,
 )
 from worldmodel.polygon import convex_polygon_pieces  # noqa: F401
 from worldmodel.primitives import orthonormal_frame
@@ -138,20 +139,11 @@ def fcl_geometry(piece: Piece) -> tuple[Any, Any, int, int]:
     if k == "mesh":
         v, f = p["vertices"], p["faces"]
         if m > 0:
-            n = _vertex_normals(v, f)
+            n = vertex_normals(v, f)
             v = np.vstack([v + m * n, v - m * n])
             f = np.vstack([f, f + len(p["vertices"])])
         return _fcl_bvh(v, f), _tf(None, np.zeros(3)), len(f), _mesh_bytes(len(v), len(f))
     raise ValueError(f"unknown piece kind {k!r}")
-
-
-def _vertex_normals(v: np.ndarray, f: np.ndarray) -> np.ndarray:
-    fn = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
-    n = np.zeros_like(v)
-    for c in range(3):
-        np.add.at(n, f[:, c], fn)
-    length = np.linalg.norm(n, axis=1, keepdims=True)
-    return np.divide(n, length, out=np.zeros_like(n), where=length > 0)
 
 
 # ---- the robot in FCL -------------------------------------------------------------------

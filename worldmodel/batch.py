@@ -38,6 +38,7 @@ from typing import Any
 from .atomic import write_text
 from .errors import InputError
 from .jsonfile import read_json
+from .progress import silenced
 
 INDEX_NAME = "index.json"
 INDEX_FORMAT = "worldmodel-batch"
@@ -256,7 +257,7 @@ def fit_one(job: FitJob) -> FitResult:
     args = argparse.Namespace(**options, scan=job.scan, output=job.model, point_labels=job.point_labels,
                               labels=None)
     try:
-        with _silenced():
+        with silenced():
             run_fit_command(args)
         model = read_json(job.model)
         finite = int(model["source"].get("finite_points", 0))
@@ -275,21 +276,6 @@ def fit_one(job: FitJob) -> FitResult:
     except Exception as e:  # any other failure of one scan must not stop the batch
         message = f"{job.scan}: internal error: {e.__class__.__name__}: {e}"
     return FitResult(status="failed", error=message, **{**common, "seconds": time.perf_counter() - t0})
-
-
-@contextlib.contextmanager
-def _silenced() -> Iterator[None]:
-    """No progress bars and no printing from a task: a worker's output would interleave with
-    the client's bar (and in a serial batch the table of each scan is the batch's summary)."""
-    from . import progress
-
-    quiet = progress._QUIET
-    progress.set_quiet(True)
-    try:
-        with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
-            yield
-    finally:
-        progress.set_quiet(quiet)
 
 
 def _worker_name() -> str | None:

@@ -20,7 +20,7 @@ from .primitives import Box, Cone, Convex, Cylinder, Ellipsoid, Plane, Primitive
 
 __all__ = ["CONE_SECTIONS", "TORUS_SECTIONS", "TORUS_SECTOR", "Piece", "clipped_solid", "hull_mesh",
            "icosahedron_vertices", "model_pieces", "piece_solid_vertices", "plane_frame", "primitive_margin",
-           "torus_pieces"]
+           "torus_pieces", "vertex_normals"]
 
 # Sides of the polygon that stands for a cone's circular rims in FCL (circumscribed, so the
 # FCL solid contains the true frustum; the excess is r * (1/cos(pi/N) - 1) = 0.12 % of r).
@@ -299,6 +299,26 @@ def torus_pieces(prim: Torus, m: float = 0.0) -> list[Piece]:
             c = prim.center + rot @ np.array([big * math.cos(ang), big * math.sin(ang), 0.0])
             out.append(Piece("sphere", prim.id, m, {"center": c, "radius": small}))
     return out
+
+
+def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Unit normals (V, 3) of a triangle mesh's vertices: the area-weighted sum of their faces'
+    normals (zero where a vertex has no face). The offset sheets of a quadric patch's margin
+    (FCL, exports) move along them.
+
+    Examples
+    --------
+    >>> v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], float)
+    >>> vertex_normals(v, np.array([[0, 1, 2]]))[0].tolist()
+    [0.0, 0.0, 1.0]
+    """
+    v, f = np.asarray(vertices, dtype=np.float64), np.asarray(faces)
+    fn = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+    n = np.zeros_like(v)
+    for c in range(3):
+        np.add.at(n, f[:, c], fn)
+    length = np.linalg.norm(n, axis=1, keepdims=True)
+    return np.divide(n, length, out=np.zeros_like(n), where=length > 0)
 
 
 def hull_mesh(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

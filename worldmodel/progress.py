@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import contextlib
+import io
 import sys
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator
 from typing import Any
 
 _QUIET = False
@@ -41,3 +43,16 @@ def status(message: str) -> None:
         sys.stderr.flush()
         return
     print(message, file=sys.stderr, flush=True)
+
+
+@contextlib.contextmanager
+def silenced() -> Iterator[None]:
+    """No progress bars or lines and no printing inside the block: a task on a worker (or one
+    of a serial batch) whose output would interleave with the caller's own."""
+    quiet = _QUIET
+    set_quiet(True)
+    try:
+        with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+            yield
+    finally:
+        set_quiet(quiet)

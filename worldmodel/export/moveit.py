@@ -38,8 +38,9 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
+from ..pieces import vertex_normals
 from .solids import (
-    Solid, fmt, halfspace_box, quat_wxyz_from_matrix, scene_bounds, solid_mesh, _vertex_normals,
+    Solid, fmt, halfspace_box, quat_wxyz_from_matrix, scene_bounds, solid_mesh,
 )
 
 SHAPE_TYPES = ("box", "sphere", "cylinder", "cone", "plane", "mesh")
@@ -55,7 +56,7 @@ def patch_sheets(solid: Solid) -> tuple[np.ndarray, np.ndarray]:
     v, f, m = solid.params["vertices"], solid.params["faces"], solid.params["margin"]
     if m <= 0:
         return v, f
-    n = _vertex_normals(v, f)
+    n = vertex_normals(v, f)
     return np.vstack([v + m * n, v - m * n]), np.vstack([f, f + len(v)])
 
 

@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
-from ..pieces import Piece, hull_mesh, icosahedron_vertices, model_pieces, piece_solid_vertices
+from ..pieces import Piece, hull_mesh, icosahedron_vertices, model_pieces, piece_solid_vertices, vertex_normals
 
 __all__ = ["PRIMITIVE_COLORS", "RESIDUAL_COLOR", "Solid", "export_solids", "fmt", "halfspace_box",
            "patch_convex_pieces", "patch_slab_mesh", "quat_wxyz_from_matrix", "rpy_from_matrix", "scene_bounds",
@@ -297,15 +297,6 @@ def solid_mesh(solid: Solid, scene: tuple[np.ndarray, float] | None = None) -> t
     raise ValueError(f"unknown solid kind {k!r}")
 
 
-def _vertex_normals(v: np.ndarray, f: np.ndarray) -> np.ndarray:
-    fn = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
-    n = np.zeros_like(v)
-    for c in range(3):
-        np.add.at(n, f[:, c], fn)
-    length = np.linalg.norm(n, axis=1, keepdims=True)
-    return np.divide(n, length, out=np.zeros_like(n), where=length > 0)
-
-
 def patch_slab_mesh(solid: Solid) -> tuple[np.ndarray, np.ndarray]:
     """The closed surface of a patch's slab: both offset sheets and the side walls along its rim.
 
@@ -320,7 +311,7 @@ def patch_slab_mesh(solid: Solid) -> tuple[np.ndarray, np.ndarray]:
     mesh.update_faces(mesh.nondegenerate_faces())
     mesh.remove_unreferenced_vertices()
     v, f = np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces, dtype=np.int64)
-    n = _vertex_normals(v, f)
+    n = vertex_normals(v, f)
     nv = len(v)
     verts = np.vstack([v + h * n, v - h * n])
     faces = [f, f[:, ::-1] + nv]
@@ -343,7 +334,7 @@ def patch_convex_pieces(solid: Solid) -> list[np.ndarray]:
     skipped: they cover no area, and their prisms would be flat.
     """
     v, f, h = solid.params["vertices"], solid.params["faces"], solid.params["half_thickness"]
-    n = _vertex_normals(v, f)
+    n = vertex_normals(v, f)
     tri = v[f]                       # (F, 3, 3)
     off = h * n[f]                   # (F, 3, 3)
     area2 = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
