@@ -27,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
+from fixtures.mosd import mosd_scores
 from worldmodel.atomic import write_text
 from worldmodel.build import build_model_with_labels
 from worldmodel.io import load_scan
@@ -40,25 +41,6 @@ def strip_grid(scan: Scan) -> Scan:
     """The same points without their sensor grid (what an unorganized file gives)."""
     return Scan(points=scan.points, source_index=scan.source_index, input_points=scan.input_points,
                 attributes=scan.attributes, viewpoint=scan.viewpoint, path=scan.path)
-
-
-def mosd_scores(truth: np.ndarray, ids: np.ndarray) -> tuple[float, list[float]]:
-    """mOSD labels (1-9 table, 20-29 first object's parts, ...) against primitive ids:
-    the table's share on its main primitive; per object part the IoU with the primitive
-    that covers most of it (0 when none does)."""
-    table = (truth >= 1) & (truth <= 9)
-    on = ids[table][ids[table] >= 0]
-    share = float(np.mean(ids[table] == np.bincount(on).argmax())) if len(on) else 0.0
-    ious = []
-    for lab in np.unique(truth[truth >= 20]):
-        part = truth == lab
-        hit = ids[part][ids[part] >= 0]
-        if len(hit) == 0:
-            ious.append(0.0)
-            continue
-        prim = ids == np.bincount(hit).argmax()
-        ious.append(float(np.count_nonzero(part & prim) / np.count_nonzero(part | prim)))
-    return share, ious
 
 
 def run_one(name: str, scan: Scan, seed: int = 0) -> dict:

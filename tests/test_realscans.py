@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 import fixtures
+from fixtures.mosd import mosd_scores
 from worldmodel import WorldModel
 from worldmodel.build import build_model
 from worldmodel.cli import main
@@ -146,26 +147,6 @@ def _strip_grid(scan):
 
     return Scan(points=scan.points, source_index=scan.source_index, input_points=scan.input_points,
                 attributes=scan.attributes, viewpoint=scan.viewpoint, path=scan.path)
-
-
-def mosd_scores(truth: np.ndarray, ids: np.ndarray) -> tuple[float, np.ndarray]:
-    """mOSD's labels (``label`` field: 1-9 table parts, 20-29 the first object's parts,
-    ...) against per-point primitive ids: the share of the table's points on the one
-    primitive that holds most of them, and per object part the IoU of the part with
-    the primitive that covers most of it (0 when none does)."""
-    table = (truth >= 1) & (truth <= 9)
-    on = ids[table][ids[table] >= 0]
-    table_share = float(np.mean(ids[table] == np.bincount(on).argmax())) if len(on) else 0.0
-    ious = []
-    for lab in np.unique(truth[truth >= 20]):
-        part = truth == lab
-        hit = ids[part][ids[part] >= 0]
-        if len(hit) == 0:
-            ious.append(0.0)
-            continue
-        prim = ids == np.bincount(hit).argmax()
-        ious.append(np.count_nonzero(part & prim) / np.count_nonzero(part | prim))
-    return table_share, np.array(ious)
 
 
 @pytest.fixture(scope="module")
