@@ -13,7 +13,7 @@ DEMO_ROBOT_RADIUS_FRACTION = 0.03  # of the scene's diagonal
 # Primitives inflated by this many times their fit rms: the residual margin that keeps
 # paths planned on the model clear of the scan's noise (see the planning benchmark).
 DEMO_MARGIN_K = 3.0
-VALIDATION_STEP = 0.001
+from .validate import VALIDATION_STEP
 
 
 def pick_problem(robot: Any, checker: Any, rng: np.random.Generator, tries: int = 4000) -> tuple[np.ndarray, np.ndarray]:
@@ -43,7 +43,7 @@ def demo_plan(model: Any, scan: Any, sim: Any, outdir: Path) -> str:
     from worldmodel.mesh import triangulate_scan
 
     from .checker import FastChecker
-    from .cli import workspace_bounds
+    from .workspace import workspace_bounds
     from .pathio import path_dict, write_path
     from .planner import plan
     from .robots import make_robot

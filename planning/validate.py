@@ -30,6 +30,8 @@ _CHUNK = 4096
 # scan needs only the triangles close to it).
 DISTANCE_REACHES = (0.005, 0.01, 0.02, 0.05)
 DISTANCE_REACH = DISTANCE_REACHES[-1]
+#: Step of the dense re-check of a path against the raw scan, metres (1 mm: the contract).
+VALIDATION_STEP = 0.001
 # Coarse stride of min_over_path (states).
 _STRIDE = 16
 

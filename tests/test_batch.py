@@ -17,6 +17,7 @@ import pytest
 from fixtures.scenes import load_scene
 from worldmodel.batch import INDEX_NAME, expand_scans, fit_many
 from worldmodel.cli import main
+from worldmodel.fitfile import FitOptions
 from worldmodel.io import save_points
 
 BIN = Path(sys.executable).parent
@@ -162,8 +163,8 @@ def test_batch_usage_errors_exit_2(scans, tmp_path, capsys):
 
 
 def test_a_serial_batch_never_imports_dask(scans, tmp_path):
-    code = ("import sys; from worldmodel.batch import fit_many; "
-            f"b = fit_many([{str(scans / 'corner_1.pcd')!r}], {str(tmp_path)!r}, raw_mesh=False); "
+    code = ("import sys; from worldmodel.batch import fit_many; from worldmodel.fitfile import FitOptions; "
+            f"b = fit_many([{str(scans / 'corner_1.pcd')!r}], {str(tmp_path)!r}, options=FitOptions(no_raw_mesh=True)); "
             "assert b.results[0].status == 'ok'; assert 'distributed' not in sys.modules and 'dask' not in sys.modules")
     subprocess.run([sys.executable, "-c", code], check=True, timeout=120)
 
@@ -294,7 +295,7 @@ def test_a_task_that_fails_on_the_cluster_is_reported_and_the_others_go_on(dask_
     monkeypatch.setattr(batch, "fit_one", fit_or_fail)
     out = tmp_path / "models"
     result = batch.fit_many([scans / "corner_1.pcd", scans / "pipe_rack_3.pcd", scans / "bowl_2.pcd"], out,
-                            dask_client, raw_mesh=False)
+                            dask_client, options=FitOptions(no_raw_mesh=True))
     assert [r.status for r in result.results] == ["ok", "failed", "ok"]
     assert str(scans / "pipe_rack_3.pcd") in result.results[1].error and "MemoryError" in result.results[1].error
     assert (out / "corner_1.json").exists() and (out / "bowl_2.json").exists()

@@ -17,6 +17,7 @@ import shutil
 import subprocess
 import xml.etree.ElementTree as ET
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -863,7 +864,9 @@ def test_demo_writes_the_three_worlds(monkeypatch, tmp_path):
     monkeypatch.setattr("worldmodel.mesh.triangulate_scan",
                         lambda scan: (np.zeros((3, 3)), np.array([[0, 1, 2]])))
     monkeypatch.setattr("worldmodel.mesh.save_mesh", lambda path, v, f: Path(path).write_bytes(b""))
-    demo._scene_pipeline(st, tmp_path, "kinds", None, None, {})
+    # the planning layer's stages answer without planning: this test is about the export stage
+    hooks = SimpleNamespace(plan=lambda *a: "not planned here", preview=lambda *a, **k: "<html></html>")
+    demo._scene_pipeline(st, tmp_path, "kinds", None, None, hooks)
     d = tmp_path / "kinds"
     for name in ("world.urdf", "world.xml", "world.glb"):
         assert (d / name).stat().st_size > 0

@@ -1,10 +1,9 @@
 """Batch fit: many scans -> one model each and an index, serially or on a Dask cluster.
 
-``worldmodel fit SCAN... -o DIR/`` is :func:`run_batch_fit_command`; the Python entry point
-is :func:`fit_many`. Each scan is one task: the task reads the scan from its path and writes
+``worldmodel fit SCAN... -o DIR/`` runs :func:`fit_many` (:mod:`worldmodel.commands`). Each scan is one task: the task reads the scan from its path and writes
 ``DIR/<stem>.json`` (and ``--point-labels`` ``PLDIR/<stem>.npy``) itself, so only paths and
 a small result record travel between the client and the workers, never point arrays. The
-task runs the single-scan command (:func:`worldmodel.build.run_fit_command`) with the batch's
+task runs the single-scan fit (:func:`worldmodel.fitfile.fit_file`) with the batch's
 options, so a batch model is byte for byte what ``worldmodel fit SCAN -o MODEL.json`` writes
 (timing fields aside).
 
@@ -21,7 +20,6 @@ every finished scan, so an interrupted batch leaves a consistent index of what i
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import glob
 import io
@@ -37,7 +35,9 @@ from typing import Any
 
 from .atomic import write_text
 from .errors import InputError
+from .fitfile import FitOptions, fit_file
 from .jsonfile import read_json
+from .optional import require
 from .progress import silenced
 
 INDEX_NAME = "index.json"
@@ -51,20 +51,6 @@ EXIT_SOME_FAILED = 4
 
 #: Seconds to wait for a ``--scheduler`` before giving up (the contract: one line within 15 s).
 CONNECT_TIMEOUT = 8.0
-
-#: Options of the fit parser that steer the batch, not the fit of one scan.
-_BATCH_ONLY = frozenset({"scan", "output", "point_labels", "labels", "func", "command", "quiet",
-                         "workers", "scheduler", "resume", "dashboard"})
-
-EXIT_CODES_HELP = (
-    "Several scans (files, directories, quoted globs such as 'scans/*.pcd') or -o DIR/ make a batch: "
-    "one model per scan in DIR/<stem>.json (--point-labels PLDIR/ alike) and DIR/index.json. "
-    "Batch exit codes: 0 every scan fitted (or up to date), 4 some scans failed (each is "
-    "named on stderr and in index.json, the others are written), 2 bad usage, an empty glob "
-    "or an unreachable scheduler. Without --workers or --scheduler the batch runs serially "
-    "in this process."
-)
-
 
 # ---- scans and jobs ---------------------------------------------------------------------
 
@@ -233,9 +219,8 @@ def _relative(path: str | None, base: Path) -> str | None:
 def fit_one(job: FitJob) -> FitResult:
     """Fit one scan and write its outputs; never raises for a bad scan (it is reported).
 
-    This is the task a worker runs. It calls the single-scan command with the job's options,
-    so the model is exactly the one ``worldmodel fit SCAN -o MODEL.json`` writes, and
-    captures that command's printed table.
+    This is the task a worker runs. It runs the single-scan fit with the job's options,
+    so the model is exactly the one ``worldmodel fit SCAN -o MODEL.json`` writes.
 
     Examples
     --------
@@ -246,19 +231,15 @@ def fit_one(job: FitJob) -> FitResult:
     >>> r.status, "bad.npy" in r.error
     ('failed', True)
     """
-    from .build import run_fit_command
-
     t0 = time.perf_counter()
     base = Path(job.model).parent
     options = dict(job.options)
     stat = _stat(job.scan)
     common = dict(scan=job.scan, seconds=0.0, worker=_worker_name(), options=options,
                   scan_size=stat[0] if stat else None, scan_mtime_ns=stat[1] if stat else None)
-    args = argparse.Namespace(**options, scan=job.scan, output=job.model, point_labels=job.point_labels,
-                              labels=None)
     try:
         with silenced():
-            run_fit_command(args)
+            fit_file(job.scan, job.model, FitOptions(**options), point_labels=job.point_labels)
         model = read_json(job.model)
         finite = int(model["source"].get("finite_points", 0))
         written = [job.model] + ([job.point_labels] if job.point_labels else [])
@@ -412,10 +393,7 @@ _ADDRESS = re.compile(r"^((tcp|tls)://)?(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_.-]+):[0-
 
 
 def _require_dask() -> None:
-    try:
-        import distributed  # noqa: F401
-    except ModuleNotFoundError:
-        raise InputError("--workers/--scheduler need Dask: pip install 'worldmodel[dask]'") from None
+    require("distributed", extra="dask", feature="--workers/--scheduler (a Dask cluster)")
 
 
 @contextlib.contextmanager
@@ -564,8 +542,8 @@ class BatchFit:
 
 
 def fit_many(paths: Iterable[str | os.PathLike], out_dir: str | os.PathLike, client: Any = None, *,
-             point_labels_dir: str | os.PathLike | None = None, resume: bool = False, seed: int = 0,
-             raw_mesh: bool = True, **fit_options: Any) -> BatchFit:
+             options: FitOptions | None = None, point_labels_dir: str | os.PathLike | None = None,
+             resume: bool = False) -> BatchFit:
     """Fit many scans into ``out_dir``: ``<stem>.json`` per scan and ``index.json``.
 
     Parameters
@@ -581,12 +559,8 @@ def fit_many(paths: Iterable[str | os.PathLike], out_dir: str | os.PathLike, cli
     resume : bool
         Keep the models of an earlier batch in ``out_dir`` that are up to date
         (:func:`up_to_date`) instead of fitting their scans again.
-    seed : int
-        Seeds segmentation and robust fits (as ``worldmodel fit --seed``).
-    raw_mesh : bool
-        Count the raw triangulated scan's triangles for the reduction statistics.
-    **fit_options
-        Further options of the single-scan ``worldmodel fit`` by their argument name.
+    options : FitOptions, optional
+        The single-scan fit's options (seed, units, ...); default: ``worldmodel fit``'s defaults.
 
     Returns
     -------
@@ -616,10 +590,9 @@ def fit_many(paths: Iterable[str | os.PathLike], out_dir: str | os.PathLike, cli
     scans = expand_scans(paths)
     if not scans:
         raise InputError("no scans given")
-    # every option of the single-scan command, at its default unless given, so a batch started
-    # from Python and one from the command line record the same options (--resume compares them)
-    options = {**fit_option_defaults(), "seed": int(seed), "no_raw_mesh": not raw_mesh, **fit_options}
-    jobs = make_jobs(scans, out_dir, point_labels_dir, options)
+    # every option of the single-scan fit, so a batch started from Python and one from the
+    # command line record the same options (--resume compares them)
+    jobs = make_jobs(scans, out_dir, point_labels_dir, asdict(options or FitOptions()))
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     if point_labels_dir is not None:
@@ -652,92 +625,3 @@ def fit_many(paths: Iterable[str | os.PathLike], out_dir: str | os.PathLike, cli
     final = [r for r in results if r is not None]
     index = write_index(out, final, seconds, engine)
     return BatchFit(results=tuple(final), index=index, seconds=seconds, engine=engine)
-
-
-# ---- the command ------------------------------------------------------------------------
-
-def fit_option_defaults() -> dict[str, Any]:
-    """The per-scan options of ``worldmodel fit`` at their defaults (batch-only ones aside)."""
-    from .cli import build_parser
-
-    args = build_parser().parse_args(["fit", "SCAN", "-o", "MODEL.json"])
-    return {k: v for k, v in vars(args).items() if k not in _BATCH_ONLY}
-
-def add_batch_arguments(parser: argparse.ArgumentParser) -> None:
-    """The batch options of ``worldmodel fit`` (the parser's other options apply to every scan)."""
-    g = parser.add_argument_group("batch (several scans, a directory or a glob, -o DIR/)")
-    g.add_argument("--workers", type=int, default=None, metavar="N",
-                   help="fit on a local Dask cluster of N worker processes (one thread each); default: serially, "
-                        "in this process")
-    g.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
-                   help="fit on an existing Dask cluster (workers must see the same paths); default: no cluster")
-    g.add_argument("--resume", action="store_true",
-                   help="skip scans whose model in DIR is up to date (per DIR/index.json)")
-    g.add_argument("--dashboard", action="store_true", help="with --workers: serve Dask's dashboard")
-    parser.epilog = EXIT_CODES_HELP
-
-
-def add_bench_batch_arguments(parser: argparse.ArgumentParser) -> None:
-    """``worldmodel bench``'s engine options (:mod:`planning.bench_batch` runs them); here, so
-    that building the parser imports nothing heavy."""
-    g = parser.add_argument_group("scale-out (several SCENEs: one benchmark each into DIR/<scene>/, "
-                                  "DIR/summary.md over all)")
-    g.add_argument("--workers", type=int, default=None, metavar="N",
-                   help="run on a local Dask cluster of N worker processes (one thread each); default: serially, "
-                        "in this process")
-    g.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT", help="run on an existing Dask cluster; default: no cluster")
-    g.add_argument("--chunk", type=int, default=None, metavar="K",
-                   help="one scene on a cluster: problems per planning task (default: about 4 tasks per worker)")
-    parser.epilog = ("One SCENE with --workers or --scheduler: its problems are planned in chunks on the cluster "
-                     "(records equal a serial run's, timings aside). Several SCENEs: one benchmark each, on the "
-                     "cluster or serially. Exit codes: 0 done, 4 some scenes failed (each named on stderr; the "
-                     "others are written), 2 bad usage or input, an unreachable scheduler.")
-
-
-def is_batch(args: argparse.Namespace) -> bool:
-    """Whether ``worldmodel fit``'s arguments ask for a batch (else the single-scan form).
-
-    A batch is several SCANs, a directory or a glob pattern as SCAN, or ``-o`` naming a
-    directory (an existing one, or a path ending in ``/``).
-    """
-    scans = list(args.scan) if isinstance(args.scan, (list, tuple)) else [args.scan]
-    if len(scans) != 1:
-        return True
-    one = scans[0]
-    if Path(one).is_dir() or (glob.has_magic(one) and not Path(one).exists()):
-        return True
-    out = args.output
-    return out.endswith(("/", os.sep)) or Path(out).is_dir()
-
-
-def run_batch_fit_command(args: argparse.Namespace) -> int:
-    """The batch form of ``worldmodel fit``: returns :data:`EXIT_OK` or :data:`EXIT_SOME_FAILED`."""
-    if getattr(args, "labels", None):
-        raise InputError("--labels holds one scan's labels; a batch fits with automatic segmentation")
-    if Path(args.output).suffix.lower() == ".json" and not Path(args.output).is_dir():
-        raise InputError("a batch writes one model per scan: -o must be a directory (DIR/)", args.output)
-    pl = getattr(args, "point_labels", None)
-    if pl and Path(pl).suffix.lower() == ".npy" and not Path(pl).is_dir():
-        raise InputError("a batch writes one label file per scan: --point-labels must be a directory", pl)
-    options = {k: v for k, v in vars(args).items() if k not in _BATCH_ONLY}
-    seed = options.pop("seed", 0)
-    raw_mesh = not options.pop("no_raw_mesh", False)
-    scans = expand_scans(args.scan)  # an empty pattern fails here, before any cluster starts
-    with batch_client(args.workers, args.scheduler, dashboard=args.dashboard) as client:
-        batch = fit_many(scans, args.output, client, point_labels_dir=pl, resume=args.resume,
-                         seed=seed, raw_mesh=raw_mesh, **options)
-    width = max(len(Path(r.scan).name) for r in batch.results)
-    for r in batch.results:
-        name = Path(r.scan).name.ljust(width)
-        if r.ok:
-            share = f"{100 * r.unmodeled_share:.1f} %" if r.unmodeled_share is not None else "-"
-            note = "up to date" if r.status == "up_to_date" else f"{r.seconds:.2f} s"
-            print(f"{name}  {r.primitives:>4} primitives  {share:>7} unmodeled  {note}")
-        else:
-            print(f"{name}  FAILED")
-            print(f"worldmodel fit: error: {r.error}", file=sys.stderr)
-    done = sum(r.status == "ok" for r in batch.results)
-    kept = sum(r.status == "up_to_date" for r in batch.results)
-    print(f"{batch.index}: {len(batch.results)} scans, {done} fitted, {kept} up to date, "
-          f"{len(batch.failed)} failed; {batch.seconds:.1f} s on {batch.engine}")
-    return EXIT_SOME_FAILED if batch.failed else EXIT_OK

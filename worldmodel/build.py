@@ -1,20 +1,16 @@
 """Scan -> world model: fit every segment (given labels or automatic segmentation).
 
-``worldmodel fit`` is :func:`run_fit_command`; the Python entry point is
-:func:`build_model`.
+The Python entry point is :func:`build_model`; ``worldmodel fit`` runs it through
+:func:`worldmodel.fitfile.fit_file`.
 """
 
 from __future__ import annotations
 
-import argparse
-import dataclasses
-import sys
 import time
 
 import numpy as np
 
-from .atomic import atomic_paths
-from .errors import FitError, InputError, NotAvailableError
+from .errors import FitError, InputError
 from .model import WorldModel
 from .primitives import Primitive
 from .progress import progress
@@ -169,10 +165,8 @@ def build_model_with_labels(scan: Scan, labels: np.ndarray | None = None, seed: 
     detected: list[Primitive] = []
     detected_ids = None
     if labels is None:
-        try:
-            from .segment import segment_scan
-        except ModuleNotFoundError:
-            raise NotAvailableError("automatic segmentation has not landed yet (issue 4); pass --labels") from None
+        from .segment import segment_scan
+
         seg = segment_scan(scan, seed=seed)
         labels, kinds = seg.labels, seg.kinds
         extra["segmentation"] = "automatic"
@@ -275,64 +269,3 @@ def build_model(scan: Scan, labels: np.ndarray | None = None, seed: int = 0, *,
     """
     return build_model_with_labels(scan, labels, seed, raw_triangles=raw_triangles, cover=cover, boxes=boxes,
                                    regularize=regularize)[0]
-
-
-def _table(model: WorldModel) -> str:
-    rows = [f"{'id':>5}  {'type':<10} {'class':<28} {'inliers':>8}  {'rms (m)':>10}  {'margin (m)':>10}"]
-    for p in model.primitives:
-        if p.source == "fit":
-            rows.append(f"{p.id:>5}  {p.type:<10} {p.quadric_class or '-':<28} {p.inliers:>8}  {p.rms:>10.5f}  "
-                        f"{p.margin if p.margin is not None else float('nan'):>10.5f}")
-    cov = model.stats.get("coverage")
-    if cov:
-        rows.append(f"residual obstacles: {cov['residual_obstacles']} boxes covering {cov['residual_points']} points "
-                    f"no fitted solid holds; {cov['isolated_outliers']} isolated outliers left out")
-    return "\n".join(rows)
-
-
-def run_fit_command(args: argparse.Namespace) -> int:
-    """The ``worldmodel fit`` handler: load, (segment,) fit, write the model (and labels)."""
-    from .io import load_labels
-    from .units import load_scan_in_metres
-
-    scan = load_scan_in_metres(args.scan, getattr(args, "units", "auto") or "auto", "worldmodel fit")
-    labels = load_labels(args.labels, scan.input_points) if getattr(args, "labels", None) else None
-    raw = None
-    if not getattr(args, "no_raw_mesh", False):
-        from concurrent.futures import ThreadPoolExecutor
-
-        from .mesh import raw_triangle_count
-
-        # the raw mesh's count is independent of the model: numpy releases the GIL for
-        # most of it, so it runs beside the segmentation on a second core
-        pool = ThreadPoolExecutor(max_workers=1)
-        raw = pool.submit(raw_triangle_count, scan)
-        pool.shutdown(wait=False)
-    model, ids = build_model_with_labels(scan, labels, seed=args.seed,
-                                         regularize=not getattr(args, "no_regularize", False))
-    if raw is not None:
-        model = dataclasses.replace(model, raw_triangles=int(raw.result()))
-    point_labels = getattr(args, "point_labels", None)
-    # The model and its point labels are committed together: an interrupted or failed run
-    # leaves neither (nor a temporary file), and the inputs as they were.
-    outputs = [args.output] + ([point_labels] if point_labels else [])
-    with atomic_paths(*outputs, suffixes=[".json", ".npy"][:len(outputs)]) as tmps:
-        model.save(tmps[0])
-        if point_labels:
-            np.save(tmps[1], scan.per_input_point(ids, fill=-2).astype(np.int64))
-    print(_table(model))
-    s = model.stats
-    tri = s.get("triangle_reduction")
-    par = s.get("point_to_parameter_reduction")
-    print(f"{args.output}: {len(model.primitives)} primitives, {model.unmodeled_points} unmodeled points; "
-          f"{s['input_points']} points ({model.source.get('finite_points', s['input_points'])} finite) -> "
-          f"{s['parameters']} parameters"
-          + (f" ({par:.0f}:1)" if par else "")
-          + f"; raw mesh {s['raw_triangles']} triangles -> model {s['model_triangles']}"
-          + (f" ({tri:.0f}:1)" if tri else ""))
-    if s.get("duplicate_points"):
-        print(f"worldmodel fit: warning: {args.scan}: {s['duplicate_points']} duplicate points "
-              "(closer than 2 % of the local spacing to another) merged before fitting", file=sys.stderr)
-    if "unfitted_segments" in s:
-        print(f"not fitted: {len(s['unfitted_segments'])} segments", file=sys.stderr)
-    return 0

@@ -1,21 +1,36 @@
 """``worldmodel demo``: the whole pipeline on the bundled fixtures, outputs under one folder.
 
-Every stage runs the real code; a stage whose capability has not landed is reported as
-skipped with its reason, never faked.
+Every stage runs the real code. The planning layer comes in through the ``plan`` and
+``preview`` callables the command passes (:mod:`planning.commands`), so ``worldmodel``
+itself never imports ``planning``.
 """
 
 from __future__ import annotations
 
-import argparse
 import json
+import os
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any, Protocol
 
 import numpy as np
 
 from .atomic import atomic_path
-from .errors import NotAvailableError
+from .model import WorldModel
+from .scan import Scan
+
+
+class DemoHooks(Protocol):
+    """The planning layer's part of the demo, passed in by ``planning.commands``."""
+
+    def plan(self, model: WorldModel, scan: Scan, sim: Any, outdir: Path) -> str:
+        """Plan on ``model`` (and check against ``scan``), write ``outdir/path.json``, return a one-line summary."""
+        ...
+
+    def preview(self, model: WorldModel, *, scan: Scan, path: str | None) -> str:
+        """A self-contained meshcat HTML scene of the model, scan points and path."""
+        ...
 
 
 class _Stages:
@@ -24,12 +39,7 @@ class _Stages:
 
     def run(self, name: str, fn: Callable[[], str]) -> bool:
         t0 = time.perf_counter()
-        try:
-            detail = fn()
-        except NotAvailableError as e:
-            self.rows.append((name, "skipped", str(e)))
-            print(f"  {name:<28} skipped: {e}", flush=True)
-            return False
+        detail = fn()
         dt = time.perf_counter() - t0
         self.rows.append((name, "ok", detail))
         print(f"  {name:<28} {dt:6.2f} s  {detail}", flush=True)
@@ -54,7 +64,7 @@ def _floor_normal(model, scan) -> np.ndarray:
     return n if n @ eye >= big.offset else -n
 
 
-def _scene_pipeline(st: _Stages, out: Path, name: str, scan, sim, hooks: dict[str, Callable]) -> None:
+def _scene_pipeline(st: _Stages, out: Path, name: str, scan: Scan, sim: Any, hooks: DemoHooks) -> None:
     from .build import build_model
     from .mesh import save_mesh, triangulate_scan
 
@@ -82,17 +92,13 @@ def _scene_pipeline(st: _Stages, out: Path, name: str, scan, sim, hooks: dict[st
                 f"vs {s['raw_triangles']} raw")
 
     def plan() -> str:
-        if "plan" not in hooks:
-            raise NotAvailableError("planning has not landed yet (issue 6)")
-        return hooks["plan"](state["model"], scan, sim, d)
+        return hooks.plan(state["model"], scan, sim, d)
 
     def preview() -> str:
-        if "preview" not in hooks:
-            raise NotAvailableError("previews have not landed yet (issue 8)")
         from .atomic import write_text
 
         path = d / "path.json"
-        html = hooks["preview"](state["model"], scan=scan, path=str(path) if path.exists() else None)
+        html = hooks.preview(state["model"], scan=scan, path=str(path) if path.exists() else None)
         write_text(d / "scene.html", html)
         return f"{d / 'scene.html'} ({len(html) // 1024} KiB)"
 
@@ -112,19 +118,18 @@ def _scene_pipeline(st: _Stages, out: Path, name: str, scan, sim, hooks: dict[st
         st.run(f"{name}: preview", preview)
 
 
-def run_demo(args: argparse.Namespace, hooks: dict[str, Callable] | None = None) -> int:
+def run_demo(output: str | os.PathLike, hooks: DemoHooks) -> int:
     """Run every stage on the corner scene and the real mug scan; print a summary.
 
-    ``hooks`` brings the planning layer in (``"plan"``, ``"preview"``): the CLI passes
-    them, so ``worldmodel`` itself never imports ``planning``.
+    ``hooks`` brings the planning layer in: the command passes it, so ``worldmodel``
+    itself never imports ``planning``.
     """
-    hooks = hooks or {}
     import fixtures
     from fixtures.scenes import load_scene
 
     from .io import load_scan
 
-    out = Path(args.output)
+    out = Path(output)
     out.mkdir(parents=True, exist_ok=True)
     st = _Stages()
     print(f"worldmodel demo -> {out}/")

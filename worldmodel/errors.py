@@ -35,5 +35,6 @@ class FitError(WorldModelError, ValueError):
     """A fit that cannot succeed on the given points (too few, degenerate)."""
 
 
-class NotAvailableError(WorldModelError):
-    """A capability that has not landed yet; the CLI reports it and exits 2."""
+class MissingExtraError(WorldModelError):
+    """A feature whose optional dependency is not installed; the message names the extra
+    that installs it (see :mod:`worldmodel.optional`). The CLI reports it and exits 2."""

@@ -16,15 +16,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import NotAvailableError
+from ..optional import require
 from .solids import Solid, quat_wxyz_from_matrix, scene_bounds, solid_mesh
 
 
 def _pxr():
-    try:
-        from pxr import Gf, Sdf, Usd, UsdGeom, UsdPhysics, Vt
-    except ImportError:
-        raise NotAvailableError("USD export needs usd-core: pip install 'worldmodel[export]'") from None
+    require("pxr.Usd", extra="export", feature="USD export (usd-core)")
+    from pxr import Gf, Sdf, Usd, UsdGeom, UsdPhysics, Vt
+
     return Gf, Sdf, Usd, UsdGeom, UsdPhysics, Vt
 
 

@@ -1,14 +1,11 @@
-"""``worldmodel hull POINTS``: hull and hierarchy statistics, queries from the command line."""
+"""Hull and hierarchy statistics and query answers: what ``worldmodel hull POINTS`` reports."""
 
 from __future__ import annotations
 
-import argparse
-import json
 import time
 
 import numpy as np
 
-from ..errors import FitError, InputError
 from .hierarchy import ConvexHierarchy
 from .hull import convex_hull
 
@@ -52,33 +49,24 @@ def hull_report(points: np.ndarray, method: str = "qhull", extreme=None, contain
     return out
 
 
-def run_hull(args: argparse.Namespace) -> int:
-    """Handler of ``worldmodel hull`` (args: points, method, extreme, contains, json)."""
-    from ..units import load_scan_in_metres
-
-    points = load_scan_in_metres(args.points, getattr(args, "units", "auto") or "auto", "worldmodel hull").points
-    try:
-        rep = hull_report(points, args.method, args.extreme, args.contains)
-    except FitError as e:
-        raise InputError(str(e), args.points) from None
-    if getattr(args, "json", False):
-        print(json.dumps(rep, indent=1))
-        return 0
+def hull_text(rep: dict, name: str) -> str:
+    """The lines ``worldmodel hull`` prints for a :func:`hull_report` of the points in ``name``."""
+    lines: list[str] = []
     h, s = rep["hull"], rep["hierarchy"]
-    print(f"{args.points}: {rep['points']} points, hull by {rep['method']} in {rep['hull_seconds']:.3f} s")
-    print(f"hull: {h['vertices']} vertices, {h['faces']} faces, {h['edges']} edges, "
-          f"V - E + F = {h['euler_characteristic']} ({'ok' if h['euler_ok'] else 'NOT a sphere'}), "
-          f"volume {h['volume']:.6g}, area {h['area']:.6g}")
+    lines.append(f"{name}: {rep['points']} points, hull by {rep['method']} in {rep['hull_seconds']:.3f} s")
+    lines.append(f"hull: {h['vertices']} vertices, {h['faces']} faces, {h['edges']} edges, "
+                 f"V - E + F = {h['euler_characteristic']} ({'ok' if h['euler_ok'] else 'NOT a sphere'}), "
+                 f"volume {h['volume']:.6g}, area {h['area']:.6g}")
     sizes = " ".join(map(str, s["level_vertices"]))
-    print(f"hierarchy: {s['levels']} levels built in {s['build_seconds']:.3f} s, "
-          f"{s['total_vertices']} vertices in all; vertices per level: {sizes}")
+    lines.append(f"hierarchy: {s['levels']} levels built in {s['build_seconds']:.3f} s, "
+                 f"{s['total_vertices']} vertices in all; vertices per level: {sizes}")
     if "extreme" in rep:
         e = rep["extreme"]
-        print(f"extreme vertex along {_fmt(e['direction'])}: vertex {e['vertex']} (input point "
-              f"{e['input_index']}) at {_fmt(e['position'])}, visited {e['visited']} of {h['vertices']}")
+        lines.append(f"extreme vertex along {_fmt(e['direction'])}: vertex {e['vertex']} (input point "
+                     f"{e['input_index']}) at {_fmt(e['position'])}, visited {e['visited']} of {h['vertices']}")
     if "contains" in rep:
         c = rep["contains"]
-        print(f"point {_fmt(c['point'])}: {'inside' if c['inside'] else 'outside'} "
-              f"(visited {c['visited']}), distance {c['distance']:.6g} to {_fmt(c['closest'])} "
-              f"(visited {c['distance_visited']})")
-    return 0
+        lines.append(f"point {_fmt(c['point'])}: {'inside' if c['inside'] else 'outside'} "
+                     f"(visited {c['visited']}), distance {c['distance']:.6g} to {_fmt(c['closest'])} "
+                     f"(visited {c['distance_visited']})")
+    return "\n".join(lines)
