@@ -156,7 +156,7 @@ def test_a_cube_is_its_own_coarsest_level():
 
 
 def test_not_a_polyhedron():
-    with pytest.raises(InputError, match="needs a ConvexPolyhedron"):
+    with pytest.raises(TypeError, match="needs a ConvexPolyhedron"):
         ConvexHierarchy(np.zeros((4, 3)))
 
 

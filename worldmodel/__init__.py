@@ -2,6 +2,11 @@
 
 The public names of ``interfaces.md`` are importable from here; heavy parts load lazily
 so ``import worldmodel`` stays light.
+
+Owns scans, their preprocessing and segmentation, the fits, the primitives and the
+``WorldModel``, convex hulls, exports and batch fits. It imports numpy, scipy, trimesh and
+numba, never ``planning`` (the one exception: :mod:`worldmodel.cli` registers the planning
+layer's sub-commands) and never ``fixtures`` outside the demo.
 """
 
 from __future__ import annotations

@@ -155,7 +155,7 @@ def isolated_outliers(points: np.ndarray, candidates: np.ndarray, viewpoint: np.
     pts = np.asarray(points, dtype=np.float64)
     cand = np.asarray(candidates, dtype=bool)
     if cand.shape != (len(pts),):
-        raise InputError(f"candidates must have one entry per point ({len(pts)}), got {cand.shape}")
+        raise ValueError(f"candidates must have one entry per point ({len(pts)}), got {cand.shape}")
     out = np.zeros(len(pts), dtype=bool)
     if not cand.any() or len(pts) < 3:
         return out

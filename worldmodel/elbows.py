@@ -188,11 +188,11 @@ def find_elbows(points: np.ndarray, seg, rng: np.random.Generator | None = None)
 
     Examples
     --------
-    >>> from fixtures.scenes import load_scene          # doctest: +SKIP
-    >>> from worldmodel.segment import segment_scan     # doctest: +SKIP
-    >>> sim = load_scene("elbow")                       # doctest: +SKIP
-    >>> seg = segment_scan(sim.scan)                    # doctest: +SKIP  (find_elbows runs inside)
-    >>> sorted(set(seg.kinds.values()) - {None})        # doctest: +SKIP
+    >>> from fixtures.scenes import load_scene
+    >>> from worldmodel.segment import segment_scan
+    >>> sim = load_scene("elbow")
+    >>> seg = segment_scan(sim.scan)  # find_elbows runs inside
+    >>> sorted(set(seg.kinds.values()) - {None})
     ['cylinder', 'plane', 'torus']
     """
     from .segment import DetectedShape, _refit

@@ -199,7 +199,7 @@ def _primitive_pieces(prim: Primitive, m: float, thickness: float, sections: int
         if len(f) == 0:
             return []
         return [Piece("mesh", pid, m, {"vertices": v, "faces": f})]
-    raise InputError(f"primitive {pid}: unsupported type {type(prim).__name__}")
+    raise TypeError(f"primitive {pid}: unsupported type {type(prim).__name__}")
 
 
 def _solid_halfspaces(prim: Primitive) -> np.ndarray | None:

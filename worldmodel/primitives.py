@@ -9,7 +9,7 @@ validates it and names the offending field.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, field, fields, replace
 from typing import Any, ClassVar
 
 import numpy as np
@@ -168,7 +168,7 @@ def _points(points: np.ndarray) -> np.ndarray:
     return p
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True, eq=False, kw_only=True)
 class Primitive:
     """Fields common to every primitive.
 
@@ -286,15 +286,15 @@ class Primitive:
         return len(self.to_mesh(sections).faces)
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True, eq=False, kw_only=True)
 class Plane(Primitive):
     """A bounded plane: ``normal . x = offset`` inside the polygon ``polygon``."""
 
     type: ClassVar[str] = "plane"
     _geometry: ClassVar[tuple[str, ...]] = ("normal", "offset", "polygon")
-    normal: np.ndarray = None  # type: ignore[assignment]
+    normal: np.ndarray
     offset: float = 0.0
-    polygon: np.ndarray = None  # type: ignore[assignment]
+    polygon: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
 
     def _check(self) -> None:
         object.__setattr__(self, "normal", _unit(_arr(self.normal, (3,), "normal"), "normal"))
@@ -330,15 +330,15 @@ class Plane(Primitive):
         return len(self._faces()) if len(self.polygon) >= 3 else 0
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True, eq=False, kw_only=True)
 class Box(Primitive):
     """A box: ``center``, ``rotation`` (columns = box axes), full edge lengths ``size``."""
 
     type: ClassVar[str] = "box"
     _geometry: ClassVar[tuple[str, ...]] = ("center", "rotation", "size")
-    center: np.ndarray = None  # type: ignore[assignment]
-    rotation: np.ndarray = None  # type: ignore[assignment]
-    size: np.ndarray = None  # type: ignore[assignment]
+    center: np.ndarray
+    rotation: np.ndarray = field(default_factory=lambda: np.eye(3))
+    size: np.ndarray
 
     def _check(self) -> None:
         object.__setattr__(self, "center", _arr(self.center, (3,), "center"))
@@ -373,14 +373,14 @@ class Box(Primitive):
         return 12
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True, eq=False, kw_only=True)
 class Cylinder(Primitive):
     """A finite circular cylinder about ``axis`` through ``center`` (the axis mid-point)."""
 
     type: ClassVar[str] = "cylinder"
     _geometry: ClassVar[tuple[str, ...]] = ("center", "axis", "radius", "height")
-    center: np.ndarray = None  # type: ignore[assignment]
-    axis: np.ndarray = None  # type: ignore[assignment]
+    center: np.ndarray
+    axis: np.ndarray
     radius: float = 1.0
     height: float = 1.0
 
@@ -415,13 +415,13 @@ class Cylinder(Primitive):
         return 4 * sections  # two caps and the side
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True, eq=False, kw_only=True)
 class Sphere(Primitive):
     """A sphere."""
 
     type: ClassVar[str] = "sphere"
     _geometry: ClassVar[tuple[str, ...]] = ("center", "radius")
-    center: np.ndarray = None  # type: ignore[assignment]
+    center: np.ndarray
     radius: float = 1.0
 
     def _check(self) -> None:
@@ -442,15 +442,15 @@ class Sphere(Primitive):
         return ICOSPHERE_TRIANGLES
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True, eq=False, kw_only=True)
 class Ellipsoid(Primitive):
     """An ellipsoid: ``center``, ``rotation`` (columns = principal axes), semi-axes ``radii``."""
 
     type: ClassVar[str] = "ellipsoid"
     _geometry: ClassVar[tuple[str, ...]] = ("center", "rotation", "radii")
-    center: np.ndarray = None  # type: ignore[assignment]
-    rotation: np.ndarray = None  # type: ignore[assignment]
-    radii: np.ndarray = None  # type: ignore[assignment]
+    center: np.ndarray
+    rotation: np.ndarray = field(default_factory=lambda: np.eye(3))
+    radii: np.ndarray
 
     def _check(self) -> None:
         object.__setattr__(self, "center", _arr(self.center, (3,), "center"))
@@ -476,17 +476,17 @@ class Ellipsoid(Primitive):
         return ICOSPHERE_TRIANGLES
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True, eq=False, kw_only=True)
 class Cone(Primitive):
     """A circular cone with ``apex``, unit ``axis`` into the cone, ``half_angle`` (radians)
     and the covered ``range`` ``[near, far]`` of distances from the apex along the axis."""
 
     type: ClassVar[str] = "cone"
     _geometry: ClassVar[tuple[str, ...]] = ("apex", "axis", "half_angle", "range")
-    apex: np.ndarray = None  # type: ignore[assignment]
-    axis: np.ndarray = None  # type: ignore[assignment]
+    apex: np.ndarray
+    axis: np.ndarray
     half_angle: float = 0.5
-    range: np.ndarray = None  # type: ignore[assignment]
+    range: np.ndarray = field(default_factory=lambda: np.array([0.0, 1.0]))
 
     def _check(self) -> None:
         object.__setattr__(self, "apex", _arr(self.apex, (3,), "apex"))
@@ -532,14 +532,14 @@ class Cone(Primitive):
         return 2 * sections
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True, eq=False, kw_only=True)
 class Convex(Primitive):
     """A convex polyhedron: ``vertices`` and outward triangular ``faces``."""
 
     type: ClassVar[str] = "convex"
     _geometry: ClassVar[tuple[str, ...]] = ("vertices", "faces")
-    vertices: np.ndarray = None  # type: ignore[assignment]
-    faces: np.ndarray = None  # type: ignore[assignment]
+    vertices: np.ndarray
+    faces: np.ndarray
 
     def _check(self) -> None:
         v = _arr(self.vertices, (None, 3), "vertices")
@@ -593,14 +593,14 @@ class Convex(Primitive):
         return len(self.faces)
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True, eq=False, kw_only=True)
 class Quadric(Primitive):
     """A general quadric patch: 10 ``coefficients`` (a b c f g h u v w d) within ``bounds``."""
 
     type: ClassVar[str] = "quadric"
     _geometry: ClassVar[tuple[str, ...]] = ("coefficients", "bounds")
-    coefficients: np.ndarray = None  # type: ignore[assignment]
-    bounds: np.ndarray = None  # type: ignore[assignment]
+    coefficients: np.ndarray
+    bounds: np.ndarray
 
     def _check(self) -> None:
         q = _arr(self.coefficients, (10,), "coefficients")
@@ -631,7 +631,7 @@ class Quadric(Primitive):
         return quadric_patch_mesh(self.coefficients, self.bounds, sections)
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True, eq=False, kw_only=True)
 class Torus(Primitive):
     """A ring torus (a pipe elbow): the circle of ``minor_radius`` swept about ``axis``
     through ``center`` at distance ``major_radius``, over ``angle_range`` (radians about
@@ -646,8 +646,8 @@ class Torus(Primitive):
     type: ClassVar[str] = "torus"
     _geometry: ClassVar[tuple[str, ...]] = ("center", "axis", "major_radius", "minor_radius")
     _optional: ClassVar[tuple[str, ...]] = ("ref", "angle_range")
-    center: np.ndarray = None  # type: ignore[assignment]
-    axis: np.ndarray = None  # type: ignore[assignment]
+    center: np.ndarray
+    axis: np.ndarray
     major_radius: float = 1.0
     minor_radius: float = 0.1
     ref: np.ndarray | None = None

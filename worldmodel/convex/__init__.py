@@ -7,6 +7,9 @@
 - :class:`ConvexHierarchy` — P0 ... Pk by removing independent low-degree vertices;
   O(log n) extreme-vertex, rotating-plane contact, point-inclusion and distance queries.
 - :func:`to_primitive` — the world model's ``convex`` primitive.
+
+Owns exact convex geometry; imports numpy, scipy (Qhull), numba and, of worldmodel, only
+its errors, tolerances and primitives.
 """
 
 from .hierarchy import ConvexHierarchy

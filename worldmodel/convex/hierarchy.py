@@ -111,16 +111,36 @@ class ConvexHierarchy:
         fills, -1 for faces kept from level i-1: the hierarchy pointer of every half-edge
         of that face. ``face_sources[0]`` is all -1.
     build_seconds : float
+
+    Examples
+    --------
+    The hull of 2,000 points on the unit sphere; each level keeps about three quarters of
+    the vertices above it, so a query visits O(log n) of them.
+
+    >>> import numpy as np
+    >>> from worldmodel.convex import convex_hull
+    >>> d = np.random.default_rng(0).normal(size=(2000, 3))
+    >>> hull = convex_hull(d / np.linalg.norm(d, axis=1)[:, None])
+    >>> h = ConvexHierarchy(hull)
+    >>> [len(level.vertices) for level in h.levels][:4], len(h.levels)
+    ([2000, 1499, 1120, 854], 21)
+    >>> i, visited = h.extreme_vertex([0.0, 0.0, 1.0])
+    >>> bool(hull.vertices[i][2] > 0.999), visited < 100
+    (True, True)
+    >>> h.contains([0.0, 0.0, 0.0])[0], h.contains([0.0, 0.0, 2.0])[0]
+    (True, False)
+    >>> round(h.distance([0.0, 0.0, 2.0])[0], 3)
+    1.001
     """
 
     def __init__(self, polyhedron: ConvexPolyhedron, max_degree: int = MAX_DEGREE,
                  min_vertices: int = 8) -> None:
         if not isinstance(polyhedron, ConvexPolyhedron):
-            raise InputError("ConvexHierarchy needs a ConvexPolyhedron (see worldmodel.convex_hull)")
+            raise TypeError("ConvexHierarchy needs a ConvexPolyhedron (see worldmodel.convex_hull)")
         if not polyhedron.euler_check():
-            raise InputError("the polyhedron is not a closed genus-0 triangulated surface")
+            raise ValueError("the polyhedron is not a closed genus-0 triangulated surface")
         if max_degree < 3 or min_vertices < 4:
-            raise InputError("max_degree must be >= 3 and min_vertices >= 4")
+            raise ValueError("max_degree must be >= 3 and min_vertices >= 4")
         t0 = time.perf_counter()
         self.max_degree = int(max_degree)
         self.min_vertices = int(min_vertices)

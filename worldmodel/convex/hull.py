@@ -186,6 +186,19 @@ def convex_hull(points, method: str = "qhull") -> ConvexPolyhedron:
         ``points`` is not a finite (N, 3) array or ``method`` is unknown.
     FitError
         Fewer than 4 distinct points, or all of them collinear or coplanar.
+
+    Examples
+    --------
+    The corners of a unit cube and 50 points inside it: the hull keeps the corners only.
+
+    >>> import numpy as np
+    >>> cube = np.array([[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 1)], float)
+    >>> inside = np.random.default_rng(0).uniform(0.1, 0.9, (50, 3))
+    >>> hull = convex_hull(np.vstack([cube, inside]))
+    >>> len(hull.vertices), len(hull.faces), hull.point_indices.tolist()
+    (8, 12, [0, 1, 2, 3, 4, 5, 6, 7])
+    >>> round(hull.volume, 12)
+    1.0
     """
     if method not in METHODS:
         raise InputError(f"unknown hull method {method!r}; choose one of {', '.join(METHODS)}")

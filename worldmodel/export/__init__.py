@@ -15,6 +15,9 @@ FCL applies them. One module per format:
 
 Outputs are atomic: every file is written into a temporary folder beside the target and
 moved into place when all are complete.
+
+Owns the world formats; imports the model, :mod:`worldmodel.pieces`, trimesh and, for USD
+only, ``usd-core`` (the ``export`` extra, through :mod:`worldmodel.optional`).
 """
 
 from __future__ import annotations

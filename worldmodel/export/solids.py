@@ -196,7 +196,7 @@ def _solid(piece: Piece, name: str, ptype: str, source: str, color, plane_thickn
         h = m if m > 0 else plane_thickness / 2
         return make("patch", eye, c, vertices=v - c, faces=np.asarray(p["faces"], dtype=np.int64), half_thickness=h,
                     margin=m)
-    raise InputError(f"piece {name}: unknown kind {k!r}")
+    raise ValueError(f"piece {name}: unknown kind {k!r}")
 
 
 # ---- meshes for the formats that lack a shape ---------------------------------------------

@@ -12,6 +12,9 @@ suffix                      format
 Every reader drops non-finite points (counted in ``Scan.input_points``, mapped back by
 ``Scan.source_index``) and reports every malformed file as one
 :class:`~worldmodel.errors.InputError` naming the file and the problem.
+
+Owns the file formats of scans and labels; imports only numpy, :mod:`worldmodel.scan`,
+:mod:`worldmodel.errors`, :mod:`worldmodel.tolerances` and :mod:`worldmodel.atomic`.
 """
 
 from __future__ import annotations
