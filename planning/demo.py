@@ -9,11 +9,9 @@ from typing import Any
 
 import numpy as np
 
-DEMO_ROBOT_RADIUS_FRACTION = 0.03  # of the scene's diagonal
-# Primitives inflated by this many times their fit rms: the residual margin that keeps
-# paths planned on the model clear of the scan's noise (see the planning benchmark).
-DEMO_MARGIN_K = 3.0
 from .validate import VALIDATION_STEP
+
+DEMO_ROBOT_RADIUS_FRACTION = 0.03  # of the scene's diagonal
 
 
 def pick_problem(robot: Any, checker: Any, rng: np.random.Generator, tries: int = 4000) -> tuple[np.ndarray, np.ndarray]:
@@ -56,12 +54,14 @@ def demo_plan(model: Any, scan: Any, sim: Any, outdir: Path) -> str:
     lo, hi = workspace_bounds(model, None, [], 0.0)
     radius = round(float(np.linalg.norm(hi - lo)) * DEMO_ROBOT_RADIUS_FRACTION, 3)
     robot = make_robot(f"sphere:{radius}").with_bounds(lo + radius, hi - radius)
-    checker = FastChecker(model, margin=DEMO_MARGIN_K)
+    # every primitive inflated by its certified margin (the model's own, as `worldmodel plan`
+    # does by default): what makes a path planned on the model safe against the raw scan
+    checker = FastChecker(model)
     start, goal = pick_problem(robot, checker, np.random.default_rng(0))
     result = plan(robot, checker, start, goal, time_limit=5.0, seed=0)
     raw = RawScanChecker(*triangulate_scan(scan))  # the path's neighbourhood of the raw scan
     notes = []
-    extra: dict[str, Any] = {"against": "model", "checker": "fast", "margin": DEMO_MARGIN_K}
+    extra: dict[str, Any] = {"against": "model", "checker": "fast", "margin": "model"}
     if result.solved:
         rc = check_path(robot, raw, result.states, step=VALIDATION_STEP)
         extra["valid_against_raw"] = rc.valid
@@ -73,7 +73,7 @@ def demo_plan(model: Any, scan: Any, sim: Any, outdir: Path) -> str:
             notes.append(f"ground truth {'clear' if gc.valid else 'COLLIDES'}")
     write_path(outdir / "path.json", path_dict(result, robot.name, **extra))
     status = "solved" if result.exact else ("approximate" if result.solved else "unsolved")
-    return (f"{outdir / 'path.json'}: sphere r={radius} m, margin {DEMO_MARGIN_K:g} x rms, "
+    return (f"{outdir / 'path.json'}: sphere r={radius} m, certified margins, "
             f"{status} in {result.seconds:.2f} s, "
             f"{result.validity_checks} checks, {len(result.states)} waypoints"
             + (f"; {', '.join(notes)} at 1 mm steps" if notes else ""))
