@@ -15,7 +15,6 @@ import numpy as np
 import pytest
 
 from planning.preview import LiveServer
-from worldmodel.errors import InputError
 
 
 def _big_scan(path: Path, n: int = 900) -> None:
@@ -95,5 +94,5 @@ def test_two_writers_of_one_output_never_interleave(tmp_path):
 
 @pytest.mark.parametrize("host", ["0.0.0.0", "192.168.1.10", "example.org", "::"])
 def test_live_server_refuses_a_non_loopback_bind(host):
-    with pytest.raises(InputError, match="loopback addresses only"):
+    with pytest.raises(ValueError, match="loopback addresses only"):
         LiveServer(host=host)

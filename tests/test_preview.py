@@ -25,6 +25,7 @@ import pytest
 import umsgpack
 
 from planning import preview as pv
+from planning.preview.style import viridis
 from worldmodel.cli import main
 from worldmodel.errors import InputError
 from worldmodel.model import WorldModel
@@ -107,7 +108,7 @@ def scene(rng):
 
 def test_scene_tree_names_every_primitive_and_layer(scene):
     model, scan, _ = scene
-    html = pv.preview(model, scan=scan, color="segment")
+    html = pv.preview_html(model, scan=scan, color="segment")
     objs = objects(decode(html))
     for prim in model.primitives:
         name = f"/worldmodel/model/{prim.type}_{prim.id}"
@@ -121,7 +122,7 @@ def test_scene_tree_names_every_primitive_and_layer(scene):
 
 def test_page_is_self_contained(scene):
     model, scan, _ = scene
-    html = pv.preview(model, scan=scan)
+    html = pv.preview_html(model, scan=scan)
     assert not re.search(r"<(script|link|img|iframe)[^>]+(src|href)\s*=", html, re.I)
     assert not re.search(r"""(src|href)\s*=\s*["']?(https?:)?//""", html, re.I)
     assert not re.search(r"@import|url\(\s*['\"]?https?:", html, re.I)
@@ -133,7 +134,7 @@ def test_page_is_self_contained(scene):
 
 def test_primitive_meshes_show_the_bounded_extent(scene):
     model, scan, _ = scene
-    objs = objects(decode(pv.preview(model, scan=scan)))
+    objs = objects(decode(pv.preview_html(model, scan=scan)))
     cyl = attribute(objs["/worldmodel/model/cylinder_3"], "position")
     # Caps at the fitted height, side at the radius (mesh vertices lie on the surface).
     assert cyl[:, 2].min() == pytest.approx(0.0, abs=1e-6) and cyl[:, 2].max() == pytest.approx(0.5, abs=1e-6)
@@ -156,7 +157,7 @@ def test_points_are_a_seeded_subsample(scene):
     cloud = {tuple(p) for p in np.asarray(scan.points, np.float32)}
 
     def shown(seed):
-        objs = objects(decode(pv.preview(model, scan=scan, max_points=700, seed=seed)))
+        objs = objects(decode(pv.preview_html(model, scan=scan, max_points=700, seed=seed)))
         return np.vstack([attribute(objs[f"/worldmodel/scan/{k}"], "position") for k in ("modeled", "unmodeled")
                           if f"/worldmodel/scan/{k}" in objs])
 
@@ -182,7 +183,7 @@ def test_segment_colours_are_distinct_from_type_colours():
 
 def test_segment_colours_follow_the_segments(scene):
     model, scan, truth = scene
-    objs = objects(decode(pv.preview(model, scan=scan, color="segment")))
+    objs = objects(decode(pv.preview_html(model, scan=scan, color="segment")))
     seg = {p.id: hex_rgb(c) for p, c in zip(model.primitives, pv.segment_colors(len(model.primitives)))}
     pos = attribute(objs["/worldmodel/scan/modeled"], "position")
     col = attribute(objs["/worldmodel/scan/modeled"], "color")
@@ -201,7 +202,7 @@ def test_given_labels_override_the_nearest_primitive(scene, tmp_path):
     # Claim every point for the plane (file order, as --point-labels writes them).
     path = tmp_path / "labels.npy"
     np.save(path, np.zeros(scan.input_points, np.int64))
-    objs = objects(decode(pv.preview(model, scan=scan, color="segment", labels=path)))
+    objs = objects(decode(pv.preview_html(model, scan=scan, color="segment", labels=path)))
     assert "/worldmodel/scan/unmodeled" not in objs
     col = attribute(objs["/worldmodel/scan/modeled"], "color")
     assert len(col) == len(scan) and np.allclose(col, hex_rgb(pv.segment_colors(1)[0]), atol=1 / 255)
@@ -210,11 +211,11 @@ def test_given_labels_override_the_nearest_primitive(scene, tmp_path):
 def test_label_errors(scene):
     model, scan, _ = scene
     with pytest.raises(InputError, match="labels for a scan of"):
-        pv.preview(model, scan=scan, labels=np.zeros(5, int))
+        pv.preview_html(model, scan=scan, labels=np.zeros(5, int))
     with pytest.raises(InputError, match=r"primitive ids \[42\]"):
-        pv.preview(model, scan=scan, labels=np.full(len(scan), 42))
+        pv.preview_html(model, scan=scan, labels=np.full(len(scan), 42))
     with pytest.raises(InputError, match="must be integers"):
-        pv.preview(model, scan=scan, labels=np.full(len(scan), 0.5))
+        pv.preview_html(model, scan=scan, labels=np.full(len(scan), 0.5))
 
 
 def test_residual_colours_grow_with_the_distance():
@@ -222,11 +223,11 @@ def test_residual_colours_grow_with_the_distance():
                               polygon=[[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]])])
     heights = np.repeat([0.0, 0.001, 0.002, 0.003, 0.004], 50)
     xy = np.random.default_rng(3).uniform(-0.9, 0.9, (len(heights), 2))
-    html = pv.preview(model, scan=Scan(np.column_stack([xy, heights])), color="residual")
+    html = pv.preview_html(model, scan=Scan(np.column_stack([xy, heights])), color="residual")
     obj = objects(decode(html))["/worldmodel/scan/modeled"]
     pos, col = attribute(obj, "position"), attribute(obj, "color")
     # Read each colour back as its position along viridis: it must rank like the heights.
-    ramp = pv._viridis(np.linspace(0, 1, 256))
+    ramp = viridis(np.linspace(0, 1, 256))
     where = np.argmin(((col[:, None, :] - ramp[None]) ** 2).sum(axis=2), axis=1)
     per_height = [where[np.isclose(pos[:, 2], h, atol=1e-5)] for h in np.unique(heights)]
     assert all(len(set(w)) == 1 for w in per_height)
@@ -237,14 +238,14 @@ def test_residual_colours_grow_with_the_distance():
 def test_rgb_colours_are_the_scan_colours(rng):
     points = rng.uniform(-1, 1, (400, 3))
     rgb = rng.integers(0, 256, (400, 3), dtype=np.uint8)
-    html = pv.preview(WorldModel([]), scan=Scan(points, attributes={"rgb": rgb}))  # auto -> rgb
+    html = pv.preview_html(WorldModel([]), scan=Scan(points, attributes={"rgb": rgb}))  # auto -> rgb
     obj = objects(decode(html))["/worldmodel/scan/unmodeled"]
     pos, col = attribute(obj, "position"), attribute(obj, "color")
     order = {tuple(p): i for i, p in enumerate(points.astype(np.float32))}
     idx = [order[tuple(p)] for p in pos.astype(np.float32)]
     assert np.array_equal(np.round(col * 255).astype(np.uint8), rgb[idx])
     with pytest.raises(InputError, match="no rgb colour"):
-        pv.preview(WorldModel([]), scan=Scan(points), color="rgb")
+        pv.preview_html(WorldModel([]), scan=Scan(points), color="rgb")
 
 
 def test_raw_mesh_layer_is_the_triangulated_scan_and_starts_hidden():
@@ -254,7 +255,7 @@ def test_raw_mesh_layer_is_the_triangulated_scan_and_starts_hidden():
     yy, xx = np.mgrid[0:h, 0:w]
     pts = np.column_stack([xx.ravel() * 0.01, yy.ravel() * 0.01, np.full(h * w, 1.0)])
     scan = Scan(pts, grid_shape=(h, w), viewpoint=[0.1, 0.1, 0, 1, 0, 0, 0])
-    cmds = decode(pv.preview(WorldModel([]), scan=scan, raw_mesh=True))
+    cmds = decode(pv.preview_html(WorldModel([]), scan=scan, raw_mesh=True))
     obj = objects(cmds)["/worldmodel/raw_mesh"]
     index = obj["geometries"][0]["data"]["index"]
     faces = np.frombuffer(index["array"].data, np.uint32).reshape(-1, 3)
@@ -262,25 +263,23 @@ def test_raw_mesh_layer_is_the_triangulated_scan_and_starts_hidden():
     hidden = [c for c in cmds if c["type"] == "set_property" and c["path"] == "/worldmodel/raw_mesh"]
     assert hidden and hidden[-1]["property"] == "visible" and hidden[-1]["value"] is False
     with pytest.raises(InputError, match="needs the scan"):
-        pv.preview(WorldModel([]), raw_mesh=True)
+        pv.preview_html(WorldModel([]), raw_mesh=True)
 
 
 def test_convex_hierarchy_levels_are_hidden_layers():
-    try:
-        from worldmodel.convex import ConvexHierarchy, convex_hull
-    except ImportError:
-        pytest.skip("worldmodel.convex (issue 5) has not landed")
+    from worldmodel.convex import ConvexHierarchy, convex_hull
+
     pts = np.random.default_rng(0).normal(size=(200, 3))
     hull = convex_hull(pts)
     model = WorldModel([Convex(id=2, vertices=hull.vertices, faces=hull.faces)])
     levels = ConvexHierarchy(hull).levels
-    cmds = decode(pv.preview(model))
+    cmds = decode(pv.preview_html(model))
     objs = objects(cmds)
     for k, level in enumerate(levels):
         name = f"/worldmodel/lod/convex_2/level_{k}"
         assert np.allclose(attribute(objs[name], "position"), level.vertices, atol=1e-6)
         assert any(c["type"] == "set_property" and c["path"] == name and c["value"] is False for c in cmds)
-    assert not any(p.startswith("/worldmodel/lod") for p in objects(decode(pv.preview(model, lod=False))))
+    assert not any(p.startswith("/worldmodel/lod") for p in objects(decode(pv.preview_html(model, lod=False))))
 
 
 def test_sensor_frame_scans_are_turned_upright():
@@ -310,7 +309,7 @@ def animation_tracks(cmds: list[dict]) -> dict[str, dict]:
 
 def test_sphere_robot_moves_along_the_path_line():
     states = [[-0.8, -0.8, 0.3], [0.0, -0.2, 0.9], [0.8, 0.8, 0.3]]
-    cmds = decode(pv.preview(synthetic_model(), path=path_json("sphere:0.08", states)))
+    cmds = decode(pv.preview_html(synthetic_model(), path=path_json("sphere:0.08", states)))
     objs = objects(cmds)
     line = attribute(objs["/worldmodel/path/line"], "position")
     assert np.allclose(line[0], states[0], atol=1e-6) and np.allclose(line[-1], states[-1], atol=1e-6)
@@ -328,7 +327,7 @@ def test_sphere_robot_moves_along_the_path_line():
 def test_box_robot_turns_with_its_se3_path():
     goal_q = [np.cos(np.pi / 4), 0, 0, np.sin(np.pi / 4)]  # 90 degrees about z
     states = [[-0.5, 0, 0.5, 1, 0, 0, 0], [0.5, 0, 0.5, *goal_q]]
-    cmds = decode(pv.preview(synthetic_model(), path=path_json("box:0.3,0.1,0.05", states)))
+    cmds = decode(pv.preview_html(synthetic_model(), path=path_json("box:0.3,0.1,0.05", states)))
     objs = objects(cmds)
     (name,) = [p for p in objs if p.startswith("/worldmodel/robot/")]
     assert objs[name]["geometries"][0]["type"] == "BoxGeometry"
@@ -346,7 +345,7 @@ def test_interpolated_states_keep_every_waypoint_in_order():
 
     robot = make_robot("sphere:0.1")
     states = np.array([[0, 0, 0], [1, 0, 0], [1, 3, 0]], float)
-    dense = pv.interpolate_states(robot, states, 41)
+    dense = pv.animation_states(robot, states, 41)
     assert len(dense) == 41
     for w in states:
         assert np.min(np.linalg.norm(dense - w, axis=1)) < 1e-12
@@ -355,16 +354,67 @@ def test_interpolated_states_keep_every_waypoint_in_order():
     assert np.allclose(steps, 0.1)
 
 
+def _expected_frames(states: np.ndarray, lengths: np.ndarray, frames: int, between) -> np.ndarray:
+    """Frames from the rule, computed here: segment i gets round(len_i / total * (frames - 1))
+    steps (at least one) at t = k / n, then the goal."""
+    counts = np.maximum(1, np.round(lengths / lengths.sum() * (frames - 1)).astype(int))
+    out = [between(states[i], states[i + 1], k / n) for i, n in enumerate(counts) for k in range(n)]
+    return np.array([*out, states[-1]])
+
+
+def test_box_animation_frames_are_slerp_steps_in_the_se3_metric():
+    from scipy.spatial.transform import Rotation, Slerp
+
+    from planning.robots import make_robot
+
+    robot = make_robot("box:0.3,0.1,0.05")
+    half = [np.cos(np.pi / 4), 0, 0, np.sin(np.pi / 4)]   # 90 degrees about z
+    # The last waypoint's quaternion is the negative of a 120-degree turn about x (its dot
+    # product with the one before is negative): the interpolation must take the shorter arc.
+    turn = [-np.cos(np.pi / 3), -np.sin(np.pi / 3), 0, 0]
+    states = np.array([[-0.5, 0, 0.5, 1, 0, 0, 0], [0, 0.3, 0.7, *half], [0.5, 0, 0.5, *turn]])
+
+    def wxyz_to_rot(state):
+        w, x, y, z = state[3:]
+        return Rotation.from_quat([x, y, z, w])
+
+    # OMPL's SE3 metric, written out: |dp| + half the rotation angle between the two.
+    lengths = np.array([np.linalg.norm(b[:3] - a[:3]) + (wxyz_to_rot(a).inv() * wxyz_to_rot(b)).magnitude() / 2
+                        for a, b in zip(states[:-1], states[1:], strict=True)])
+
+    def between(a, b, t):   # scipy's slerp, an implementation independent of ours
+        rot = Slerp([0, 1], Rotation.concatenate([wxyz_to_rot(a), wxyz_to_rot(b)]))(t).as_quat()
+        return np.concatenate([a[:3] + t * (b[:3] - a[:3]), [rot[3], *rot[:3]]])
+
+    dense = pv.animation_states(robot, states, 61)
+    want = _expected_frames(states, lengths, 61, between)
+    assert dense.shape == want.shape
+    assert np.allclose(dense[:, :3], want[:, :3], atol=1e-12)
+    # Quaternions agree up to sign (q and -q are one rotation).
+    dots = np.abs(np.sum(dense[:, 3:] * want[:, 3:], axis=1))
+    assert np.allclose(dots, 1, atol=1e-9)
+
+
+def test_arm_animation_frames_are_joint_space_steps():
+    from planning.robots import make_robot
+
+    arm = make_robot("panda")
+    q0 = np.asarray(arm.ready_configuration, float)
+    states = np.array([q0, q0 + 0.3, q0 - np.linspace(0, 0.4, arm.dof)])
+    lengths = np.linalg.norm(np.diff(states, axis=0), axis=1)
+    dense = pv.animation_states(arm, states, 50)
+    want = _expected_frames(states, lengths, 50, lambda a, b, t: a + t * (b - a))
+    assert dense.shape == want.shape == (50, arm.dof)
+    assert np.allclose(dense, want, atol=1e-12)
+
+
 def test_arm_path_traces_its_last_link():
     from planning.robots import make_robot
 
-    try:
-        arm = make_robot("panda")
-    except Exception as e:  # the arm model of issue 6 is still being written
-        pytest.skip(f"panda robot not available: {e.__class__.__name__}: {e}")
+    arm = make_robot("panda")
     q0 = np.asarray(arm.ready_configuration, float)
     q1 = q0 + 0.3
-    cmds = decode(pv.preview(WorldModel([]), path=path_json("panda", [q0.tolist(), q1.tolist()])))
+    cmds = decode(pv.preview_html(WorldModel([]), path=path_json("panda", [q0.tolist(), q1.tolist()])))
     objs = objects(cmds)
     line = attribute(objs["/worldmodel/path/line"], "position")
     assert np.allclose(line[0], arm.link_transforms(q0)[-1][:3, 3], atol=1e-6)
@@ -375,20 +425,20 @@ def test_arm_path_traces_its_last_link():
 def test_path_errors(tmp_path):
     model = synthetic_model()
     with pytest.raises(InputError, match="format is 'worldmodel'"):
-        pv.preview(model, path={"format": "worldmodel", "version": 1})
+        pv.preview_html(model, path={"format": "worldmodel", "version": 1})
     with pytest.raises(InputError, match="unsupported path version"):
-        pv.preview(model, path={**path_json("sphere:0.1", [[0, 0, 0]]), "version": 2})
+        pv.preview_html(model, path={**path_json("sphere:0.1", [[0, 0, 0]]), "version": 2})
     with pytest.raises(InputError, match="no states to show"):
-        pv.preview(model, path=path_json("sphere:0.1", []))
+        pv.preview_html(model, path=path_json("sphere:0.1", []))
     with pytest.raises(InputError, match="state 1 has 2 values"):
-        pv.preview(model, path=path_json("sphere:0.1", [[0, 0, 0], [1, 1]]))
+        pv.preview_html(model, path=path_json("sphere:0.1", [[0, 0, 0], [1, 1]]))
     p = tmp_path / "p.json"
     p.write_text(json.dumps(path_json("sphere:0.1", [[0, 0, 0, 0]])))
     with pytest.raises(InputError, match=r"p\.json: path state 0"):
-        pv.preview(model, path=p)
+        pv.preview_html(model, path=p)
     p.write_text("{not json")
     with pytest.raises(InputError, match="not valid JSON"):
-        pv.preview(model, path=p)
+        pv.preview_html(model, path=p)
 
 
 # ---- the command line -----------------------------------------------------------------------
@@ -497,7 +547,7 @@ def test_live_server_binds_loopback_serves_and_stops():
 
 def test_preview_serve_returns_a_live_visualizer(scene):
     model, scan, _ = scene
-    vis = pv.preview(model, scan=scan, serve=True)
+    vis = pv.preview_live(model, scan=scan)
     try:
         url = vis.url()
         assert url.startswith("http://127.0.0.1:")

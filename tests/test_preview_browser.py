@@ -89,10 +89,10 @@ def big_cylinder_model() -> WorldModel:
 
 def test_static_page_renders_the_scene_offline(chromium, tmp_path):
     scene = tmp_path / "scene.html"
-    html = pv.preview(big_cylinder_model())
+    html = pv.preview_html(big_cylinder_model())
     scene.write_text(html, encoding="utf-8")
     empty = tmp_path / "empty.html"
-    empty.write_text(pv.preview(WorldModel([])), encoding="utf-8")
+    empty.write_text(pv.preview_html(WorldModel([])), encoding="utf-8")
 
     shot = screenshot(chromium, scene.as_uri(), tmp_path, "scene")
     blank = screenshot(chromium, empty.as_uri(), tmp_path, "empty")
@@ -114,7 +114,7 @@ def test_static_page_replays_every_command(chromium, tmp_path, rng):
     points, _ = synthetic_scan(rng)
     from worldmodel.scan import Scan
 
-    html = pv.preview(synthetic_model(), scan=Scan(points))
+    html = pv.preview_html(synthetic_model(), scan=Scan(points))
     page = tmp_path / "full.html"
     page.write_text(html, encoding="utf-8")
     dom = dump_dom(chromium, page.as_uri(), tmp_path, "full")
