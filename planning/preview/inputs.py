@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -88,8 +89,9 @@ def load_path(path: PathLike) -> dict[str, Any]:
     return out
 
 
-def make_preview_robot(robot: Robot | str | None, base: Any = None) -> Robot | None:
-    """``robot`` itself, or the robot of a ``planning.robots.make_robot`` spec placed at ``base``."""
+def make_preview_robot(robot: Robot | str | None, base: Sequence[float] | None = None) -> Robot | None:
+    """``robot`` itself, or the robot of a ``planning.robots.make_robot`` spec placed at
+    ``base`` (``x,y,z[,roll,pitch,yaw]``, metres and radians)."""
     if robot is None or not isinstance(robot, str):
         return robot
     from planning.robots import make_robot

@@ -25,6 +25,17 @@ class SceneRecorder:
     recorder keeps the resulting scene tree exactly as meshcat's ZMQ server does (last
     object, transform and animation per node, properties in order) and :meth:`html` packs
     it, with the viewer's JavaScript bundle, into one self-contained page.
+
+    Examples
+    --------
+    >>> import meshcat
+    >>> from meshcat import geometry as g
+    >>> recorder = SceneRecorder()
+    >>> vis = meshcat.Visualizer(window=recorder)
+    >>> vis["/ball"].set_object(g.Sphere(0.1))
+    >>> vis["/ball"].set_object(g.Sphere(0.2))   # replaces the first: one object per node
+    >>> len(recorder.commands()), recorder.html(title="ball").startswith("<!DOCTYPE html>")
+    (1, True)
     """
 
     server_proc = None  # meshcat code looks for this on a window; there is no server
