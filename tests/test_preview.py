@@ -516,6 +516,7 @@ def _refused(url: str) -> bool:
 def test_live_server_binds_loopback_serves_and_stops():
     before = set(psutil.Process().children(recursive=True))
     server = pv.LiveServer()
+    vis = None
     try:
         assert server.web_url.startswith("http://127.0.0.1:") and server.zmq_url.startswith("tcp://127.0.0.1:")
         page = urllib.request.urlopen(server.web_url, timeout=10).read().decode()
@@ -539,6 +540,8 @@ def test_live_server_binds_loopback_serves_and_stops():
         children = set(psutil.Process().children(recursive=True)) - before
         assert children == set()
     finally:
+        if vis is not None:
+            vis.close()  # its zmq socket, then the server
         server.stop()
     assert not server.running
     assert not any(t.name == "meshcat-bridge" for t in threading.enumerate())
@@ -589,5 +592,7 @@ def test_cli_serve_stops_cleanly_on_signal(tmp_path, sig):
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+        proc.stdout.close()
+        proc.stderr.close()
     assert not psutil.pid_exists(proc.pid) or psutil.Process(proc.pid).status() == psutil.STATUS_ZOMBIE
     assert _refused(url)
