@@ -22,6 +22,9 @@ from worldmodel.errors import InputError
 
 from .kernels import bisection_order_kernel
 
+# Dense re-checking step, metres of robot motion: 1 mm resolves the thinnest surface of a
+# scan (the finest fixture spacing is about 3 mm) while a path stays a few thousand states.
+VALIDATION_STEP = 0.001
 # States per collide_batch call while re-checking (bounds memory for long paths).
 _CHUNK = 4096
 # Checkers that index their geometry (planning.rawcheck.RawScanChecker) report minimum
