@@ -7,8 +7,8 @@
    timed apart from the batch; the models of the two runs are compared (timing fields aside).
 2. **Benchmark planning**: the planning stage of ``worldmodel bench corner`` (``--problems``
    start/goal pairs x 5 representations x ``--runs``, RRTConnect, dense re-checks against
-   the raw scan and the truth): :func:`planning.bench.run_planning` serially against
-   :func:`planning.bench_batch.chunked_planning` on the same cluster, first with the workers
+   the raw scan and the truth): :func:`planning.bench.run.run_planning` serially against
+   :func:`planning.bench.batch.chunked_planning` on the same cluster, first with the workers
    building the scene (a fresh cluster), then again (scenes kept). Records are compared
    (timings aside).
 3. **Capacity model** for a facility, from the per-point cost measured here and the README's
@@ -78,7 +78,7 @@ def batch_fit(scans: list[Path], work: Path, client) -> dict:
 
 def planning(problems_n: int, runs: int, client) -> dict:
     from planning.bench import BenchConfig, make_problems, run_planning
-    from planning.bench_batch import chunked_planning, worker_scene
+    from planning.bench.batch import chunked_planning, worker_scene
 
     config = BenchConfig(scene="corner", problems=problems_n, runs=runs, seed=0)
     t0 = time.perf_counter()

@@ -240,7 +240,7 @@ def test_chunked_planning_on_the_cluster_equals_a_serial_run(dask_client):
     """The planning stage of ``bench_distributed``: chunks of problems on the workers (each
     builds the scene itself) against ``run_planning`` of the same problems in this process."""
     from planning.bench import BenchConfig, make_problems, run_planning
-    from planning.bench_batch import chunked_planning, worker_scene
+    from planning.bench.batch import chunked_planning, worker_scene
 
     config = BenchConfig(scene="corner", problems=3, runs=2, rays=RAYS, seed=3)
     robot, checkers, screen, truth = worker_scene(config)
@@ -263,7 +263,7 @@ def test_chunked_planning_on_the_cluster_equals_a_serial_run(dask_client):
 @pytest.mark.slow
 def test_bench_of_several_scenes_writes_one_summary(dask_client, tmp_path):
     from planning.bench import BenchConfig
-    from planning.bench_batch import bench_many
+    from planning.bench.batch import bench_many
 
     configs = [BenchConfig(scene=s, problems=1, runs=1, queries=10, rays=RAYS) for s in ("corner", "pipe_rack")]
     configs.append(BenchConfig(scene=str(tmp_path / "missing.pcd"), problems=1, runs=1, queries=10))

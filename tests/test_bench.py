@@ -15,8 +15,11 @@ import numpy as np
 import pytest
 
 from planning import bench
-from planning.benchplots import PLOTS
-from planning.validate import check_path
+from planning.bench.plots import PLOTS
+from planning.bench.timing import MOTION_FRACTION
+from planning.collision.screened import ScreenedMesh, TruthScene, triangle_samples
+from planning.validate import VALIDATION_STEP, check_path
+from worldmodel.errors import InputError
 from worldmodel.cli import main
 from seeding import sweep
 
@@ -50,7 +53,7 @@ def test_problems_free_in_every_representation(result):
         ok, _ = raw.motion_valid(res.robot, p.start, p.goal, default_resolution(res.robot))
         assert ok is not p.straight_collides
         # and outside the simulated scene's true solids
-        assert not bench.TruthScene(res.scene.sim).collide_batch(res.robot, np.array([p.start, p.goal])).any()
+        assert not TruthScene(res.scene.sim).collide_batch(res.robot, np.array([p.start, p.goal])).any()
     assert res.results["hard_problems"] == sum(p.straight_collides for p in res.problems)
 
 
@@ -117,7 +120,8 @@ def test_results_json_schema(result):
     assert doc["format"] == "worldmodel-bench" and doc["version"] == 1
     assert doc["problems"] == PROBLEMS and doc["runs"] == RUNS
     assert isinstance(doc["machine"], dict) and doc["machine"]["nproc"] >= 1 and doc["machine"]["cpu"]
-    assert doc["model_source"] in ("automatic", "ground_truth_labels")
+    assert doc["model_source"] == "auto"  # segmented automatically, never silently replaced
+    assert doc["model_note"] == "fitted to the automatic segmentation"
     reps = doc["representations"]
     assert [r["name"] for r in reps] == list(bench.REPRESENTATIONS)
     for r in reps:
@@ -151,13 +155,13 @@ def test_results_json_schema(result):
 def test_valid_against_raw_is_the_dense_raw_check(result):
     res, _ = result
     raw = res.checkers["raw_mesh"]
-    truth = bench.TruthScene(res.scene.sim)
+    truth = TruthScene(res.scene.sim)
     checked = 0
     for r in res.records:
         if r["exact"]:
-            pc = check_path(res.robot, raw, r["states"], step=bench.VALIDATION_STEP, distances=False)
+            pc = check_path(res.robot, raw, r["states"], step=VALIDATION_STEP, distances=False)
             assert pc.valid == r["valid_against_raw"]
-            tc = check_path(res.robot, truth, r["states"], step=bench.VALIDATION_STEP, distances=False)
+            tc = check_path(res.robot, truth, r["states"], step=VALIDATION_STEP, distances=False)
             assert tc.valid == r["valid_against_truth"]
             checked += 1
         else:
@@ -168,7 +172,7 @@ def test_valid_against_raw_is_the_dense_raw_check(result):
 def test_screened_mesh_gives_fcl_answers(result):
     res, _ = result
     raw = res.checkers["raw_mesh"]
-    screen = bench.ScreenedMesh(raw, res.scene.vertices, res.scene.faces, res.robot, cell=0.03)
+    screen = ScreenedMesh(raw, res.scene.vertices, res.scene.faces, res.robot, cell=0.03)
     rng = np.random.default_rng(sweep(11))
     # near-surface configurations: scan points pushed off by up to 8 cm
     pts = res.scene.scan.points[rng.choice(len(res.scene.scan.points), 400)]
@@ -186,7 +190,7 @@ def test_screened_mesh_gives_fcl_answers(result):
 def test_triangle_samples_cover_the_triangle(rng):
     v = np.array([[0.0, 0, 0], [1.0, 0, 0], [0.2, 0.7, 0]])
     f = np.array([[0, 1, 2]])
-    s = bench.triangle_samples(v, f, 0.05)
+    s = triangle_samples(v, f, 0.05)
     w = rng.dirichlet([1, 1, 1], size=2000)
     p = w @ v
     from scipy.spatial import cKDTree
@@ -245,7 +249,7 @@ def test_no_free_configurations_is_an_input_error(result):
     from planning.robots import make_robot
 
     big = make_robot("sphere:3.0").with_bounds(res.robot.lower, res.robot.upper)
-    with pytest.raises(bench.InputError, match="free"):
+    with pytest.raises(InputError, match="free"):
         bench.make_problems(res.checkers, big, 1, seed=0)
 
 
@@ -281,7 +285,7 @@ def test_motions_are_bounded_and_timed(result):
     assert len(motions) == 20
     diag = np.linalg.norm(np.asarray(res.robot.upper) - np.asarray(res.robot.lower))
     for a, b in motions:
-        assert np.linalg.norm(b - a) <= bench.MOTION_FRACTION * diag + 1e-9
+        assert np.linalg.norm(b - a) <= MOTION_FRACTION * diag + 1e-9
         assert res.robot.within_bounds(a) and res.robot.within_bounds(b)
     for rep in res.results["representations"]:
         m = rep["motion_check_us"]

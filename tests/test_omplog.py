@@ -2,7 +2,7 @@
 
 import sqlite3
 
-from planning.omplog import PlannerRuns, write_log
+from planning.bench.omplog import PlannerRuns, write_log
 
 
 def test_log_parsed_by_ompl_script(tmp_path, capsys):

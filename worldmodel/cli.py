@@ -125,7 +125,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     except ModuleNotFoundError as e:
         raise NotAvailableError("worldmodel bench: the planning benchmark has not landed yet (issue 7)") from e
     if len(args.scene) > 1 or args.workers is not None or args.scheduler is not None:
-        from planning.bench_batch import run_batch_bench
+        from planning.bench import run_batch_bench
 
         return run_batch_bench(args)
     args.scene = args.scene[0]
@@ -316,6 +316,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="simulated scenes: scan with about this many rays (default: the scene's own grid)")
     s.add_argument("--base", type=_floats, default=None, metavar="X,Y,Z[,ROLL,PITCH,YAW]",
                    help="robot base pose, metres and radians (default: arms stand on the scene's robot base)")
+    s.add_argument("--model-source", choices=("auto", "ground_truth"), default="auto",
+                   help="the model benchmarked: auto segments the scan (a failure is an error); ground_truth fits "
+                        "a simulated scene's ground-truth labels (default: auto)")
     from .batch import add_bench_batch_arguments
 
     add_bench_batch_arguments(s)

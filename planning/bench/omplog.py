@@ -37,6 +37,15 @@ STATUS_ENUM = ("status", ("unknown status", "invalid start", "invalid goal", "un
                           "timeout", "approximate solution", "exact solution", "crash", "abort", "infeasible"))
 
 
+def status_index(status: str) -> int:
+    """Index of an OMPL planner status text in :data:`STATUS_ENUM`."""
+    s = status.strip().lower()
+    for i, name in enumerate(STATUS_ENUM[1]):
+        if s.startswith(name):
+            return i
+    return 0
+
+
 @dataclass
 class PlannerRuns:
     """All runs of one planner: a list of dicts keyed by the names of :data:`RUN_PROPERTIES`."""

@@ -17,23 +17,29 @@ benchmark written to ``DIR/<scene>/`` by its worker, and ``DIR/summary.md`` over
 
 from __future__ import annotations
 
-import argparse
 import math
 import os
-import sys
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import TYPE_CHECKING, Any
 
-from worldmodel.batch import EXIT_OK, EXIT_SOME_FAILED, batch_client, engine_name, run_tasks
+from planning.collision.screened import ScreenedMesh, TruthScene
+from worldmodel.batch import run_tasks
 from worldmodel.errors import InputError
 from worldmodel.progress import silenced
 
-from .bench import (
-    BASELINE, BenchConfig, Problem, ScreenedMesh, TruthScene, bench_robot, build_representations, config_from_args,
-    load_bench_scene, run_benchmark, run_planning, write_outputs,
-)
+from .config import BASELINE, BenchConfig, Checker
+from .problems import Problem
+from .report import combined_markdown, write_outputs
+from .run import BenchResult, PlanningRunner, run_benchmark, run_planning
+from .scenes import bench_robot, build_representations, load_bench_scene
+
+if TYPE_CHECKING:
+    from distributed import Client
+
+    from planning.robots import Robot
 
 #: Chunks per worker when the chunk size is not given: small enough to even out the
 #: workers' loads (problems differ in cost), large enough to keep task overhead low.
@@ -46,16 +52,16 @@ _SCENES: dict[tuple, tuple] = {}
 
 def _scene_key(config: BenchConfig) -> tuple:
     return (config.scene, config.seed, config.rays, config.robot, tuple(config.base or ()), config.margin_k,
-            config.octree_resolution)
+            config.octree_resolution, config.model_source)
 
 
-def worker_scene(config: BenchConfig) -> tuple[Any, dict[str, Any], ScreenedMesh, Any]:
+def worker_scene(config: BenchConfig) -> tuple[Robot, dict[str, Checker], ScreenedMesh, TruthScene | None]:
     """The robot, representations, raw-path screen and ground truth of ``config``'s scene,
-    built once per process (as :func:`planning.bench.run_benchmark` builds them)."""
+    built once per process (as :func:`planning.bench.run.run_benchmark` builds them)."""
     key = _scene_key(config)
     if key not in _SCENES:
         with silenced():
-            scene = load_bench_scene(config.scene, config.seed, config.rays)
+            scene = load_bench_scene(config.scene, config.seed, config.rays, config.model_source)
             robot = bench_robot(config.robot, scene, config.base)
             checkers = build_representations(scene, config.margin_k, config.octree_resolution, config.seed)
             screen = ScreenedMesh(checkers[BASELINE], scene.vertices, scene.faces, robot)
@@ -77,7 +83,7 @@ class PlanChunk:
 
 def plan_chunk(chunk: PlanChunk) -> dict[str, Any]:
     """Plan one chunk on this worker's copy of the scene: the records of
-    :func:`planning.bench.run_planning` and the raw-path screen's counts."""
+    :func:`planning.bench.run.run_planning` and the raw-path screen's counts."""
     from worldmodel.batch import _worker_name
 
     cfg = chunk.config
@@ -90,15 +96,15 @@ def plan_chunk(chunk: PlanChunk) -> dict[str, Any]:
             "worker": _worker_name()}
 
 
-def workers_of(client: Any) -> int:
+def workers_of(client: Client) -> int:
     try:
         return max(1, len(client.scheduler_info()["workers"]))
-    except Exception:
+    except Exception:  # noqa: BLE001 - no scheduler info: plan as for one worker
         return 1
 
 
-def chunked_planning(config: BenchConfig, client: Any, chunk: int | None = None) -> Callable[..., list[dict]]:
-    """A ``planning_runner`` for :func:`planning.bench.run_benchmark` that plans the problems
+def chunked_planning(config: BenchConfig, client: Client | None, chunk: int | None = None) -> PlanningRunner:
+    """A ``planning_runner`` for :func:`planning.bench.run.run_benchmark` that plans the problems
     in chunks on ``client`` (in this process, chunk by chunk, when ``client`` is None)."""
 
     def runner(checkers, robot, problems, planners, runs, time_limit, seed, screen, truth) -> list[dict]:
@@ -116,8 +122,8 @@ def chunked_planning(config: BenchConfig, client: Any, chunk: int | None = None)
     return runner
 
 
-def bench_distributed(config: BenchConfig, client: Any, chunk: int | None = None):
-    """:func:`planning.bench.run_benchmark` with the planning in chunks on ``client``.
+def bench_distributed(config: BenchConfig, client: Client | None, chunk: int | None = None) -> BenchResult:
+    """:func:`planning.bench.run.run_benchmark` with the planning in chunks on ``client``.
 
     Examples
     --------
@@ -150,7 +156,7 @@ def bench_scene(job: SceneJob) -> dict[str, Any]:
                 "worker": _worker_name(), "error": None}
     except KeyboardInterrupt:
         raise
-    except Exception as e:  # one scene's failure must not stop the others
+    except Exception as e:  # noqa: BLE001 - one scene's failure must not stop the others
         msg = str(e) if isinstance(e, InputError) else f"internal error: {e.__class__.__name__}: {e}"
         if not msg.startswith(job.config.scene):
             msg = f"{job.config.scene}: {msg}"
@@ -179,12 +185,11 @@ def scene_jobs(configs: Sequence[BenchConfig], out_dir: str | os.PathLike) -> li
     return jobs
 
 
-def bench_many(configs: Sequence[BenchConfig], out_dir: str | os.PathLike, client: Any = None) -> list[dict]:
+def bench_many(configs: Sequence[BenchConfig], out_dir: str | os.PathLike, client: Client | None = None
+               ) -> list[dict]:
     """Benchmark several scenes (one task each) into ``out_dir/<scene>/`` and write
     ``out_dir/summary.md`` over those that succeeded; returns one record per scene."""
     from worldmodel.atomic import write_text
-
-    from .bench import combined_markdown
 
     for c in configs:
         c.check()
@@ -195,43 +200,3 @@ def bench_many(configs: Sequence[BenchConfig], out_dir: str | os.PathLike, clien
     if ok:
         write_text(Path(out_dir) / "summary.md", combined_markdown([Path(d["output"]) / "results.json" for d in ok]))
     return done
-
-
-# ---- the command -------------------------------------------------------------------------
-
-def run_batch_bench(args: argparse.Namespace) -> int:
-    """``worldmodel bench`` with several scenes or an engine."""
-    scenes = list(args.scene) or ["corner"]
-    if args.chunk is not None and args.chunk < 1:
-        raise InputError(f"--chunk must be at least 1, got {args.chunk}")
-    configs = []
-    for scene in scenes:
-        one = argparse.Namespace(**{**vars(args), "scene": scene})
-        c = config_from_args(one)
-        c.check()
-        configs.append(c)
-    out = Path(args.output)
-    if out.exists() and not out.is_dir():
-        raise InputError(f"output {str(out)!r} exists and is not a directory", out)
-    with batch_client(args.workers, args.scheduler, warm="bench") as client:
-        engine = engine_name(client)
-        if len(configs) == 1:
-            from .bench import print_summary
-
-            t0 = time.perf_counter()
-            result = bench_distributed(configs[0], client, args.chunk)
-            write_outputs(result, out)
-            print_summary(result.results)
-            print(f"wrote {out}/results.json, results.csv, summary.md, {len(result.checkers)} OMPL logs and plots "
-                  f"({time.perf_counter() - t0:.0f} s on {engine})")
-            return EXIT_OK
-        done = bench_many(configs, out, client)
-    for d in done:
-        if d["status"] == "ok":
-            print(f"{d['scene']}: {d['output']} ({d['seconds']:.0f} s)")
-        else:
-            print(f"{d['scene']}: FAILED")
-            print(f"worldmodel bench: error: {d['error']}", file=sys.stderr)
-    failed = [d for d in done if d["status"] != "ok"]
-    print(f"{out}/summary.md: {len(done) - len(failed)} of {len(done)} scenes on {engine}")
-    return EXIT_SOME_FAILED if failed else EXIT_OK

@@ -1,0 +1,1 @@
+"""planning.collision: collision checking of robots against world representations."""
