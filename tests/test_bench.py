@@ -235,6 +235,8 @@ def test_summary_tables(result, capsys):
         assert name in text
     assert "data reduction" in text
     md = (out / "summary.md").read_text()
+    assert "model source `auto` (fitted to the automatic segmentation)" in md.splitlines()[0]
+    assert text.splitlines()[0].endswith("model: auto")
     assert md.count("\n| model") == 4 and "| raw_mesh |" in md  # model, model_fast, model_margin, model_bare
     combined = bench.combined_markdown([out / "results.json", out / "results.json"])
     for text in (md, combined):
@@ -290,3 +292,60 @@ def test_motions_are_bounded_and_timed(result):
     for rep in res.results["representations"]:
         m = rep["motion_check_us"]
         assert 0 < m["median"] <= m["p90"] and m["states"] >= 1
+
+
+# ---- the model source: explicit, never a silent fallback -------------------------------------
+
+def _primitives(model):
+    return [p.to_dict() for p in model.primitives]
+
+
+def test_model_source_ground_truth_fits_the_scene_labels():
+    from worldmodel.build import build_model
+
+    scene = bench.load_bench_scene("corner", seed=1, rays=3000, model_source="ground_truth")
+    assert scene.model_source == "ground_truth" and "ground-truth labels" in scene.model_note
+    # the model is the fit of the simulated scene's own labels (the independent partition)
+    direct = build_model(scene.scan, labels=scene.sim.labels, seed=1, raw_triangles=len(scene.faces))
+    assert _primitives(scene.model) == _primitives(direct)
+
+
+def test_model_source_ground_truth_needs_a_scene_with_labels():
+    with pytest.raises(InputError, match="'mug' has no ground-truth labels"):
+        bench.load_bench_scene("mug", model_source="ground_truth")
+
+
+@pytest.mark.parametrize("error, kind", [(InputError("too few points"), InputError),
+                                         (ZeroDivisionError("bug"), RuntimeError)])
+def test_failed_segmentation_is_an_error_naming_the_scene(monkeypatch, error, kind):
+    import worldmodel.build
+
+    calls = []
+
+    def failing(scan, labels=None, **kw):
+        calls.append(labels)
+        raise error
+
+    monkeypatch.setattr(worldmodel.build, "build_model", failing)
+    with pytest.raises(kind, match="scene 'corner': automatic segmentation failed") as info:
+        bench.load_bench_scene("corner", rays=3000)
+    assert info.value.__cause__ is error
+    assert calls == [None]  # no second build from the ground-truth labels
+
+
+def test_cli_model_source_ground_truth_on_the_mug(tmp_path, capsys):
+    assert main(["bench", "mug", "-o", str(tmp_path / "b"), "--model-source", "ground_truth"]) == 2
+    assert "no ground-truth labels" in capsys.readouterr().err
+    assert not (tmp_path / "b").exists()
+
+
+def test_model_source_option_reaches_the_config():
+    from worldmodel.cli import build_parser
+
+    def config(*extra):
+        return bench.config_from_args(build_parser().parse_args(["bench", "corner", "-o", "x", *extra]))
+
+    assert config().model_source == bench.DEFAULTS["model_source"] == "auto"
+    assert config("--model-source", "ground_truth").model_source == "ground_truth"
+    with pytest.raises(InputError, match="--model-source"):
+        bench.BenchConfig(model_source="guess").check()

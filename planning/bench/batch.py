@@ -129,8 +129,8 @@ def bench_distributed(config: BenchConfig, client: Client | None, chunk: int | N
     --------
     >>> cfg = BenchConfig(scene="corner", problems=2, runs=1, queries=20, rays=3000)
     >>> a = bench_distributed(cfg, None, chunk=1)   # serially, chunk by chunk
-    >>> len(a.records) == 2 * 5
-    True
+    >>> len(a.records)   # 2 problems x 1 run x 6 representations x 1 planner
+    12
     """
     return run_benchmark(config, planning_runner=chunked_planning(config, client, chunk))
 
