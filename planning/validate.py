@@ -22,9 +22,6 @@ from worldmodel.errors import InputError
 
 from .kernels import bisection_order_kernel
 
-# Dense re-checking step, metres of robot motion: 1 mm resolves the thinnest surface of a
-# scan (the finest fixture spacing is about 3 mm) while a path stays a few thousand states.
-VALIDATION_STEP = 0.001
 # States per collide_batch call while re-checking (bounds memory for long paths).
 _CHUNK = 4096
 # Checkers that index their geometry (planning.rawcheck.RawScanChecker) report minimum
@@ -33,6 +30,8 @@ _CHUNK = 4096
 # scan needs only the triangles close to it).
 DISTANCE_REACHES = (0.005, 0.01, 0.02, 0.05)
 DISTANCE_REACH = DISTANCE_REACHES[-1]
+#: Step of the dense re-check of a path against the raw scan, metres (1 mm: the contract).
+VALIDATION_STEP = 0.001
 # Coarse stride of min_over_path (states).
 _STRIDE = 16
 
