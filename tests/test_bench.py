@@ -13,15 +13,15 @@ import sqlite3
 
 import numpy as np
 import pytest
+from seeding import sweep
 
 from planning import bench
 from planning.bench.plots import PLOTS
 from planning.bench.timing import MOTION_FRACTION
 from planning.collision.screened import ScreenedMesh, TruthScene, triangle_samples
 from planning.validate import VALIDATION_STEP, check_path
-from worldmodel.errors import InputError
 from worldmodel.cli import main
-from seeding import sweep
+from worldmodel.errors import InputError
 
 PLANNERS = ["RRTConnect", "RRT"]
 PROBLEMS = 2
