@@ -27,7 +27,6 @@ ROBOTS = ("sphere:R (a ball of radius R m in R^3, q = x,y,z) | box:X,Y,Z (a box 
           "in SE(3), q = x,y,z,qw,qx,qy,qz) | mesh:PATH (a rigid body from a mesh file, in SE(3)) | "
           "urdf:PATH (an arm, one value per joint) | panda or panda:OPENING (the bundled Franka Panda, "
           "7 joints, fingers OPENING m each, 0.04 if omitted)")
-BENCH_SCENES = "corner, bowl, pipe_rack, quadric_zoo (simulated, with ground truth), mug (the bundled real scan)"
 #: Exit code of a plan that finds no path (interfaces.md).
 NO_PATH_EXIT = 3
 
@@ -226,40 +225,49 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
 
 def _register_bench(sub) -> None:
+    from .bench.config import DEFAULTS, FIXTURE_SCENES, MODEL_SOURCES, QUICK
+
+    def preset(name: str, what: str) -> str:  # the help of an option --quick changes
+        return f"{what} (default: {DEFAULTS[name]:g}; {QUICK[name]:g} with --quick)"
+
+    scenes = f"{', '.join(FIXTURE_SCENES)} (simulated, with ground truth, except mug: the bundled real scan)"
     s = sub.add_parser("bench", help="planning and collision-cost benchmark: model vs raw scan",
                        description="Benchmark collision checking and planning on the fitted model against the raw "
                                    "triangulated scan and an octree, on the same seeded configurations and problems. "
-                                   f"Scenes: {BENCH_SCENES}, or a scan file.")
+                                   f"Scenes: {scenes}, or a scan file.")
     s.add_argument("scene", nargs="*", default=["corner"], metavar="SCENE",
-                   help=f"a fixture scene ({BENCH_SCENES}) or a scan file (default: corner); several: one "
-                        "benchmark each into DIR/<scene>/, and DIR/summary.md over all")
+                   help=f"a fixture scene ({', '.join(FIXTURE_SCENES)}) or a scan file (default: corner); several: "
+                        "one benchmark each into DIR/<scene>/, and DIR/summary.md over all")
     s.add_argument("-o", "--output", required=True, metavar="DIR",
                    help="directory for results.json, results.csv, summary.md, OMPL logs and plots")
-    s.add_argument("--robot", default="sphere:0.05", help=f"the robot: {ROBOTS}")
-    s.add_argument("--planners", default="RRTConnect", help="comma-separated OMPL planner names")
+    s.add_argument("--robot", default=DEFAULTS["robot"], help=f"the robot: {ROBOTS}")
+    s.add_argument("--planners", default=DEFAULTS["planners"], help="comma-separated OMPL planner names")
     s.add_argument("--quick", action="store_true",
                    help="a short run (about a minute): fewer problems, runs, queries and a shorter time limit; "
                         "explicit options still win")
-    s.add_argument("--problems", type=int, default=None,
-                   help="start/goal pairs (default: 3; 2 with --quick)")
-    s.add_argument("--runs", type=int, default=None, help="runs per problem and representation (default: 2; 1 with --quick)")
-    s.add_argument("--time", type=float, default=None,
-                   help="planning time limit per run, seconds (default: 5; 2 with --quick)")
-    s.add_argument("--seed", type=int, default=0, help="seeds the scan simulation, fit, problems, queries and OMPL")
+    # None: the default or, with --quick, the preset (planning.bench.command.config_from_args)
+    s.add_argument("--problems", type=int, default=None, help=preset("problems", "start/goal pairs"))
+    s.add_argument("--runs", type=int, default=None, help=preset("runs", "runs per problem and representation"))
+    s.add_argument("--time", type=float, default=None, help=preset("time", "planning time limit per run, seconds"))
+    s.add_argument("--seed", type=int, default=DEFAULTS["seed"],
+                   help="seeds the scan simulation, fit, problems, queries and OMPL")
     s.add_argument("--queries", type=int, default=None,
-                   help="configurations per collision-timing set, near surfaces and in free space (default: 500; "
-                        "200 with --quick)")
+                   help=preset("queries", "configurations per collision-timing set, near surfaces and in free space"))
     s.add_argument("--motions", type=int, default=None,
-                   help="straight motions timed through each representation's motion validator (default: 100; "
-                        "30 with --quick)")
-    s.add_argument("--margin-k", type=float, default=3.0, help="model_margin: inflate primitives by k x rms")
-    s.add_argument("--octree-resolution", type=float, default=None,
+                   help=preset("motions", "straight motions timed through each representation's motion validator"))
+    s.add_argument("--margin-k", type=float, default=DEFAULTS["margin_k"],
+                   help="model_margin: inflate primitives by k x rms")
+    s.add_argument("--octree-resolution", type=float, default=DEFAULTS["octree_resolution"],
                    help="octree voxel size, m (default 1.5 x the median point spacing)")
-    s.add_argument("--clearance", type=float, default=0.02, help="starts and goals keep this distance, m")
-    s.add_argument("--rays", type=int, default=None,
+    s.add_argument("--clearance", type=float, default=DEFAULTS["clearance"],
+                   help="starts and goals keep this distance, m")
+    s.add_argument("--rays", type=int, default=DEFAULTS["rays"],
                    help="simulated scenes: scan with about this many rays (default: the scene's own grid)")
-    s.add_argument("--base", type=floats, default=None, metavar="X,Y,Z[,ROLL,PITCH,YAW]",
+    s.add_argument("--base", type=floats, default=DEFAULTS["base"], metavar="X,Y,Z[,ROLL,PITCH,YAW]",
                    help="robot base pose, metres and radians (default: arms stand on the scene's robot base)")
+    s.add_argument("--model-source", choices=MODEL_SOURCES, default=DEFAULTS["model_source"],
+                   help="the model benchmarked: auto segments the scan (a failure is an error); ground_truth "
+                        "fits a simulated scene's ground-truth labels")
     g = s.add_argument_group("scale-out (several SCENEs: one benchmark each into DIR/<scene>/, "
                              "DIR/summary.md over all)")
     add_cluster_arguments(g, "run")

@@ -13,12 +13,15 @@ import sqlite3
 
 import numpy as np
 import pytest
+from seeding import sweep
 
 from planning import bench
-from planning.benchplots import PLOTS
-from planning.validate import check_path
+from planning.bench.plots import PLOTS
+from planning.bench.timing import MOTION_FRACTION
+from planning.collision.screened import ScreenedMesh, TruthScene, triangle_samples
+from planning.validate import VALIDATION_STEP, check_path
 from worldmodel.cli import main
-from seeding import sweep
+from worldmodel.errors import InputError
 
 PLANNERS = ["RRTConnect", "RRT"]
 PROBLEMS = 2
@@ -50,7 +53,7 @@ def test_problems_free_in_every_representation(result):
         ok, _ = raw.motion_valid(res.robot, p.start, p.goal, default_resolution(res.robot))
         assert ok is not p.straight_collides
         # and outside the simulated scene's true solids
-        assert not bench.TruthScene(res.scene.sim).collide_batch(res.robot, np.array([p.start, p.goal])).any()
+        assert not TruthScene(res.scene.sim).collide_batch(res.robot, np.array([p.start, p.goal])).any()
     assert res.results["hard_problems"] == sum(p.straight_collides for p in res.problems)
 
 
@@ -117,7 +120,8 @@ def test_results_json_schema(result):
     assert doc["format"] == "worldmodel-bench" and doc["version"] == 1
     assert doc["problems"] == PROBLEMS and doc["runs"] == RUNS
     assert isinstance(doc["machine"], dict) and doc["machine"]["nproc"] >= 1 and doc["machine"]["cpu"]
-    assert doc["model_source"] in ("automatic", "ground_truth_labels")
+    assert doc["model_source"] == "auto"  # segmented automatically, never silently replaced
+    assert doc["model_note"] == "fitted to the automatic segmentation"
     reps = doc["representations"]
     assert [r["name"] for r in reps] == list(bench.REPRESENTATIONS)
     for r in reps:
@@ -151,13 +155,13 @@ def test_results_json_schema(result):
 def test_valid_against_raw_is_the_dense_raw_check(result):
     res, _ = result
     raw = res.checkers["raw_mesh"]
-    truth = bench.TruthScene(res.scene.sim)
+    truth = TruthScene(res.scene.sim)
     checked = 0
     for r in res.records:
         if r["exact"]:
-            pc = check_path(res.robot, raw, r["states"], step=bench.VALIDATION_STEP, distances=False)
+            pc = check_path(res.robot, raw, r["states"], step=VALIDATION_STEP, distances=False)
             assert pc.valid == r["valid_against_raw"]
-            tc = check_path(res.robot, truth, r["states"], step=bench.VALIDATION_STEP, distances=False)
+            tc = check_path(res.robot, truth, r["states"], step=VALIDATION_STEP, distances=False)
             assert tc.valid == r["valid_against_truth"]
             checked += 1
         else:
@@ -168,7 +172,7 @@ def test_valid_against_raw_is_the_dense_raw_check(result):
 def test_screened_mesh_gives_fcl_answers(result):
     res, _ = result
     raw = res.checkers["raw_mesh"]
-    screen = bench.ScreenedMesh(raw, res.scene.vertices, res.scene.faces, res.robot, cell=0.03)
+    screen = ScreenedMesh(raw, res.scene.vertices, res.scene.faces, res.robot, cell=0.03)
     rng = np.random.default_rng(sweep(11))
     # near-surface configurations: scan points pushed off by up to 8 cm
     pts = res.scene.scan.points[rng.choice(len(res.scene.scan.points), 400)]
@@ -186,7 +190,7 @@ def test_screened_mesh_gives_fcl_answers(result):
 def test_triangle_samples_cover_the_triangle(rng):
     v = np.array([[0.0, 0, 0], [1.0, 0, 0], [0.2, 0.7, 0]])
     f = np.array([[0, 1, 2]])
-    s = bench.triangle_samples(v, f, 0.05)
+    s = triangle_samples(v, f, 0.05)
     w = rng.dirichlet([1, 1, 1], size=2000)
     p = w @ v
     from scipy.spatial import cKDTree
@@ -231,6 +235,8 @@ def test_summary_tables(result, capsys):
         assert name in text
     assert "data reduction" in text
     md = (out / "summary.md").read_text()
+    assert "model source `auto` (fitted to the automatic segmentation)" in md.splitlines()[0]
+    assert text.splitlines()[0].endswith("model: auto")
     assert md.count("\n| model") == 4 and "| raw_mesh |" in md  # model, model_fast, model_margin, model_bare
     combined = bench.combined_markdown([out / "results.json", out / "results.json"])
     for text in (md, combined):
@@ -245,7 +251,7 @@ def test_no_free_configurations_is_an_input_error(result):
     from planning.robots import make_robot
 
     big = make_robot("sphere:3.0").with_bounds(res.robot.lower, res.robot.upper)
-    with pytest.raises(bench.InputError, match="free"):
+    with pytest.raises(InputError, match="free"):
         bench.make_problems(res.checkers, big, 1, seed=0)
 
 
@@ -281,8 +287,65 @@ def test_motions_are_bounded_and_timed(result):
     assert len(motions) == 20
     diag = np.linalg.norm(np.asarray(res.robot.upper) - np.asarray(res.robot.lower))
     for a, b in motions:
-        assert np.linalg.norm(b - a) <= bench.MOTION_FRACTION * diag + 1e-9
+        assert np.linalg.norm(b - a) <= MOTION_FRACTION * diag + 1e-9
         assert res.robot.within_bounds(a) and res.robot.within_bounds(b)
     for rep in res.results["representations"]:
         m = rep["motion_check_us"]
         assert 0 < m["median"] <= m["p90"] and m["states"] >= 1
+
+
+# ---- the model source: explicit, never a silent fallback -------------------------------------
+
+def _primitives(model):
+    return [p.to_dict() for p in model.primitives]
+
+
+def test_model_source_ground_truth_fits_the_scene_labels():
+    from worldmodel.build import build_model
+
+    scene = bench.load_bench_scene("corner", seed=1, rays=3000, model_source="ground_truth")
+    assert scene.model_source == "ground_truth" and "ground-truth labels" in scene.model_note
+    # the model is the fit of the simulated scene's own labels (the independent partition)
+    direct = build_model(scene.scan, labels=scene.sim.labels, seed=1, raw_triangles=len(scene.faces))
+    assert _primitives(scene.model) == _primitives(direct)
+
+
+def test_model_source_ground_truth_needs_a_scene_with_labels():
+    with pytest.raises(InputError, match="'mug' has no ground-truth labels"):
+        bench.load_bench_scene("mug", model_source="ground_truth")
+
+
+@pytest.mark.parametrize("error, kind", [(InputError("too few points"), InputError),
+                                         (ZeroDivisionError("bug"), RuntimeError)])
+def test_failed_segmentation_is_an_error_naming_the_scene(monkeypatch, error, kind):
+    import worldmodel.build
+
+    calls = []
+
+    def failing(scan, labels=None, **kw):
+        calls.append(labels)
+        raise error
+
+    monkeypatch.setattr(worldmodel.build, "build_model", failing)
+    with pytest.raises(kind, match="scene 'corner': automatic segmentation failed") as info:
+        bench.load_bench_scene("corner", rays=3000)
+    assert info.value.__cause__ is error
+    assert calls == [None]  # no second build from the ground-truth labels
+
+
+def test_cli_model_source_ground_truth_on_the_mug(tmp_path, capsys):
+    assert main(["bench", "mug", "-o", str(tmp_path / "b"), "--model-source", "ground_truth"]) == 2
+    assert "no ground-truth labels" in capsys.readouterr().err
+    assert not (tmp_path / "b").exists()
+
+
+def test_model_source_option_reaches_the_config():
+    from worldmodel.cli import build_parser
+
+    def config(*extra):
+        return bench.config_from_args(build_parser().parse_args(["bench", "corner", "-o", "x", *extra]))
+
+    assert config().model_source == bench.DEFAULTS["model_source"] == "auto"
+    assert config("--model-source", "ground_truth").model_source == "ground_truth"
+    with pytest.raises(InputError, match="--model-source"):
+        bench.BenchConfig(model_source="guess").check()

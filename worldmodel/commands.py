@@ -34,7 +34,7 @@ BATCH_EXIT_CODES_HELP = (
 
 
 def _fit_options(args: argparse.Namespace) -> FitOptions:
-    return FitOptions(**{f.name: getattr(args, f.name) for f in fields(FitOptions)})
+    return FitOptions(**{f.name: vars(args)[f.name] for f in fields(FitOptions)})
 
 
 def is_batch(scans: list[str], output: str) -> bool:
