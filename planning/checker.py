@@ -58,10 +58,10 @@ from worldmodel.errors import InputError
 from worldmodel.pieces import Piece, model_pieces, piece_solid_vertices
 
 from .kernels import (
-    _BIG, COVER_CAPSULES, COVER_SPHERES, K_BOX, K_CONE, K_CYLINDER, K_ELLIPSOID, K_HALFSPACE, K_POLYTOPE, K_PRISM,
+    BIG, COVER_CAPSULES, COVER_SPHERES, K_BOX, K_CONE, K_CYLINDER, K_ELLIPSOID, K_HALFSPACE, K_POLYTOPE, K_PRISM,
     K_SPHERE, K_TORUS, K_TRIANGLE, M_COVER, M_GEOMETRY, S_CV_A, S_CV_B, S_CV_LINKS, S_CV_OUTA, S_CV_OUTB, S_CV_R,
     S_G_DATA, S_G_GEND, S_G_GHI, S_G_GLO, S_G_GSTART, S_G_HI, S_G_KINDS, S_G_LO, S_G_MARGINS, S_G_STARTS,
-    _capsules_batch, _capsules_collide, _capsules_query, _points_sdf, _spheres_batch, _spheres_collide, _spheres_query,
+    capsules_query_batch, capsules_collide, capsules_query, points_sdf, spheres_query_batch, spheres_collide, spheres_query,
     fused_check, geometry_views, pack_geometry,
 )
 from .robots import kernel_program
@@ -194,7 +194,7 @@ def _pack(pieces: list[Piece], piece_groups: list[tuple[int, int]] | None = None
             head = _frame(p["center"], p["rotation"]) + [p["major_radius"], p["minor_radius"], p["start"], p["end"]]
             add(K_TORUS, head + _polytope_data(v, f), v.min(axis=0), v.max(axis=0), m)
         elif piece.kind == "halfspace":
-            add(K_HALFSPACE, list(p["normal"]) + [p["offset"]], np.full(3, -_BIG), np.full(3, _BIG), m)
+            add(K_HALFSPACE, list(p["normal"]) + [p["offset"]], np.full(3, -BIG), np.full(3, BIG), m)
         elif piece.kind == "mesh":
             v, f = p["vertices"], p["faces"]
             tri = v[f]  # (F, 3, 3)
@@ -290,7 +290,7 @@ class FastChecker:
         pts = np.ascontiguousarray(np.atleast_2d(points), dtype=np.float64)
         if len(self._kinds) == 0:
             return np.full(len(pts), np.inf)
-        return _points_sdf(pts, self._kinds, self._starts, self._margins, self._data)
+        return points_sdf(pts, self._kinds, self._starts, self._margins, self._data)
 
     def _moving(self, robot: Any) -> np.ndarray | None:
         """Indices of the cover elements on moving links (None: all of them)."""
@@ -317,7 +317,7 @@ class FastChecker:
                 for k in range(c.shape[1]):
                     ck = np.ascontiguousarray(c[b:b + 1, k:k + 1])
                     rk = np.ascontiguousarray(r[b:b + 1, k:k + 1])
-                    if _spheres_query(ck, rk, 0, self._gi, self._gf, 0.0, 0.0) < 0.0:
+                    if spheres_query(ck, rk, 0, self._gi, self._gf, 0.0, 0.0) < 0.0:
                         out[b, links[k]] = True
             return out
         a, bb, r = robot.capsules_batch(qs)
@@ -329,7 +329,7 @@ class FastChecker:
                 ak = np.ascontiguousarray(a[b:b + 1, k:k + 1])
                 bk = np.ascontiguousarray(bb[b:b + 1, k:k + 1])
                 rk = np.ascontiguousarray(r[b:b + 1, k:k + 1])
-                if _capsules_query(ak, bk, rk, 0, self._gi, self._gf, 0.0, 0.0) < 0.0:
+                if capsules_query(ak, bk, rk, 0, self._gi, self._gf, 0.0, 0.0) < 0.0:
                     out[b, links[k]] = True
         return out
 
@@ -360,8 +360,8 @@ class FastChecker:
             return math.inf
         cover = self._cover(robot, q)
         if self.cover == "spheres":
-            return _spheres_query(cover[0], cover[1], 0, self._gi, self._gf, cap, stop_below)
-        return _capsules_query(cover[0], cover[1], cover[2], 0, self._gi, self._gf, cap, stop_below)
+            return spheres_query(cover[0], cover[1], 0, self._gi, self._gf, cap, stop_below)
+        return capsules_query(cover[0], cover[1], cover[2], 0, self._gi, self._gf, cap, stop_below)
 
     def _query_batch(self, robot: Any, qs: np.ndarray, cap: float, stop_below: float,
                      order: np.ndarray | None = None, first_only: bool = False) -> np.ndarray:
@@ -371,8 +371,8 @@ class FastChecker:
             order = np.arange(len(qs), dtype=np.int64)
         cover = self.prepare(robot, qs)
         if self.cover == "spheres":
-            return _spheres_batch(cover[0], cover[1], order, self._gi, self._gf, cap, stop_below, first_only)
-        return _capsules_batch(cover[0], cover[1], cover[2], order, self._gi, self._gf, cap, stop_below,
+            return spheres_query_batch(cover[0], cover[1], order, self._gi, self._gf, cap, stop_below, first_only)
+        return capsules_query_batch(cover[0], cover[1], cover[2], order, self._gi, self._gf, cap, stop_below,
                                first_only)
 
     # ---- the CollisionScene interface ----------------------------------------------------
@@ -408,8 +408,8 @@ class FastChecker:
         if len(self._kinds) == 0:
             return False
         if self.cover == "spheres":
-            return _spheres_collide(prepared[0], prepared[1], i, self._gi, self._gf)
-        return _capsules_collide(prepared[0], prepared[1], prepared[2], i, self._gi, self._gf)
+            return spheres_collide(prepared[0], prepared[1], i, self._gi, self._gf)
+        return capsules_collide(prepared[0], prepared[1], prepared[2], i, self._gi, self._gf)
 
     def min_distance(self, robot: Any, q: Sequence[float]) -> float:
         """Signed minimum distance (metres) between the robot's cover and the model:

@@ -4,14 +4,15 @@ Numba's on-disk cache (``cache=True``) checks only the source file a function is
 a cached kernel that calls a kernel of another file keeps a stale copy of it after that
 file changes. The fused validity kernels below call the robot kinematics and the
 closed-form distances, so every compiled function they reach lives here, and
-:mod:`planning.robots` and :mod:`planning.checker` import them.
+:mod:`planning.robots` and :mod:`planning.collision` import them (the names in
+``__all__``; nothing outside this file reaches for a name with a leading underscore).
 
 Three groups:
 
 - robot kinematics (batched forward kinematics, cover points, capsule distances,
   self-collision, the arm's displacement bound), used by :mod:`planning.robots`;
 - closed-form signed distances from points, spheres and capsules to the pieces of a
-  primitive model, used by :mod:`planning.checker` (see its module doc);
+  primitive model, used by :mod:`planning.collision.fast` (see its module doc);
 - *fused* kernels: a whole state-validity or motion-validity check in one compiled call,
   reading everything from a *program*, two flat buffers built once per (robot, checker)
   pair by :class:`ProgramBuilder` (see below). One call with four arguments costs well
@@ -31,6 +32,30 @@ import numba
 import numpy as np
 from numba import njit
 
+__all__ = [
+    # robot kinematics (planning.robots)
+    "arm_fk_kernel", "se3_fk_kernel", "points_kernel", "frames_kernel", "segment_distance",
+    "capsule_pairs_kernel", "capsule_overlap_kernel", "arm_displacement_kernel",
+    # closed-form distances to model pieces (planning.collision.fast)
+    "K_SPHERE", "K_BOX", "K_CYLINDER", "K_ELLIPSOID", "K_CONE", "K_PRISM", "K_POLYTOPE", "K_HALFSPACE",
+    "K_TRIANGLE", "K_TORUS", "TORUS_HULL_OFFSET", "BIG", "spheres_min", "segment_sdf_min", "capsules_min",
+    "pack_geometry", "geometry_views", "spheres_query", "capsules_query", "spheres_collide", "capsules_collide",
+    "spheres_query_batch", "capsules_query_batch", "points_sdf",
+    # fused-kernel programs: slots, meta entries, the builder
+    "N_SLOTS", "S_META", "S_LOWER", "S_UPPER", "S_BASE", "S_BODY_RADIUS", "S_ARM_A", "S_ARM_C", "S_ARM_PARENT",
+    "S_ARM_ORIGIN", "S_ARM_JTYPE", "S_ARM_AXIS", "S_LINKS1", "S_LINKS2", "S_Q1", "S_Q2", "S_QX", "S_SC_LINKS",
+    "S_SC_A", "S_SC_B", "S_SC_R", "S_SC_PAIRS", "S_SC_OUTA", "S_SC_OUTB", "S_D_LINKS", "S_D_LOCAL", "S_D_RADII",
+    "S_D_JOINTS", "S_D_REACH", "S_D_ANCESTORS", "S_D_CENTRES", "S_D_DV", "S_CV_LINKS", "S_CV_A", "S_CV_B",
+    "S_CV_R", "S_CV_OUTA", "S_CV_OUTB", "S_G_KINDS", "S_G_STARTS", "S_G_MARGINS", "S_G_DATA", "S_G_LO",
+    "S_G_HI", "S_G_GLO", "S_G_GHI", "S_G_GSTART", "S_G_GEND", "S_P_LINKS", "S_P_LOCAL", "S_P_OUT",
+    "M_ROBOT", "M_SELF", "M_COVER", "M_GEOMETRY", "META_SIZE", "ROBOT_SPHERE", "ROBOT_SE3", "ROBOT_ARM",
+    "COVER_SPHERES", "COVER_CAPSULES", "ProgramBuilder", "program_view",
+    # fused checks
+    "bisection_order_kernel", "fused_check", "fused_motion_states", "poses_from_transforms", "fused_pose_state",
+    # the raw scan's triangle grid (planning.collision.rawscan)
+    "triangle_boxes", "triangle_grid_build", "triangle_grid_query", "triangle_grid_touch",
+]
+
 # ---- robot kinematics -------------------------------------------------------------------------
 # The FCL checker poses the robot once per state, so single-configuration kinematics sits in
 # the planner's inner loop: numpy's per-call overhead on 4x4 matrices (~250 us for the
@@ -38,7 +63,7 @@ from numba import njit
 # compiled; batches run through them too.
 
 @numba.njit(cache=True)
-def _arm_fk_kernel(q, A, c, parent, origin, jtype, axis, base, out):  # pragma: no cover - compiled
+def arm_fk_kernel(q, A, c, parent, origin, jtype, axis, base, out):  # pragma: no cover - compiled
     nb, nq = q.shape
     nl = parent.shape[0]
     p = np.empty((3, 4))
@@ -93,7 +118,7 @@ def _arm_fk_kernel(q, A, c, parent, origin, jtype, axis, base, out):  # pragma: 
 
 
 @numba.njit(cache=True)
-def _se3_fk_kernel(q, base, out):  # pragma: no cover - compiled
+def se3_fk_kernel(q, base, out):  # pragma: no cover - compiled
     m = np.empty((3, 4))
     for b in range(q.shape[0]):
         w, x, y, z = q[b, 3], q[b, 4], q[b, 5], q[b, 6]
@@ -125,7 +150,7 @@ def _se3_fk_kernel(q, base, out):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True)
-def _points_kernel(links, index, local, out):  # pragma: no cover - compiled
+def points_kernel(links, index, local, out):  # pragma: no cover - compiled
     for b in range(links.shape[0]):
         for k in range(index.shape[0]):
             li = index[k]
@@ -135,7 +160,7 @@ def _points_kernel(links, index, local, out):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True)
-def _frames_kernel(links, index, local, out):  # pragma: no cover - compiled
+def frames_kernel(links, index, local, out):  # pragma: no cover - compiled
     for b in range(links.shape[0]):
         for k in range(index.shape[0]):
             li = index[k]
@@ -197,7 +222,7 @@ def _capsule_distance(a, b, n, i, j):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True)
-def _capsule_pairs_kernel(a, b, r, pairs, out):  # pragma: no cover - compiled
+def capsule_pairs_kernel(a, b, r, pairs, out):  # pragma: no cover - compiled
     for n in range(a.shape[0]):
         for p in range(pairs.shape[0]):
             i, j = pairs[p, 0], pairs[p, 1]
@@ -205,7 +230,7 @@ def _capsule_pairs_kernel(a, b, r, pairs, out):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True)
-def _capsule_overlap_kernel(a, b, r, pairs, out):  # pragma: no cover - compiled
+def capsule_overlap_kernel(a, b, r, pairs, out):  # pragma: no cover - compiled
     for n in range(a.shape[0]):
         hit = False
         for p in range(pairs.shape[0]):
@@ -217,7 +242,7 @@ def _capsule_overlap_kernel(a, b, r, pairs, out):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True)
-def _arm_displacement_kernel(links, centres, radii, joint_links, jtype, axis, reach, ancestors, dv):  # pragma: no cover - compiled
+def arm_displacement_kernel(links, centres, radii, joint_links, jtype, axis, reach, ancestors, dv):  # pragma: no cover - compiled
     # See ArmRobot.max_displacement: per sphere and reference end, a backward recursion
     # over its joints; the smaller end per sphere, the largest sphere.
     worst = 0.0
@@ -251,7 +276,7 @@ K_SPHERE, K_BOX, K_CYLINDER, K_ELLIPSOID, K_CONE, K_PRISM, K_POLYTOPE, K_HALFSPA
 # data of a K_TORUS piece: frame (12), major and minor radius, start and end angle, then the
 # K_POLYTOPE data of its hull (capsule queries use the hull: the sector is not convex)
 TORUS_HULL_OFFSET = 16
-_BIG = 1e300
+BIG = 1e300
 _GOLDEN_ITERATIONS = 40
 _NEWTON_ITERATIONS = 60
 
@@ -289,7 +314,7 @@ def _seg2(px, py, ax, ay, bx, by):
 @njit(cache=True, fastmath=False)
 def _poly2_sdf(data, off, k, px, py):
     """Signed distance to a convex CCW polygon of k vertices at data[off:off+2k]."""
-    worst = -_BIG
+    worst = -BIG
     for i in range(k):
         j = (i + 1) % k
         ax = data[off + 2 * i]
@@ -306,7 +331,7 @@ def _poly2_sdf(data, off, k, px, py):
             worst = s
     if worst <= 0.0:
         return worst
-    best = _BIG
+    best = BIG
     for i in range(k):
         j = (i + 1) % k
         d = _seg2(px, py, data[off + 2 * i], data[off + 2 * i + 1], data[off + 2 * j], data[off + 2 * j + 1])
@@ -414,7 +439,7 @@ def _torus_sector_sdf(data, off, x):
     if u <= a1 - a0:
         rho = math.sqrt(lx * lx + ly * ly)
         return math.sqrt((rho - big) ** 2 + lz * lz) - small
-    best = _BIG
+    best = BIG
     for a in (a0, a1):
         dx = lx - big * math.cos(a)
         dy = ly - big * math.sin(a)
@@ -471,7 +496,7 @@ def _sdf(kind, data, off, x):
         planes = off + 2
         verts = planes + 4 * nf
         faces = verts + 3 * nv
-        worst = -_BIG
+        worst = -BIG
         for f in range(nf):
             p = planes + 4 * f
             s = data[p] * x[0] + data[p + 1] * x[1] + data[p + 2] * x[2] - data[p + 3]
@@ -479,7 +504,7 @@ def _sdf(kind, data, off, x):
                 worst = s
         if worst <= 0.0:
             return worst
-        best = _BIG
+        best = BIG
         for f in range(nf):
             p = planes + 4 * f
             s = data[p] * x[0] + data[p + 1] * x[1] + data[p + 2] * x[2] - data[p + 3]
@@ -531,7 +556,7 @@ def _aabb_segment(a, b, lo, hi):
 
 
 @njit(cache=True, fastmath=False)
-def _spheres_min(centres, radii, kinds, starts, margins, data, lo, hi, glo, ghi, gstart, gend, cap, stop_below):
+def spheres_min(centres, radii, kinds, starts, margins, data, lo, hi, glo, ghi, gstart, gend, cap, stop_below):
     """min over spheres and pieces of (signed distance - radius - margin), or ``cap`` if
     none is below it.
 
@@ -556,7 +581,7 @@ def _spheres_min(centres, radii, kinds, starts, margins, data, lo, hi, glo, ghi,
 
 
 @njit(cache=True, fastmath=False)
-def _segment_sdf_min(kind, data, off, a, b):
+def segment_sdf_min(kind, data, off, a, b):
     """min over t in [0, 1] of the piece's signed distance at a + t (b - a) (golden section,
     exact for convex pieces; a torus sector answers for its convex hull, the solid FCL
     checks, which contains it)."""
@@ -600,7 +625,7 @@ def _segment_sdf_min(kind, data, off, a, b):
 
 
 @njit(cache=True, fastmath=False)
-def _capsules_min(a, b, radii, kinds, starts, margins, data, lo, hi, glo, ghi, gstart, gend, cap, stop_below):
+def capsules_min(a, b, radii, kinds, starts, margins, data, lo, hi, glo, ghi, gstart, gend, cap, stop_below):
     best = cap
     for s in range(a.shape[0]):
         r = radii[s]
@@ -610,7 +635,7 @@ def _capsules_min(a, b, radii, kinds, starts, margins, data, lo, hi, glo, ghi, g
             for p in range(gstart[g], gend[g]):
                 if _aabb_segment(a[s], b[s], lo[p], hi[p]) - r >= best:
                     continue
-                v = _segment_sdf_min(kinds[p], data, starts[p], a[s], b[s]) - margins[p] - r
+                v = segment_sdf_min(kinds[p], data, starts[p], a[s], b[s]) - margins[p] - r
                 if v < best:
                     best = v
                     if best < stop_below:
@@ -623,7 +648,7 @@ def _capsules_min(a, b, radii, kinds, starts, margins, data, lo, hi, glo, ghi, g
 # few tens of pieces):
 #   gi int64:   [n, g, kinds (n), starts (n), gstart (g), gend (g)]
 #   gf float64: [margins (n), lo (n, 3), hi (n, 3), glo (g, 3), ghi (g, 3), data]
-# n pieces in g groups (one group per model piece, see planning.checker._pack).
+# n pieces in g groups (one group per model piece, see planning.collision.fast.pack_pieces).
 
 def pack_geometry(kinds, starts, margins, data, lo, hi, glo, ghi, gstart, gend) -> tuple[np.ndarray, np.ndarray]:
     """The buffers ``(gi, gf)`` of a packed model (layout in the comment above)."""
@@ -658,50 +683,50 @@ def geometry_views(gi, gf):  # pragma: no cover - compiled
 
 
 @njit(cache=True, fastmath=False)
-def _spheres_query(centres, radii, i, gi, gf, cap, stop_below):
-    """_spheres_min of configuration i of centres (B, K, 3) / radii (B, K) against the
+def spheres_query(centres, radii, i, gi, gf, cap, stop_below):
+    """spheres_min of configuration i of centres (B, K, 3) / radii (B, K) against the
     packed model (gi, gf)."""
     kinds, starts, margins, data, lo, hi, glo, ghi, gstart, gend = geometry_views(gi, gf)
-    return _spheres_min(centres[i], radii[i], kinds, starts, margins, data, lo, hi, glo, ghi, gstart, gend,
+    return spheres_min(centres[i], radii[i], kinds, starts, margins, data, lo, hi, glo, ghi, gstart, gend,
                         cap, stop_below)
 
 
 @njit(cache=True, fastmath=False)
-def _capsules_query(a, b, radii, i, gi, gf, cap, stop_below):
-    """_capsules_min of configuration i of a, b (B, K, 3) / radii (B, K) against the
+def capsules_query(a, b, radii, i, gi, gf, cap, stop_below):
+    """capsules_min of configuration i of a, b (B, K, 3) / radii (B, K) against the
     packed model (gi, gf)."""
     kinds, starts, margins, data, lo, hi, glo, ghi, gstart, gend = geometry_views(gi, gf)
-    return _capsules_min(a[i], b[i], radii[i], kinds, starts, margins, data, lo, hi, glo, ghi, gstart, gend,
+    return capsules_min(a[i], b[i], radii[i], kinds, starts, margins, data, lo, hi, glo, ghi, gstart, gend,
                          cap, stop_below)
 
 
 @njit(cache=True, fastmath=False)
-def _spheres_collide(centres, radii, i, gi, gf):
+def spheres_collide(centres, radii, i, gi, gf):
     """Whether configuration i of centres (B, K, 3) / radii (B, K) touches the packed
-    model: _spheres_query(..., 0.0, 0.0) < 0.0 with two arguments fewer to unbox (the
+    model: spheres_query(..., 0.0, 0.0) < 0.0 with two arguments fewer to unbox (the
     benchmark's tight loop)."""
     kinds, starts, margins, data, lo, hi, glo, ghi, gstart, gend = geometry_views(gi, gf)
-    return _spheres_min(centres[i], radii[i], kinds, starts, margins, data, lo, hi, glo, ghi, gstart, gend,
+    return spheres_min(centres[i], radii[i], kinds, starts, margins, data, lo, hi, glo, ghi, gstart, gend,
                         0.0, 0.0) < 0.0
 
 
 @njit(cache=True, fastmath=False)
-def _capsules_collide(a, b, radii, i, gi, gf):
-    """_capsules_query(..., 0.0, 0.0) < 0.0, as _spheres_collide."""
+def capsules_collide(a, b, radii, i, gi, gf):
+    """capsules_query(..., 0.0, 0.0) < 0.0, as spheres_collide."""
     kinds, starts, margins, data, lo, hi, glo, ghi, gstart, gend = geometry_views(gi, gf)
-    return _capsules_min(a[i], b[i], radii[i], kinds, starts, margins, data, lo, hi, glo, ghi, gstart, gend,
+    return capsules_min(a[i], b[i], radii[i], kinds, starts, margins, data, lo, hi, glo, ghi, gstart, gend,
                          0.0, 0.0) < 0.0
 
 
 @njit(cache=True, fastmath=False)
-def _spheres_batch(centres, radii, order, gi, gf, cap, stop_below, first_only):
+def spheres_query_batch(centres, radii, order, gi, gf, cap, stop_below, first_only):
     """Per configuration (B, K, 3) / (B, K): the capped minimum against the packed model
     (gi, gf); with ``first_only`` stop at the first configuration (in ``order``) below
     ``stop_below``."""
     kinds, starts, margins, data, lo, hi, glo, ghi, gstart, gend = geometry_views(gi, gf)
     out = np.full(centres.shape[0], cap)
     for i in order:
-        out[i] = _spheres_min(centres[i], radii[i], kinds, starts, margins, data, lo, hi, glo, ghi,
+        out[i] = spheres_min(centres[i], radii[i], kinds, starts, margins, data, lo, hi, glo, ghi,
                               gstart, gend, cap, stop_below)
         if first_only and out[i] < stop_below:
             break
@@ -709,11 +734,11 @@ def _spheres_batch(centres, radii, order, gi, gf, cap, stop_below, first_only):
 
 
 @njit(cache=True, fastmath=False)
-def _capsules_batch(a, b, radii, order, gi, gf, cap, stop_below, first_only):
+def capsules_query_batch(a, b, radii, order, gi, gf, cap, stop_below, first_only):
     kinds, starts, margins, data, lo, hi, glo, ghi, gstart, gend = geometry_views(gi, gf)
     out = np.full(a.shape[0], cap)
     for i in order:
-        out[i] = _capsules_min(a[i], b[i], radii[i], kinds, starts, margins, data, lo, hi, glo, ghi,
+        out[i] = capsules_min(a[i], b[i], radii[i], kinds, starts, margins, data, lo, hi, glo, ghi,
                                gstart, gend, cap, stop_below)
         if first_only and out[i] < stop_below:
             break
@@ -721,10 +746,10 @@ def _capsules_batch(a, b, radii, order, gi, gf, cap, stop_below, first_only):
 
 
 @njit(cache=True, fastmath=False)
-def _points_sdf(points, kinds, starts, margins, data):
+def points_sdf(points, kinds, starts, margins, data):
     out = np.empty(points.shape[0])
     for i in range(points.shape[0]):
-        best = _BIG
+        best = BIG
         for p in range(kinds.shape[0]):
             v = _sdf(kinds[p], data, starts[p], points[i]) - margins[p]
             if v < best:
@@ -741,7 +766,7 @@ def _points_sdf(points, kinds, starts, margins, data):
 # accessors below (views, no copies); "scratch" slots are work space the kernels write.
 
 N_SLOTS = 64
-# robot (filled by planning.robots.kernel_program)
+# robot (filled by the robot's kernel_program method, planning.robots)
 S_META = 0          # int: M_* entries (robot type, self-collision flag, cover, model not empty)
 S_LOWER = 1         # float (n,): bounds (position bounds for SE(3))
 S_UPPER = 2
@@ -780,7 +805,7 @@ S_CV_B = 34         # float (K, 3): capsule ends b
 S_CV_R = 35         # float (K,)
 S_CV_OUTA = 36      # scratch float (1, K, 3)
 S_CV_OUTB = 37
-# model geometry (planning.checker's packed pieces)
+# model geometry (planning.collision.fast's packed pieces)
 S_G_KINDS = 40
 S_G_STARTS = 41
 S_G_MARGINS = 42
@@ -791,7 +816,7 @@ S_G_GLO = 46
 S_G_GHI = 47
 S_G_GSTART = 48
 S_G_GEND = 49
-# FCL poses (filled by planning.scene: the robot shapes it checks)
+# FCL poses (filled by planning.collision.scene: the robot shapes it checks)
 S_P_LINKS = 52      # int (S,)
 S_P_LOCAL = 53      # float (S, 4, 4)
 S_P_OUT = 54        # output float (S, 7): tx ty tz qw qx qy qz per shape
@@ -895,7 +920,7 @@ def _i2(ib, s):  # pragma: no cover - compiled
 
 @njit(cache=True)
 def bisection_order_kernel(n):  # pragma: no cover - compiled
-    """planning.validate.bisection_order, compiled: the end first, then the midpoints of
+    """planning.collision.motion.bisection_order, compiled: the end first, then the midpoints of
     ever finer halves (breadth first), then index 0 (the only index never a midpoint)."""
     order = np.empty(max(n, 0), dtype=np.int64)
     if n <= 0:
@@ -953,10 +978,10 @@ def _link_transforms(qs, fb, ib, links):  # pragma: no cover - compiled
     kind = _i1(ib, S_META)[M_ROBOT]
     base = _f2(fb, ib, S_BASE)
     if kind == ROBOT_ARM:
-        _arm_fk_kernel(qs, _f2(fb, ib, S_ARM_A), _f1(fb, ib, S_ARM_C), _i1(ib, S_ARM_PARENT),
+        arm_fk_kernel(qs, _f2(fb, ib, S_ARM_A), _f1(fb, ib, S_ARM_C), _i1(ib, S_ARM_PARENT),
                        _f3(fb, ib, S_ARM_ORIGIN), _i1(ib, S_ARM_JTYPE), _f2(fb, ib, S_ARM_AXIS), base, links)
     elif kind == ROBOT_SE3:
-        _se3_fk_kernel(qs, base, links)
+        se3_fk_kernel(qs, base, links)
     else:
         for b in range(qs.shape[0]):
             _sphere_link(qs, base, links, b)
@@ -970,8 +995,8 @@ def _self_collides(links, fb, ib):  # pragma: no cover - compiled
     b = _f3(fb, ib, S_SC_OUTB)
     r = _f1(fb, ib, S_SC_R)
     pairs = _i2(ib, S_SC_PAIRS)
-    _points_kernel(links, sl, _f2(fb, ib, S_SC_A), a)
-    _points_kernel(links, sl, _f2(fb, ib, S_SC_B), b)
+    points_kernel(links, sl, _f2(fb, ib, S_SC_A), a)
+    points_kernel(links, sl, _f2(fb, ib, S_SC_B), b)
     for p in range(pairs.shape[0]):
         i, j = pairs[p, 0], pairs[p, 1]
         if _capsule_distance(a, b, 0, i, j) < r[i] + r[j]:
@@ -1007,7 +1032,7 @@ def _displacement(q1, q2, fb, ib):  # pragma: no cover - compiled
     links = _f4(fb, ib, S_LINKS2)
     _link_transforms(qs, fb, ib, links)
     centres = _f3(fb, ib, S_D_CENTRES)
-    _points_kernel(links, _i1(ib, S_D_LINKS), _f2(fb, ib, S_D_LOCAL), centres)
+    points_kernel(links, _i1(ib, S_D_LINKS), _f2(fb, ib, S_D_LOCAL), centres)
     A = _f2(fb, ib, S_ARM_A)
     joints = _i1(ib, S_D_JOINTS)
     dv = _f1(fb, ib, S_D_DV)
@@ -1016,13 +1041,13 @@ def _displacement(q1, q2, fb, ib):  # pragma: no cover - compiled
         for k in range(A.shape[1]):
             s += (q2[k] - q1[k]) * A[joints[j], k]
         dv[j] = abs(s)
-    return _arm_displacement_kernel(links, centres, _f1(fb, ib, S_D_RADII), joints, _i1(ib, S_ARM_JTYPE),
+    return arm_displacement_kernel(links, centres, _f1(fb, ib, S_D_RADII), joints, _i1(ib, S_ARM_JTYPE),
                                     _f2(fb, ib, S_ARM_AXIS), _f1(fb, ib, S_D_REACH), _i2(ib, S_D_ANCESTORS), dv)
 
 
 @njit(cache=True, error_model="numpy")
 def _slerp_setup(q1, q2):  # pragma: no cover - compiled
-    """planning.validate.interpolate_states' rotation set-up: unit quaternions on the
+    """RigidBodyRobot.interpolate's rotation set-up: unit quaternions on the
     shorter arc, and the arc's angle (-1: the linear branch)."""
     qa = np.empty(4)
     qb = np.empty(4)
@@ -1045,7 +1070,7 @@ def _slerp_setup(q1, q2):  # pragma: no cover - compiled
 
 @njit(cache=True, error_model="numpy")
 def _interpolate(q1, q2, t, se3, qa, qb, theta, x):  # pragma: no cover - compiled
-    """The state a fraction t along q1 -> q2 into x (interpolate_states' arithmetic)."""
+    """The state a fraction t along q1 -> q2 into x (the arithmetic of the robots' interpolate methods)."""
     if not se3:
         for k in range(q1.shape[0]):
             x[k] = q1[k] + t * (q2[k] - q1[k])
@@ -1068,7 +1093,7 @@ def _interpolate(q1, q2, t, se3, qa, qb, theta, x):  # pragma: no cover - compil
 
 @njit(cache=True, error_model="numpy", inline="always")
 def _motion_count(q1, q2, resolution, fb, ib):  # pragma: no cover - compiled
-    """planning.validate.motion_parameters' state count."""
+    """planning.collision.motion.motion_parameters' state count."""
     d = _displacement(q1, q2, fb, ib)
     if math.isfinite(d):
         return max(1, int(math.ceil(d / resolution)))
@@ -1144,13 +1169,13 @@ def fused_check(q1, q2, resolution, fb, ib, clearance, motion):  # pragma: no co
             continue
         if meta[M_COVER] == COVER_SPHERES:
             if not direct:
-                _points_kernel(links, cv_links, _f2(fb, ib, S_CV_A), a)
-            d = _spheres_min(a[0], radii, kinds, starts, margins, data, lo, hi, glo, ghi, gstart, gend,
+                points_kernel(links, cv_links, _f2(fb, ib, S_CV_A), a)
+            d = spheres_min(a[0], radii, kinds, starts, margins, data, lo, hi, glo, ghi, gstart, gend,
                              clearance, clearance)
         else:
-            _points_kernel(links, cv_links, _f2(fb, ib, S_CV_A), a)
-            _points_kernel(links, cv_links, _f2(fb, ib, S_CV_B), b)
-            d = _capsules_min(a[0], b[0], radii, kinds, starts, margins, data, lo, hi, glo, ghi, gstart, gend,
+            points_kernel(links, cv_links, _f2(fb, ib, S_CV_A), a)
+            points_kernel(links, cv_links, _f2(fb, ib, S_CV_B), b)
+            d = capsules_min(a[0], b[0], radii, kinds, starts, margins, data, lo, hi, glo, ghi, gstart, gend,
                               clearance, clearance)
         if d < clearance:
             return False, k + 1
@@ -1160,7 +1185,7 @@ def fused_check(q1, q2, resolution, fb, ib, clearance, motion):  # pragma: no co
 @njit(cache=True, error_model="numpy")
 def fused_motion_states(q1, q2, resolution, fb, ib):  # pragma: no cover - compiled
     """The states of a motion check in the order they are checked: (n, dof), bisection
-    order (what planning.validate computes for CollisionScene.motion_valid)."""
+    order (what planning.collision.motion computes for CollisionScene.motion_valid)."""
     n = _motion_count(q1, q2, resolution, fb, ib)
     se3 = _i1(ib, S_META)[M_ROBOT] == ROBOT_SE3
     qa, qb, theta = _slerp_setup(q1, q2) if se3 else (np.zeros(4), np.zeros(4), -1.0)
@@ -1242,7 +1267,7 @@ def fused_pose_state(q, fb, ib):  # pragma: no cover - compiled
     return True
 
 
-# ---- the raw scan's triangle grid (planning.rawcheck) --------------------------------------
+# ---- the raw scan's triangle grid (planning.collision.rawscan) --------------------------------------
 # A uniform grid of cells of side h over the triangles' bounding boxes: each triangle is
 # listed in every cell its box overlaps (CSR: cell_start, items). A query box visits only
 # the cells it overlaps, so re-checking a path costs in proportion to the path, not the scan.

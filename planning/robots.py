@@ -41,8 +41,8 @@ from .kernels import (
     S_ARM_JTYPE, S_ARM_ORIGIN, S_ARM_PARENT, S_BASE, S_BODY_RADIUS, S_D_ANCESTORS, S_D_CENTRES, S_D_DV,
     S_D_JOINTS, S_D_LINKS, S_D_LOCAL, S_D_RADII, S_D_REACH, S_LINKS1, S_LINKS2, S_LOWER, S_Q1, S_Q2, S_QX,
     S_SC_A, S_SC_B, S_SC_LINKS, S_SC_OUTA, S_SC_OUTB, S_SC_PAIRS, S_SC_R, S_UPPER, ProgramBuilder,
-    _arm_displacement_kernel, _arm_fk_kernel, _capsule_overlap_kernel, _capsule_pairs_kernel, _frames_kernel,
-    _points_kernel, _se3_fk_kernel,
+    arm_displacement_kernel, arm_fk_kernel, capsule_overlap_kernel, capsule_pairs_kernel, frames_kernel,
+    points_kernel, se3_fk_kernel,
 )
 from .kernels import segment_distance  # noqa: F401 - public here since before the kernels moved
 
@@ -625,7 +625,7 @@ class Robot(abc.ABC):
         """World transforms of every shape (link @ local); qs (B, dof) -> (B, S, 4, 4)."""
         links = self.link_transforms_batch(qs)
         out = np.empty((len(links), len(self.shapes), 4, 4))
-        _frames_kernel(links, self._shape_link_index, self._shape_locals, out)
+        frames_kernel(links, self._shape_link_index, self._shape_locals, out)
         return out
 
     def shape_transforms(self, q: np.ndarray) -> np.ndarray:
@@ -635,7 +635,7 @@ class Robot(abc.ABC):
     @staticmethod
     def _apply(links: np.ndarray, index: np.ndarray, local: np.ndarray) -> np.ndarray:
         out = np.empty((len(links), len(index), 3))
-        _points_kernel(links, index, local, out)
+        points_kernel(links, index, local, out)
         return out
 
     def spheres_batch(self, qs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -682,7 +682,7 @@ class Robot(abc.ABC):
         out = np.zeros(len(qs), dtype=np.bool_)
         if len(self.self_collision_capsule_pairs):
             a, b, r = self.capsules_batch(qs)
-            _capsule_overlap_kernel(a, b, r, self.self_collision_capsule_pairs, out)
+            capsule_overlap_kernel(a, b, r, self.self_collision_capsule_pairs, out)
         return out
 
     def in_self_collision(self, q: np.ndarray) -> bool:
@@ -816,7 +816,7 @@ class RigidBodyRobot(Robot):
         a zero quaternion read as the identity)."""
         q = self._as_batch(qs)
         out = np.empty((len(q), 1, 4, 4))
-        _se3_fk_kernel(q, self.base, out)
+        se3_fk_kernel(q, self.base, out)
         return out
 
     @staticmethod
@@ -1194,7 +1194,7 @@ class ArmRobot(Robot):
         """
         q = self._as_batch(qs)
         out = np.empty((len(q), len(self.link_names), 4, 4))
-        _arm_fk_kernel(q, self._A, self._c, self._parent, self._origin, self._jtype, self._axis, self.base, out)
+        arm_fk_kernel(q, self._A, self._c, self._parent, self._origin, self._jtype, self._axis, self.base, out)
         return out
 
     def _joint_reach(self) -> np.ndarray:
@@ -1230,7 +1230,7 @@ class ArmRobot(Robot):
         dv = np.abs((b - a) @ self._A.T)[self._joint_links]
         links = self.link_transforms_batch(np.stack([a, b]))
         centres = self._apply(links, self.sphere_links, self.sphere_centres_local)
-        return _arm_displacement_kernel(links, centres, self.sphere_radii, self._joint_links, self._jtype,
+        return arm_displacement_kernel(links, centres, self.sphere_radii, self._joint_links, self._jtype,
                                         self._axis, self._reach, self._sphere_ancestors, dv)
 
     # -- self-collision filter
@@ -1292,7 +1292,7 @@ def _capsule_pair_distances(robot: Robot, pairs: np.ndarray, qs: np.ndarray) -> 
     out = np.empty((len(qs), len(pairs)))
     if len(pairs):
         a, b, r = robot.capsules_batch(qs)
-        _capsule_pairs_kernel(a, b, r, _ro(np.array(pairs, dtype=np.int64)), out)
+        capsule_pairs_kernel(a, b, r, _ro(np.array(pairs, dtype=np.int64)), out)
     return out
 
 

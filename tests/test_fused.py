@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from planning.checker import FastChecker, _pack
-from planning.kernels import _capsules_min, _spheres_min
+from planning.kernels import capsules_min, spheres_min
 from planning.planner import _space, _state_reader, _write
 from planning.robots import SphereRobot, make_robot
 from planning.scene import model_scene
@@ -209,8 +209,8 @@ def test_packed_model_queries_are_exactly_the_ten_array_kernels(checkers, rng, n
 
     def reference(cover, i, cap, stop):
         if name == "fast":
-            return _spheres_min(cover[0][i], cover[1][i], *geometry, cap, stop)
-        return _capsules_min(cover[0][i], cover[1][i], cover[2][i], *geometry, cap, stop)
+            return spheres_min(cover[0][i], cover[1][i], *geometry, cap, stop)
+        return capsules_min(cover[0][i], cover[1][i], cover[2][i], *geometry, cap, stop)
 
     d = np.array([reference(prep, i, np.inf, -np.inf) for i in range(n)])
     hit = np.array([reference(prep, i, 0.0, 0.0) < 0.0 for i in range(n)])

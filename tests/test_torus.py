@@ -157,7 +157,7 @@ def test_fast_checker_and_fcl_agree_with_brute_force():
 
 def test_capsule_queries_answer_for_the_sector_hulls_a_superset():
     from planning.checker import FastChecker
-    from planning.kernels import K_TORUS, _segment_sdf_min
+    from planning.kernels import K_TORUS, segment_sdf_min
 
     rng = np.random.default_rng(sweep(7))
     t = _elbow(rng)
@@ -167,7 +167,7 @@ def test_capsule_queries_answer_for_the_sector_hulls_a_superset():
     s = np.linspace(0, 1, 201)[:, None]
     for x, y in zip(a, b):
         exact = t.solid_signed_distance(x + s * (y - x)).min()  # dense samples of the segment
-        got = min(_segment_sdf_min(k, checker._data, o, x, y) - 0.0
+        got = min(segment_sdf_min(k, checker._data, o, x, y) - 0.0
                   for k, o in zip(checker._kinds, checker._starts))
         # conservative (hulls contain the solid; 1 mm of sampling slack) and tight (excess < 4 mm)
         assert got <= exact + 1e-3
