@@ -6,18 +6,21 @@ from __future__ import annotations
 import json
 import math
 import os
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from worldmodel.atomic import write_text
 from worldmodel.errors import InputError
 from worldmodel.jsonfile import read_json
+
+if TYPE_CHECKING:
+    from .planner import PlanResult
 
 FORMAT = "worldmodel-path"
 VERSION = 1
 REQUIRED = ("solved", "exact", "robot", "planner", "seconds", "validity_checks", "states")
 
 
-def path_dict(result: Any, robot: str, **extra: Any) -> dict[str, Any]:
+def path_dict(result: PlanResult, robot: str, **extra: Any) -> dict[str, Any]:
     """The JSON dict of a :class:`~planning.planner.PlanResult` for robot spec ``robot``;
     ``extra`` adds optional fields (``margin``, ``valid_against_raw``, ...)."""
     d: dict[str, Any] = {

@@ -1,9 +1,9 @@
 """OMPL set-up: planners by name, state spaces from robots, motion validation by robot motion.
 
-Any checker with ``validity_checker(robot, clearance)`` and
-``motion_valid(robot, q1, q2, resolution, clearance)`` plans: a
-:class:`~planning.scene.CollisionScene` (model, raw mesh, octree) or a
-:class:`~planning.checker.FastChecker`.
+Any :class:`~planning.collision.protocol.Checker` plans (it is asked for
+``validity_checker(robot, clearance)`` and ``motion_valid(robot, q1, q2, resolution,
+clearance)``): a :class:`~planning.collision.scene.CollisionScene` (model, raw mesh, octree)
+or a :class:`~planning.collision.fast.FastChecker`.
 
 Motion validation. OMPL's default checks a motion at states 1 % of the space's extent apart
 (about 6 cm in a 4 m room), so a path may clip an obstacle between two checked states. Here
@@ -20,7 +20,7 @@ the clearance it must keep:
   that below ``intrusion`` (0.5 mm by default): ``d = 2 sqrt(2 r delta - delta^2)``.
 
 State conversion. OMPL hands the callbacks its states; they are copied into numpy buffers
-with one ``serialize`` call each (:func:`_state_reader`) and passed to the checker as they are,
+with one ``serialize`` call each (:func:`state_reader`) and passed to the checker as they are,
 which takes a (dof,) float64 array without conversion.
 
 Seeds: OMPL lets the global seed be set once per process, before any sampling
@@ -33,7 +33,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -43,6 +43,8 @@ from ompl import geometric as og
 from ompl import util as ou
 
 from worldmodel.errors import InputError
+
+from .collision.protocol import Checker, RobotLike
 
 _CANDIDATES = ("RRTConnect", "RRT", "RRTstar", "PRM", "PRMstar", "BITstar", "KPIECE1", "BKPIECE1",
                "LBKPIECE1", "EST", "BiEST", "SBL", "LazyPRM", "LazyPRMstar", "InformedRRTstar",
@@ -122,9 +124,12 @@ def restart_ompl_stream(seed: int, run: int = 0) -> bool:
     return True
 
 
-def default_resolution(robot: Any, clearance: float = 0.0, intrusion: float = DEFAULT_INTRUSION) -> float:
-    """Robot motion (metres) allowed between two checked states of a motion (module doc)."""
-    r = float(getattr(robot, "characteristic_length", 0.0) or 0.0)
+def default_resolution(robot: RobotLike, clearance: float = 0.0, intrusion: float = DEFAULT_INTRUSION) -> float:
+    """Robot motion (metres) allowed between two checked states of a motion (module doc).
+
+    Raises ValueError for a robot without a characteristic length and no clearance.
+    """
+    r = float(robot.characteristic_length or 0.0)
     d = math.inf
     if clearance > 0:
         d = float(clearance)
@@ -132,7 +137,7 @@ def default_resolution(robot: Any, clearance: float = 0.0, intrusion: float = DE
         delta = min(float(intrusion), r)
         d = min(d, 2.0 * math.sqrt(max(2 * r * delta - delta * delta, 0.0)))
     if not math.isfinite(d) or d <= 0:
-        raise InputError(f"robot {getattr(robot, 'name', '?')}: cannot derive a motion-check resolution; give one")
+        raise ValueError(f"robot {robot.name}: cannot derive a motion-check resolution; give one")
     return d
 
 
@@ -180,11 +185,13 @@ class PlanResult:
     extra: dict[str, Any] = field(default_factory=dict)
 
 
-def _space(robot: Any):
+def state_space(robot: RobotLike) -> ob.StateSpace:
+    """OMPL's state space of ``robot`` (real vector, or SE(3) with position bounds), with
+    its bounds. Raises ValueError for infinite bounds."""
     lo = np.asarray(robot.lower, dtype=np.float64)
     hi = np.asarray(robot.upper, dtype=np.float64)
     if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
-        raise InputError(f"robot {robot.name}: planning needs finite bounds (give them with with_bounds)")
+        raise ValueError(f"robot {robot.name}: planning needs finite bounds (give them with with_bounds)")
     if robot.space == "se3":
         space = ob.SE3StateSpace()
         bounds = ob.RealVectorBounds(3)
@@ -198,7 +205,7 @@ def _space(robot: Any):
     return space
 
 
-def _element_reader(robot: Any):
+def _element_reader(robot: RobotLike) -> Callable[[Any], np.ndarray]:
     dof = int(robot.dof)
     if robot.space == "se3":
         def read(s) -> np.ndarray:
@@ -212,7 +219,7 @@ def _element_reader(robot: Any):
     return read
 
 
-def _state_reader(robot: Any, space):
+def state_reader(robot: RobotLike, space: ob.StateSpace) -> Callable[[Any], np.ndarray]:
     """A function ``state -> (dof,) float64 array`` for the planner's callbacks.
 
     ``space.serialize`` copies a state's values into memory in one call (OMPL's own
@@ -229,7 +236,7 @@ def _state_reader(robot: Any, space):
         capsule = _capsule(raw)
         probe = space.allocState()
         values = np.array([0.5, -1.5, 2.5, 0.5, 0.5, -0.5, 0.5] if se3 else np.arange(1.0, dof + 1.0))
-        _write(robot, probe, values)
+        write_state(robot, probe, values)
         space.serialize(capsule, probe)
         layout_ok = np.array_equal(raw[_OMPL_SE3_ORDER] if se3 else raw, values)
     except (TypeError, ValueError, AttributeError, OSError):
@@ -263,7 +270,8 @@ def _capsule(buffer: np.ndarray):
     return new(buffer.ctypes.data, _NB_VOID_CAPSULE, None)
 
 
-def _write(robot: Any, s, q: np.ndarray) -> None:
+def write_state(robot: RobotLike, s: Any, q: np.ndarray) -> None:
+    """Write configuration ``q`` (dof,) into OMPL state ``s`` of :func:`state_space`."""
     if robot.space == "se3":
         s.setXYZ(float(q[0]), float(q[1]), float(q[2]))
         r = s.rotation()
@@ -273,14 +281,8 @@ def _write(robot: Any, s, q: np.ndarray) -> None:
             s[i] = float(v)
 
 
-def _configuration(robot: Any, q: Sequence[float], what: str) -> np.ndarray:
-    check = getattr(robot, "check_configuration", None)
-    if check is not None:
-        a = check(q, what)
-    else:
-        a = np.asarray(q, dtype=np.float64).ravel()
-        if a.shape != (int(robot.dof),) or not np.all(np.isfinite(a)):
-            raise InputError(f"{what}: robot {robot.name} needs {robot.dof} finite values, got {list(q)!r}")
+def _configuration(robot: RobotLike, q: Sequence[float], what: str) -> np.ndarray:
+    a = robot.check_configuration(q, what)
     lo = np.asarray(robot.lower, dtype=np.float64)
     hi = np.asarray(robot.upper, dtype=np.float64)
     x = a[: len(lo)]
@@ -289,16 +291,18 @@ def _configuration(robot: Any, q: Sequence[float], what: str) -> np.ndarray:
     return a
 
 
-def plan(robot: Any, checker: Any, start: Sequence[float], goal: Sequence[float], planner: str = DEFAULT_PLANNER,
+def plan(robot: RobotLike, checker: Checker, start: Sequence[float], goal: Sequence[float], planner: str = DEFAULT_PLANNER,
          time_limit: float = 5.0, seed: int = 0, simplify: bool = True, clearance: float = 0.0,
          resolution: float | None = None, intrusion: float = DEFAULT_INTRUSION) -> PlanResult:
     """Plan a collision-free motion with OMPL.
 
     Parameters
     ----------
-    robot : planning.robots.Robot
+    robot : RobotLike
         With finite bounds (``with_bounds`` for sphere and rigid-body robots).
-    checker : CollisionScene or FastChecker
+    checker : Checker
+        A :class:`~planning.collision.scene.CollisionScene` or
+        :class:`~planning.collision.fast.FastChecker`.
     start, goal : (dof,) float
         Configurations (SE(3): x, y, z, qw, qx, qy, qz).
     planner : str
@@ -325,8 +329,10 @@ def plan(robot: Any, checker: Any, start: Sequence[float], goal: Sequence[float]
     Raises
     ------
     InputError
-        Unknown planner, bad time limit, a start or goal of the wrong size or outside the
-        bounds, infinite bounds.
+        Unknown planner, bad time limit, clearance or resolution, a start or goal of the
+        wrong size or outside the bounds.
+    ValueError
+        Infinite bounds (the caller sets them).
     """
     if planner not in PLANNERS:
         raise InputError(f"unknown planner {planner!r} (available: {', '.join(sorted(PLANNERS))})")
@@ -341,9 +347,9 @@ def plan(robot: Any, checker: Any, start: Sequence[float], goal: Sequence[float]
         raise InputError(f"resolution must be positive, got {resolution}")
 
     seed_ompl(seed)
-    space = _space(robot)
+    space = state_space(robot)
     si = ob.SpaceInformation(space)
-    read, read_a, read_b = (_state_reader(robot, space) for _ in range(3))
+    read, read_a, read_b = (state_reader(robot, space) for _ in range(3))
     valid_q = checker.validity_checker(robot, clearance)
     motion_valid = checker.motion_valid
     # the first queries build the checker's per-robot state (FCL bodies, ignored links,
@@ -375,8 +381,8 @@ def plan(robot: Any, checker: Any, start: Sequence[float], goal: Sequence[float]
     si.setup()
     ss = og.SimpleSetup(si)
     s0, s1 = space.allocState(), space.allocState()
-    _write(robot, s0, q_start)
-    _write(robot, s1, q_goal)
+    write_state(robot, s0, q_start)
+    write_state(robot, s1, q_goal)
     ss.setStartAndGoalStates(s0, s1)
     ss.setPlanner(PLANNERS[planner](si))
 

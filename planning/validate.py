@@ -4,27 +4,30 @@ A path is a list of waypoints joined by straight motions in configuration space 
 for joint spaces, linear position and spherical-linear rotation for SE(3), as OMPL
 interpolates). :func:`check_path` re-checks it at states so close that no point of the
 robot moves more than ``step`` metres between two of them (``robot.max_displacement``;
-1 mm by default), against any checker with ``collide_batch`` — a
-:class:`~planning.scene.CollisionScene` of the raw triangulated scan or of the ground truth,
-or a :class:`~planning.checker.FastChecker`.
+1 mm by default, :data:`VALIDATION_STEP`), against any checker with ``collide_batch`` — a
+:class:`~planning.collision.scene.CollisionScene` of the raw triangulated scan or of the
+ground truth, a :class:`~planning.collision.fast.FastChecker`, or the indexed raw scan
+(:class:`~planning.collision.rawscan.RawScanChecker`).
 """
 
 from __future__ import annotations
 
+import itertools
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
-from worldmodel.errors import InputError
+from .collision.motion import motion_parameters
+from .collision.protocol import BatchCollider, Checker, LocalizingChecker, RobotLike
 
-from .kernels import bisection_order_kernel
-
+#: Robot motion between two re-checked states of a path, metres (the commands' and the
+#: benchmark's dense re-check against the raw scan).
+VALIDATION_STEP = 0.001
 # States per collide_batch call while re-checking (bounds memory for long paths).
 _CHUNK = 4096
-# Checkers that index their geometry (planning.rawcheck.RawScanChecker) report minimum
+# Checkers that index their geometry (planning.collision.rawscan.RawScanChecker) report minimum
 # distances up to this far (metres); beyond it a path counts as that far clear. The local
 # scene grows through these reaches until the minimum lies within one (a path close to the
 # scan needs only the triangles close to it).
@@ -32,59 +35,6 @@ DISTANCE_REACHES = (0.005, 0.01, 0.02, 0.05)
 DISTANCE_REACH = DISTANCE_REACHES[-1]
 # Coarse stride of min_over_path (states).
 _STRIDE = 16
-
-
-def bisection_order(n: int) -> np.ndarray:
-    """Indices 0..n-1 in the order OMPL's discrete motion validator visits a motion's
-    states (the end first, then midpoints of ever finer halves), so that a collision
-    is found early. Compiled (:func:`planning.kernels.bisection_order_kernel`)."""
-    return bisection_order_kernel(int(n))
-
-
-def motion_parameters(robot: Any, q1: Sequence[float], q2: Sequence[float], resolution: float) -> np.ndarray:
-    """Interpolation parameters ``t`` in (0, 1] of the states to check on ``q1 -> q2``.
-
-    ``n = ceil(robot.max_displacement(q1, q2) / resolution)`` equal steps, so that no
-    point of the robot moves more than ``resolution`` metres between two checked states
-    (``max_displacement`` bounds the motion of any robot point and scales with the length
-    of the motion). ``q1`` itself is not included.
-
-    Returns
-    -------
-    (n,) float64, ending with 1.0
-    """
-    if not (resolution > 0 and math.isfinite(resolution)):
-        raise InputError(f"motion-check resolution must be positive, got {resolution}")
-    d = float(robot.max_displacement(np.asarray(q1, dtype=np.float64), np.asarray(q2, dtype=np.float64)))
-    n = max(1, int(math.ceil(d / resolution))) if math.isfinite(d) else 1
-    return np.arange(1, n + 1, dtype=np.float64) / n
-
-
-def interpolate_states(robot: Any, q1: Sequence[float], q2: Sequence[float], ts: np.ndarray) -> np.ndarray:
-    """States (T, dof) on the straight motion ``q1 -> q2`` at parameters ``ts`` (T,).
-
-    Real-vector robots: linear. SE(3) robots (``x, y, z, qw, qx, qy, qz``): linear
-    position and slerp along the shorter arc, as OMPL's ``SE3StateSpace`` interpolates.
-    """
-    a = np.asarray(q1, dtype=np.float64)
-    b = np.asarray(q2, dtype=np.float64)
-    t = np.asarray(ts, dtype=np.float64)[:, None]
-    if getattr(robot, "space", "realvector") != "se3":
-        return a + t * (b - a)
-    pos = a[:3] + t * (b[:3] - a[:3])
-    qa = a[3:] / np.linalg.norm(a[3:])
-    qb = b[3:] / np.linalg.norm(b[3:])
-    dot = float(qa @ qb)
-    if dot < 0:
-        qb, dot = -qb, -dot
-    if dot > 1 - 1e-12:
-        rot = qa + t * (qb - qa)
-    else:
-        theta = math.acos(min(dot, 1.0))
-        s = math.sin(theta)
-        rot = (np.sin((1 - t) * theta) * qa + np.sin(t * theta) * qb) / s
-    rot /= np.linalg.norm(rot, axis=1, keepdims=True)
-    return np.hstack([pos, rot])
 
 
 @dataclass(frozen=True)
@@ -110,7 +60,7 @@ class PathCheck:
         The robot-motion step used, metres.
     distance_reach : float or None
         Distances were computed up to this far only (an indexed checker such as
-        :class:`~planning.rawcheck.RawScanChecker`); None: without limit.
+        :class:`~planning.collision.rawscan.RawScanChecker`); None: without limit.
     """
 
     valid: bool
@@ -129,7 +79,7 @@ class PathCheck:
         return d
 
 
-def dense_states(robot: Any, states: Sequence[Sequence[float]], step: float) -> tuple[np.ndarray, np.ndarray]:
+def dense_states(robot: RobotLike, states: Sequence[Sequence[float]], step: float) -> tuple[np.ndarray, np.ndarray]:
     """All states of a path at robot-motion spacing ``step`` and the segment of each.
 
     Returns
@@ -145,12 +95,12 @@ def dense_states(robot: Any, states: Sequence[Sequence[float]], step: float) -> 
     seg = [np.zeros(1, dtype=np.int64)]
     for i in range(len(wp) - 1):
         ts = motion_parameters(robot, wp[i], wp[i + 1], step)
-        out.append(interpolate_states(robot, wp[i], wp[i + 1], ts))
+        out.append(robot.interpolate(wp[i], wp[i + 1], ts))
         seg.append(np.full(len(ts), i, dtype=np.int64))
     return np.vstack(out), np.concatenate(seg)
 
 
-def min_over_path(distance: Any, n: int, step: float, stride: int = _STRIDE) -> float:
+def min_over_path(distance: Callable[[int], float], n: int, step: float, stride: int = _STRIDE) -> float:
     """The minimum of ``distance(i)`` over states ``i = 0 .. n-1`` of a densely sampled
     path, evaluating few of them.
 
@@ -188,7 +138,7 @@ def min_over_path(distance: Any, n: int, step: float, stride: int = _STRIDE) -> 
             if bound < best:
                 heapq.heappush(heap, (bound, a, b))
 
-    for a, b in zip(marks[:-1], marks[1:]):
+    for a, b in itertools.pairwise(marks):
         push(a, b)
     while heap:
         bound, a, b = heapq.heappop(heap)
@@ -201,18 +151,20 @@ def min_over_path(distance: Any, n: int, step: float, stride: int = _STRIDE) -> 
     return best
 
 
-def check_path(robot: Any, scene_or_checker: Any, states: Sequence[Sequence[float]], step: float = 0.001,
+def check_path(robot: RobotLike, scene_or_checker: Checker | BatchCollider | LocalizingChecker,
+               states: Sequence[Sequence[float]], step: float = VALIDATION_STEP,
                distances: bool = True) -> PathCheck:
     """Re-check a path densely against a scene or checker.
 
     Parameters
     ----------
-    robot : planning.robots.Robot
-    scene_or_checker : CollisionScene, FastChecker or RawScanChecker
-        Anything with ``collide_batch(robot, qs)`` (and ``distance(robot, q)`` when
-        ``distances``), or with ``localized(robot, qs, reach)`` returning such a scene for
-        the path's states (:class:`~planning.rawcheck.RawScanChecker`: the cost then
-        follows the path, not the scan; distances up to :data:`DISTANCE_REACH`).
+    robot : RobotLike
+    scene_or_checker : Checker, BatchCollider or LocalizingChecker
+        Anything with ``collide_batch(robot, qs)`` (a :class:`Checker`, with its
+        ``distance(robot, q)``, when ``distances``), or a :class:`LocalizingChecker`, whose
+        ``localized(robot, qs, reach)`` gives such a scene for the path's states
+        (:class:`~planning.collision.rawscan.RawScanChecker`: the cost then follows the
+        path, not the scan; distances up to :data:`DISTANCE_REACH`).
     states : sequence of (dof,) float
         The waypoints.
     step : float, metres
@@ -228,17 +180,16 @@ def check_path(robot: Any, scene_or_checker: Any, states: Sequence[Sequence[floa
         and do not depend on the representation.
     """
     if len(states) == 0:
-        raise InputError("the path has no states")
+        raise ValueError("the path has no states")
     dof = int(robot.dof)
     for s in states:
         if len(s) != dof:
-            raise InputError(f"path state {list(s)!r} has {len(s)} values, the robot has {dof}")
+            raise ValueError(f"path state {list(s)!r} has {len(s)} values, the robot has {dof}")
     qs, seg = dense_states(robot, states, step)
     reach = None
-    localize = getattr(scene_or_checker, "localized", None)
-    if localize is not None:
+    if isinstance(scene_or_checker, LocalizingChecker):
         reach = 0.0
-        indexed, scene_or_checker = scene_or_checker, localize(robot, qs, 0.0)
+        indexed, scene_or_checker = scene_or_checker, scene_or_checker.localized(robot, qs, 0.0)
     first_invalid, first_state, checked = None, None, 0
     for lo in range(0, len(qs), _CHUNK):
         chunk = qs[lo:lo + _CHUNK]
@@ -256,7 +207,7 @@ def check_path(robot: Any, scene_or_checker: Any, states: Sequence[Sequence[floa
     elif distances:
         for reach in DISTANCE_REACHES:
             local = indexed.localized(robot, qs, reach)
-            min_d = min_over_path(lambda i: local.distance(robot, qs[i]), len(qs), float(step))
+            min_d = min_over_path(lambda i, local=local: local.distance(robot, qs[i]), len(qs), float(step))
             if min_d <= reach:
                 break
         if min_d > reach:

@@ -13,8 +13,12 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from .robots import Robot
 
 
 def _model():
@@ -61,7 +65,7 @@ def _convex() -> None:
     del poly
 
 
-def _robots(robots: list) -> None:
+def _robots(robots: list[Robot]) -> None:
     rng = np.random.default_rng(0)
     for robot in robots:
         qs = robot.random_configurations(rng, 4)
@@ -72,12 +76,12 @@ def _robots(robots: list) -> None:
         robot.capsules(qs[0])
         robot.capsules_batch(qs)
         robot.max_displacement(qs[0], qs[1])
-        if getattr(robot, "self_collision_pairs", None) is not None and len(robot.self_collision_pairs):
+        if len(robot.self_collision_pairs):
             robot.in_self_collision(qs[0])
 
 
-def _checkers(robots: list) -> None:
-    from .checker import FastChecker
+def _checkers(robots: list[Robot]) -> None:
+    from .collision import FastChecker
 
     model = _model()
     rng = np.random.default_rng(1)
@@ -96,9 +100,8 @@ def _checkers(robots: list) -> None:
                 checker.distance(robot, qs[0])
 
 
-def _scenes(robots: list) -> None:
-    from .rawcheck import RawScanChecker
-    from .scene import model_scene, octree_scene, raw_mesh_scene
+def _scenes(robots: list[Robot]) -> None:
+    from .collision import RawScanChecker, model_scene, octree_scene, raw_mesh_scene
     from .validate import check_path
 
     v, f = _mesh()
@@ -114,8 +117,8 @@ def _scenes(robots: list) -> None:
         check_path(robot, raw, qs.tolist(), step=0.05)
 
 
-def _plan(robots: list) -> None:
-    from .checker import FastChecker
+def _plan(robots: list[Robot]) -> None:
+    from .collision import FastChecker
     from .planner import plan
 
     checker = FastChecker(_model())
@@ -134,7 +137,7 @@ def warm_up(say: Callable[[str], None] = print) -> float:
     from .robots import make_robot
 
     t_all = time.perf_counter()
-    robots: list = []
+    robots: list[Robot] = []
     stages: list[tuple[str, Callable[[], None]]] = [
         ("convex hulls and the Dobkin-Kirkpatrick hierarchy", _convex),
         ("robots: sphere, rigid box and the Panda arm", lambda: robots.extend([

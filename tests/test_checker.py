@@ -5,12 +5,18 @@ import math
 import numpy as np
 import pytest
 
-from planning.checker import FastChecker
+from planning.collision import FastChecker, bisection_order, model_scene
 from planning.robots import make_robot
-from planning.scene import model_scene
-from planning.validate import bisection_order
-from worldmodel.errors import InputError
-from worldmodel.primitives import Box, Cone, Convex, Cylinder, Ellipsoid, Plane, Sphere, orthonormal_frame
+from worldmodel.primitives import (
+    Box,
+    Cone,
+    Convex,
+    Cylinder,
+    Ellipsoid,
+    Plane,
+    Sphere,
+    orthonormal_frame,
+)
 
 # FCL's GJK distances (libccd) are accurate to a few tenths of a millimetre on these
 # shapes, and its cone is a circumscribed 64-gon: answers may differ only this close to
@@ -110,7 +116,7 @@ def test_capsule_cover_matches_sphere_cover_on_a_sphere_robot(checkers, rng):
     robot = make_robot("sphere:0.07")
     qs = rng.uniform([-2, -2, -0.2], [2, 2, 1.5], size=(1000, 3))
     assert np.allclose(caps.min_distance_batch(robot, qs), fast.min_distance_batch(robot, qs), atol=1e-9)
-    with pytest.raises(InputError, match="cover"):
+    with pytest.raises(ValueError, match="cover"):
         FastChecker(_model(), cover="boxes")
 
 

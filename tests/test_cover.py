@@ -6,7 +6,12 @@ import numpy as np
 import pytest
 
 from worldmodel.build import build_model_with_labels
-from worldmodel.cover import cover_points, isolated_outliers, residual_boxes, second_neighbour_distance
+from worldmodel.cover import (
+    cover_points,
+    isolated_outliers,
+    residual_boxes,
+    second_neighbour_distance,
+)
 from worldmodel.model import WorldModel
 from worldmodel.pieces import model_pieces
 from worldmodel.primitives import Plane, Sphere
@@ -15,7 +20,7 @@ from worldmodel.solids import pieces_distance
 
 def _outside(model, points):
     """Compiled-checker distance of each point to the model's obstacle set (margins applied)."""
-    from planning.checker import FastChecker
+    from planning.collision import FastChecker
 
     return FastChecker(model).point_distance(points) > 1e-9
 
@@ -106,9 +111,8 @@ def test_residual_boxes_contain_their_points(rng):
 
 
 def test_residual_obstacles_round_trip_and_reach_every_consumer(tmp_path):
-    from planning.checker import FastChecker
+    from planning.collision import FastChecker, model_scene
     from planning.robots import make_robot
-    from planning.scene import model_scene
 
     fit = Sphere(id=0, inliers=100, rms=0.001, margin=0.003, center=[0, 0, 0], radius=0.2)
     pts = np.random.default_rng(0).uniform([1, 1, 1], [1.05, 1.05, 1.05], (50, 3))

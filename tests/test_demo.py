@@ -1,13 +1,12 @@
 """The demo's problem picker: free ends, a blocked straight line (checked by FCL)."""
 
 import numpy as np
+from seeding import sweep
 
-from planning.checker import FastChecker
+from planning.collision import FastChecker, model_scene
 from planning.demo import pick_problem
 from planning.robots import make_robot
-from planning.scene import model_scene
 from worldmodel.primitives import Box
-from seeding import sweep
 
 
 def test_pick_problem_gives_free_ends_and_a_blocked_line():

@@ -5,7 +5,7 @@ synthetic model with every primitive type are exported, loaded by the tool the f
 for (PyBullet and yourdfpy for URDF, MuJoCo for MJCF, trimesh and the Khronos validator for
 glTF, usd-core for USD; our strict reader for MoveIt's .scene and ElementTree for SDF), and
 asked, for 3,000 probe points near the surfaces and in free space, whether each point is
-inside a solid. The truth is our FCL scene (planning.scene.model_scene) of the same model
+inside a solid. The truth is our FCL scene (planning.collision.model_scene) of the same model
 with the same margin, probed with a sphere of radius 1e-5 m.
 """
 
@@ -23,15 +23,25 @@ import pytest
 import trimesh
 
 import fixtures
+from planning.collision import model_scene
 from planning.robots import make_robot
-from planning.scene import model_scene
 from worldmodel.cli import main
 from worldmodel.errors import InputError
 from worldmodel.export import export
 from worldmodel.export.moveit import parse_scene, read_scene
 from worldmodel.export.solids import export_solids
 from worldmodel.model import WorldModel
-from worldmodel.primitives import Box, Cone, Convex, Cylinder, Ellipsoid, Plane, Quadric, Sphere, orthonormal_frame
+from worldmodel.primitives import (
+    Box,
+    Cone,
+    Convex,
+    Cylinder,
+    Ellipsoid,
+    Plane,
+    Quadric,
+    Sphere,
+    orthonormal_frame,
+)
 
 PROBE_RADIUS = 1e-5
 NEAR, FREE = 2000, 1000
@@ -77,7 +87,6 @@ def kinds_model() -> WorldModel:
 @pytest.fixture(scope="module")
 def models():
     from fixtures.scenes import load_scene
-
     from worldmodel.build import build_model
     from worldmodel.io import load_scan
 

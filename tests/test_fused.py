@@ -5,14 +5,26 @@ motions that include bounds violations, self-collisions, contacts and free state
 import numpy as np
 import pytest
 
-from planning.checker import FastChecker, _pack
+from planning.collision import (
+    FastChecker,
+    bisection_order,
+    model_scene,
+    motion_parameters,
+)
+from planning.collision.fast import pack_pieces
 from planning.kernels import capsules_min, spheres_min
-from planning.planner import _space, _state_reader, _write
+from planning.planner import state_reader, state_space, write_state
 from planning.robots import SphereRobot, make_robot
-from planning.scene import model_scene
-from planning.validate import bisection_order, interpolate_states, motion_parameters
-from worldmodel.errors import InputError
-from worldmodel.primitives import Box, Cone, Convex, Cylinder, Ellipsoid, Plane, Sphere, orthonormal_frame
+from worldmodel.primitives import (
+    Box,
+    Cone,
+    Convex,
+    Cylinder,
+    Ellipsoid,
+    Plane,
+    Sphere,
+    orthonormal_frame,
+)
 
 # Sampling reaches this far beyond a robot's bounds, so that some states violate them.
 OUTSIDE = 0.25
@@ -138,11 +150,11 @@ def test_inputs_are_converted_or_rejected(checkers):
         valid = checkers[name].validity_checker(robot)
         assert valid([0.0, 0.0, 1.1]) is True and valid((0, -0.6, 0.5)) is False
         assert valid(np.array([0, 0, 1.1], dtype=np.float32)) is True
-        with pytest.raises(InputError, match="needs 3 values"):
+        with pytest.raises(ValueError, match="needs 3 values"):
             valid([0.0, 0.0])
-        with pytest.raises(InputError, match="needs 3 values"):
+        with pytest.raises(ValueError, match="needs 3 values"):
             checkers[name].motion_valid(robot, [0, 0, 1.1], [0, 0, 1.1, 0], 0.01)
-    with pytest.raises(InputError, match="resolution"):
+    with pytest.raises(ValueError, match="resolution"):
         checkers["fast"].motion_valid(robot, [0, 0, 1.1], [0, 0.1, 1.1], 0.0)
 
 
@@ -189,11 +201,11 @@ def test_compiled_bisection_order():
 @pytest.mark.parametrize("spec", ["sphere:0.1", "box:0.3,0.2,0.1", "panda"])
 def test_planner_reads_ompl_states_in_the_robots_layout(spec, rng):
     robot = _robot(spec)
-    space = _space(robot)
-    read = _state_reader(robot, space)
+    space = state_space(robot)
+    read = state_reader(robot, space)
     state = space.allocState()
     for q in robot.random_configurations(rng, 5):
-        _write(robot, state, q)
+        write_state(robot, state, q)
         np.testing.assert_array_equal(read(state), q)
 
 
@@ -201,9 +213,9 @@ def test_planner_reads_ompl_states_in_the_robots_layout(spec, rng):
                                            ("capsules", "panda", 1500)])
 def test_packed_model_queries_are_exactly_the_ten_array_kernels(checkers, rng, name, spec, n):
     # the queries take the model as two packed buffers; the reference is the kernel the
-    # fused check calls, on the ten arrays of a fresh _pack of the same pieces
+    # fused check calls, on the ten arrays of a fresh pack_pieces of the same pieces
     checker, robot = checkers[name], _robot(spec)
-    geometry = _pack(checker.pieces)
+    geometry = pack_pieces(checker.pieces)
     qs = _samples(robot, rng, n)
     prep = checker.prepare(robot, qs)
 
@@ -243,7 +255,7 @@ def test_motion_checks_count_the_states_evaluated_as_fcl_does(rng):
     qs = rng.uniform(robot.lower, robot.upper, size=(600, 3))
     res, seen = 0.02, []
     for a, b in zip(qs[:300], qs[300:]):
-        states = interpolate_states(robot, a, b, motion_parameters(robot, a, b, res))
+        states = robot.interpolate(a, b, motion_parameters(robot, a, b, res))
         gap = np.linalg.norm(np.maximum(np.abs(np.vstack([a, states]) - center) - half, 0), axis=1) - radius
         if np.any(np.abs(gap) < 1e-6) or gap[0] <= 0:  # q1 must be valid; no grazing states
             continue

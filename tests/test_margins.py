@@ -92,9 +92,8 @@ def test_pieces_default_to_the_primitives_own_margins():
 
 
 def test_checker_and_fcl_inflate_by_the_certified_margin():
-    from planning.checker import FastChecker
+    from planning.collision import FastChecker, model_scene
     from planning.robots import make_robot
-    from planning.scene import model_scene
 
     box = Box(id=0, rms=0.001, margin=0.03, center=[0, 0, 0], size=[1, 1, 1])
     robot = make_robot("sphere:0.01")

@@ -6,10 +6,9 @@ import math
 import numpy as np
 import pytest
 
-from planning.checker import FastChecker
+from planning.collision import FastChecker, model_scene, octree_scene, raw_mesh_scene
 from planning.planner import PLANNERS, default_resolution, plan
 from planning.robots import PANDA_READY, make_robot
-from planning.scene import model_scene, octree_scene, raw_mesh_scene
 from planning.validate import check_path
 from worldmodel.errors import InputError
 from worldmodel.model import WorldModel
@@ -73,7 +72,7 @@ def test_bad_inputs():
         plan(_sphere(), checker, [0.5, 0.5], [1.5, 0.5, 0.5])
     with pytest.raises(InputError, match="outside the robot's bounds"):
         plan(_sphere(), checker, [0.5, 0.5, 5.0], [1.5, 0.5, 0.5])
-    with pytest.raises(InputError, match="finite bounds"):
+    with pytest.raises(ValueError, match="finite bounds"):
         plan(make_robot("sphere:0.1"), checker, [0.5, 0.5, 0.5], [1.5, 0.5, 0.5])
     with pytest.raises(InputError, match="time limit"):
         plan(_sphere(), checker, [0.5, 0.5, 0.5], [1.5, 0.5, 0.5], time_limit=0)

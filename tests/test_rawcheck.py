@@ -1,4 +1,4 @@
-"""The raw-scan re-check through the triangle grid (planning.rawcheck) answers as the dense
+"""The raw-scan re-check through the triangle grid (planning.collision.rawscan) answers as the dense
 FCL check on the whole raw scan: the same verdict, first colliding segment and state, states
 checked and minimum distance, on paths that touch and that clear the scan, for a sphere, a
 rigid box in SE(3) and the mounted Panda (whose base links the scene must ignore alike)."""
@@ -8,9 +8,9 @@ import math
 import numpy as np
 import pytest
 
-from planning.rawcheck import RawScanChecker, shape_boxes
+from planning.collision import RawScanChecker, raw_mesh_scene
+from planning.collision.rawscan import shape_boxes
 from planning.robots import PANDA_READY, make_robot
-from planning.scene import raw_mesh_scene
 from planning.validate import DISTANCE_REACH, check_path, min_over_path
 
 

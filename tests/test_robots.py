@@ -10,7 +10,8 @@ import pytest
 import trimesh
 
 import fixtures
-from planning.robots import ArmRobot, Shape, make_robot, segment_distance, winding_numbers
+from planning.kernels import segment_distance
+from planning.robots import ArmRobot, Shape, make_robot, winding_numbers
 from worldmodel.errors import InputError
 
 # Joint limits as written in fixtures/robots/panda/panda_collision.urdf.
@@ -403,7 +404,7 @@ def test_with_bounds_returns_a_copy():
         ball.with_bounds([0, 0], [1, 1])
     with pytest.raises(InputError, match="lower < upper"):
         ball.with_bounds([0, 0, 0], [1, -1, 1])
-    with pytest.raises(InputError, match="sampling needs finite bounds"):
+    with pytest.raises(ValueError, match="sampling needs finite bounds"):
         ball.random_configurations(np.random.default_rng(0), 3)
 
 

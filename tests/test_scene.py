@@ -6,12 +6,27 @@ import math
 import numpy as np
 import pytest
 
-from planning.robots import make_robot
-from planning.scene import (
-    convex_polygon_pieces, model_pieces, model_scene, octomap_binary, octree_keys, octree_scene, raw_mesh_scene,
+from planning.collision import (
+    model_scene,
+    octomap_binary,
+    octree_keys,
+    octree_scene,
+    raw_mesh_scene,
 )
+from planning.robots import make_robot
 from worldmodel.errors import InputError
-from worldmodel.primitives import Box, Cone, Convex, Cylinder, Ellipsoid, Plane, Sphere, orthonormal_frame
+from worldmodel.pieces import model_pieces
+from worldmodel.polygon import convex_polygon_pieces
+from worldmodel.primitives import (
+    Box,
+    Cone,
+    Convex,
+    Cylinder,
+    Ellipsoid,
+    Plane,
+    Sphere,
+    orthonormal_frame,
+)
 
 PROBE = 1e-3  # radius of the probe sphere robot, metres
 
@@ -174,7 +189,7 @@ def test_raw_mesh_scene_is_a_surface():
     assert not scene.collide(robot, [0.56, 0, 0])
     assert scene.distance(robot, [0.8, 0, 0]) == pytest.approx(0.25, abs=1e-6)
     assert not scene.collide(robot, [0.0, 0, 0])  # inside, away from every triangle
-    with pytest.raises(InputError, match="faces"):
+    with pytest.raises(ValueError, match="faces"):
         raw_mesh_scene(m.vertices, m.faces + 100)
 
 

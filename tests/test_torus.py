@@ -7,11 +7,11 @@ import math
 import numpy as np
 import pytest
 from scipy.spatial import cKDTree
+from seeding import sweep
 
 from worldmodel.errors import InputError
 from worldmodel.pieces import model_pieces, piece_solid_vertices
 from worldmodel.primitives import Torus, from_dict
-from seeding import sweep
 
 
 def _elbow(rng, span=math.pi / 2):
@@ -131,8 +131,8 @@ def test_pieces_contain_the_solid_and_are_tight():
 def test_fast_checker_and_fcl_agree_with_brute_force():
     import fcl
 
-    from planning.checker import FastChecker
-    from planning.scene import fcl_geometry
+    from planning.collision import FastChecker
+    from planning.collision.fclgeometry import fcl_geometry
 
     rng = np.random.default_rng(sweep(6))
     t = _elbow(rng)
@@ -156,7 +156,7 @@ def test_fast_checker_and_fcl_agree_with_brute_force():
 
 
 def test_capsule_queries_answer_for_the_sector_hulls_a_superset():
-    from planning.checker import FastChecker
+    from planning.collision import FastChecker
     from planning.kernels import K_TORUS, segment_sdf_min
 
     rng = np.random.default_rng(sweep(7))

@@ -6,11 +6,15 @@ import math
 import numpy as np
 import pytest
 
-from planning.checker import FastChecker
+from planning.collision import (
+    FastChecker,
+    bisection_order,
+    model_scene,
+    motion_parameters,
+)
 from planning.pathio import read_path
 from planning.robots import make_robot
-from planning.scene import model_scene
-from planning.validate import bisection_order, check_path, dense_states, interpolate_states, motion_parameters
+from planning.validate import check_path, dense_states
 from worldmodel.cli import main
 from worldmodel.errors import InputError
 from worldmodel.model import WorldModel
@@ -22,7 +26,7 @@ def test_dense_states_bound_the_robot_motion():
     a = np.zeros(7)
     b = np.array([0.5, -0.3, 0.2, -1.0, 0.1, 1.0, 0.4])
     ts = motion_parameters(robot, a, b, 0.002)
-    states = interpolate_states(robot, a, b, ts)
+    states = robot.interpolate(a, b, ts)
     assert np.allclose(states[-1], b)
     steps = [robot.max_displacement(p, q) for p, q in zip(states[:-1], states[1:])]
     assert max(steps) <= 0.002 + 1e-12
@@ -35,7 +39,7 @@ def test_se3_interpolation_is_slerp():
     robot = make_robot("box:0.2,0.1,0.1")
     q1 = [0, 0, 0, 1, 0, 0, 0]
     q2 = [1, 0, 0, math.cos(math.pi / 4), 0, 0, math.sin(math.pi / 4)]  # 90 deg about z
-    mid = interpolate_states(robot, q1, q2, np.array([0.5]))[0]
+    mid = robot.interpolate(q1, q2, np.array([0.5]))[0]
     assert mid[:3] == pytest.approx([0.5, 0, 0])
     assert mid[3:] == pytest.approx([math.cos(math.pi / 8), 0, 0, math.sin(math.pi / 8)])
     assert mid == pytest.approx(robot.interpolate(np.array(q1, float), np.array(q2, float), 0.5))
@@ -58,7 +62,7 @@ def test_dense_check_finds_a_clip_that_sparse_checks_miss():
         assert np.linalg.norm(np.array(dense.first_invalid_state) - closest) < 0.01
     ok = check_path(robot, FastChecker(box), [[-0.6, 0.7, 0], [0.6, 0.7, 0]], step=0.001)
     assert ok.valid and ok.checked == 1201 and ok.min_distance == pytest.approx(0.15)
-    with pytest.raises(InputError, match="has 2 values"):
+    with pytest.raises(ValueError, match="has 2 values"):
         check_path(robot, FastChecker(box), [[0, 0]])
 
 
