@@ -55,7 +55,9 @@ class Robot(abc.ABC):
 
     Subclasses set ``name, dof, space, lower, upper, link_names, shapes, base``, call
     :meth:`_build_covers` and implement ``link_transforms_batch`` and ``max_displacement``
-    (and ``interpolate`` / ``distance`` where the space is not Euclidean).
+    (and ``interpolate`` / ``distance`` where the space is not Euclidean), and
+    ``kernel_program`` when the fused kernels know their kinematics. Every robot is a
+    :class:`~planning.collision.protocol.RobotLike`.
 
     Attributes
     ----------
