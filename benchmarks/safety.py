@@ -61,9 +61,9 @@ def queries(points: np.ndarray, n: int, seed: int, radius: float, near: float = 
 
 
 def measure(name: str, radius: float, n: int, seed: int) -> dict:
-    from planning.checker import FastChecker
+    from planning.collision import FastChecker
     from planning.robots import make_robot
-    from planning.scene import raw_mesh_scene
+    from planning.collision import raw_mesh_scene
     from worldmodel.build import build_model
     from worldmodel.mesh import triangulate_scan
 

@@ -38,7 +38,7 @@ def no_path_reason(result: Any, robot: Any, start: np.ndarray, goal: np.ndarray,
     exact path) has none: the start or goal in collision (with the obstacles or the robot
     itself), or the time limit. ``margin``: None for the primitives' certified margins, else
     the ``--margin`` K (x rms)."""
-    from planning.scene import has_self_collision
+    from planning.collision import has_self_collision
 
     status = result.status.lower()
     for what, q in (("start", start), ("goal", goal)):
@@ -61,11 +61,11 @@ def no_path_reason(result: Any, robot: Any, start: np.ndarray, goal: np.ndarray,
 
 
 def _checker(kind: str, model: Any, margin: float | None, checker: str, scan: Any, resolution: float):
-    from planning.scene import model_scene, octree_scene, raw_mesh_scene
+    from planning.collision import model_scene, octree_scene, raw_mesh_scene
 
     if kind == "model":
         if checker == "fast":
-            from planning.checker import FastChecker
+            from planning.collision import FastChecker
 
             return FastChecker(model, margin=margin)
         return model_scene(model, margin=margin)
@@ -128,10 +128,10 @@ def _cmd_plan(args: argparse.Namespace) -> int:
         if against == "raw":
             raw = checker
         else:
-            # the path's neighbourhood only (planning.rawcheck): as safe as the whole scan
+            # the path's neighbourhood only (planning.collision.rawscan): as safe as the whole scan
             from worldmodel.mesh import triangulate_scan
 
-            from planning.rawcheck import RawScanChecker
+            from planning.collision import RawScanChecker
 
             raw = RawScanChecker(*triangulate_scan(scan))
         raw_check = check_path(robot, raw, result.states, step=VALIDATION_STEP)

@@ -40,13 +40,13 @@ def demo_plan(model: Any, scan: Any, sim: Any, outdir: Path) -> str:
     """Plan for a sphere robot on ``model`` and validate the path; write ``path.json``."""
     from worldmodel.mesh import triangulate_scan
 
-    from .checker import FastChecker
+    from .collision import FastChecker
     from .workspace import workspace_bounds
     from .pathio import path_dict, write_path
     from .planner import plan
     from .robots import make_robot
-    from .rawcheck import RawScanChecker
-    from .scene import model_scene
+    from .collision import RawScanChecker
+    from .collision import model_scene
     from .validate import check_path
 
     # The model's extent, not the scan's: gross outliers lie behind walls, and a robot

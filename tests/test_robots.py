@@ -10,10 +10,11 @@ import pytest
 import trimesh
 
 import fixtures
-from planning.robots import ArmRobot, Shape, make_robot, segment_distance, winding_numbers
+from planning.kernels import segment_distance
+from planning.robots import ArmRobot, Shape, make_robot, winding_numbers
 from worldmodel.errors import InputError
 
-# Joint limits as written in fixtures/robots/panda/panda_collision.urdf.
+# Joint limits as written in planning/robots/data/panda/panda_collision.urdf.
 PANDA_LOWER = [-2.8973, -1.7628, -2.8973, -3.0718, -2.8973, -0.0175, -2.8973]
 PANDA_UPPER = [2.8973, 1.7628, 2.8973, -0.0698, 2.8973, 3.7525, 2.8973]
 # Joint origins of the URDF (xyz; the rpy of joints 2..7 are +-90 deg about x).
@@ -403,7 +404,7 @@ def test_with_bounds_returns_a_copy():
         ball.with_bounds([0, 0], [1, 1])
     with pytest.raises(InputError, match="lower < upper"):
         ball.with_bounds([0, 0, 0], [1, -1, 1])
-    with pytest.raises(InputError, match="sampling needs finite bounds"):
+    with pytest.raises(ValueError, match="sampling needs finite bounds"):
         ball.random_configurations(np.random.default_rng(0), 3)
 
 

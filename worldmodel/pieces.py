@@ -1,8 +1,8 @@
 """The convex pieces of every primitive: the solids that collision checks, exports and previews share.
 
 A world model is decomposed once, by :func:`model_pieces`, into convex *pieces* (and, for
-general quadric patches, triangle meshes). The FCL scene (:mod:`planning.scene`), the compiled
-checker (:mod:`planning.checker`) and the exporters all build from these pieces, so every
+general quadric patches, triangle meshes). The FCL scene (:mod:`planning.collision.scene`), the compiled
+checker (:mod:`planning.collision.fast`) and the exporters all build from these pieces, so every
 consumer answers for the same solids.
 """
 

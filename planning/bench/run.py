@@ -5,19 +5,19 @@ One scene (a fixture name or a scan file), one robot, six representations of the
 world, measured side by side in one process:
 
 ``model``
-    The default (conservative) model as FCL geometry (:func:`planning.scene.model_scene`):
+    The default (conservative) model as FCL geometry (:func:`planning.collision.model_scene`):
     every fitted primitive inflated by its certified margin, and the residual obstacles.
 ``model_fast``
-    The same model through the compiled closed-form checker (:class:`planning.checker.FastChecker`).
+    The same model through the compiled closed-form checker (:class:`planning.collision.FastChecker`).
 ``model_margin``
     The fitted primitives inflated by ``k x rms`` instead (``--margin-k``), residual
     obstacles included, compiled checker.
 ``model_bare``
     The bare fitted surfaces: no margins, no residual obstacles, compiled checker.
 ``raw_mesh``
-    The raw triangulated scan as one FCL BVH (:func:`planning.scene.raw_mesh_scene`).
+    The raw triangulated scan as one FCL BVH (:func:`planning.collision.raw_mesh_scene`).
 ``octree``
-    An occupancy octree of the scan points (:func:`planning.scene.octree_scene`) at a voxel
+    An occupancy octree of the scan points (:func:`planning.collision.octree_scene`) at a voxel
     size derived from the point spacing.
 
 Measured for each: size (primitives, triangles, memory, build time); the collision cost of

@@ -12,7 +12,7 @@ import numpy as np
 if TYPE_CHECKING:
     from fixtures.scanner import SimulatedScan
     from planning.robots import Robot
-    from planning.scene import CollisionScene
+    from .scene import CollisionScene
 
 def _barycentric_grid(n: int) -> np.ndarray:
     """Barycentric weights (S, 3) of the points (i/n, j/n) with i + j <= n."""
@@ -37,7 +37,7 @@ def triangle_samples(vertices: np.ndarray, faces: np.ndarray, spacing: float) ->
 
 
 class ScreenedMesh:
-    """``collide_batch`` of a raw-mesh :class:`~planning.scene.CollisionScene` with an
+    """``collide_batch`` of a raw-mesh :class:`~planning.collision.CollisionScene` with an
     exact screen in front of FCL, for the dense re-checking of paths (thousands of states
     per path; through python-fcl an arm state against the raw BVH costs ~0.3 ms).
 
@@ -115,7 +115,7 @@ class TruthScene:
     checker tests). ``collide_batch`` like a scene."""
 
     def __init__(self, sim: SimulatedScan) -> None:
-        from planning.scene import model_scene, raw_mesh_scene
+        from .scene import model_scene, raw_mesh_scene
 
         self.objects = model_scene(sim.objects) if len(sim.objects) else None
         meshes = [h.to_mesh() for h in sim.rough]

@@ -2,7 +2,7 @@
 
 :func:`export_solids` turns the :class:`~worldmodel.pieces.Piece` list of
 :func:`~worldmodel.pieces.model_pieces` into :class:`Solid` records with a pose and sizes,
-applying each piece's margin exactly as the FCL scene does (``planning.scene.fcl_geometry``):
+applying each piece's margin exactly as the FCL scene does (``planning.collision.fclgeometry.fcl_geometry``):
 sphere radius + m; box half sizes + m; cylinder radius + m and half height + m; ellipsoid
 semi-axes + m; polyhedra (plane prisms, convex hulls, cone frusta, torus sectors) as the hull of their
 vertices each grown by the icosahedron that circumscribes the m-ball; half-space offset + m.

@@ -6,7 +6,7 @@ dominates. :class:`FastChecker` answers the same questions in one compiled call 
 configuration (or per batch of configurations), from the robot's conservative cover:
 ``robot.spheres(q)`` (default) or ``robot.capsules(q)``.
 
-The obstacles are the :class:`~planning.scene.Piece` solids of :func:`~planning.scene.model_pieces`,
+The obstacles are the :class:`~worldmodel.pieces.Piece` solids of :func:`~worldmodel.pieces.model_pieces`,
 the same ones FCL is built from. Signed distances from a point (negative inside):
 
 - sphere, box, finite cylinder: exact;
@@ -28,7 +28,7 @@ the same ones FCL is built from. Signed distances from a point (negative inside)
   against the sector's convex hull (the solid FCL checks), which contains it.
 
 A margin (each primitive's certified margin, or k x rms) is subtracted from the distance: the rounded Minkowski sum, which FCL's
-inflated shapes contain (see :func:`planning.scene.fcl_geometry`).
+inflated shapes contain (see :func:`planning.collision.fclgeometry.fcl_geometry`).
 
 A capsule (segment ``a-b``, radius ``r``) is checked against each convex piece by
 golden-section search for the minimum of the piece's signed distance along the segment:
@@ -49,24 +49,69 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable, Sequence
-from typing import Any
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from worldmodel.errors import InputError
 from worldmodel.pieces import Piece, model_pieces, piece_solid_vertices
 
-from .kernels import (
-    _BIG, COVER_CAPSULES, COVER_SPHERES, K_BOX, K_CONE, K_CYLINDER, K_ELLIPSOID, K_HALFSPACE, K_POLYTOPE, K_PRISM,
-    K_SPHERE, K_TORUS, K_TRIANGLE, M_COVER, M_GEOMETRY, S_CV_A, S_CV_B, S_CV_LINKS, S_CV_OUTA, S_CV_OUTB, S_CV_R,
-    S_G_DATA, S_G_GEND, S_G_GHI, S_G_GLO, S_G_GSTART, S_G_HI, S_G_KINDS, S_G_LO, S_G_MARGINS, S_G_STARTS,
-    _capsules_batch, _capsules_collide, _capsules_query, _points_sdf, _spheres_batch, _spheres_collide, _spheres_query,
-    fused_check, geometry_views, pack_geometry,
+from ..kernels import (
+    BIG,
+    COVER_CAPSULES,
+    COVER_SPHERES,
+    K_BOX,
+    K_CONE,
+    K_CYLINDER,
+    K_ELLIPSOID,
+    K_HALFSPACE,
+    K_POLYTOPE,
+    K_PRISM,
+    K_SPHERE,
+    K_TORUS,
+    K_TRIANGLE,
+    M_COVER,
+    M_GEOMETRY,
+    S_CV_A,
+    S_CV_B,
+    S_CV_LINKS,
+    S_CV_OUTA,
+    S_CV_OUTB,
+    S_CV_R,
+    S_G_DATA,
+    S_G_GEND,
+    S_G_GHI,
+    S_G_GLO,
+    S_G_GSTART,
+    S_G_HI,
+    S_G_KINDS,
+    S_G_LO,
+    S_G_MARGINS,
+    S_G_STARTS,
+    capsules_collide,
+    capsules_query,
+    capsules_query_batch,
+    fused_check,
+    geometry_views,
+    pack_geometry,
+    points_sdf,
+    spheres_collide,
+    spheres_query,
+    spheres_query_batch,
 )
-from .robots import kernel_program
-from .scene import _margin_label, has_self_collision, ignored_links, state_array, within_bounds
-from .validate import bisection_order, interpolate_states, motion_parameters
+from .motion import bisection_order, motion_parameters
+from .protocol import RobotLike, Validity
+from .robotstate import (
+    has_self_collision,
+    ignored_links,
+    margin_label,
+    state_array,
+    within_bounds,
+)
+
+if TYPE_CHECKING:
+    from worldmodel.model import WorldModel
+    from worldmodel.primitives import Primitive
 
 _COVERS = ("spheres", "capsules")
 # The program slots of the packed model, in the order of FastChecker._geometry.
@@ -134,7 +179,7 @@ def _polytope_data(v: np.ndarray, f: np.ndarray) -> list[float]:
     return [len(f), len(v)] + list(planes.ravel()) + list(v.ravel()) + list(f.ravel())
 
 
-def _pack(pieces: list[Piece], piece_groups: list[tuple[int, int]] | None = None):
+def pack_pieces(pieces: list[Piece], piece_groups: list[tuple[int, int]] | None = None):
     """Flatten pieces into (kinds, starts, margins, data, lo, hi, group start/end/lo/hi).
 
     ``piece_groups``: (start, end) ranges of pieces that share a broad-phase box (default:
@@ -194,7 +239,7 @@ def _pack(pieces: list[Piece], piece_groups: list[tuple[int, int]] | None = None
             head = _frame(p["center"], p["rotation"]) + [p["major_radius"], p["minor_radius"], p["start"], p["end"]]
             add(K_TORUS, head + _polytope_data(v, f), v.min(axis=0), v.max(axis=0), m)
         elif piece.kind == "halfspace":
-            add(K_HALFSPACE, list(p["normal"]) + [p["offset"]], np.full(3, -_BIG), np.full(3, _BIG), m)
+            add(K_HALFSPACE, list(p["normal"]) + [p["offset"]], np.full(3, -BIG), np.full(3, BIG), m)
         elif piece.kind == "mesh":
             v, f = p["vertices"], p["faces"]
             tri = v[f]  # (F, 3, 3)
@@ -220,7 +265,8 @@ def _pack(pieces: list[Piece], piece_groups: list[tuple[int, int]] | None = None
 
 
 class FastChecker:
-    """Compiled collision and distance queries of a robot against a primitive world model.
+    """Compiled collision and distance queries of a robot against a primitive world model
+    (a :class:`~planning.collision.protocol.Checker`).
 
     Parameters
     ----------
@@ -246,22 +292,22 @@ class FastChecker:
     name : str
         ``"model-fast"``.
     primitives, triangles, memory_bytes, build_seconds
-        Size of the representation, as for :class:`~planning.scene.CollisionScene`.
+        Size of the representation, as for :class:`~planning.collision.scene.CollisionScene`.
     """
 
-    def __init__(self, model: Any, margin: float | None = None, plane_thickness: float = 0.01,
+    def __init__(self, model: WorldModel | Sequence[Primitive], margin: float | None = None, plane_thickness: float = 0.01,
                  cover: str = "spheres", quadric_sections: int | None = None, *,
                  margin_metres: float | None = None, residual: bool = True) -> None:
         if cover not in _COVERS:
-            raise InputError(f"cover must be one of {', '.join(_COVERS)}, got {cover!r}")
+            raise ValueError(f"cover must be one of {', '.join(_COVERS)}, got {cover!r}")
         t0 = time.perf_counter()
         self.cover = cover
-        self.margin = _margin_label(margin, margin_metres)
+        self.margin = margin_label(margin, margin_metres)
         self.pieces, piece_groups = spatial_order(model_pieces(model, margin, plane_thickness, quadric_sections,
                                                                margin_metres=margin_metres, residual=residual))
         # the queries take the model as two buffers (planning.kernels.pack_geometry: two
         # arguments to unbox per call instead of ten); the arrays are views into them
-        self._gi, self._gf = pack_geometry(*_pack(self.pieces, piece_groups))
+        self._gi, self._gf = pack_geometry(*pack_pieces(self.pieces, piece_groups))
         self._geometry = geometry_views.py_func(self._gi, self._gf)
         (self._kinds, self._starts, self._margins, self._data, self._lo, self._hi,
          self._glo, self._ghi, self._gstart, self._gend) = self._geometry
@@ -272,8 +318,8 @@ class FastChecker:
         self.memory_bytes = int(self._gi.nbytes + self._gf.nbytes)
         self.build_seconds = time.perf_counter() - t0
         self.stats = {"pieces": len(self.pieces), "margin": self.margin, "cover": cover}
-        self._masks: dict[tuple[int, str], tuple[Any, np.ndarray | None]] = {}
-        self._programs: dict[int, tuple[Any, tuple[np.ndarray, np.ndarray] | None]] = {}
+        self._masks: dict[tuple[int, str], tuple[RobotLike, np.ndarray | None]] = {}
+        self._programs: dict[int, tuple[RobotLike, tuple[np.ndarray, np.ndarray] | None]] = {}
 
     def __repr__(self) -> str:
         return f"FastChecker(pieces={len(self.pieces)}, cover={self.cover!r}, margin={self.margin})"
@@ -290,9 +336,9 @@ class FastChecker:
         pts = np.ascontiguousarray(np.atleast_2d(points), dtype=np.float64)
         if len(self._kinds) == 0:
             return np.full(len(pts), np.inf)
-        return _points_sdf(pts, self._kinds, self._starts, self._margins, self._data)
+        return points_sdf(pts, self._kinds, self._starts, self._margins, self._data)
 
-    def _moving(self, robot: Any) -> np.ndarray | None:
+    def _moving(self, robot: RobotLike) -> np.ndarray | None:
         """Indices of the cover elements on moving links (None: all of them)."""
         key = (id(robot), self.cover)
         hit = self._masks.get(key)
@@ -304,7 +350,7 @@ class FastChecker:
         self._masks[key] = (robot, index)
         return index
 
-    def _link_hits(self, robot: Any, links: np.ndarray, qs: np.ndarray) -> np.ndarray:
+    def _link_hits(self, robot: RobotLike, links: np.ndarray, qs: np.ndarray) -> np.ndarray:
         """(B, L) bool: links whose cover elements touch the model (for ``ignored_links``)."""
         out = np.zeros((len(qs), len(robot.link_names)), dtype=bool)
         if len(self._kinds) == 0:
@@ -317,7 +363,7 @@ class FastChecker:
                 for k in range(c.shape[1]):
                     ck = np.ascontiguousarray(c[b:b + 1, k:k + 1])
                     rk = np.ascontiguousarray(r[b:b + 1, k:k + 1])
-                    if _spheres_query(ck, rk, 0, self._gi, self._gf, 0.0, 0.0) < 0.0:
+                    if spheres_query(ck, rk, 0, self._gi, self._gf, 0.0, 0.0) < 0.0:
                         out[b, links[k]] = True
             return out
         a, bb, r = robot.capsules_batch(qs)
@@ -329,19 +375,19 @@ class FastChecker:
                 ak = np.ascontiguousarray(a[b:b + 1, k:k + 1])
                 bk = np.ascontiguousarray(bb[b:b + 1, k:k + 1])
                 rk = np.ascontiguousarray(r[b:b + 1, k:k + 1])
-                if _capsules_query(ak, bk, rk, 0, self._gi, self._gf, 0.0, 0.0) < 0.0:
+                if capsules_query(ak, bk, rk, 0, self._gi, self._gf, 0.0, 0.0) < 0.0:
                     out[b, links[k]] = True
         return out
 
-    def ignored_links(self, robot: Any) -> list[str]:
+    def ignored_links(self, robot: RobotLike) -> list[str]:
         """Names of the robot's links this checker does not test (see
-        :func:`planning.scene.ignored_links`)."""
+        :func:`planning.collision.robotstate.ignored_links`)."""
         idx = self._moving(robot)
         links = np.asarray(robot.sphere_links if self.cover == "spheres" else robot.capsule_links)
         kept = set(links.tolist() if idx is None else links[idx].tolist())
         return [n for k, n in enumerate(robot.link_names) if k not in kept]
 
-    def _cover(self, robot: Any, q: np.ndarray) -> tuple[np.ndarray, ...]:
+    def _cover(self, robot: RobotLike, q: np.ndarray) -> tuple[np.ndarray, ...]:
         idx = self._moving(robot)
         if self.cover == "spheres":
             c, r = robot.spheres(q)
@@ -355,15 +401,15 @@ class FastChecker:
         # prepare's
         return tuple(np.array(x, dtype=np.float64)[None] for x in out)
 
-    def _query(self, robot: Any, q: np.ndarray, cap: float, stop_below: float) -> float:
+    def _query(self, robot: RobotLike, q: np.ndarray, cap: float, stop_below: float) -> float:
         if len(self._kinds) == 0:
             return math.inf
         cover = self._cover(robot, q)
         if self.cover == "spheres":
-            return _spheres_query(cover[0], cover[1], 0, self._gi, self._gf, cap, stop_below)
-        return _capsules_query(cover[0], cover[1], cover[2], 0, self._gi, self._gf, cap, stop_below)
+            return spheres_query(cover[0], cover[1], 0, self._gi, self._gf, cap, stop_below)
+        return capsules_query(cover[0], cover[1], cover[2], 0, self._gi, self._gf, cap, stop_below)
 
-    def _query_batch(self, robot: Any, qs: np.ndarray, cap: float, stop_below: float,
+    def _query_batch(self, robot: RobotLike, qs: np.ndarray, cap: float, stop_below: float,
                      order: np.ndarray | None = None, first_only: bool = False) -> np.ndarray:
         if len(self._kinds) == 0:
             return np.full(len(qs), math.inf)
@@ -371,21 +417,21 @@ class FastChecker:
             order = np.arange(len(qs), dtype=np.int64)
         cover = self.prepare(robot, qs)
         if self.cover == "spheres":
-            return _spheres_batch(cover[0], cover[1], order, self._gi, self._gf, cap, stop_below, first_only)
-        return _capsules_batch(cover[0], cover[1], cover[2], order, self._gi, self._gf, cap, stop_below,
+            return spheres_query_batch(cover[0], cover[1], order, self._gi, self._gf, cap, stop_below, first_only)
+        return capsules_query_batch(cover[0], cover[1], cover[2], order, self._gi, self._gf, cap, stop_below,
                                first_only)
 
     # ---- the CollisionScene interface ----------------------------------------------------
-    def collide(self, robot: Any, q: Sequence[float]) -> bool:
+    def collide(self, robot: RobotLike, q: Sequence[float]) -> bool:
         """Whether the robot's cover at ``q`` touches the model (no bounds/self test)."""
         return bool(self._query(robot, np.asarray(q, dtype=np.float64), 0.0, 0.0) < 0.0)
 
-    def collide_batch(self, robot: Any, qs: np.ndarray) -> np.ndarray:
+    def collide_batch(self, robot: RobotLike, qs: np.ndarray) -> np.ndarray:
         """(B, dof) -> (B,) bool: one vectorised cover computation and one compiled call."""
         qs = np.atleast_2d(np.asarray(qs, dtype=np.float64))
         return self._query_batch(robot, qs, 0.0, 0.0) < 0.0
 
-    def prepare(self, robot: Any, qs: np.ndarray) -> tuple[np.ndarray, ...]:
+    def prepare(self, robot: RobotLike, qs: np.ndarray) -> tuple[np.ndarray, ...]:
         """The robot's cover at many configurations, for :meth:`collide_prepared`:
         ``(centres (B, K, 3), radii (B, K))`` or ``(a, b, radii)`` for capsules."""
         qs = np.atleast_2d(np.asarray(qs, dtype=np.float64))
@@ -402,33 +448,33 @@ class FastChecker:
             r = r[:, idx]
         return tuple(np.ascontiguousarray(x, dtype=np.float64) for x in (*ends, r))
 
-    def collide_prepared(self, robot: Any, prepared: tuple[np.ndarray, ...], i: int) -> bool:
+    def collide_prepared(self, robot: RobotLike, prepared: tuple[np.ndarray, ...], i: int) -> bool:
         """:meth:`collide` for configuration ``i`` of :meth:`prepare`'s output: one
         compiled call on the packed model (the robot's kinematics excluded)."""
         if len(self._kinds) == 0:
             return False
         if self.cover == "spheres":
-            return _spheres_collide(prepared[0], prepared[1], i, self._gi, self._gf)
-        return _capsules_collide(prepared[0], prepared[1], prepared[2], i, self._gi, self._gf)
+            return spheres_collide(prepared[0], prepared[1], i, self._gi, self._gf)
+        return capsules_collide(prepared[0], prepared[1], prepared[2], i, self._gi, self._gf)
 
-    def min_distance(self, robot: Any, q: Sequence[float]) -> float:
+    def min_distance(self, robot: RobotLike, q: Sequence[float]) -> float:
         """Signed minimum distance (metres) between the robot's cover and the model:
         positive apart, negative overlapping (an underestimate of the depth inside an
         ellipsoid); ``inf`` for an empty model. A lower bound of the robot's true distance,
         exact for a sphere robot."""
         return float(self._query(robot, np.asarray(q, dtype=np.float64), math.inf, -math.inf))
 
-    def min_distance_batch(self, robot: Any, qs: np.ndarray) -> np.ndarray:
+    def min_distance_batch(self, robot: RobotLike, qs: np.ndarray) -> np.ndarray:
         """:meth:`min_distance` for (B, dof) configurations -> (B,)."""
         qs = np.atleast_2d(np.asarray(qs, dtype=np.float64))
         return self._query_batch(robot, qs, math.inf, -math.inf)
 
-    def distance(self, robot: Any, q: Sequence[float]) -> float:
+    def distance(self, robot: RobotLike, q: Sequence[float]) -> float:
         """As :meth:`CollisionScene.distance`: the minimum distance, 0.0 in contact."""
         return max(self.min_distance(robot, q), 0.0)
 
     # ---- the planner's checks ----------------------------------------------------------
-    def _program(self, robot: Any) -> tuple[np.ndarray, np.ndarray] | None:
+    def _program(self, robot: RobotLike) -> tuple[np.ndarray, np.ndarray] | None:
         """The fused-kernel program of ``robot`` with this checker's cover and model
         (:mod:`planning.kernels`), built once per robot; None for a robot type the fused
         kernels do not know."""
@@ -436,7 +482,7 @@ class FastChecker:
         hit = self._programs.get(key)
         if hit is not None and hit[0] is robot:
             return hit[1]
-        p = kernel_program(robot)
+        p = robot.kernel_program()
         program = None
         if p is not None:
             idx = self._moving(robot)
@@ -460,7 +506,7 @@ class FastChecker:
         self._programs[key] = (robot, program)
         return program
 
-    def validity_checker(self, robot: Any, clearance: float = 0.0) -> Callable[[Sequence[float]], bool]:
+    def validity_checker(self, robot: RobotLike, clearance: float = 0.0) -> Validity:
         """A ``q -> bool`` state validity test: joint bounds, self-collision, and the model
         at least ``clearance`` metres away (touching counts as invalid).
 
@@ -482,7 +528,7 @@ class FastChecker:
 
         return valid
 
-    def _validity_unfused(self, robot: Any, clearance: float = 0.0) -> Callable[[Sequence[float]], bool]:
+    def _validity_unfused(self, robot: RobotLike, clearance: float = 0.0) -> Validity:
         """:meth:`validity_checker` through the robot's methods (any robot type; the
         reference the fused kernel is tested against)."""
         self_check = has_self_collision(robot)
@@ -499,10 +545,10 @@ class FastChecker:
 
         return valid
 
-    def motion_valid(self, robot: Any, q1: Sequence[float], q2: Sequence[float], resolution: float,
+    def motion_valid(self, robot: RobotLike, q1: Sequence[float], q2: Sequence[float], resolution: float,
                      clearance: float = 0.0) -> tuple[bool, int]:
         """Whether the motion ``q1 -> q2`` is valid at states no more than ``resolution``
-        metres of robot motion apart (:func:`planning.validate.motion_parameters`): one
+        metres of robot motion apart (:func:`planning.collision.motion.motion_parameters`): one
         compiled call (:func:`planning.kernels.fused_check`) interpolates, poses
         and checks the states in bisection order, stopping at the first invalid one.
         ``q1`` is assumed valid (the planner checked it).
@@ -513,23 +559,22 @@ class FastChecker:
             ``checked``: the states evaluated (the validity checks it stands for): all of
             them for a valid motion, up to and including the first invalid one otherwise
             (1 when the last state is out of bounds), as
-            :meth:`CollisionScene.motion_valid <planning.scene.CollisionScene.motion_valid>` counts.
+            :meth:`CollisionScene.motion_valid <planning.collision.scene.CollisionScene.motion_valid>` counts.
         """
         program = self._program(robot)
         if program is None:
             return self._motion_valid_unfused(robot, q1, q2, resolution, clearance)
         if not (resolution > 0 and math.isfinite(resolution)):
-            raise InputError(f"motion-check resolution must be positive, got {resolution}")
+            raise ValueError(f"motion-check resolution must be positive, got {resolution}")
         ok, n = fused_check(state_array(robot, q1), state_array(robot, q2), float(resolution),
                             program[0], program[1], float(clearance), True)
         return bool(ok), int(n)
 
-    def _motion_valid_unfused(self, robot: Any, q1: Sequence[float], q2: Sequence[float], resolution: float,
+    def _motion_valid_unfused(self, robot: RobotLike, q1: Sequence[float], q2: Sequence[float], resolution: float,
                               clearance: float = 0.0) -> tuple[bool, int]:
         """:meth:`motion_valid` through the robot's methods and batched queries (any robot
         type; the reference the fused kernel is tested against)."""
-        ts = motion_parameters(robot, q1, q2, resolution)
-        states = interpolate_states(robot, q1, q2, ts)
+        states = robot.interpolate(q1, q2, motion_parameters(robot, q1, q2, resolution))
         if not within_bounds(robot, states[-1]):
             return False, 1
         order = bisection_order(len(states))

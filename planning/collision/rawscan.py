@@ -7,7 +7,7 @@ from the path. :class:`RawScanChecker` builds a uniform grid of the triangles' b
 boxes once (one compiled pass over the faces, :func:`planning.kernels.triangle_grid_build`)
 and, for a given robot and set of states, collects the triangles whose boxes overlap the
 boxes of the robot's FCL shapes at those states (grown by a distance ``reach``). Only those
-go into an FCL scene (:func:`planning.scene.raw_mesh_scene`), which answers the re-check.
+go into an FCL scene (:func:`planning.collision.scene.raw_mesh_scene`), which answers the re-check.
 
 Exactly as safe as the whole scan: a triangle that touches a shape has a box that overlaps
 the shape's box, so every triangle that can touch the robot at a checked state is in the
@@ -15,7 +15,7 @@ local scene, and FCL's answers (collide: the same narrow phase on the same trian
 those of the full scene. A triangle left out is farther than ``reach`` from every checked
 state, so a minimum distance below ``reach`` is the full scene's too. A mounted arm's base
 links are not checked in the full scene when they touch it in nearly every sampled
-configuration (:func:`planning.scene.ignored_links`); the triangles that decision needs (of
+configuration (:func:`planning.collision.robotstate.ignored_links`); the triangles that decision needs (of
 the links whose boxes touch triangles often enough to qualify) are added, so the local
 scene ignores the same links.
 """
@@ -23,14 +23,18 @@ scene ignores the same links.
 from __future__ import annotations
 
 import time
-from typing import Any
 
 import numpy as np
 
-from worldmodel.errors import InputError
-
-from .kernels import triangle_boxes, triangle_grid_build, triangle_grid_query, triangle_grid_touch
-from .scene import ALWAYS_FRACTION, MOUNT_SAMPLES, MOUNT_SEED, CollisionScene, moving_links, raw_mesh_scene
+from ..kernels import (
+    triangle_boxes,
+    triangle_grid_build,
+    triangle_grid_query,
+    triangle_grid_touch,
+)
+from .protocol import RobotLike
+from .robotstate import ALWAYS_FRACTION, MOUNT_SAMPLES, MOUNT_SEED, moving_links
+from .scene import CollisionScene, raw_mesh_scene
 
 # Grid cells: at most this many, and no smaller than the median triangle box (so that a
 # triangle is listed in few cells).
@@ -39,7 +43,7 @@ MAX_CELLS = 2_000_000
 BOX_PAD = 1e-6
 
 
-def shape_local_boxes(robot: Any) -> tuple[np.ndarray, np.ndarray]:
+def shape_local_boxes(robot: RobotLike) -> tuple[np.ndarray, np.ndarray]:
     """Centres (S, 3) and half extents (S, 3) of the robot's FCL shapes in their own frames
     (FCL's conventions: cylinders and capsules along z, capsule ``length`` between the cap
     centres, box full edges)."""
@@ -58,13 +62,13 @@ def shape_local_boxes(robot: Any) -> tuple[np.ndarray, np.ndarray]:
             v = np.asarray(s.vertices, dtype=np.float64)
             c, h = (v.min(axis=0) + v.max(axis=0)) / 2, (v.max(axis=0) - v.min(axis=0)) / 2
         else:
-            raise InputError(f"robot shape kind {s.kind!r} is not supported")
+            raise ValueError(f"robot shape kind {s.kind!r} is not supported")
         centres.append(c)
         halves.append(h)
     return np.array(centres, dtype=np.float64).reshape(-1, 3), np.array(halves, dtype=np.float64).reshape(-1, 3)
 
 
-def shape_boxes(robot: Any, qs: np.ndarray, pad: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+def shape_boxes(robot: RobotLike, qs: np.ndarray, pad: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """World boxes (lo, hi), each (B, S, 3), of the robot's FCL shapes at configurations
     ``qs`` (B, dof), grown by ``pad`` metres."""
     t = np.asarray(robot.shape_transforms_batch(np.atleast_2d(np.asarray(qs, dtype=np.float64))))
@@ -76,7 +80,8 @@ def shape_boxes(robot: Any, qs: np.ndarray, pad: float = 0.0) -> tuple[np.ndarra
 
 
 class RawScanChecker:
-    """The raw triangulated scan, indexed for path re-checks (module doc).
+    """The raw triangulated scan, indexed for path re-checks (module doc): a
+    :class:`~planning.collision.protocol.LocalizingChecker`.
 
     Parameters
     ----------
@@ -106,9 +111,9 @@ class RawScanChecker:
         v = np.ascontiguousarray(vertices, dtype=np.float64)
         f = np.ascontiguousarray(faces, dtype=np.int64)
         if v.ndim != 2 or v.shape[1] != 3:
-            raise InputError(f"mesh vertices must have shape (V, 3), got {v.shape}")
+            raise ValueError(f"mesh vertices must have shape (V, 3), got {v.shape}")
         if f.ndim != 2 or f.shape[1] != 3 or (len(f) and (f.min() < 0 or f.max() >= len(v))):
-            raise InputError(f"mesh faces must be (F, 3) indices into the {len(v)} vertices")
+            raise ValueError(f"mesh faces must be (F, 3) indices into the {len(v)} vertices")
         self.vertices, self.faces = v, f
         self.triangles = len(f)
         if len(f):
@@ -143,7 +148,7 @@ class RawScanChecker:
         return triangle_grid_touch(np.ascontiguousarray(lo), np.ascontiguousarray(hi), self._tlo, self._thi,
                                    self.origin, self.cell, self.shape, self._start, self._items)
 
-    def local_triangles(self, robot: Any, qs: np.ndarray, reach: float = 0.0) -> np.ndarray:
+    def local_triangles(self, robot: RobotLike, qs: np.ndarray, reach: float = 0.0) -> np.ndarray:
         """Indices of every triangle within ``reach`` (box test) of the robot's moving
         shapes at ``qs``, and those the mounted-link test needs (module doc)."""
         moving = moving_links(robot)
@@ -165,7 +170,7 @@ class RawScanChecker:
                 boxes_hi.append(shi[:, sel].reshape(-1, 3))
         return self.triangles_near(np.vstack(boxes_lo), np.vstack(boxes_hi))
 
-    def localized(self, robot: Any, qs: np.ndarray, reach: float = 0.0) -> CollisionScene:
+    def localized(self, robot: RobotLike, qs: np.ndarray, reach: float = 0.0) -> CollisionScene:
         """An FCL scene of the triangles near the robot at ``qs`` (:meth:`local_triangles`):
         it answers ``collide_batch`` for those states as the whole scan's scene does, and
         ``distance`` too wherever the distance is at most ``reach``."""
@@ -174,7 +179,7 @@ class RawScanChecker:
         used, inverse = np.unique(f, return_inverse=True)
         return raw_mesh_scene(self.vertices[used], inverse.reshape(-1, 3))
 
-    def collide_batch(self, robot: Any, qs: np.ndarray) -> np.ndarray:
+    def collide_batch(self, robot: RobotLike, qs: np.ndarray) -> np.ndarray:
         """(B, dof) -> (B,) bool, as :meth:`CollisionScene.collide_batch` on the whole scan."""
         qs = np.atleast_2d(np.asarray(qs, dtype=np.float64))
         return self.localized(robot, qs).collide_batch(robot, qs)

@@ -1,13 +1,10 @@
-"""FCL collision scenes: the world model, the raw triangulated scan and an occupancy octree.
-
-Three representations of the same world behind one interface, :class:`CollisionScene`,
-because the benchmark compares them:
+"""FCL collision scenes: the world model and the raw triangulated scan behind one class,
+:class:`CollisionScene` (the occupancy octree, :func:`planning.collision.octree.octree_scene`,
+is one too), because the benchmark compares them:
 
 - :func:`model_scene`: every primitive of a :class:`~worldmodel.model.WorldModel` as the
   matching FCL geometry with its pose, all in one ``DynamicAABBTreeCollisionManager``;
-- :func:`raw_mesh_scene`: the raw triangulated scan as one ``BVHModel`` (OBBRSS);
-- :func:`octree_scene`: an occupancy octree of the scan points (``fcl.OcTree``), the way
-  MoveIt represents sensed geometry.
+- :func:`raw_mesh_scene`: the raw triangulated scan as one ``BVHModel`` (OBBRSS).
 
 A query poses the robot's FCL shapes (``robot.shapes`` at ``robot.shape_transforms(q)``) and
 makes ONE manager call (robot manager vs scene manager; object vs scene manager for a
@@ -18,133 +15,53 @@ per-state check the robot half (bounds, kinematics, self-collision, the shape po
 compiled call (:func:`planning.kernels.fused_pose_state`), and only the moving links' shapes
 are posed.
 
-The geometry of a primitive model is decomposed once, by :func:`worldmodel.pieces.model_pieces`, into convex
-*pieces* (and, for general quadric patches, triangle meshes) that both this module and the
-compiled fast path (:mod:`planning.checker`) use, so the two answer for the same solids.
+The geometry of a primitive model is decomposed once, by :func:`worldmodel.pieces.model_pieces`,
+into convex *pieces* (and, for general quadric patches, triangle meshes) that both this module
+and the compiled fast path (:mod:`planning.collision.fast`) use, so the two answer for the same
+solids.
 """
 
 from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable, Sequence
-from typing import Any
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from worldmodel.errors import InputError
-from worldmodel.pieces import (  # noqa: F401  (plane_frame, convex_polygon_pieces: re-exported)
-    CONE_SECTIONS, Piece, hull_mesh, icosahedron_vertices, model_pieces, piece_solid_vertices, plane_frame,
-    vertex_normals,
-)
-from worldmodel.polygon import convex_polygon_pieces  # noqa: F401
-from worldmodel.primitives import orthonormal_frame
+from worldmodel.pieces import model_pieces
 
-from .kernels import (
-    S_P_LINKS, S_P_LOCAL, S_P_OUT, ProgramBuilder, fused_motion_states, fused_pose_state, poses_from_transforms,
+from ..kernels import (
+    S_P_LINKS,
+    S_P_LOCAL,
+    S_P_OUT,
+    ProgramBuilder,
+    fused_motion_states,
+    fused_pose_state,
+    poses_from_transforms,
     program_view,
 )
-from .robots import kernel_program
+from .fclgeometry import (
+    AABB_TREE_NODE,
+    fcl_bvh,
+    fcl_geometry,
+    mesh_bytes,
+    robot_fcl_geometry,
+)
+from .motion import bisection_order, motion_parameters
+from .protocol import RobotLike, Validity
+from .robotstate import (
+    has_self_collision,
+    ignored_links,
+    margin_label,
+    state_array,
+    within_bounds,
+)
 
-#: Half the side of the box that stands for a half-space (a plane without extent) in FCL, m.
-HALFSPACE_HALF = 1000.0
-# Rough sizes of FCL's data structures (bytes), for the ``memory_bytes`` estimate.
-_BV_NODE_OBBRSS = 264      # BVNode<OBBRSS>: OBB (15 doubles) + RSS (16 doubles) + 2 ints
-_AABB_TREE_NODE = 96       # DynamicAABBTree node: AABB (6 doubles) + parent/children/data
-_OCTREE_NODE = 16          # octomap OcTreeNode: float value + children pointer
-_OCTREE_CHILDREN = 64      # its 8-pointer child array (inner nodes only)
-_OCTREE_DEPTH = 16
-_OCTREE_MAX_KEY = 1 << (_OCTREE_DEPTH - 1)
-# Mounted-robot filter (see ignored_links): samples, seed, and the "always" fraction.
-MOUNT_SAMPLES = 100
-MOUNT_SEED = 0
-ALWAYS_FRACTION = 0.95
-
-
-# ---- FCL geometry ------------------------------------------------------------------------
-
-def _tf(rotation: np.ndarray | None, translation: np.ndarray):
-    import fcl
-
-    r = np.eye(3) if rotation is None else np.ascontiguousarray(rotation, dtype=np.float64)
-    return fcl.Transform(r, np.ascontiguousarray(translation, dtype=np.float64))
-
-
-def _fcl_convex(vertices: np.ndarray):
-    import fcl
-
-    v, f = hull_mesh(vertices)
-    flat = np.column_stack([np.full(len(f), 3), f]).ravel()
-    return fcl.Convex(np.ascontiguousarray(v), len(f), flat), v, f
-
-
-def _fcl_bvh(vertices: np.ndarray, faces: np.ndarray):
-    import fcl
-
-    bvh = fcl.BVHModel()
-    bvh.beginModel(len(vertices), len(faces))
-    bvh.addSubModel(np.ascontiguousarray(vertices, dtype=np.float64), np.ascontiguousarray(faces, dtype=np.int64))
-    bvh.endModel()
-    return bvh
-
-
-def _mesh_bytes(n_vertices: int, n_faces: int) -> int:
-    return 24 * n_vertices + 12 * n_faces + _BV_NODE_OBBRSS * max(2 * n_faces - 1, 0)
-
-
-def fcl_geometry(piece: Piece) -> tuple[Any, Any, int, int]:
-    """The FCL collision geometry of a piece.
-
-    Inflation by ``piece.margin`` m (FCL has no rounded shapes, so each becomes a superset
-    of the rounded Minkowski sum): sphere radius + m (exact); box half sizes + m;
-    cylinder radius + m and half height + m; ellipsoid semi-axes + m (contains the offset
-    surface); polyhedra (plane prisms, convex, cone frusta, torus sectors) as the hull of their vertices
-    each expanded by an icosahedron circumscribing the m-ball (excess <= 0.26 m);
-    half-space offset + m (as a box of side 2 x :data:`HALFSPACE_HALF` behind the plane); a quadric patch mesh is thickened into two offset sheets
-    +-m along the vertex normals.
-
-    Returns
-    -------
-    (geometry, transform, triangles, bytes)
-        ``fcl.CollisionGeometry``, its ``fcl.Transform``, the triangles it holds, and an
-        estimate of the memory FCL uses for it.
-    """
-    import fcl
-
-    p, m, k = piece.params, piece.margin, piece.kind
-    if k == "sphere":
-        return fcl.Sphere(p["radius"] + m), _tf(None, p["center"]), 0, 32
-    if k == "box":
-        s = 2 * (p["half"] + m)
-        return fcl.Box(*s), _tf(p["rotation"], p["center"]), 0, 48
-    if k == "cylinder":
-        return (fcl.Cylinder(p["radius"] + m, 2 * (p["half_height"] + m)),
-                _tf(p["rotation"], p["center"]), 0, 40)
-    if k == "ellipsoid":
-        r = p["radii"] + m
-        return fcl.Ellipsoid(*r), _tf(p["rotation"], p["center"]), 0, 48
-    if k == "halfspace":
-        # FCL's Halfspace has an infinite bounding box, which crashes its broad phase next to any
-        # other object: the half-space becomes the box of side 2 x HALFSPACE_HALF behind its plane.
-        n = np.asarray(p["normal"], dtype=np.float64)
-        frame = orthonormal_frame(n)
-        centre = n * (float(p["offset"]) + m - HALFSPACE_HALF)
-        return fcl.Box(*([2 * HALFSPACE_HALF] * 3)), _tf(frame, centre), 0, 48
-    if k in ("prism", "polytope", "cone", "torus"):
-        v = piece_solid_vertices(piece)
-        if m > 0:
-            v = (v[:, None, :] + icosahedron_vertices(m)[None, :, :]).reshape(-1, 3)
-        geom, hv, hf = _fcl_convex(v)
-        return geom, _tf(None, np.zeros(3)), len(hf), 24 * len(hv) + 16 * len(hf)
-    if k == "mesh":
-        v, f = p["vertices"], p["faces"]
-        if m > 0:
-            n = vertex_normals(v, f)
-            v = np.vstack([v + m * n, v - m * n])
-            f = np.vstack([f, f + len(p["vertices"])])
-        return _fcl_bvh(v, f), _tf(None, np.zeros(3)), len(f), _mesh_bytes(len(v), len(f))
-    raise ValueError(f"unknown piece kind {k!r}")
-
+if TYPE_CHECKING:
+    from worldmodel.model import WorldModel
+    from worldmodel.primitives import Primitive
 
 # ---- the robot in FCL -------------------------------------------------------------------
 
@@ -178,7 +95,7 @@ class _RobotBody:
     that fills the buffer from a configuration, or None for a robot type it does not know.
     """
 
-    def __init__(self, robot: Any, skip_links: np.ndarray | None = None) -> None:
+    def __init__(self, robot: RobotLike, skip_links: np.ndarray | None = None) -> None:
         import fcl
 
         self.robot = robot
@@ -188,17 +105,17 @@ class _RobotBody:
         self.index = np.array([i for i, shape in enumerate(robot.shapes) if not skip[shape.link]], dtype=np.int64)
         for i in self.index:
             shape = robot.shapes[i]
-            self.objects.append(fcl.CollisionObject(_robot_geometry(shape), fcl.Transform()))
+            self.objects.append(fcl.CollisionObject(robot_fcl_geometry(shape), fcl.Transform()))
             self.rotates.append(shape.kind != "sphere")
         if not robot.shapes:
-            raise InputError(f"robot {getattr(robot, 'name', '?')!r} has no collision shapes")
+            raise ValueError(f"robot {robot.name!r} has no collision shapes")
         self.manager = fcl.DynamicAABBTreeCollisionManager()
         if self.objects:
             self.manager.registerObjects(self.objects)
         self.manager.setup()
         self.single = self.objects[0] if len(self.objects) == 1 else None
         self.empty = not self.objects
-        builder = kernel_program(robot)
+        builder = robot.kernel_program()
         fused = builder is not None
         if builder is None:
             builder = ProgramBuilder()
@@ -228,111 +145,6 @@ class _RobotBody:
         self.place()
 
 
-def _robot_geometry(shape: Any):
-    import fcl
-
-    k = shape.kind
-    if k == "sphere":
-        return fcl.Sphere(float(shape.radius))
-    if k == "cylinder":
-        return fcl.Cylinder(float(shape.radius), float(shape.length))
-    if k == "capsule":
-        return fcl.Capsule(float(shape.radius), float(shape.length))
-    if k == "box":
-        return fcl.Box(*np.asarray(shape.size, dtype=np.float64))
-    if k == "mesh":
-        return _fcl_bvh(np.asarray(shape.vertices, dtype=np.float64), np.asarray(shape.faces, dtype=np.int64))
-    raise InputError(f"robot shape kind {k!r} is not supported")
-
-
-def moving_links(robot: Any) -> np.ndarray:
-    """(L,) bool: the links some joint moves (compared at a few configurations).
-
-    The links fixed to the base (the arm's ``panda_link0``) are not checked against the
-    environment: they rest on it by construction (the base stands on the floor), so they
-    would make every configuration invalid; MoveIt's setup assistant allows the same
-    contacts. Every robot that moves as a whole (sphere, rigid body) checks all its shapes.
-    """
-    cached = getattr(robot, "_worldmodel_moving_links", None)
-    if cached is not None:
-        return cached
-    rng = np.random.default_rng(0)
-    lo = np.asarray(robot.lower, dtype=np.float64)
-    hi = np.asarray(robot.upper, dtype=np.float64)
-    n = len(lo)
-    u = rng.uniform(0.0, 1.0, size=(4, n))
-    finite = np.isfinite(lo) & np.isfinite(hi)
-    pos = np.where(finite, np.where(finite, lo, 0.0) + u * np.where(finite, hi - lo, 0.0), u * 2.0 - 1.0)
-    if getattr(robot, "space", "realvector") == "se3":
-        quat = rng.normal(size=(4, 4))
-        quat /= np.linalg.norm(quat, axis=1, keepdims=True)
-        qs = np.hstack([pos, quat])
-    else:
-        qs = pos
-    t = np.asarray(robot.link_transforms_batch(qs))
-    moving = np.any(np.abs(t - t[:1]) > 1e-12, axis=(0, 2, 3))
-    if not np.any(moving):  # nothing moves (a zero-dof robot): check everything
-        moving[:] = True
-    moving.setflags(write=False)
-    try:
-        robot._worldmodel_moving_links = moving
-    except AttributeError:  # a robot type that refuses new attributes: recompute next time
-        pass
-    return moving
-
-
-def ignored_links(robot: Any, link_hits: Callable[[np.ndarray], np.ndarray]) -> np.ndarray:
-    """(L,) bool: the links of a mounted robot not checked against the environment.
-
-    A robot with a fixed base (an arm) stands on the scene: its base link does not move and
-    the lowest links may touch the mounting surface in every configuration (the Panda's
-    link 1 cylinder reaches its base plate, which rests on the floor). As MoveIt's setup
-    assistant marks link pairs that collide in nearly every sample as "always" colliding,
-    a link that touches the environment in at least ``ALWAYS_FRACTION`` of
-    ``MOUNT_SAMPLES`` seeded random configurations counts as mounted, and is skipped with
-    the static links. Robots that move as a whole (sphere, rigid body) skip nothing.
-
-    Parameters
-    ----------
-    link_hits : callable
-        ``qs (B, dof) -> (B, L) bool``: which links touch the environment.
-    """
-    moving = moving_links(robot)
-    if np.all(moving):
-        return np.zeros(len(moving), dtype=bool)
-    qs = robot.random_configurations(np.random.default_rng(MOUNT_SEED), MOUNT_SAMPLES)
-    always = np.asarray(link_hits(qs), dtype=bool).mean(axis=0) >= ALWAYS_FRACTION
-    return ~moving | always
-
-
-def within_bounds(robot: Any, q: np.ndarray) -> bool:
-    """Joint limits (or, for an SE(3) body, the position box) of ``robot`` hold at ``q``."""
-    lo = np.asarray(robot.lower, dtype=np.float64)
-    hi = np.asarray(robot.upper, dtype=np.float64)
-    n = len(lo)
-    x = q[:n]
-    return bool(np.all(x >= lo) and np.all(x <= hi))
-
-
-def has_self_collision(robot: Any) -> bool:
-    pairs = getattr(robot, "self_collision_pairs", None)
-    return pairs is not None and len(pairs) > 0
-
-
-def state_array(robot: Any, q: Sequence[float]) -> np.ndarray:
-    """``q`` as a writable, C-contiguous (dof,) float64 array, the form the fused kernels
-    take (``q`` itself when it is one already).
-
-    Raises InputError for a configuration of another size.
-    """
-    x = np.asarray(q, dtype=np.float64)
-    if x.shape != (int(robot.dof),):
-        raise InputError(f"robot {getattr(robot, 'name', '?')}: a configuration needs {robot.dof} values, "
-                         f"got shape {x.shape}")
-    if not (x.flags.c_contiguous and x.flags.writeable):
-        x = x.copy()
-    return x
-
 
 # ---- the scene ----------------------------------------------------------------------------
 
@@ -359,7 +171,7 @@ def _robot_first_distance(scene_obj, robot_obj, data):
 
 class CollisionScene:
     """A world as FCL geometry in one collision manager; the general checker for every
-    representation.
+    representation (a :class:`~planning.collision.protocol.Checker`).
 
     Attributes
     ----------
@@ -392,11 +204,11 @@ class CollisionScene:
         self.primitives = int(primitives)
         self.triangles = int(triangles)
         self.objects = len(self._fcl_objects)
-        self.memory_bytes = int(memory_bytes + _AABB_TREE_NODE * max(2 * self.objects - 1, 0))
+        self.memory_bytes = int(memory_bytes + AABB_TREE_NODE * max(2 * self.objects - 1, 0))
         self.build_seconds = float(build_seconds)
         self.stats = dict(stats or {})
         self._bodies: dict[int, _RobotBody] = {}
-        self._validity: dict[tuple[int, float], tuple[Any, Callable[[Sequence[float]], bool]]] = {}
+        self._validity: dict[tuple[int, float], tuple[RobotLike, Validity]] = {}
         self._request = fcl.CollisionRequest()
         # python-fcl builds a CollisionResult per call unless given one; the contacts it
         # appends are cleared after each hit (only the call's return value is read)
@@ -426,7 +238,7 @@ class CollisionScene:
         d.update(self.stats)
         return d
 
-    def _body(self, robot: Any) -> _RobotBody:
+    def _body(self, robot: RobotLike) -> _RobotBody:
         body = self._bodies.get(id(robot))
         if body is None or body.robot is not robot:
             full = _RobotBody(robot)
@@ -458,7 +270,7 @@ class CollisionScene:
                 out[b, robot.shapes[i].link] |= data.hit
         return out
 
-    def ignored_links(self, robot: Any) -> list[str]:
+    def ignored_links(self, robot: RobotLike) -> list[str]:
         """Names of the robot's links this scene does not check (see :func:`ignored_links`)."""
         body = self._body(robot)
         kept = {robot.shapes[i].link for i in body.index}
@@ -496,20 +308,20 @@ class CollisionScene:
             self.manager.distance(body.manager, data, _robot_first_distance)
         return max(float(data.result.min_distance), 0.0)
 
-    def collide(self, robot: Any, q: Sequence[float]) -> bool:
+    def collide(self, robot: RobotLike, q: Sequence[float]) -> bool:
         """Whether the robot at configuration ``q`` touches the scene (no bounds or
         self-collision test; see :meth:`validity_checker`).
 
         Parameters
         ----------
-        robot : planning.robots.Robot
+        robot : RobotLike
         q : (dof,) float64
         """
         body = self._body(robot)
         body.pose(robot.shape_transforms(np.asarray(q, dtype=np.float64)))
         return self._collide_posed(body)
 
-    def collide_batch(self, robot: Any, qs: np.ndarray) -> np.ndarray:
+    def collide_batch(self, robot: RobotLike, qs: np.ndarray) -> np.ndarray:
         """:meth:`collide` for many configurations (B, dof) -> (B,) bool.
 
         FCL has no batched query: the shape poses come from one
@@ -524,21 +336,21 @@ class CollisionScene:
             out[i] = self._collide_posed(body)
         return out
 
-    def prepare(self, robot: Any, qs: np.ndarray) -> np.ndarray:
+    def prepare(self, robot: RobotLike, qs: np.ndarray) -> np.ndarray:
         """Pose data of many configurations for :meth:`collide_prepared`: the shape
-        transforms (B, S, 4, 4). With the same call on a :class:`~planning.checker.FastChecker`
+        transforms (B, S, 4, 4). With the same call on a :class:`~planning.collision.fast.FastChecker`
         this lets a benchmark time the collision query alone, per representation, on the
         same configurations (the robot's kinematics excluded)."""
         return robot.shape_transforms_batch(np.atleast_2d(np.asarray(qs, dtype=np.float64)))
 
-    def collide_prepared(self, robot: Any, prepared: np.ndarray, i: int) -> bool:
+    def collide_prepared(self, robot: RobotLike, prepared: np.ndarray, i: int) -> bool:
         """:meth:`collide` for configuration ``i`` of :meth:`prepare`'s output: pose the
         shapes, one manager call."""
         body = self._body(robot)
         body.pose(prepared[i])
         return self._collide_posed(body)
 
-    def distance(self, robot: Any, q: Sequence[float]) -> float:
+    def distance(self, robot: RobotLike, q: Sequence[float]) -> float:
         """Minimum distance (metres) between the robot at ``q`` and the scene.
 
         Returns 0.0 when they touch or overlap (FCL's penetration depths are not reliable
@@ -552,7 +364,7 @@ class CollisionScene:
         body.pose(robot.shape_transforms(np.asarray(q, dtype=np.float64)))
         return self._distance_posed(body)
 
-    def validity_checker(self, robot: Any, clearance: float = 0.0) -> Callable[[Sequence[float]], bool]:
+    def validity_checker(self, robot: RobotLike, clearance: float = 0.0) -> Validity:
         """A ``q -> bool`` state validity test: joint bounds, self-collision, and the scene
         at least ``clearance`` metres away (a distance query per state when > 0).
 
@@ -580,7 +392,7 @@ class CollisionScene:
 
         return valid
 
-    def _validity_unfused(self, robot: Any, clearance: float = 0.0) -> Callable[[Sequence[float]], bool]:
+    def _validity_unfused(self, robot: RobotLike, clearance: float = 0.0) -> Validity:
         """:meth:`validity_checker` through the robot's methods (any robot type; the
         reference the fused path is tested against)."""
         body = self._body(robot)
@@ -602,7 +414,7 @@ class CollisionScene:
 
         return valid
 
-    def _cached_validity(self, robot: Any, clearance: float) -> Callable[[Sequence[float]], bool]:
+    def _cached_validity(self, robot: RobotLike, clearance: float) -> Validity:
         key = (id(robot), float(clearance))
         hit = self._validity.get(key)
         if hit is None or hit[0] is not robot:
@@ -610,15 +422,15 @@ class CollisionScene:
             self._validity[key] = hit
         return hit[1]
 
-    def motion_valid(self, robot: Any, q1: Sequence[float], q2: Sequence[float], resolution: float,
+    def motion_valid(self, robot: RobotLike, q1: Sequence[float], q2: Sequence[float], resolution: float,
                      clearance: float = 0.0) -> tuple[bool, int]:
         """Whether the straight motion ``q1 -> q2`` is valid, checked at states no more than
         ``resolution`` metres of robot motion apart (``robot.max_displacement``), in
         bisection order so that a collision is found early. ``q1`` is assumed valid.
 
         The states come from one compiled call (:func:`planning.kernels.fused_motion_states`,
-        the arithmetic of :func:`planning.validate.motion_parameters` and
-        :func:`~planning.validate.interpolate_states`), each is checked as by
+        the arithmetic of :func:`~planning.collision.motion.motion_parameters` and
+        ``robot.interpolate``), each is checked as by
         :meth:`validity_checker`.
 
         Returns
@@ -630,7 +442,7 @@ class CollisionScene:
         if body.program is None:
             return self._motion_valid_unfused(robot, q1, q2, resolution, clearance)
         if not (resolution > 0 and math.isfinite(resolution)):
-            raise InputError(f"motion-check resolution must be positive, got {resolution}")
+            raise ValueError(f"motion-check resolution must be positive, got {resolution}")
         valid = self._cached_validity(robot, clearance)
         fb, ib = body.program
         states = fused_motion_states(state_array(robot, q1), state_array(robot, q2), float(resolution), fb, ib)
@@ -639,22 +451,19 @@ class CollisionScene:
                 return False, n
         return True, len(states)
 
-    def _motion_valid_unfused(self, robot: Any, q1: Sequence[float], q2: Sequence[float], resolution: float,
+    def _motion_valid_unfused(self, robot: RobotLike, q1: Sequence[float], q2: Sequence[float], resolution: float,
                               clearance: float = 0.0) -> tuple[bool, int]:
         """:meth:`motion_valid` through the robot's methods (any robot type; the reference
         the fused path is tested against)."""
-        from .validate import bisection_order, interpolate_states, motion_parameters
-
         valid = self._validity_unfused(robot, clearance)
-        ts = motion_parameters(robot, q1, q2, resolution)
-        states = interpolate_states(robot, q1, q2, ts)
+        states = robot.interpolate(q1, q2, motion_parameters(robot, q1, q2, resolution))
         for n, i in enumerate(bisection_order(len(states)), start=1):
             if not valid(states[i]):
                 return False, n
         return True, len(states)
 
 
-def model_scene(model: Any, margin: float | None = None, plane_thickness: float = 0.01,
+def model_scene(model: WorldModel | Sequence[Primitive], margin: float | None = None, plane_thickness: float = 0.01,
                 quadric_sections: int | None = None, *, margin_metres: float | None = None,
                 residual: bool = True) -> CollisionScene:
     """The world model as FCL geometry, one object per convex piece, in one manager.
@@ -688,17 +497,10 @@ def model_scene(model: Any, margin: float | None = None, plane_thickness: float 
         mem += nb
     prims = getattr(model, "primitives", model)
     scene = CollisionScene("model", objects, primitives=len(prims), triangles=tris, memory_bytes=mem,
-                           build_seconds=0.0, stats={"pieces": len(pieces), "margin": _margin_label(margin, margin_metres)})
+                           build_seconds=0.0, stats={"pieces": len(pieces), "margin": margin_label(margin, margin_metres)})
     scene.build_seconds = time.perf_counter() - t0
     return scene
 
-
-def _margin_label(margin: float | None, margin_metres: float | None) -> str | float:
-    """How a scene's pieces were inflated, for its stats: ``"model"`` (own margins), k (x rms)
-    or ``"<x> m"``."""
-    if margin_metres is not None:
-        return f"{float(margin_metres):g} m"
-    return "model" if margin is None else float(margin)
 
 
 def raw_mesh_scene(vertices: np.ndarray, faces: np.ndarray) -> CollisionScene:
@@ -714,100 +516,14 @@ def raw_mesh_scene(vertices: np.ndarray, faces: np.ndarray) -> CollisionScene:
     v = np.asarray(vertices, dtype=np.float64)
     f = np.asarray(faces, dtype=np.int64)
     if v.ndim != 2 or v.shape[1] != 3:
-        raise InputError(f"mesh vertices must have shape (V, 3), got {v.shape}")
+        raise ValueError(f"mesh vertices must have shape (V, 3), got {v.shape}")
     if f.ndim != 2 or f.shape[1] != 3 or (len(f) and (f.min() < 0 or f.max() >= len(v))):
-        raise InputError(f"mesh faces must be (F, 3) indices into the {len(v)} vertices")
+        raise ValueError(f"mesh faces must be (F, 3) indices into the {len(v)} vertices")
     t0 = time.perf_counter()
-    objects = [fcl.CollisionObject(_fcl_bvh(v, f), fcl.Transform())] if len(f) else []
+    objects = [fcl.CollisionObject(fcl_bvh(v, f), fcl.Transform())] if len(f) else []
     scene = CollisionScene("raw_mesh", objects, primitives=0, triangles=len(f),
-                           memory_bytes=_mesh_bytes(len(v), len(f)), build_seconds=0.0,
+                           memory_bytes=mesh_bytes(len(v), len(f)), build_seconds=0.0,
                            stats={"vertices": len(v)})
     scene.build_seconds = time.perf_counter() - t0
     return scene
 
-
-def octree_keys(points: np.ndarray, resolution: float) -> np.ndarray:
-    """Unique octomap voxel keys (M, 3) int64 of the cells that contain ``points``."""
-    keys = np.floor(np.asarray(points, dtype=np.float64) / resolution).astype(np.int64) + _OCTREE_MAX_KEY
-    if len(keys) and (keys.min() < 0 or keys.max() >= 2 * _OCTREE_MAX_KEY):
-        raise InputError(f"points lie outside the octree's reach of +-{_OCTREE_MAX_KEY * resolution:g} m "
-                         f"at resolution {resolution:g} m")
-    return np.unique(keys, axis=0)
-
-
-def octomap_binary(keys: np.ndarray) -> tuple[bytes, int]:
-    """Serialise occupied voxels as octomap's binary tree data (``readBinaryData`` format).
-
-    Every node writes two bytes, bits (2i, 2i+1) for child i (i = x bit + 2 y bit +
-    4 z bit): (0, 1) occupied leaf, (1, 1) inner node, (0, 0) unknown; the nodes in
-    depth-first order. Built level by level with numpy: the pre-order of a trie is the order of its
-    nodes' prefixes padded with zeros, ties broken by depth.
-
-    Returns
-    -------
-    (data, inner_nodes)
-    """
-    k = keys.astype(np.uint64)
-    code = np.zeros(len(k), dtype=np.uint64)
-    for b in range(_OCTREE_DEPTH):
-        for a in range(3):
-            code |= ((k[:, a] >> np.uint64(b)) & np.uint64(1)) << np.uint64(3 * b + a)
-    code = np.unique(code)
-    order_keys, masks, depths = [], [], []
-    for d in range(_OCTREE_DEPTH):
-        parents = np.unique(code >> np.uint64(3 * (_OCTREE_DEPTH - d)))
-        children = np.unique(code >> np.uint64(3 * (_OCTREE_DEPTH - d - 1)))
-        idx = (children & np.uint64(7)).astype(np.int64)
-        owner = np.searchsorted(parents, children >> np.uint64(3))
-        pattern = 0b10 if d == _OCTREE_DEPTH - 1 else 0b11
-        bits = np.zeros(len(parents), dtype=np.int64)
-        np.bitwise_or.at(bits, owner, pattern << (2 * idx))
-        masks.append(bits)
-        order_keys.append(parents << np.uint64(3 * (_OCTREE_DEPTH - d)))
-        depths.append(np.full(len(parents), d))
-    okey = np.concatenate(order_keys)
-    depth = np.concatenate(depths)
-    mask = np.concatenate(masks)
-    order = np.lexsort((depth, okey))
-    mask = mask[order]
-    data = np.empty(2 * len(mask), dtype=np.uint8)
-    data[0::2] = mask & 0xFF
-    data[1::2] = (mask >> 8) & 0xFF
-    return data.tobytes(), len(mask)
-
-
-def octree_scene(points: np.ndarray, resolution: float = 0.02) -> CollisionScene:
-    """An occupancy octree of scan points as one ``fcl.OcTree`` (MoveIt's representation
-    of sensed geometry): every voxel of side ``resolution`` that holds a point is
-    occupied, the rest unknown (FCL treats only occupied cells as obstacles).
-
-    python-fcl builds an ``OcTree`` only from octomap's binary data, so the tree is
-    serialised here (:func:`octomap_binary`); no octomap library is needed.
-
-    Parameters
-    ----------
-    points : (N, 3) float64, metres
-    resolution : float, metres
-        Leaf voxel size.
-    """
-    import fcl
-
-    if not (math.isfinite(resolution) and resolution > 0):
-        raise InputError(f"octree resolution must be positive, got {resolution}")
-    pts = np.asarray(points, dtype=np.float64)
-    if pts.ndim != 2 or pts.shape[1] != 3:
-        raise InputError(f"points must have shape (N, 3), got {pts.shape}")
-    pts = pts[np.all(np.isfinite(pts), axis=1)]
-    t0 = time.perf_counter()
-    keys = octree_keys(pts, resolution)
-    objects, inner = [], 0
-    if len(keys):
-        data, inner = octomap_binary(keys)
-        # python-fcl copies the bytes through a vector<char> (signed)
-        tree = fcl.OcTree(float(resolution), np.frombuffer(data, dtype=np.int8).tolist())
-        objects = [fcl.CollisionObject(tree, fcl.Transform())]
-    mem = inner * (_OCTREE_NODE + _OCTREE_CHILDREN) + len(keys) * _OCTREE_NODE
-    scene = CollisionScene("octree", objects, primitives=0, triangles=0, memory_bytes=mem, build_seconds=0.0,
-                           stats={"leaves": int(len(keys)), "resolution": float(resolution)})
-    scene.build_seconds = time.perf_counter() - t0
-    return scene
