@@ -5,14 +5,25 @@ simulated scene's ground truth in FCL). Both answer ``collide_batch`` like a sce
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
+from collections.abc import Sequence
+from typing import Any, Protocol
 
 import numpy as np
 
-if TYPE_CHECKING:
-    from fixtures.scanner import SimulatedScan
-    from planning.robots import Robot
-    from .scene import CollisionScene
+from worldmodel.primitives import Primitive
+
+from .protocol import RobotLike
+from .scene import CollisionScene, model_scene, raw_mesh_scene
+
+
+class GroundTruth(Protocol):
+    """A simulated scene that knows its true geometry (``fixtures.scanner.SimulatedScan``)."""
+
+    #: The scene's solid objects (boxes, cylinders, plane prisms) as primitives.
+    objects: Sequence[Primitive]
+    #: Its rough surfaces (height fields), each with ``to_mesh()``.
+    rough: Sequence[Any]
+
 
 def _barycentric_grid(n: int) -> np.ndarray:
     """Barycentric weights (S, 3) of the points (i/n, j/n) with i + j <= n."""
@@ -56,7 +67,7 @@ class ScreenedMesh:
     MAX_VOXELS = 8_000_000
     MIN_CELL = 0.005
 
-    def __init__(self, scene: CollisionScene, vertices: np.ndarray, faces: np.ndarray, robot: Robot,
+    def __init__(self, scene: CollisionScene, vertices: np.ndarray, faces: np.ndarray, robot: RobotLike,
                  cell: float | None = None) -> None:
         from scipy.ndimage import distance_transform_edt
 
@@ -88,7 +99,7 @@ class ScreenedMesh:
         self.grid = (distance_transform_edt(~occupied) * h).astype(np.float32)
         self.slack = (math.sqrt(3.0) + 0.5) * h
 
-    def collide_batch(self, robot: Robot, qs: np.ndarray) -> np.ndarray:
+    def collide_batch(self, robot: RobotLike, qs: np.ndarray) -> np.ndarray:
         qs = np.atleast_2d(np.asarray(qs, dtype=np.float64))
         out = np.zeros(len(qs), dtype=bool)
         if self.grid is None:
@@ -114,15 +125,13 @@ class TruthScene:
     FCL, against the robot's exact shapes (not the conservative cover the compiled
     checker tests). ``collide_batch`` like a scene."""
 
-    def __init__(self, sim: SimulatedScan) -> None:
-        from .scene import model_scene, raw_mesh_scene
-
+    def __init__(self, sim: GroundTruth) -> None:
         self.objects = model_scene(sim.objects) if len(sim.objects) else None
         meshes = [h.to_mesh() for h in sim.rough]
         self.rough = [raw_mesh_scene(np.asarray(m.vertices, dtype=np.float64), np.asarray(m.faces, dtype=np.int64))
                       for m in meshes if len(m.faces)]
 
-    def collide_batch(self, robot: Robot, qs: np.ndarray) -> np.ndarray:
+    def collide_batch(self, robot: RobotLike, qs: np.ndarray) -> np.ndarray:
         qs = np.atleast_2d(np.asarray(qs, dtype=np.float64))
         out = np.zeros(len(qs), dtype=bool)
         if self.objects is not None:
