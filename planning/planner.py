@@ -105,11 +105,10 @@ def restart_ompl_stream(seed: int, run: int = 0) -> bool:
 
     Examples
     --------
-    >>> restart_ompl_stream(0)
-    True
+    >>> reproducible = restart_ompl_stream(0)  # False if an earlier caller seeded OMPL otherwise
     >>> a = ou.RNG().uniform01()
     >>> _ = restart_ompl_stream(0)
-    >>> a == ou.RNG().uniform01()
+    >>> (a == ou.RNG().uniform01()) == reproducible
     True
     """
     if not seed_ompl(seed):

@@ -132,7 +132,10 @@ def warm_up(say: Callable[[str], None] = print) -> float:
 
     Examples
     --------
-    >>> seconds = warm_up(say=lambda line: None)  # doctest: +SKIP
+    >>> lines = []
+    >>> seconds = warm_up(say=lines.append)  # from numba's cache once `make install` has run
+    >>> lines[-1].startswith("warm-up done")
+    True
     """
     from .robots import make_robot
 
