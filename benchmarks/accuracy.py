@@ -18,95 +18,13 @@ import time
 from pathlib import Path
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
+from fixtures.quadrics import CLASSES, CONE_HALF_ANGLE, SHAPES, TORUS_MINOR, sample
 from worldmodel.atomic import atomic_path, write_text
 from worldmodel.errors import FitError
 from worldmodel.fit import fit_quadric, fit_segment
 from worldmodel.primitives import Cone, Cylinder, Plane, Sphere, Torus
 from worldmodel.progress import progress
-
-CLASSES = [
-    "real_ellipsoid", "hyperboloid_one_sheet", "hyperboloid_two_sheets", "real_cone", "elliptic_paraboloid",
-    "hyperbolic_paraboloid", "real_elliptic_cylinder", "hyperbolic_cylinder", "real_intersecting_planes",
-    "parabolic_cylinder", "real_parallel_planes", "coincident_planes",
-]
-# Special shapes with ground-truth parameters (their class in brackets).
-SHAPES = {"sphere": "real_ellipsoid", "cylinder": "real_elliptic_cylinder", "cone": "real_cone",
-          "plane": "coincident_planes"}
-CONE_HALF_ANGLE = 0.4
-# The pipe elbow (torus) patch: a 90-degree bend, tube radius / bend radius as a 1.5-D elbow,
-# the 220 degrees of the tube a scanner sees from outside the bend.
-TORUS_MINOR = 1.0 / 3.0
-
-
-def patch(kind: str, rng: np.random.Generator, n: int) -> np.ndarray:
-    """Points on a partial patch (canonical frame, unit scale) of a class or shape."""
-    u, v = rng.uniform(size=n), rng.uniform(size=n)
-    if kind == "real_ellipsoid":
-        th, ph = 0.6 * np.pi * u, 2 * np.pi * v
-        return np.column_stack([np.sin(th) * np.cos(ph), 0.7 * np.sin(th) * np.sin(ph), 0.5 * np.cos(th)])
-    if kind == "sphere":  # a cap of 72 degrees half-width
-        th, ph = 0.4 * np.pi * u, 2 * np.pi * v
-        return np.column_stack([np.sin(th) * np.cos(ph), np.sin(th) * np.sin(ph), np.cos(th)])
-    if kind == "hyperboloid_one_sheet":
-        a, t = np.pi * u, 2 * v - 1
-        return np.column_stack([np.cosh(t) * np.cos(a), np.cosh(t) * np.sin(a), np.sinh(t)])
-    if kind == "hyperboloid_two_sheets":
-        a, t = 2 * np.pi * u, 1.3 * v
-        return np.column_stack([np.sinh(t) * np.cos(a), 0.8 * np.sinh(t) * np.sin(a), np.cosh(t)])
-    if kind in ("real_cone", "cone"):
-        a, h = 1.5 * np.pi * u, 0.4 + v
-        tan = math.tan(CONE_HALF_ANGLE)
-        return np.column_stack([h * tan * np.cos(a), h * tan * np.sin(a), h])
-    if kind == "elliptic_paraboloid":
-        r, a = np.sqrt(u), 2 * np.pi * v
-        x, y = r * np.cos(a), r * np.sin(a)
-        return np.column_stack([x, y, x * x + 2 * y * y])
-    if kind == "hyperbolic_paraboloid":
-        x, y = 2 * u - 1, 2 * v - 1
-        return np.column_stack([x, y, x * x - y * y])
-    if kind == "real_elliptic_cylinder":
-        a = np.pi * u
-        return np.column_stack([np.cos(a), 0.6 * np.sin(a), 3 * (v - 0.5)])
-    if kind == "cylinder":  # half a cylinder
-        a = np.pi * u
-        return np.column_stack([np.cos(a), np.sin(a), 3 * (v - 0.5)])
-    if kind == "hyperbolic_cylinder":
-        t = 3 * (u - 0.5)
-        return np.column_stack([np.cosh(t), 0.8 * np.sinh(t), 3 * (v - 0.5)])
-    if kind == "real_intersecting_planes":
-        s, t = np.where(u < 0.5, 1.0, -1.0), 3 * np.abs(u - 0.5)
-        return np.column_stack([t, 0.8 * s * t, 3 * (v - 0.5)])
-    if kind == "parabolic_cylinder":
-        x = 3 * (u - 0.5)
-        return np.column_stack([x, x * x / 2, 3 * (v - 0.5)])
-    if kind == "real_parallel_planes":
-        s = np.where(u < 0.5, 0.5, -0.5)
-        return np.column_stack([3 * (2 * (u % 0.5) - 0.5), 3 * (v - 0.5), s])
-    if kind in ("coincident_planes", "plane"):
-        return np.column_stack([3 * (u - 0.5), 3 * (v - 0.5), np.zeros(n)])
-    if kind == "torus":
-        a, b = 0.5 * np.pi * u, (2 * v - 1) * math.radians(110)
-        rad = 1 + TORUS_MINOR * np.cos(b)
-        return np.column_stack([rad * np.cos(a), rad * np.sin(a), TORUS_MINOR * np.sin(b)])
-    raise ValueError(kind)
-
-
-def sample(kind: str, rng: np.random.Generator, n: int, noise: float, outliers: float):
-    """Noisy patch (noise = fraction of its bounding-box diagonal) with gross outliers in a
-    box 20 % larger than the patch, moved by a random rigid motion and scale."""
-    local = patch(kind, rng, n)
-    size = float(np.linalg.norm(np.ptp(local, axis=0)))
-    local = local + rng.normal(size=local.shape) * noise * size
-    k = int(round(n * outliers / (1 - outliers))) if outliers > 0 else 0
-    if k:
-        lo, hi = local.min(axis=0), local.max(axis=0)
-        ext = np.maximum(hi - lo, 0.3 * size)
-        local = np.vstack([local, rng.uniform(lo - 0.2 * ext, hi + 0.2 * ext, (k, 3))])
-    r = Rotation.random(random_state=rng).as_matrix()
-    s, t = rng.uniform(0.2, 3.0), rng.uniform(-2, 2, 3)
-    return local @ r.T * s + t, r, s, t
 
 
 def _angle(a: np.ndarray, b: np.ndarray) -> float:

@@ -33,6 +33,7 @@ from pathlib import Path
 import numpy as np
 
 import fixtures
+from fixtures.metrics import adjusted_rand_index
 from worldmodel.atomic import atomic_path, write_text
 from worldmodel.io import save_points
 from worldmodel.model import WorldModel
@@ -84,21 +85,6 @@ print(json.dumps({"seconds": t2 - t0, "segment_seconds": t2 - t1, "points": len(
 """
 
 
-def _adjusted_rand_index(a: np.ndarray, b: np.ndarray) -> float:
-    _, ai = np.unique(a, return_inverse=True)
-    _, bi = np.unique(b, return_inverse=True)
-    table = np.zeros((ai.max() + 1, bi.max() + 1))
-    np.add.at(table, (ai.ravel(), bi.ravel()), 1)
-
-    def pairs(x):
-        return float(np.sum(x * (x - 1) / 2))
-
-    n = len(a)
-    s_ab, s_a, s_b = pairs(table), pairs(table.sum(axis=1)), pairs(table.sum(axis=0))
-    expected = s_a * s_b / (n * (n - 1) / 2)
-    return (s_ab - expected) / (0.5 * (s_a + s_b) - expected)
-
-
 def _open3d_env(tmp: Path) -> dict | None:
     """Environment for an Open3D child (libusb's folder on LD_LIBRARY_PATH), or None."""
     try:
@@ -142,7 +128,7 @@ def _accuracy(sim, labels_file: Path, model: WorldModel) -> dict:
         if np.any(sel):
             d[sel] = p.distance(sim.points[sel])
     on = sim.labels >= 0
-    return {"adjusted_rand_index": round(_adjusted_rand_index(labels, sim.labels), 4),
+    return {"adjusted_rand_index": round(adjusted_rand_index(labels, sim.labels), 4),
             "within_1cm": round(float(np.mean(d[on] < 0.01)), 4),
             "outliers_unmodeled": round(float(np.mean(labels[sim.outliers] < 0)), 4)}
 
