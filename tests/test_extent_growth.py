@@ -5,7 +5,6 @@ import pytest
 from matplotlib.path import Path
 from scipy.spatial import cKDTree
 
-from worldmodel.errors import InputError
 from worldmodel.fit import fit_plane
 from worldmodel.fit.extent import _is_simple, grow_polygon
 from worldmodel.primitives import Box, Plane, orthonormal_frame
@@ -93,9 +92,9 @@ def test_circle_extent_without_growth_is_unchanged_and_bad_grow_is_an_error(rng)
     assert d.max() < 1e-9  # vertices are (projected) data points: the seed paper's polygon
     zero = fit_plane(pts, grow=0.0)
     assert np.array_equal(zero.polygon, plain.polygon)
-    with pytest.raises(InputError, match="grow must be"):
+    with pytest.raises(ValueError, match="grow must be"):
         fit_plane(pts, grow=-1.0)
-    with pytest.raises(InputError, match="grow must be"):
+    with pytest.raises(ValueError, match="grow must be"):
         fit_plane(pts, grow="lots")
 
 

@@ -87,9 +87,9 @@ def test_degenerate_input():
         fit_plane(np.ones((5, 3)))
     with pytest.raises(InputError, match="shape"):
         fit_plane(np.zeros((5, 2)))
-    with pytest.raises(InputError, match="unknown plane method"):
+    with pytest.raises(ValueError, match="unknown plane method"):
         fit_plane(np.eye(3), method="svd")
-    with pytest.raises(InputError, match="unknown extent"):
+    with pytest.raises(ValueError, match="unknown extent"):
         fit_plane(np.eye(3), extent="blob")
 
 

@@ -56,7 +56,7 @@ def test_small_samples_take_the_largest_distance():
     d = np.array([0.001, -0.004, 0.002])
     assert certified_margin(d) == 0.004
     assert certified_margin(np.zeros(0)) == 0.0
-    with pytest.raises(InputError, match="share"):
+    with pytest.raises(ValueError, match="share"):
         certified_margin(d, share=1.0)
 
 

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import InputError
 
 #: The paper leaves the number of sectors m to the operator; 16 keeps a rectangle's corners.
 DEFAULT_SECTORS = 16
@@ -33,7 +32,7 @@ def circle_extent(uv: np.ndarray, sectors: int = DEFAULT_SECTORS) -> np.ndarray:
         Indices of the polygon's vertices, counter-clockwise.
     """
     if sectors < 3:
-        raise InputError(f"sectors must be at least 3, got {sectors}")
+        raise ValueError(f"sectors must be at least 3, got {sectors}")
     c = uv - uv.mean(axis=0)
     r = np.hypot(c[:, 0], c[:, 1])
     far = int(np.argmax(r))
@@ -160,7 +159,7 @@ def polygon_extent(uv: np.ndarray, extent: str = "circle", sectors: int = DEFAUL
         return hull_extent(uv)
     if extent == "concave":
         return concave_extent(uv, alpha)
-    raise InputError(f"unknown extent {extent!r} (choose from {', '.join(EXTENTS)})")
+    raise ValueError(f"unknown extent {extent!r} (choose from {', '.join(EXTENTS)})")
 
 
 #: Growth of each extent's polygon in boundary sampling spacings (median nearest-neighbour

@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import InputError
 
 __all__ = ["CONFIDENCE", "SHARE", "certified_margin", "tolerance_rank"]
 
@@ -72,7 +71,7 @@ def certified_margin(distances: np.ndarray, share: float = SHARE, confidence: fl
     True
     """
     if not (0 < share < 1 and 0 < confidence < 1):
-        raise InputError(f"share and confidence must lie in (0, 1), got {share}, {confidence}")
+        raise ValueError(f"share and confidence must lie in (0, 1), got {share}, {confidence}")
     d = np.abs(np.asarray(distances, dtype=np.float64).ravel())
     d = d[np.isfinite(d)]
     if len(d) == 0:

@@ -35,7 +35,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import FitError, InputError
+from ..errors import FitError
 from ..primitives import Cone, Cylinder, Ellipsoid, Primitive, Quadric, Sphere, orthonormal_frame
 from ..quadric import (canonical_form, class_from_canonical, classify_quadric, orthogonal_distance,
                        quadric_matrix, sampson_distance, transform_quadric)
@@ -722,11 +722,11 @@ def fit_quadric(points: np.ndarray, *, method: str = "auto", select: bool = True
     """
     p = check_points(points, 9, "quadric")
     if method not in ALGEBRAIC_METHODS:
-        raise InputError(f"unknown quadric method {method!r} (choose from {', '.join(ALGEBRAIC_METHODS)})")
+        raise ValueError(f"unknown quadric method {method!r} (choose from {', '.join(ALGEBRAIC_METHODS)})")
     if families is not None:
         unknown = set(families) - set(FAMILIES)
         if unknown:
-            raise InputError(f"unknown quadric families {sorted(unknown)} (known: {', '.join(FAMILIES)})")
+            raise ValueError(f"unknown quadric families {sorted(unknown)} (known: {', '.join(FAMILIES)})")
     center, scale = point_scale(p)
     sv = check_spread(p, "quadric", need=2)
     x = (p - center) / scale

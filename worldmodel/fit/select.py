@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import FitError, InputError
+from ..errors import FitError
 from ..primitives import Cone, Cylinder, Primitive, Sphere
 from . import robust, shapes
 from ._common import check_points, check_spread, extent_size, is_flat, point_scale
@@ -47,7 +47,7 @@ def fit_segment(points: np.ndarray, kind: str = "auto", seed: int = 0, *, robust
         kind fits (e.g. ``kind="ellipsoid"`` on a saddle).
     """
     if kind not in SEGMENT_KINDS:
-        raise InputError(f"unknown kind {kind!r} (choose from {', '.join(SEGMENT_KINDS)})")
+        raise ValueError(f"unknown kind {kind!r} (choose from {', '.join(SEGMENT_KINDS)})")
     return fit_segment_with_inliers(points, kind, seed, robust_fit=robust_fit, id=id)[0]
 
 
