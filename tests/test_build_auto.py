@@ -7,12 +7,11 @@ import numpy as np
 import pytest
 
 import fixtures
+from fixtures.metrics import adjusted_rand_index
 from worldmodel.build import build_model_with_labels
 from worldmodel.cli import main
 from worldmodel.io import save_points
 from worldmodel.model import WorldModel
-
-from test_segment import adjusted_rand_index
 
 
 @pytest.fixture(scope="module")

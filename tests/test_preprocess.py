@@ -7,7 +7,6 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from worldmodel.errors import InputError
 from worldmodel.preprocess import (
     estimate_normals, find_duplicates, point_spacing, preprocess, radius_outliers, scan_extent, smallest_eigenvectors,
     statistical_outliers, voxel_downsample,
@@ -55,9 +54,9 @@ def test_statistical_outliers_find_far_points(rng):
 
 def test_statistical_outliers_reject_bad_arguments():
     pts = _grid_plane(n=10)
-    with pytest.raises(InputError, match="k must be at least 1"):
+    with pytest.raises(ValueError, match="k must be at least 1"):
         statistical_outliers(pts, k=0)
-    with pytest.raises(InputError, match="std_ratio must be positive"):
+    with pytest.raises(ValueError, match="std_ratio must be positive"):
         statistical_outliers(pts, std_ratio=0)
 
 
@@ -66,7 +65,7 @@ def test_radius_outliers_flag_isolated_points():
     lonely = np.array([[5.0, 5.0, 5.0], [-3.0, 0.0, 1.0]])
     flags = radius_outliers(np.vstack([pts, lonely]), radius=0.03, min_neighbors=2)
     assert flags[-2:].all() and not flags[:-2].any()
-    with pytest.raises(InputError, match="radius must be positive"):
+    with pytest.raises(ValueError, match="radius must be positive"):
         radius_outliers(pts, radius=-1.0)
 
 
@@ -83,7 +82,7 @@ def test_voxel_downsample_keeps_one_point_per_voxel_nearest_its_centroid(rng):
     members = np.nonzero((keys == k0).all(axis=1))[0]
     cent = pts[members].mean(axis=0)
     assert kept[0] == members[np.argmin(np.linalg.norm(pts[members] - cent, axis=1))]
-    with pytest.raises(InputError, match="voxel must be positive"):
+    with pytest.raises(ValueError, match="voxel must be positive"):
         voxel_downsample(pts, 0.0)
 
 
@@ -98,7 +97,7 @@ def test_knn_normals_of_a_sphere_are_radial_and_face_the_viewpoint(rng):
     facing = np.einsum("ij,ij->i", normals, np.array([0, 0, 3.0]) - pts) > 0
     assert facing.all()
     assert np.all((curvature >= 0) & (curvature <= 1 / 3 + 1e-9))
-    with pytest.raises(InputError, match="k must be at least 3"):
+    with pytest.raises(ValueError, match="k must be at least 3"):
         estimate_normals(pts, k=2)
 
 
@@ -160,7 +159,7 @@ def test_preprocess_of_an_unorganized_cloud_with_voxel_downsampling(rng):
 
 def test_preprocess_rejects_a_bad_window():
     scan, _ = _depth_image(h=20, w=20)
-    with pytest.raises(InputError, match="window must be at least 1"):
+    with pytest.raises(ValueError, match="window must be at least 1"):
         preprocess(scan, window=0)
 
 
@@ -192,7 +191,7 @@ def test_find_duplicates_of_a_clean_cloud_and_bad_arguments(rng):
     dup = find_duplicates(pts)
     assert dup.count == 0 and np.array_equal(dup.kept, np.arange(900))
     assert find_duplicates(np.zeros((0, 3))).count == 0
-    with pytest.raises(InputError, match="fraction must be in"):
+    with pytest.raises(ValueError, match="fraction must be in"):
         find_duplicates(pts, fraction=0)
-    with pytest.raises(InputError, match="k must be at least 2"):
+    with pytest.raises(ValueError, match="k must be at least 2"):
         find_duplicates(pts, k=1)

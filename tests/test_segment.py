@@ -5,31 +5,16 @@ import math
 import numpy as np
 import pytest
 
-from worldmodel.errors import InputError
+from fixtures.metrics import adjusted_rand_index
+from worldmodel.fit.geometric import local_step, refit_shape, residual_jacobian, signed_residual
 from worldmodel.preprocess import preprocess
 from worldmodel.scan import Scan
 from worldmodel.segment import (
-    KINDS, DetectedShape, Segmentation, _signed_residual, detected_primitive, region_grow, segment_scan,
+    KINDS, DetectedShape, SegmentParams, Segmentation, detected_primitive, region_grow, segment_scan,
 )
 
 
 # ---- helpers: compare a segmentation with ground truth ----------------------------------
-
-def adjusted_rand_index(a: np.ndarray, b: np.ndarray) -> float:
-    """Hubert & Arabie's adjusted Rand index from the contingency table."""
-    _, ai = np.unique(a, return_inverse=True)
-    _, bi = np.unique(b, return_inverse=True)
-    table = np.zeros((ai.max() + 1, bi.max() + 1))
-    np.add.at(table, (ai, bi), 1)
-
-    def pairs(x):
-        return float(np.sum(x * (x - 1) / 2))
-
-    n = len(a)
-    s_ab, s_a, s_b = pairs(table), pairs(table.sum(axis=1)), pairs(table.sum(axis=0))
-    expected = s_a * s_b / (n * (n - 1) / 2)
-    return (s_ab - expected) / (0.5 * (s_a + s_b) - expected)
-
 
 def _angle_deg(u, v) -> float:
     return math.degrees(math.acos(min(1.0, abs(float(np.dot(u, v))))))
@@ -100,7 +85,7 @@ def within(sim, seg: Segmentation, tol: float = 0.01) -> float:
     d = np.full(len(seg.labels), np.inf)
     for s, shape in seg.shapes.items():
         sel = seg.labels == s
-        d[sel] = np.abs(_signed_residual(shape.kind, shape.params, sim.points[sel]))
+        d[sel] = np.abs(signed_residual(shape.kind, shape.params, sim.points[sel]))
     on = sim.labels >= 0
     return float(np.mean(d[on] < tol))
 
@@ -115,7 +100,7 @@ def within_quadrics(sim, seg: Segmentation, tol: float = 0.01) -> float:
         sel = seg.labels == s
         if kind is not None:
             shape = seg.shapes[s]
-            d[sel] = np.abs(_signed_residual(shape.kind, shape.params, sim.points[sel]))
+            d[sel] = np.abs(signed_residual(shape.kind, shape.params, sim.points[sel]))
         else:
             d[sel] = fit_quadric(sim.points[sel], select=False).to_primitive(general=True).distance(sim.points[sel])
     on = sim.labels >= 0
@@ -334,7 +319,7 @@ def test_unorganized_cloud_plane_sphere_cylinder_cone(rng):
 def test_voxel_downsampling_labels_every_point(rng):
     pts, truth = _four_shapes(rng, n=3000)
     scan = Scan(points=pts, viewpoint=[0, 0, 5, 1, 0, 0, 0])
-    seg = segment_scan(scan, seed=0, voxel=0.03)
+    seg = segment_scan(scan, seed=0, params=SegmentParams(voxel=0.03))
     check_contract(seg, len(pts))
     for k in range(4):
         ids, counts = np.unique(seg.labels[truth == k], return_counts=True)
@@ -368,19 +353,13 @@ def test_detected_primitive_bounds_the_shape():
 def test_empty_scan_and_bad_options():
     empty = segment_scan(Scan(points=np.zeros((0, 3))))
     assert empty.labels.shape == (0,) and empty.kinds == {}
-    scan = Scan(points=np.random.default_rng(0).uniform(size=(100, 3)))
-    with pytest.raises(InputError, match="kinds must be a non-empty subset"):
-        segment_scan(scan, kinds=("torus",))
-    with pytest.raises(InputError, match="p_miss must be in"):
-        segment_scan(scan, p_miss=1.5)
-    with pytest.raises(InputError, match="normal_angle must be in"):
-        segment_scan(scan, normal_angle=2.0)
-    with pytest.raises(InputError, match="epsilon must be positive"):
-        segment_scan(scan, epsilon=-0.01)
-    with pytest.raises(InputError, match="min_points must be at least 3"):
-        segment_scan(scan, min_points=2)
-    with pytest.raises(InputError, match="gap must be >= 0"):
-        segment_scan(scan, gap=-1)
+    # out-of-range parameters are the caller's mistake, caught when the parameters are made
+    for bad, match in [(dict(kinds=("torus",)), "kinds must be a non-empty subset"),
+                       (dict(p_miss=1.5), "p_miss must be in"), (dict(normal_angle=2.0), "normal_angle must be in"),
+                       (dict(epsilon=-0.01), "epsilon must be positive"),
+                       (dict(min_points=2), "min_points must be at least 3"), (dict(gap=-1), "gap must be >= 0")]:
+        with pytest.raises(ValueError, match=match):
+            SegmentParams(**bad)
 
 
 @pytest.mark.parametrize("kind, params", [
@@ -389,17 +368,15 @@ def test_empty_scan_and_bad_options():
     ("cone", [0.1, -0.2, 0.3, 0.0, 0.6, 0.8, 0.4]),
 ])
 def test_refit_jacobian_matches_finite_differences_and_recovers_the_shape(rng, kind, params):
-    from worldmodel.segment import _local_step, _refit, _residual_jacobian
-
     params = np.array(params, float)
     pts = rng.normal(size=(60, 3))
-    r, jac = _residual_jacobian(kind, params, pts)
-    assert np.allclose(r, _signed_residual(kind, params, pts))
+    r, jac = residual_jacobian(kind, params, pts)
+    assert np.allclose(r, signed_residual(kind, params, pts))
     for k in range(jac.shape[1]):
         d = np.zeros(jac.shape[1])
         d[k] = 1e-7
-        num = (_signed_residual(kind, _local_step(kind, params, d), pts)
-               - _signed_residual(kind, _local_step(kind, params, -d), pts)) / 2e-7
+        num = (signed_residual(kind, local_step(kind, params, d), pts)
+               - signed_residual(kind, local_step(kind, params, -d), pts)) / 2e-7
         assert np.allclose(jac[:, k], num, atol=1e-6), (kind, k)
     # points on the true shape, a perturbed start: the refit lands on the truth
     if kind == "sphere":
@@ -414,6 +391,6 @@ def test_refit_jacobian_matches_finite_differences_and_recovers_the_shape(rng, k
         h = rng.uniform(0.3, 1.5, 400)
         rad = np.full(400, params[6]) if kind == "cylinder" else h * np.tan(params[6])
         surf = params[:3] + np.outer(h, a) + rad[:, None] * (np.outer(np.cos(t), u) + np.outer(np.sin(t), v))
-    start = _local_step(kind, params, 0.05 * np.ones(jac.shape[1]))
-    fit = _refit(kind, start, surf, iters=30)
-    assert np.max(np.abs(_signed_residual(kind, fit, surf))) < 1e-6
+    start = local_step(kind, params, 0.05 * np.ones(jac.shape[1]))
+    fit = refit_shape(kind, start, surf, iters=30)
+    assert np.max(np.abs(signed_residual(kind, fit, surf))) < 1e-6

@@ -14,7 +14,7 @@ import time
 import numpy as np
 
 from .atomic import atomic_paths
-from .errors import FitError, InputError, NotAvailableError
+from .errors import FitError, InputError
 from .model import WorldModel
 from .primitives import Primitive
 from .progress import progress
@@ -169,10 +169,8 @@ def build_model_with_labels(scan: Scan, labels: np.ndarray | None = None, seed: 
     detected: list[Primitive] = []
     detected_ids = None
     if labels is None:
-        try:
-            from .segment import segment_scan
-        except ModuleNotFoundError:
-            raise NotAvailableError("automatic segmentation has not landed yet (issue 4); pass --labels") from None
+        from .segment import segment_scan
+
         seg = segment_scan(scan, seed=seed)
         labels, kinds = seg.labels, seg.kinds
         extra["segmentation"] = "automatic"

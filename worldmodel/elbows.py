@@ -105,7 +105,7 @@ def _try_elbow(seg, points: np.ndarray, ki: int, kj: int, corner: np.ndarray, ep
     try:
         # the bend is scored on the points neither pipe explains (its middle): a torus of a
         # too large bend radius runs along the pipes, and their points would vote for it
-        from .segment import _signed_residual
+        from .fit.geometric import signed_residual as _signed_residual
 
         free = (np.abs(_signed_residual("cylinder", pa, pts)) > eps) & (np.abs(_signed_residual("cylinder", pb, pts)) > eps)
         if free.sum() < min_points:
@@ -195,7 +195,8 @@ def find_elbows(points: np.ndarray, seg, rng: np.random.Generator | None = None)
     >>> sorted(set(seg.kinds.values()) - {None})        # doctest: +SKIP
     ['cylinder', 'plane', 'torus']
     """
-    from .segment import DetectedShape, _refit
+    from .fit.geometric import refit_shape as _refit
+    from .segment import DetectedShape
 
     if not seg.shapes:
         return seg

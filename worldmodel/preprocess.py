@@ -26,11 +26,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .errors import InputError
 from .scan import Scan
 
 __all__ = [
-    "Preprocessed", "preprocess", "point_spacing", "scan_extent", "statistical_outliers",
+    "Preprocessed", "Neighbourhood", "preprocess", "point_spacing", "scan_extent", "statistical_outliers",
     "radius_outliers", "voxel_downsample", "estimate_normals", "grid_image", "smallest_eigenvectors",
     "Duplicates", "find_duplicates", "Quantization", "detect_quantization", "scan_line_gap",
 ]
@@ -300,7 +299,7 @@ def _knn_normals(points: np.ndarray, nbr: np.ndarray, origin: np.ndarray, rows: 
 def _check_points(points: np.ndarray) -> np.ndarray:
     p = np.asarray(points, dtype=np.float64)
     if p.ndim != 2 or p.shape[1] != 3:
-        raise InputError(f"points must have shape (N, 3), got {p.shape}")
+        raise ValueError(f"points must have shape (N, 3), got {p.shape}")
     return p
 
 
@@ -361,7 +360,7 @@ def grid_image(scan: Scan) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     index : (H, W) int64, the point index of each cell, -1 where empty
     """
     if scan.grid_shape is None:
-        raise InputError("the scan is not organized (no grid)", scan.path)
+        raise ValueError("the scan is not organized (no grid)")
     h, w = scan.grid_shape
     img = np.full((h * w, 3), np.nan)
     img[scan.grid_index] = scan.points
@@ -425,9 +424,9 @@ def statistical_outliers(points: np.ndarray, k: int = 8, std_ratio: float = 3.0,
 
     p = _check_points(points)
     if k < 1:
-        raise InputError(f"k must be at least 1, got {k}")
+        raise ValueError(f"k must be at least 1, got {k}")
     if not std_ratio > 0:
-        raise InputError(f"std_ratio must be positive, got {std_ratio}")
+        raise ValueError(f"std_ratio must be positive, got {std_ratio}")
     if len(p) <= k:
         return np.zeros(len(p), bool)
     tree = cKDTree(p) if tree is None else tree
@@ -460,7 +459,7 @@ def radius_outliers(points: np.ndarray, radius: float | None = None, min_neighbo
     if radius is None:
         radius = 4.0 * point_spacing(p, tree=tree)
     if not radius > 0:
-        raise InputError(f"radius must be positive, got {radius}")
+        raise ValueError(f"radius must be positive, got {radius}")
     counts = tree.query_ball_point(p, r=radius, return_length=True, workers=-1) - 1
     return counts < min_neighbors
 
@@ -479,7 +478,7 @@ def voxel_downsample(points: np.ndarray, voxel: float) -> np.ndarray:
     """
     p = _check_points(points)
     if not voxel > 0:
-        raise InputError(f"voxel must be positive, got {voxel}")
+        raise ValueError(f"voxel must be positive, got {voxel}")
     if len(p) == 0:
         return np.zeros(0, np.int64)
     keys = np.floor((p - p.min(axis=0)) / voxel).astype(np.int64)
@@ -558,9 +557,9 @@ def find_duplicates(points: np.ndarray, fraction: float = 0.02, k: int = 8, *,
     """
     p = _check_points(points)
     if not 0 < fraction < 1:
-        raise InputError(f"fraction must be in (0, 1), got {fraction}")
+        raise ValueError(f"fraction must be in (0, 1), got {fraction}")
     if k < 2:
-        raise InputError(f"k must be at least 2, got {k}")
+        raise ValueError(f"k must be at least 2, got {k}")
     n = len(p)
     if n == 0:
         return Duplicates(np.zeros(0, np.int64), np.zeros(0, np.int64), 0)
@@ -810,7 +809,7 @@ def estimate_normals(points: np.ndarray, k: int = 16, viewpoint: np.ndarray | No
 
     p = _check_points(points)
     if k < 3:
-        raise InputError(f"k must be at least 3, got {k}")
+        raise ValueError(f"k must be at least 3, got {k}")
     vp = np.zeros(3) if viewpoint is None else np.asarray(viewpoint, float)[:3]
     if len(p) == 0:
         return np.zeros((0, 3)), np.zeros(0), np.zeros(0)
@@ -822,6 +821,30 @@ def estimate_normals(points: np.ndarray, k: int = 16, viewpoint: np.ndarray | No
 
 
 # ---- the whole step ---------------------------------------------------------------------
+
+#: Neighbours per point that :class:`Neighbourhood` keeps for unorganized scans.
+NEIGHBOURS = 8
+
+
+@dataclass(frozen=True, eq=False)
+class Neighbourhood:
+    """Which points neighbour which, found once by :func:`preprocess` and carried on to
+    segmentation (its region growing, connectivity and sampling), so that neither the grid
+    image nor the k-d tree is built twice.
+
+    Attributes
+    ----------
+    grid : (H, W) int64 or None
+        Organized scans: the point index of each grid cell, -1 where empty
+        (:func:`grid_image`'s ``index``).
+    knn : (N, k) int64 or None
+        Unorganized scans: the ``k = min(NEIGHBOURS, N - 1)`` nearest other points of each
+        point, nearest first (cKDTree's order, the point itself dropped).
+    """
+
+    grid: np.ndarray | None = None
+    knn: np.ndarray | None = None
+
 
 @dataclass(frozen=True, eq=False)
 class Preprocessed:
@@ -849,6 +872,8 @@ class Preprocessed:
     seconds : dict of str to float: time per stage
     quantization : Quantization or None: the depth's level steps, when quantized
         (:func:`detect_quantization`); ``noise_at`` includes them
+    neighbourhood : Neighbourhood or None: the grid image or the nearest neighbours the
+        estimates used (of the kept points when down-sampled)
     """
 
     normals: np.ndarray
@@ -866,6 +891,7 @@ class Preprocessed:
     kept: np.ndarray | None = None
     seconds: dict[str, float] = field(default_factory=dict)
     quantization: Quantization | None = None
+    neighbourhood: Neighbourhood | None = None
 
     def noise_at(self, points: np.ndarray, origin: np.ndarray) -> np.ndarray:
         """(M,) expected noise (metres, along the normal) at ``points`` (M, 3).
@@ -1035,14 +1061,14 @@ def preprocess(scan: Scan, *, k: int | None = None, window: int | None = None, s
         else:
             half = int(window)
         if half < 1:
-            raise InputError(f"window must be at least 1, got {half}")
+            raise ValueError(f"window must be at least 1, got {half}")
         rng_img = np.linalg.norm(np.where(valid[..., None], img, 0.0) - origin, axis=2)
         rng_img[~valid] = 0.0
         local = np.maximum(pitch * rng_img, 1e-12)
         dist = _grid_neighbour_distances(img)
         kk = min(2 if outlier_k is None else int(outlier_k), 8)
         if kk < 1:
-            raise InputError(f"outlier_k must be at least 1, got {kk}")
+            raise ValueError(f"outlier_k must be at least 1, got {kk}")
         # Distances grow with range on a depth image, so they are compared in local
         # spacings. A gross outlier is both far from its kk nearest grid neighbours and
         # off the median range of its 8 neighbours: a surface seen at a grazing angle
@@ -1082,6 +1108,7 @@ def preprocess(scan: Scan, *, k: int | None = None, window: int | None = None, s
         times["normals"] = time.perf_counter() - t1
         kept = None
         pts = scan.points
+        neighbourhood = Neighbourhood(grid=index)
     else:
         from scipy.spatial import cKDTree
 
@@ -1102,15 +1129,21 @@ def preprocess(scan: Scan, *, k: int | None = None, window: int | None = None, s
         else:
             kk, half = int(k), None
         if kk < 3:
-            raise InputError(f"k must be at least 3, got {kk}")
+            raise ValueError(f"k must be at least 3, got {kk}")
         ko = 8 if outlier_k is None else int(outlier_k)
         if ko < 1:
-            raise InputError(f"outlier_k must be at least 1, got {ko}")
+            raise ValueError(f"outlier_k must be at least 1, got {ko}")
         # one neighbour query serves the outlier statistics and the normals
         kq = min(max(kk, ko + 1, min_neighbors + 1), len(pts))
         d, nbr = tree.query(pts, k=kq, workers=-1)
         d = np.asarray(d, float).reshape(len(pts), kq)
         nbr = np.asarray(nbr, np.int64).reshape(len(pts), kq)
+        # Segmentation's neighbour graph: its own query on the same tree, not the first
+        # columns of this one: a k-d tree breaks ties between equally distant neighbours
+        # (common on quantized clouds) differently for different k.
+        kn = min(NEIGHBOURS + 1, len(pts))
+        _, knn = tree.query(pts, k=kn, workers=-1)
+        neighbourhood = Neighbourhood(knn=np.asarray(knn, np.int64).reshape(len(pts), kn)[:, 1:])
         outliers = np.zeros(len(pts), bool)
         if len(pts) > ko:  # statistical_outliers on the same neighbours
             mean_d = d[:, 1:ko + 1].mean(axis=1)
@@ -1155,5 +1188,5 @@ def preprocess(scan: Scan, *, k: int | None = None, window: int | None = None, s
         normals=normals, curvature=curvature, sigma=sigma, normal_valid=normal_valid,
         outliers=outliers, spacing=float(spacing), extent=scan_extent(pts), noise=noise,
         pitch=pitch, noise_exponent=alpha, noise_range=r_ref, window=half, kept=kept, seconds=times,
-        quantization=quant,
+        quantization=quant, neighbourhood=neighbourhood,
     )

@@ -1,7 +1,8 @@
 """Algebraic quadric fits: the seed paper's 9-parameter fit (d = -1) and Taubin's
 normalisation-free fit, on any subset of the ten monomials (for constrained families).
 
-Every function here works on centred and scaled points (the caller normalises)."""
+Every function here but :func:`sampson_quadric` (which centres and scales itself) works on
+centred and scaled points (the caller normalises)."""
 
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ import numpy as np
 import scipy.linalg
 
 from ..errors import FitError
+from ._common import point_scale
 
 # Monomial order of the coefficient vector: x^2 y^2 z^2 2yz 2zx 2xy 2x 2y 2z 1.
 ALL = (0, 1, 2, 3, 4, 5, 6, 7, 8, 9)
@@ -151,3 +153,30 @@ def paper_fit(points: np.ndarray, weights: np.ndarray | None = None) -> np.ndarr
     theta, *_ = np.linalg.lstsq(a9, b, rcond=None)
     q = np.append(theta, -1.0)
     return q / np.linalg.norm(q)
+
+
+def sampson_quadric(pts: np.ndarray, sample: int = 5000, rng: np.random.Generator | None = None,
+                    normals: np.ndarray | None = None, cos_a: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """Algebraic quadric through points (least squares with unit coefficient norm on the
+    centred, scaled design matrix of at most ``sample`` of them) and the Sampson distances
+    (M,) of all the points to it, metres. With ``normals``, points whose normal is more
+    than ``acos(cos_a)`` off the quadric's gradient get an infinite distance."""
+    c, scale = point_scale(pts)
+    scale = scale or 1.0
+    x, y, z = ((pts - c) / scale).T
+    design = np.column_stack([x * x, y * y, z * z, 2 * y * z, 2 * z * x, 2 * x * y, 2 * x, 2 * y, 2 * z,
+                              np.ones_like(x)])
+    fit = design
+    if len(design) > sample:
+        rng = np.random.default_rng(0) if rng is None else rng
+        fit = design[rng.choice(len(design), sample, replace=False)]
+    # the smallest eigenvector of the 10 x 10 scatter matrix (data centred and scaled)
+    q = np.linalg.eigh(np.einsum("mi,mj->ij", fit, fit))[1][:, 0]
+    a, b, cc, f, g, h, u, v, w, _ = q
+    grad = 2 * np.column_stack([a * x + h * y + g * z + u, h * x + b * y + f * z + v, g * x + f * y + cc * z + w])
+    gnorm = np.maximum(np.linalg.norm(grad, axis=1), 1e-30)
+    dist = np.abs(np.einsum("mi,i->m", design, q)) / gnorm * scale
+    if normals is not None:
+        cos = np.abs(np.einsum("mi,mi->m", grad, normals)) / gnorm
+        dist[cos <= cos_a] = np.inf
+    return q, dist

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import FitError, InputError
+from ..errors import FitError
 from ..primitives import Plane, orthonormal_frame
 from ._common import check_points, check_spread
 from .extent import DEFAULT_SECTORS, GROW_FACTORS, boundary_spacing, grow_polygon, polygon_extent
@@ -24,6 +24,23 @@ def plane_tls(points: np.ndarray, weights: np.ndarray | None = None) -> tuple[np
     _, _, vt = np.linalg.svd(np.sqrt(w)[:, None] * (points - c), full_matrices=False)
     n = vt[-1]
     return n, float(n @ c)
+
+
+def plane_eigen(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Total least squares plane by the smallest eigenvector of the centred scatter matrix:
+    unit normal (sign arbitrary) and centroid. :func:`plane_tls`'s plane, faster on many
+    points (a 3 x 3 eigenproblem instead of an SVD of the points) and without weights.
+
+    Examples
+    --------
+    >>> g = np.random.default_rng(0).uniform(size=(50, 2))
+    >>> n, c = plane_eigen(np.column_stack([g, 0.5 * np.ones(50)]))
+    >>> bool(abs(abs(n[2]) - 1.0) < 1e-12), float(c[2])
+    (True, 0.5)
+    """
+    c = points.mean(axis=0)
+    d = points - c
+    return np.linalg.eigh(np.einsum("mi,mj->ij", d, d))[1][:, 0], c
 
 
 def plane_paper(points: np.ndarray) -> tuple[np.ndarray, float]:
@@ -70,10 +87,10 @@ def plane_polygon(points: np.ndarray, normal: np.ndarray, offset: float, extent:
     """
     if isinstance(grow, str):
         if grow != "auto":
-            raise InputError(f"grow must be 'auto', None or a number of spacings >= 0, got {grow!r}")
+            raise ValueError(f"grow must be 'auto', None or a number of spacings >= 0, got {grow!r}")
         grow = GROW_FACTORS.get(extent, 0.0)
     elif grow is not None and not grow >= 0:
-        raise InputError(f"grow must be 'auto', None or a number of spacings >= 0, got {grow}")
+        raise ValueError(f"grow must be 'auto', None or a number of spacings >= 0, got {grow}")
     proj = points - np.outer(points @ normal - offset, normal)
     frame = orthonormal_frame(normal)
     uv = proj @ frame[:, :2]
@@ -137,7 +154,7 @@ def fit_plane(points: np.ndarray, method: str = "tls", extent: str = "circle",
     """
     p = check_points(points, 3, "plane")
     if method not in PLANE_METHODS:
-        raise InputError(f"unknown plane method {method!r} (choose from {', '.join(PLANE_METHODS)})")
+        raise ValueError(f"unknown plane method {method!r} (choose from {', '.join(PLANE_METHODS)})")
     check_spread(p, "plane", need=2)
     normal, offset = plane_tls(p) if method == "tls" else plane_paper(p)
     toward = np.zeros(3) if viewpoint is None else np.asarray(viewpoint, float).reshape(3)
