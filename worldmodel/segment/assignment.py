@@ -10,6 +10,8 @@ from ..scan import Scan
 from .candidates import Context, Found, dist_normal
 from .topology import Topology
 
+__all__ = ["assign", "assign_full", "one_depth_level"]
+
 
 def assign(shapes: list[Found], ctx: Context, reliable: np.ndarray, topo: Topology) -> np.ndarray:
     """Label every point with a primitive it lies on, or -1.

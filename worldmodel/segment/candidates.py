@@ -20,6 +20,10 @@ from ..fit.plane import plane_eigen
 if TYPE_CHECKING:
     from .topology import Topology
 
+__all__ = ["KINDS", "NPARAMS", "SAMPLE_SIZE", "SIMPLER", "Context", "Found", "cylinder_from_normals", "dist_normal",
+           "is_thin", "plausible", "root_mean_square", "shift_params", "simple_init", "solve_minimal", "unit_rows"]
+
+#: The primitive kinds the detector knows.
 KINDS = ("plane", "sphere", "cylinder", "cone")
 SAMPLE_SIZE = {"plane": 3, "sphere": 2, "cylinder": 2, "cone": 3}
 SIMPLER = {"sphere": ("plane",), "cylinder": ("plane",), "cone": ("cylinder", "plane")}

@@ -27,6 +27,8 @@ from .candidates import (
     solve_minimal,
 )
 
+__all__ = ["RegionDetector"]
+
 
 def _draws_needed(size: float, alive: int, k: int, p_miss: float) -> int:
     """Candidates of a kind with k-point samples needed so that a shape of ``size`` points

@@ -16,6 +16,8 @@ from .candidates import NPARAMS, Context, Found, dist_normal, is_thin, plausible
 from .detection import RegionDetector
 from .topology import Topology
 
+__all__ = ["absorb_fragments", "merge_quadrics", "merge_shapes", "prefer_quadric"]
+
 
 def prefer_quadric(det: RegionDetector, shapes: list[Found]) -> Found | None:
     """A smooth region that several primitives share out (or one explains poorly) but one

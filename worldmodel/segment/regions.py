@@ -12,6 +12,8 @@ from ..preprocess import Preprocessed, preprocess
 from ..scan import Scan
 from .topology import FORWARD4, Topology
 
+__all__ = ["default_max_curvature", "region_grow", "relabel_by_size"]
+
 
 def region_grow(scan: Scan, pre: Preprocessed | None = None, *, angle: float = math.radians(12.0),
                 max_curvature: float | None = None, min_points: int = 1,

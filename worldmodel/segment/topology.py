@@ -12,6 +12,9 @@ import numpy as np
 from ..preprocess import NEIGHBOURS, Neighbourhood, grid_image
 from ..scan import Scan
 
+__all__ = ["FORWARD4", "Topology"]
+
+
 # Grid neighbours for the graph: the 8-neighbourhood, each pair once.
 FORWARD4 = ((0, 1), (1, -1), (1, 0), (1, 1))
 _FORWARD13 = tuple((i, j, k) for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1)
@@ -229,7 +232,7 @@ class _GridSampler:
         self.cols = cols - self.c0
         self.img[self.rows, self.cols] = np.arange(len(rows))
         size = max(hh, ww)
-        self.radii = np.array([2 ** (l + 1) for l in range(max(1, int(math.log2(max(size, 4)))))])
+        self.radii = np.array([2 ** (lev + 1) for lev in range(max(1, int(math.log2(max(size, 4)))))])
         self.levels = len(self.radii)
 
     def draw(self, seeds: np.ndarray, level: np.ndarray, rng: np.random.Generator) -> np.ndarray:
@@ -261,15 +264,15 @@ class _CellSampler:
         self.order = np.empty((self.levels, n), np.int64)
         self.start = np.empty((self.levels, n), np.int64)
         self.stop = np.empty((self.levels, n), np.int64)
-        for l, e in enumerate(cells):
+        for lev, e in enumerate(cells):
             k3 = np.floor((pts - lo) / e).astype(np.int64)
             dims = k3.max(axis=0) + 1
             key = (k3[:, 0] * dims[1] + k3[:, 1]) * dims[2] + k3[:, 2]
             order = np.argsort(key, kind="stable")
             sk = key[order]
-            self.order[l] = order
-            self.start[l] = np.searchsorted(sk, key, "left")
-            self.stop[l] = np.searchsorted(sk, key, "right")
+            self.order[lev] = order
+            self.start[lev] = np.searchsorted(sk, key, "left")
+            self.stop[lev] = np.searchsorted(sk, key, "right")
 
     def draw(self, seeds: np.ndarray, level: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         st = self.start[level, seeds]
