@@ -10,9 +10,8 @@ from typing import Any
 def corner_setup(seed: int) -> tuple[Any, dict[str, Any], dict[str, Any], dict[str, str]]:
     """(simulated scan, representations by name, robots by spec, machine description)."""
     from fixtures.scenes import load_scene
-    from planning.collision import FastChecker
+    from planning.collision import FastChecker, model_scene, octree_scene, raw_mesh_scene
     from planning.robots import make_robot
-    from planning.collision import model_scene, octree_scene, raw_mesh_scene
     from worldmodel.mesh import triangulate_scan
     from worldmodel.model import WorldModel
 

@@ -66,8 +66,9 @@ def run(out_dir: Path, n: int, seed: int) -> dict:
             valid(qs[0])  # per-robot set-up and compilation outside the clock
             prepared = rep.prepare(robot, qs)
             hits = np.array([rep.collide_prepared(robot, prepared, i) for i in range(n)])
-            g = _time(lambda i: rep.collide_prepared(robot, prepared, i), n)
-            vt = _time(lambda i: valid(qs[i]), n)
+            # the lambdas are called inside this iteration (B023 does not apply)
+            g = _time(lambda i: rep.collide_prepared(robot, prepared, i), n)  # noqa: B023
+            vt = _time(lambda i: valid(qs[i]), n)  # noqa: B023
             row[name] = {"geometry_us": {"median": float(np.median(g)), "p90": float(np.percentile(g, 90))},
                          "validity_us": {"median": float(np.median(vt)), "p90": float(np.percentile(vt, 90))},
                          "collision_fraction": float(hits.mean())}

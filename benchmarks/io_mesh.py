@@ -36,8 +36,8 @@ def main() -> None:
     args = ap.parse_args()
     rows = []
     for name, path in (("mug", fixtures.MUG_SCAN), ("milk", fixtures.MILK_SCAN), ("plane", fixtures.PLANE_SCAN)):
-        load_s, scan = _median_seconds(lambda: load_scan(path), args.repeats)
-        mesh_s, (_, faces) = _median_seconds(lambda: triangulate_scan(scan), args.repeats)
+        load_s, scan = _median_seconds(lambda: load_scan(path), args.repeats)  # noqa: B023 (called here)
+        mesh_s, (_, faces) = _median_seconds(lambda: triangulate_scan(scan), args.repeats)  # noqa: B023
         rows.append({
             "scan": name, "file": path.name, "input_points": scan.input_points, "finite_points": len(scan),
             "organized": scan.grid_shape is not None, "load_seconds": round(load_s, 4),

@@ -51,8 +51,9 @@ def _stats(x):
 
 
 def run(out_dir: Path, problems: int, seed: int, time_limit: float) -> dict:
-    from planning.planner import plan
     from _corner import corner_setup
+
+    from planning.planner import plan
 
     sim, reps, robots, machine = corner_setup(seed)
     # How far apart each robot's start and goal are, in its configuration-space metric.

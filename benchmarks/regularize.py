@@ -5,7 +5,8 @@ after :func:`worldmodel.fit.regularize.regularize`.
 
 For the simulated scenes ``corner``, ``pipe_rack`` and ``pipe_rack_elbows`` (ground-truth
 labels, so primitive ids are the truth's surfaces): every pair of fitted planes and axes
-whose true directions are parallel or orthogonal, the largest error of their angle (all pairs, and pairs of primitives that joined a relation)
+whose true directions are parallel or orthogonal, the largest error of their angle (all pairs, and
+pairs of primitives that joined a relation)
 (degrees) without and with regularisation; the largest per-primitive rms growth; and the
 room corner's gap (the distance of the three fitted walls' and floor's common point from
 the true corner). Writes ``regularize.json`` and prints a table.

@@ -61,9 +61,8 @@ def queries(points: np.ndarray, n: int, seed: int, radius: float, near: float = 
 
 
 def measure(name: str, radius: float, n: int, seed: int) -> dict:
-    from planning.collision import FastChecker
+    from planning.collision import FastChecker, raw_mesh_scene
     from planning.robots import make_robot
-    from planning.collision import raw_mesh_scene
     from worldmodel.build import build_model
     from worldmodel.mesh import triangulate_scan
 
@@ -112,13 +111,16 @@ def main(argv=None) -> int:
     from worldmodel.atomic import write_text
 
     write_text(os.path.join(args.output, "safety.json"), json.dumps({"radius": args.radius, "rows": rows}, indent=1))
-    print("| scan | points | fits + residual | outside (dropped outliers) | max support ratio | missed near / away: model (bare) | over-conservative near / away: model (bare) |")
+    print("| scan | points | fits + residual | outside (dropped outliers) | max support ratio "
+          "| missed near / away: model (bare) | over-conservative near / away: model (bare) |")
     print("| --- | ---: | ---: | ---: | ---: | --- | --- |")
     for r in rows:
         print(f"| {os.path.basename(r['scan'])} | {r['finite_points']:,} | {r['fits']} + {r['residual_obstacles']} "
               f"| {r['points_outside']} ({r['isolated_outliers']}) | {r['max_support_ratio']:.2f} "
-              f"| {r['near_model_missed']:.1%} / {r['away_model_missed']:.1%} ({r['near_bare_missed']:.1%} / {r['away_bare_missed']:.1%}) "
-              f"| {r['near_model_over']:.1%} / {r['away_model_over']:.1%} ({r['near_bare_over']:.1%} / {r['away_bare_over']:.1%}) |")
+              f"| {r['near_model_missed']:.1%} / {r['away_model_missed']:.1%} "
+              f"({r['near_bare_missed']:.1%} / {r['away_bare_missed']:.1%}) "
+              f"| {r['near_model_over']:.1%} / {r['away_model_over']:.1%} "
+              f"({r['near_bare_over']:.1%} / {r['away_bare_over']:.1%}) |")
     return 0
 
 

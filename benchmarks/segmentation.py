@@ -211,7 +211,8 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmpdir:
         tmp = Path(tmpdir)
         env3d = _open3d_env(tmp)
-        specs = [("mug", None, {})] + [(n, n, {}) for n in ("corner", "bowl", "pipe_rack", "quadric_zoo", "elbow", "pipe_rack_elbows")]
+        scenes = ("corner", "bowl", "pipe_rack", "quadric_zoo", "elbow", "pipe_rack_elbows")
+        specs = [("mug", None, {})] + [(n, n, {}) for n in scenes]
         for size in [int(s) for s in args.sizes.split(",") if s]:
             label = f"corner_{size // 1_000_000}M" if size >= 1_000_000 else f"corner_{size}"
             specs.append((label, "corner", {"rays": size}))

@@ -82,12 +82,11 @@ def _checker(kind: str, model: Any, margin: float | None, checker: str, scan: An
 
 def _cmd_plan(args: argparse.Namespace) -> int:
     """Plan a motion around a world model and write the path JSON (interfaces.md)."""
-    from worldmodel.model import WorldModel
-
     from planning.pathio import path_dict, write_path
     from planning.planner import plan, set_ompl_log
     from planning.robots import make_robot
     from planning.validate import VALIDATION_STEP, check_path
+    from worldmodel.model import WorldModel
 
     # None: every primitive's certified margin (the model's own); K: K x rms of each fit
     margin = args.margin
@@ -129,9 +128,8 @@ def _cmd_plan(args: argparse.Namespace) -> int:
             raw = checker
         else:
             # the path's neighbourhood only (planning.collision.rawscan): as safe as the whole scan
-            from worldmodel.mesh import triangulate_scan
-
             from planning.collision import RawScanChecker
+            from worldmodel.mesh import triangulate_scan
 
             raw = RawScanChecker(*triangulate_scan(scan))
         raw_check = check_path(robot, raw, result.states, step=VALIDATION_STEP)

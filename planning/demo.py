@@ -40,14 +40,12 @@ def demo_plan(model: Any, scan: Any, sim: Any, outdir: Path) -> str:
     """Plan for a sphere robot on ``model`` and validate the path; write ``path.json``."""
     from worldmodel.mesh import triangulate_scan
 
-    from .collision import FastChecker
-    from .workspace import workspace_bounds
+    from .collision import FastChecker, RawScanChecker, model_scene
     from .pathio import path_dict, write_path
     from .planner import plan
     from .robots import make_robot
-    from .collision import RawScanChecker
-    from .collision import model_scene
     from .validate import check_path
+    from .workspace import workspace_bounds
 
     # The model's extent, not the scan's: gross outliers lie behind walls, and a robot
     # sampled there would be "free" only because nothing was seen.

@@ -5,12 +5,12 @@ import json
 
 import numpy as np
 import pytest
+from seeding import sweep
 
 from worldmodel import Scan
 from worldmodel.build import build_model, build_model_with_labels
 from worldmodel.cli import main
 from worldmodel.primitives import Cylinder, Plane, Sphere
-from seeding import sweep
 
 
 def scene(rng):

@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from seeding import sweep
 
 from worldmodel.convex import ConvexHierarchy, convex_hull
 from worldmodel.convex.predicates import orient3d_batch
 from worldmodel.errors import InputError
-from seeding import sweep
 
 
 def lattice_sphere(r: int) -> np.ndarray:

@@ -10,13 +10,13 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial import ConvexHull
+from seeding import sweep
 
 from worldmodel.cli import main
 from worldmodel.convex import METHODS, ConvexPolyhedron, convex_hull, to_primitive
 from worldmodel.convex.predicates import orient2d, orient3d, orient3d_batch
 from worldmodel.errors import FitError, InputError
 from worldmodel.primitives import Convex, from_dict
-from seeding import sweep
 
 
 def qhull_vertex_set(points: np.ndarray) -> set[tuple[float, ...]]:

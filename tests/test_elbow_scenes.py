@@ -5,12 +5,12 @@ import math
 
 import numpy as np
 import pytest
+from seeding import sweep
 
 from fixtures.scanner import ray_torus_roots
 from fixtures.scenes import load_scene, scene_spec
 from worldmodel.fit import fit_segment
 from worldmodel.primitives import Cylinder, Torus
-from seeding import sweep
 
 
 def _torus_value(p, big, small):

@@ -7,6 +7,7 @@ import zlib
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
+from seeding import sweep
 
 from fixtures.quadrics import CLASSES as REAL_CLASSES
 from fixtures.quadrics import sample
@@ -14,7 +15,6 @@ from worldmodel.errors import FitError
 from worldmodel.fit import fit_quadric, fit_segment
 from worldmodel.primitives import Cone, Cylinder, Plane, Quadric, Sphere
 from worldmodel.quadric import classify_quadric, orthogonal_distance
-from seeding import sweep
 
 
 @pytest.mark.parametrize("kind", REAL_CLASSES)

@@ -5,12 +5,12 @@ import math
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
+from seeding import sweep
 
 from worldmodel.errors import FitError
 from worldmodel.fit import fit_quadric, fit_segment, fit_segment_with_inliers
 from worldmodel.fit.robust import msac, noise_level
 from worldmodel.primitives import Cone, Cylinder, Plane, Sphere
-from seeding import sweep
 
 
 def shape(kind, rng, n=450, noise=0.005):

@@ -4,11 +4,11 @@ import math
 
 import numpy as np
 import pytest
+from seeding import sweep
 
 from worldmodel.errors import FitError
 from worldmodel.fit import fit_segment
 from worldmodel.fit.torus import TorusParams, fit_torus, torus_from_cylinders, torus_residual
-from seeding import sweep
 
 
 def _rotation(rng):

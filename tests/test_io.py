@@ -47,7 +47,7 @@ def pcd_bytes(fields: list[tuple[str, str, int, int]], values: dict[str, np.ndar
         lines = []
         for i in range(m):
             row = []
-            for (n, t, s, c), col in zip(fields, cols):
+            for (_n, t, _s, _c), col in zip(fields, cols):
                 row += [repr(float(v)) if t == "F" else str(int(v)) for v in col[i]]
             lines.append(" ".join(row))
         return head + ("\n".join(lines) + "\n").encode()
@@ -225,7 +225,7 @@ def test_pcd_random_layouts_round_trip(tmp_path_factory, data):
     scan = load_scan(path)
     xyz = np.column_stack([values[a].astype(_NP[xyz_type]) for a in "xyz"]).astype(np.float64)
     np.testing.assert_array_equal(scan.points, xyz)
-    for name, t, s, c in fields[3:]:
+    for name, _t, _s, c in fields[3:]:
         got = scan.attributes[name]
         assert got.shape == ((m,) if c == 1 else (m, c))
         np.testing.assert_array_equal(got.reshape(m, c), values[name])

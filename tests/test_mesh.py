@@ -12,13 +12,13 @@ import pytest
 import trimesh
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from seeding import sweep
 
 import fixtures
 from worldmodel.errors import InputError
 from worldmodel.io import load_scan
 from worldmodel.mesh import DEFAULT_MAX_EDGE_FACTOR, RAY_ARC_CAP, raw_triangle_count, save_mesh, triangulate_scan
 from worldmodel.scan import Scan
-from seeding import sweep
 
 
 def organized_scan(grid: np.ndarray, viewpoint=None) -> Scan:

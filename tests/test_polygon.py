@@ -1,12 +1,13 @@
 """Polygon triangulation and convex decomposition against an independent point-in-polygon test."""
 
 import numpy as np
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from matplotlib.path import Path
+from seeding import sweep
 
 from worldmodel.polygon import convex_polygon_pieces, polygon_area2, triangulate_polygon
 from worldmodel.primitives import Plane
-from seeding import sweep
 
 L_SHAPE = np.array([[0, 0], [2, 0], [2, 1], [1, 1], [1, 2], [0, 2]], float)
 

@@ -6,13 +6,20 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from seeding import sweep
 
 from worldmodel.preprocess import (
-    estimate_normals, find_duplicates, point_spacing, preprocess, radius_outliers, scan_extent, smallest_eigenvectors,
-    statistical_outliers, voxel_downsample,
+    estimate_normals,
+    find_duplicates,
+    point_spacing,
+    preprocess,
+    radius_outliers,
+    scan_extent,
+    smallest_eigenvectors,
+    statistical_outliers,
+    voxel_downsample,
 )
 from worldmodel.scan import Scan
-from seeding import sweep
 
 
 def _grid_plane(step=0.01, n=60, noise=0.0, rng=None):
@@ -22,7 +29,7 @@ def _grid_plane(step=0.01, n=60, noise=0.0, rng=None):
     return np.column_stack([x.ravel(), y.ravel(), z.ravel()])
 
 
-def _depth_image(h=120, w=160, fov=math.radians(60), depth=2.0, noise=0.0, rng=None):
+def _depth_image(h=120, w=160, fov=math.pi / 3, depth=2.0, noise=0.0, rng=None):
     """An organized scan of a wall z = depth (sensor at the origin looking along +z) with
     a box face 0.5 m in front of it: a depth jump around the box."""
     u = (np.arange(w) - (w - 1) / 2) / ((w - 1) / 2) * math.tan(fov / 2)

@@ -5,14 +5,24 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from seeding import sweep
 
 from worldmodel.convex import convex_hull
 from worldmodel.errors import InputError
 from worldmodel.primitives import (
-    Box, Cone, Convex, Cylinder, Ellipsoid, Plane, Quadric, Sphere, from_dict, orthonormal_frame,
+    Box,
+    Cone,
+    Convex,
+    Cylinder,
+    Ellipsoid,
+    Plane,
+    Quadric,
+    Sphere,
+    from_dict,
+    orthonormal_frame,
 )
-from seeding import sweep
 
 
 def _random_rotation(rng):

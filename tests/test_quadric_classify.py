@@ -6,11 +6,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
+from seeding import sweep
 
 from worldmodel.errors import InputError
 from worldmodel.primitives import QUADRIC_CLASSES
 from worldmodel.quadric import classify_quadric, quadric_value, transform_quadric
-from seeding import sweep
 
 
 def canonical(name: str, a: float, b: float, c: float) -> np.ndarray:

@@ -118,6 +118,6 @@ def test_min_over_path_equals_the_full_minimum():
         d = np.cumsum(rng.uniform(-step, step, size=n)) + rng.uniform(0, 0.05)
         d = np.maximum(d, 0.0) if trial % 3 == 0 else d
         calls = []
-        got = min_over_path(lambda i: calls.append(i) or d[i], n, step)
+        got = min_over_path(lambda i: calls.append(i) or d[i], n, step)  # noqa: B023 (called here)
         assert got == pytest.approx(float(d.min()), abs=1e-15)
     assert math.isinf(min_over_path(lambda i: 0.0, 0, step))

@@ -183,7 +183,7 @@ def test_the_noise_model_without_a_grid_matches_the_grid_one(mosd_runs):
 @pytest.mark.slow
 def test_unorganized_mosd_scenes_segment_as_well_as_organized_ones(mosd_runs):
     scores = {}
-    for name, (scan, _, model, ids) in mosd_runs.items():
+    for name, (scan, _, _model, ids) in mosd_runs.items():
         table, ious = mosd_scores(scan.attributes["label"].astype(np.int64), ids)
         scores[name] = (table, float(np.mean(ious >= 0.5)), ious)
     # the table is one plane covering >= 90 % of its points in every scene (observed:

@@ -3,13 +3,12 @@
 import math
 
 import numpy as np
-import pytest
+from seeding import sweep
 
 from fixtures.scenes import load_scene
 from worldmodel.build import build_model
 from worldmodel.fit.regularize import regularize
 from worldmodel.primitives import Plane
-from seeding import sweep
 
 
 def _plane_points(rng, normal, offset, n=400, noise=0.002):

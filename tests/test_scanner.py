@@ -10,15 +10,22 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from matplotlib.path import Path as MplPath
+from seeding import sweep
 
 from fixtures.scanner import (
-    CAP_SECTIONS, HeightField, OpenSurface, fractal_heights, look_at, polygon_plane, ray_directions, rectangle,
+    CAP_SECTIONS,
+    HeightField,
+    OpenSurface,
+    fractal_heights,
+    look_at,
+    polygon_plane,
+    ray_directions,
+    rectangle,
     simulate_scan,
 )
 from worldmodel.errors import InputError
 from worldmodel.model import WorldModel
 from worldmodel.primitives import Box, Cone, Convex, Cylinder, Ellipsoid, Plane, Quadric, Sphere
-from seeding import sweep
 
 SHAPE = (120, 160)
 FOV = (1.4, 1.1)
@@ -59,7 +66,8 @@ def all_kinds_scene() -> list:
                     polygon=[[-2, -2, 0], [2, -2, 0], [2, 0, 0], [0, 0, 0], [0, 2, 0], [-2, 2, 0]])
     ang = np.linspace(0, 2 * np.pi, 5, endpoint=False)
     rot = _rotation([1, 0.3, 0.2], 0.9)
-    pentagon = polygon_plane(np.array([0.3, -1.2, 0.9]) + 0.25 * (np.outer(np.cos(ang), rot[:, 0]) + np.outer(np.sin(ang), rot[:, 1])))
+    ring = np.outer(np.cos(ang), rot[:, 0]) + np.outer(np.sin(ang), rot[:, 1])
+    pentagon = polygon_plane(np.array([0.3, -1.2, 0.9]) + 0.25 * ring)
     box = Box(center=[0.5, -0.3, 0.3], rotation=_rotation([0.2, 0.4, 1.0], 0.7), size=[0.5, 0.35, 0.6])
     cyl = Cylinder(center=[-0.6, 0.4, 0.5], axis=[0.3, -0.2, 1.0], radius=0.2, height=0.7)
     tube = OpenSurface(Cylinder(center=[-1.2, -1.2, 0.3], axis=[1, 1, 0.1], radius=0.1, height=0.8))

@@ -10,9 +10,14 @@ from worldmodel.fit.geometric import local_step, refit_shape, residual_jacobian,
 from worldmodel.preprocess import preprocess
 from worldmodel.scan import Scan
 from worldmodel.segment import (
-    KINDS, DetectedShape, SegmentParams, Segmentation, detected_primitive, region_grow, segment_scan,
+    KINDS,
+    DetectedShape,
+    Segmentation,
+    SegmentParams,
+    detected_primitive,
+    region_grow,
+    segment_scan,
 )
-
 
 # ---- helpers: compare a segmentation with ground truth ----------------------------------
 
@@ -24,7 +29,7 @@ def match_surfaces(sim, seg: Segmentation, min_points: int):
     """For every ground-truth surface with at least ``min_points`` points: the segment
     holding most of them, its IoU and its detected shape."""
     out = {}
-    for k, surf in enumerate(sim.surfaces):
+    for k, _surf in enumerate(sim.surfaces):
         on = sim.labels == k
         if on.sum() < min_points:
             continue
@@ -259,7 +264,7 @@ def test_every_scene_meets_the_issue_criteria_for_other_scans(scene, scan_seed):
 
     sim = load_scene(scene, seed=scan_seed)
     seg = segment_scan(sim.scan, seed=0)
-    for k, (s, iou, shape) in match_surfaces(sim, seg, min_points=300).items():
+    for k, (s, _iou, shape) in match_surfaces(sim, seg, min_points=300).items():
         surf = sim.surfaces[k]
         if surf.type in ("plane", "sphere", "cylinder", "cone"):
             assert s is not None and np.mean(seg.labels[sim.labels == k] == s) > 0.8, (k, surf.type)

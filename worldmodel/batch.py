@@ -1,6 +1,7 @@
 """Batch fit: many scans -> one model each and an index, serially or on a Dask cluster.
 
-``worldmodel fit SCAN... -o DIR/`` runs :func:`fit_many` (:mod:`worldmodel.commands`). Each scan is one task: the task reads the scan from its path and writes
+``worldmodel fit SCAN... -o DIR/`` runs :func:`fit_many` (:mod:`worldmodel.commands`). Each
+scan is one task: the task reads the scan from its path and writes
 ``DIR/<stem>.json`` (and ``--point-labels`` ``PLDIR/<stem>.npy``) itself, so only paths and
 a small result record travel between the client and the workers, never point arrays. The
 task runs the single-scan fit (:func:`worldmodel.fitfile.fit_file`) with the batch's
@@ -194,7 +195,7 @@ class FitResult:
         return asdict(self)
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> "FitResult":
+    def from_dict(cls, d: dict[str, Any]) -> FitResult:
         names = {f for f in cls.__dataclass_fields__}
         return cls(**{k: v for k, v in d.items() if k in names})
 

@@ -193,7 +193,8 @@ def build_model_with_labels(scan: Scan, labels: np.ndarray | None = None, seed: 
     prims, ids, support = with_support(prims, scan.points, ids, scan.viewpoint[:3])
     extra["support"] = support
     if regularize:  # as-built regularity (worldmodel.fit.regularize), before the margins it moves
-        from .fit.regularize import regularize as _regularize, snap_stats
+        from .fit.regularize import regularize as _regularize
+        from .fit.regularize import snap_stats
 
         prims, snaps = _regularize(prims, scan.points, ids)
         extra["regularization"] = snap_stats(snaps)

@@ -31,7 +31,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import InputError
 from .primitives import Box, Primitive
 
 __all__ = ["ISOLATION_FACTOR", "CoverResult", "cover_points", "isolated_outliers", "residual_boxes",

@@ -102,7 +102,7 @@ class WorldModel:
         write_text(path, json.dumps(self.to_dict(), indent=1) + "\n")
 
     @classmethod
-    def from_dict(cls, d: Any, path: str | os.PathLike | None = None) -> "WorldModel":
+    def from_dict(cls, d: Any, path: str | os.PathLike | None = None) -> WorldModel:
         """Validate and build a model from its JSON dict.
 
         Raises
@@ -143,6 +143,6 @@ class WorldModel:
             raise InputError(f"malformed world model: {e}", path) from None
 
     @classmethod
-    def load(cls, path: str | os.PathLike) -> "WorldModel":
+    def load(cls, path: str | os.PathLike) -> WorldModel:
         """Read and validate a world-model JSON file."""
         return cls.from_dict(read_json(path), path)

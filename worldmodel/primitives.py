@@ -258,7 +258,7 @@ class Primitive:
         """Numbers needed to describe the geometry (the seed paper's data-reduction count)."""
         return int(sum(np.size(getattr(self, n)) for n in self._geometry))
 
-    def with_fit(self, **changes: Any) -> "Primitive":
+    def with_fit(self, **changes: Any) -> Primitive:
         """A copy with some fields replaced (``id``, ``inliers``, ``rms``...)."""
         return replace(self, **changes)
 

@@ -116,7 +116,7 @@ class Scan:
         """(3,) float64: the sensor's position (the viewpoint's translation)."""
         return self.viewpoint[:3].copy()
 
-    def subset(self, mask: np.ndarray) -> "Scan":
+    def subset(self, mask: np.ndarray) -> Scan:
         """A scan of the points selected by a boolean mask or index array (faces dropped)."""
         idx = np.arange(len(self))[mask]
         return Scan(

@@ -46,7 +46,7 @@ def planning_time_plot(results: dict[str, Any], path: str | os.PathLike) -> Path
     for patch, n in zip(box["boxes"], names):
         patch.set_facecolor(_COLORS.get(n, "#999999"))
         patch.set_alpha(0.7)
-    for i, (n, rep) in enumerate(zip(names, results["representations"]), start=1):
+    for i, rep in enumerate(results["representations"], start=1):
         sr = rep["success_rate"]
         ax.annotate(f"{0 if sr is None else sr:.0%}", (i, 1.0), xycoords=("data", "axes fraction"),
                     ha="center", va="bottom", fontsize=8)

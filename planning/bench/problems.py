@@ -55,7 +55,8 @@ def free_in_all(checkers: dict[str, Checker], robot: Robot, qs: np.ndarray, clea
 
 
 def make_problems(checkers: dict[str, Checker], robot: Robot, n: int, seed: int,
-                  clearance: float = DEFAULT_CLEARANCE, baseline: str = BASELINE, truth: TruthScene | None = None) -> list[Problem]:
+                  clearance: float = DEFAULT_CLEARANCE, baseline: str = BASELINE,
+                  truth: TruthScene | None = None) -> list[Problem]:
     """``n`` seeded start/goal pairs free in every checker (and outside the ground truth's
     solids, when ``truth`` is given), preferring pairs whose straight motion collides in
     ``baseline``.

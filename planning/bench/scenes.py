@@ -165,8 +165,7 @@ def bench_robot(spec: str, scene: BenchScene, base: Sequence[float] | None = Non
 def build_representations(scene: BenchScene, margin_k: float = DEFAULT_MARGIN_K,
                           octree_resolution: float | None = None, seed: int = 0) -> dict[str, Checker]:
     """The checkers of :data:`~planning.bench.config.REPRESENTATIONS`, each with ``size_stats()``."""
-    from planning.collision import FastChecker
-    from planning.collision import model_scene, octree_scene, raw_mesh_scene
+    from planning.collision import FastChecker, model_scene, octree_scene, raw_mesh_scene
     from worldmodel.preprocess import point_spacing
 
     res = octree_resolution

@@ -69,7 +69,8 @@ def fcl_geometry(piece: Piece) -> tuple[fcl.CollisionGeometry, fcl.Transform, in
     cylinder radius + m and half height + m; ellipsoid semi-axes + m (contains the offset
     surface); polyhedra (plane prisms, convex, cone frusta, torus sectors) as the hull of their vertices
     each expanded by an icosahedron circumscribing the m-ball (excess <= 0.26 m);
-    half-space offset + m (as a box of side 2 x :data:`HALFSPACE_HALF` behind the plane); a quadric patch mesh is thickened into two offset sheets
+    half-space offset + m (as a box of side 2 x :data:`HALFSPACE_HALF` behind the plane); a
+    quadric patch mesh is thickened into two offset sheets
     +-m along the vertex normals.
 
     Returns

@@ -173,7 +173,8 @@ def _mesh_capsules(cells: np.ndarray, origin: np.ndarray, pitch: float) -> tuple
     return c[starts], c[ends], np.full(len(starts), pitch * math.sqrt(3) / 2)
 
 
-def shape_covers(shape: Shape, excess: float = COVER_EXCESS, voxels: int = MESH_VOXELS) -> tuple[tuple[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]]:
+def shape_covers(shape: Shape, excess: float = COVER_EXCESS, voxels: int = MESH_VOXELS
+                 ) -> tuple[tuple[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]]:
     """Conservative sphere and capsule covers of one shape, in its link frame.
 
     Spheres: a sphere shape is itself; cylinders and capsules get spheres along the axis

@@ -195,7 +195,8 @@ def load_mesh(path: str | os.PathLike, scale: Sequence[float] = (1.0, 1.0, 1.0))
         raise InputError(f"cannot read mesh: {e}", p) from None
     if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
         raise InputError("mesh has no triangles", p)
-    return np.asarray(mesh.vertices, dtype=np.float64) * np.asarray(scale, dtype=np.float64), np.asarray(mesh.faces, dtype=np.int64)
+    vertices = np.asarray(mesh.vertices, dtype=np.float64) * np.asarray(scale, dtype=np.float64)
+    return vertices, np.asarray(mesh.faces, dtype=np.int64)
 
 
 

@@ -210,7 +210,7 @@ def export(model: Any, path: str | os.PathLike, format: str | None = None, *, ma
         model = WorldModel.load(source)
         if not model.primitives:
             raise InputError("the model has no primitives: nothing to export", source)
-    writer: Callable = getattr(import_module(f".{FORMATS[fmt]}", __name__), "write")
+    writer: Callable = import_module(f".{FORMATS[fmt]}", __name__).write
     solids = export_solids(model, margin=margin, plane_thickness=plane_thickness)
     target = Path(path)
     with output_folder(target) as out:

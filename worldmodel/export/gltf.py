@@ -3,13 +3,16 @@
 Units are metres. glTF is +Y up, the scan's frame is whatever the scanner had (Z up for the
 simulated scenes, a camera's frame for the mug): the root ``worldmodel`` holds one node,
 ``scan_frame``, whose matrix turns the scan's up direction (``--up``, default +Z) onto glTF's
-+Y (for +Z a -90 degree turn about X), so coordinates below it are the model's own. Under it: one node per primitive, named ``{type}_{id}``, and under that one
-mesh node per solid (``{type}_{id}_{k}``), each a closed triangle mesh with a PBR colour by
++Y (for +Z a -90 degree turn about X), so coordinates below it are the model's own. Under
+it: one node per primitive, named ``{type}_{id}``, and under that one mesh node per solid
+(``{type}_{id}_{k}``), each a closed triangle mesh with a PBR colour by
 primitive type (residual obstacles grey). Smooth shapes are circumscribed polytopes
 (:func:`~worldmodel.export.solids.solid_mesh`); a half-space is a large box behind its plane.
 """
 
 from __future__ import annotations
+
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -39,7 +42,7 @@ def up_to_y(up: np.ndarray) -> np.ndarray:
     return Z_UP_TO_Y_UP @ m
 
 
-def build_scene(solids: list[Solid], up: np.ndarray = np.array([0.0, 0.0, 1.0])):
+def build_scene(solids: list[Solid], up: Sequence[float] = (0.0, 0.0, 1.0)):
     """The ``trimesh.Scene`` that is written (root, scan frame, primitive and solid nodes)."""
     import trimesh
     from trimesh.visual.material import PBRMaterial

@@ -17,9 +17,9 @@ import xml.etree.ElementTree as ET
 
 import numpy as np
 
+from ..primitives import orthonormal_frame
 from ._xml import rgba, sub, write_xml
 from .solids import Solid, fmt, patch_convex_pieces, quat_wxyz_from_matrix
-from ..primitives import orthonormal_frame
 
 
 def write(solids: list[Solid], out) -> int:

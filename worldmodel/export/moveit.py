@@ -40,7 +40,12 @@ import numpy as np
 from ..errors import InputError
 from ..pieces import vertex_normals
 from .solids import (
-    Solid, fmt, halfspace_box, quat_wxyz_from_matrix, scene_bounds, solid_mesh,
+    Solid,
+    fmt,
+    halfspace_box,
+    quat_wxyz_from_matrix,
+    scene_bounds,
+    solid_mesh,
 )
 
 SHAPE_TYPES = ("box", "sphere", "cylinder", "cone", "plane", "mesh")

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import numpy as np
 
-
 #: The paper leaves the number of sectors m to the operator; 16 keeps a rectangle's corners.
 DEFAULT_SECTORS = 16
 

@@ -17,9 +17,7 @@ certifies it (fewer than 2995 inliers for 99.9 % at 95 %) the margin is the larg
 
 from __future__ import annotations
 
-
 import numpy as np
-
 
 __all__ = ["CONFIDENCE", "SHARE", "certified_margin", "tolerance_rank"]
 

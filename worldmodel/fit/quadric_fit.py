@@ -37,14 +37,21 @@ import numpy as np
 
 from ..errors import FitError
 from ..primitives import Cone, Cylinder, Ellipsoid, Primitive, Quadric, Sphere, orthonormal_frame
-from ..quadric import (canonical_form, class_from_canonical, classify_quadric, orthogonal_distance,
-                       quadric_matrix, sampson_distance, transform_quadric)
+from ..quadric import (
+    canonical_form,
+    class_from_canonical,
+    classify_quadric,
+    orthogonal_distance,
+    quadric_matrix,
+    sampson_distance,
+    transform_quadric,
+)
 from . import refine, shapes
-from .refine import least_squares
 from . import robust as _robust
 from ._common import check_points, check_spread, extent_size, is_flat, point_scale
 from .algebraic import Moments, frame_map, paper_fit, taubin
 from .plane import orient_normal, plane_primitive, plane_tls
+from .refine import least_squares
 
 FAMILIES: dict[str, int] = {
     "coincident": 3, "sphere": 4, "parallel": 4, "cylinder": 5, "cone": 6, "intersecting": 6,

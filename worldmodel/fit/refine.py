@@ -14,7 +14,6 @@ import numpy as np
 from ..primitives import ellipsoid_signed_distance, orthonormal_frame
 
 
-
 def least_squares(*args, **kwargs):
     """``scipy.optimize.least_squares``, imported on first use: the import costs about half
     a second, and a scan whose segments all come from the detector never needs it."""

@@ -264,8 +264,10 @@ def regularize(primitives: list[Primitive], points: np.ndarray, ids: np.ndarray,
             if i in done:
                 continue
             ki = items[i][0]
-            group = [j for j in planes if j not in done and abs(out[items[j][0]].offset * (out[items[j][0]].normal @ out[ki].normal)
-                                                                 - out[ki].offset) <= 3 * max(out[ki].rms, out[items[j][0]].rms)]
+            base = out[ki]
+            group = [j for j in planes if j not in done
+                     and abs(out[items[j][0]].offset * (out[items[j][0]].normal @ base.normal) - base.offset)
+                     <= 3 * max(base.rms, out[items[j][0]].rms)]
             if len(group) < 2:
                 continue
             n = out[ki].normal

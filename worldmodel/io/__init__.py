@@ -112,7 +112,7 @@ def check_magnitude(points: np.ndarray, path: str | os.PathLike) -> None:
     >>> check_magnitude(np.full((1, 3), 1e30), "scan.xyz")
     Traceback (most recent call last):
     ...
-    worldmodel.errors.InputError: scan.xyz: coordinates reach 1e+30, beyond any scan (|x| <= 1e+07 m): a file in other units or a corrupt one (see --units)
+    worldmodel.errors.InputError: scan.xyz: coordinates reach 1e+30, beyond any scan (|x| <= 1e+07 m): ...
     """
     if len(points) == 0:
         return
