@@ -332,6 +332,21 @@ def plan(robot: RobotLike, checker: Checker, start: Sequence[float], goal: Seque
         wrong size or outside the bounds.
     ValueError
         Infinite bounds (the caller sets them).
+
+    Examples
+    --------
+    A ball of radius 0.1 m goes round a 1 m wide wall between it and the goal:
+
+    >>> import numpy as np
+    >>> from worldmodel.model import WorldModel
+    >>> from worldmodel.primitives import Box
+    >>> from planning.collision import FastChecker
+    >>> from planning.robots import make_robot
+    >>> wall = Box(id=0, inliers=100, rms=0.001, center=np.array([0.0, 0.0, 0.5]), size=np.array([0.2, 1.0, 1.0]))
+    >>> ball = make_robot("sphere:0.1").with_bounds([-1, -1, 0], [1, 1, 1])
+    >>> result = plan(ball, FastChecker(WorldModel([wall])), [-0.5, 0, 0.5], [0.5, 0, 0.5], time_limit=1.0, seed=0)
+    >>> result.exact, result.path_length > 1.0  # longer than the 1 m straight line through the wall
+    (True, True)
     """
     if planner not in PLANNERS:
         raise InputError(f"unknown planner {planner!r} (available: {', '.join(sorted(PLANNERS))})")

@@ -267,6 +267,23 @@ def build_model(scan: Scan, labels: np.ndarray | None = None, seed: int = 0, *,
         (``source="residual"``); ``stats["coverage"]`` counts them and the isolated
         outliers. Points of unlabelled or unfittable segments, and segment outliers, count
         as ``unmodeled_points`` (points no fitted surface explains).
+
+    Examples
+    --------
+    An organized 30 x 40 scan of a tilted plane becomes one plane primitive:
+
+    >>> import tempfile
+    >>> from pathlib import Path
+    >>> from worldmodel.io import load_scan
+    >>> u, v = np.meshgrid(np.linspace(0, 1, 40), np.linspace(0, 1, 30))
+    >>> path = Path(tempfile.mkdtemp()) / "tilt.npy"
+    >>> np.save(path, np.dstack([u, v, 0.2 + 0.1 * u]))
+    >>> model = build_model(load_scan(path))
+    >>> [p.type for p in model.primitives], model.unmodeled_points
+    (['plane'], 0)
+    >>> plane = model.primitives[0]
+    >>> bool(abs(abs(plane.normal @ [-0.1, 0.0, 1.0]) / np.hypot(0.1, 1.0) - 1) < 1e-6)
+    True
     """
     return build_model_with_labels(scan, labels, seed, raw_triangles=raw_triangles, cover=cover, boxes=boxes,
                                    regularize=regularize)[0]

@@ -189,6 +189,24 @@ class CollisionScene:
         Wall time to build the FCL structures from the input.
     stats : dict
         Further numbers of the representation (octree leaves, resolution, ...).
+
+    Examples
+    --------
+    A 0.2 m thick wall and a ball of radius 0.1 m:
+
+    >>> import numpy as np
+    >>> from worldmodel.model import WorldModel
+    >>> from worldmodel.primitives import Box
+    >>> from planning.robots import make_robot
+    >>> wall = Box(id=0, inliers=100, rms=0.001, center=np.array([0.0, 0.0, 0.5]), size=np.array([0.2, 1.0, 1.0]))
+    >>> scene = model_scene(WorldModel([wall]), margin=0)
+    >>> scene.name, scene.primitives, scene.objects
+    ('model', 1, 1)
+    >>> ball = make_robot("sphere:0.1")
+    >>> scene.collide_batch(ball, np.array([[0.0, 0.0, 0.5], [0.5, 0.0, 0.5]])).tolist()
+    [True, False]
+    >>> round(scene.distance(ball, [0.5, 0.0, 0.5]), 3)  # 0.5 - 0.1 (wall) - 0.1 (ball)
+    0.3
     """
 
     def __init__(self, name: str, objects: list, *, primitives: int, triangles: int, memory_bytes: int,

@@ -151,6 +151,18 @@ def fit_plane(points: np.ndarray, method: str = "tls", extent: str = "circle",
     FitError
         Fewer than 3 points, coincident or collinear points, or ``method="paper"`` for a
         plane through the origin.
+
+    Examples
+    --------
+    200 points of the plane z = 0.5 with 1 mm of noise:
+
+    >>> rng = np.random.default_rng(0)
+    >>> pts = np.column_stack([rng.uniform(0, 1, (200, 2)), 0.5 + 0.001 * rng.normal(size=200)])
+    >>> plane = fit_plane(pts)
+    >>> np.round(np.abs(plane.normal), 2).tolist(), round(abs(plane.offset), 3), plane.inliers
+    ([0.0, 0.0, 1.0], 0.5, 200)
+    >>> bool(0.0005 < plane.rms < 0.0015), len(plane.polygon) >= 4
+    (True, True)
     """
     p = check_points(points, 3, "plane")
     if method not in PLANE_METHODS:

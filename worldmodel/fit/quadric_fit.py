@@ -726,6 +726,16 @@ def fit_quadric(points: np.ndarray, *, method: str = "auto", select: bool = True
         Fewer than 9 points, collinear points, or points that do not determine a unique
         quadric. Coplanar points give a well-defined degenerate result instead: the plane,
         class ``coincident_planes``.
+
+    Examples
+    --------
+    500 points of a cylinder of radius 0.3 about the z axis:
+
+    >>> rng = np.random.default_rng(0)
+    >>> t, z = rng.uniform(0, 2 * np.pi, 500), rng.uniform(-0.5, 0.5, 500)
+    >>> fit = fit_quadric(np.column_stack([0.3 * np.cos(t), 0.3 * np.sin(t), z]))
+    >>> fit.quadric_class, type(fit.primitive).__name__, round(fit.primitive.radius, 4)
+    ('real_elliptic_cylinder', 'Cylinder', 0.3)
     """
     p = check_points(points, 9, "quadric")
     if method not in ALGEBRAIC_METHODS:

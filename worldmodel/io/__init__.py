@@ -82,6 +82,20 @@ def load_scan(path: str | os.PathLike) -> Scan:
         Missing file, directory, unknown suffix, or any malformed content (truncated,
         a header that contradicts itself or the data, garbage, empty), in one line that
         names the file.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from pathlib import Path
+    >>> path = Path(tempfile.mkdtemp()) / "three.xyz"
+    >>> _ = path.write_text("x y z\\n0 0 1\\n1 0 1\\nnan 0 1\\n")
+    >>> scan = load_scan(path)
+    >>> len(scan), scan.input_points, scan.source_index.tolist()
+    (2, 3, [0, 1])
+    >>> load_scan(path.with_suffix(".pcd"))
+    Traceback (most recent call last):
+    ...
+    worldmodel.errors.InputError: .../three.pcd: no such file
     """
     p = _check_file(path)
     reader = READERS.get(p.suffix.lower())
