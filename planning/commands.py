@@ -341,9 +341,12 @@ class _DemoHooks:
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
+    import fixtures
+    from fixtures.scenes import load_scene
     from worldmodel.demo import run_demo
+    from worldmodel.io import load_scan
 
-    return run_demo(args.output, _DemoHooks())
+    return run_demo(args.output, _DemoHooks(), corner=load_scene("corner", seed=0), mug=load_scan(fixtures.MUG_SCAN))
 
 
 def _register_warmup_and_demo(sub) -> None:

@@ -85,7 +85,9 @@ def test_two_writers_of_one_output_never_interleave(tmp_path):
     for _ in range(3):
         procs = [subprocess.Popen([sys.executable, "-m", "worldmodel", "--quiet", "mesh", str(s), "-o", str(out)],
                                   stdout=subprocess.DEVNULL, stderr=subprocess.PIPE) for s in scans]
-        assert [p.wait(timeout=120) for p in procs] == [0, 0]
+        for p in procs:
+            p.communicate(timeout=120)  # waits, and closes the stderr pipe
+        assert [p.returncode for p in procs] == [0, 0]
         assert [p.name for p in out.parent.iterdir()] == ["raw.ply"]
         mesh = trimesh.load(out, process=False)
         assert len(mesh.vertices) in (300 * 300, 340 * 340)

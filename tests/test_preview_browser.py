@@ -126,6 +126,9 @@ def test_static_page_replays_every_command(chromium, tmp_path, rng):
 def test_live_viewer_renders_the_scene(chromium, tmp_path):
     with pv.LiveServer() as server:
         vis = server.visualizer()
-        pv.build_scene(vis, big_cylinder_model())
-        shot = screenshot(chromium, server.web_url, tmp_path, "live")
+        try:
+            pv.build_scene(vis, big_cylinder_model())
+            shot = screenshot(chromium, server.web_url, tmp_path, "live")
+        finally:
+            vis.close()  # its zmq socket (then the server)
     assert orange_fraction(shot) > 0.05, orange_fraction(shot)

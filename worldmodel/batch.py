@@ -236,7 +236,7 @@ def fit_one(job: FitJob) -> FitResult:
     base = Path(job.model).parent
     options = dict(job.options)
     stat = _stat(job.scan)
-    common = dict(scan=job.scan, seconds=0.0, worker=_worker_name(), options=options,
+    common = dict(scan=job.scan, seconds=0.0, worker=worker_name(), options=options,
                   scan_size=stat[0] if stat else None, scan_mtime_ns=stat[1] if stat else None)
     try:
         with silenced():
@@ -260,7 +260,7 @@ def fit_one(job: FitJob) -> FitResult:
     return FitResult(status="failed", error=message, **{**common, "seconds": time.perf_counter() - t0})
 
 
-def _worker_name() -> str | None:
+def worker_name() -> str | None:
     if "distributed" not in sys.modules:
         return None
     try:
@@ -360,11 +360,11 @@ def up_to_date(job: FitJob, previous: FitResult | None) -> bool:
 
 # ---- engines ----------------------------------------------------------------------------
 
-def warm_up(kind: str = "fit") -> float:
+def warm_up(also: Callable[[], object] | None = None) -> float:
     """Load and exercise the code a worker will run; return the seconds it took.
 
-    ``kind="fit"``: fit a tiny organized scan (a floor and a box); ``"bench"``: also load
-    the planning layer's compiled kernels.
+    Fits a tiny organized scan (a floor and a box), then calls ``also`` (a module-level
+    function of the caller's layer, e.g. the benchmark's, that loads its own code).
     """
     import numpy as np
 
@@ -384,9 +384,8 @@ def warm_up(kind: str = "fit") -> float:
             raw_triangle_count(scan)
         except Exception:  # a degenerate warm-up scene must never keep a worker from starting
             pass
-        if kind == "bench":
-            with contextlib.suppress(ModuleNotFoundError):
-                import planning.kernels  # noqa: F401  (loads numba's cached kernels)
+        if also is not None:
+            also()
     return time.perf_counter() - t0
 
 
@@ -399,7 +398,7 @@ def _require_dask() -> None:
 
 @contextlib.contextmanager
 def batch_client(workers: int | None = None, scheduler: str | None = None, *, dashboard: bool = False,
-                 warm: str | None = "fit") -> Iterator[Any]:
+                 warm: bool = True, also_warm: Callable[[], object] | None = None) -> Iterator[Any]:
     """A Dask client for a batch, or None (serial) when neither engine is asked for.
 
     Parameters
@@ -412,8 +411,10 @@ def batch_client(workers: int | None = None, scheduler: str | None = None, *, da
         output folder under the same paths.
     dashboard : bool
         Serve the LocalCluster's dashboard on a free port (its address goes to stderr).
-    warm : str or None
-        Register :class:`WarmUp` of this kind on every worker.
+    warm : bool
+        Register :class:`WarmUp` on every worker (:func:`warm_up` when it joins).
+    also_warm : callable, optional
+        A module-level function each worker calls after :func:`warm_up` (pickled by name).
 
     Raises
     ------
@@ -465,7 +466,8 @@ def batch_client(workers: int | None = None, scheduler: str | None = None, *, da
         if warm:
             from ._dask_plugins import WarmUp
 
-            client.register_plugin(WarmUp(warm), name=f"{WarmUp.name}-{warm}")
+            plugin = WarmUp(also_warm)
+            client.register_plugin(plugin, name=f"{WarmUp.name}-{plugin.key}")
         yield client
     finally:
         client.close()

@@ -118,26 +118,21 @@ def _scene_pipeline(st: _Stages, out: Path, name: str, scan: Scan, sim: Any, hoo
         st.run(f"{name}: preview", preview)
 
 
-def run_demo(output: str | os.PathLike, hooks: DemoHooks) -> int:
-    """Run every stage on the corner scene and the real mug scan; print a summary.
+def run_demo(output: str | os.PathLike, hooks: DemoHooks, corner: Any, mug: Scan) -> int:
+    """Run every stage on a simulated scene with ground truth and a real scan; print a summary.
 
-    ``hooks`` brings the planning layer in: the command passes it, so ``worldmodel``
-    itself never imports ``planning``.
+    The command passes them (the bundled corner scene, ``fixtures.scenes.load_scene``, and
+    the mug scan) and ``hooks``, which brings the planning layer in, so ``worldmodel``
+    imports neither ``planning`` nor ``fixtures``.
     """
-    import fixtures
-    from fixtures.scenes import load_scene
-
-    from .io import load_scan
-
     out = Path(output)
     out.mkdir(parents=True, exist_ok=True)
     st = _Stages()
     print(f"worldmodel demo -> {out}/")
-    sim = load_scene("corner", seed=0)
+    sim = corner
     _save_npy(out / "corner" / "scan.npy", sim.scan.points)
     _save_npy(out / "corner" / "ground_truth_labels.npy", sim.labels)
     _scene_pipeline(st, out, "corner", sim.scan, sim, hooks)
-    mug = load_scan(fixtures.MUG_SCAN)
     _scene_pipeline(st, out, "mug", mug, None, hooks)
 
     def hull() -> str:

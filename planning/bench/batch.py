@@ -50,6 +50,12 @@ SCENES_KEPT = 4
 _SCENES: dict[tuple, tuple] = {}
 
 
+def load_kernels() -> None:
+    """Load the planning layer's compiled (numba, cached) kernels: what each Dask worker of a
+    batch benchmark does once when it joins (``batch_client(also_warm=load_kernels)``)."""
+    import planning.kernels  # noqa: F401
+
+
 def _scene_key(config: BenchConfig) -> tuple:
     return (config.scene, config.seed, config.rays, config.robot, tuple(config.base or ()), config.margin_k,
             config.octree_resolution, config.model_source)
@@ -84,7 +90,7 @@ class PlanChunk:
 def plan_chunk(chunk: PlanChunk) -> dict[str, Any]:
     """Plan one chunk on this worker's copy of the scene: the records of
     :func:`planning.bench.run.run_planning` and the raw-path screen's counts."""
-    from worldmodel.batch import _worker_name
+    from worldmodel.batch import worker_name
 
     cfg = chunk.config
     robot, checkers, screen, truth = worker_scene(cfg)
@@ -93,7 +99,7 @@ def plan_chunk(chunk: PlanChunk) -> dict[str, Any]:
         records = run_planning(checkers, robot, list(chunk.problems), cfg.planners, cfg.runs, cfg.time_limit,
                                cfg.seed, screen, truth, first_problem=chunk.first_problem)
     return {"records": records, "screened": screen.screened - s0, "passed": screen.passed - p0,
-            "worker": _worker_name()}
+            "worker": worker_name()}
 
 
 def workers_of(client: Client) -> int:
@@ -145,7 +151,7 @@ class SceneJob:
 
 def bench_scene(job: SceneJob) -> dict[str, Any]:
     """One whole benchmark, written to ``job.output``; a failure is returned, not raised."""
-    from worldmodel.batch import _worker_name
+    from worldmodel.batch import worker_name
 
     t0 = time.perf_counter()
     try:
@@ -153,7 +159,7 @@ def bench_scene(job: SceneJob) -> dict[str, Any]:
             result = run_benchmark(job.config)
             write_outputs(result, job.output)
         return {"scene": job.config.scene, "status": "ok", "output": job.output, "seconds": time.perf_counter() - t0,
-                "worker": _worker_name(), "error": None}
+                "worker": worker_name(), "error": None}
     except KeyboardInterrupt:
         raise
     except Exception as e:  # noqa: BLE001 - one scene's failure must not stop the others
@@ -161,7 +167,7 @@ def bench_scene(job: SceneJob) -> dict[str, Any]:
         if not msg.startswith(job.config.scene):
             msg = f"{job.config.scene}: {msg}"
         return {"scene": job.config.scene, "status": "failed", "output": None, "seconds": time.perf_counter() - t0,
-                "worker": _worker_name(), "error": msg}
+                "worker": worker_name(), "error": msg}
 
 
 def scene_jobs(configs: Sequence[BenchConfig], out_dir: str | os.PathLike) -> list[SceneJob]:

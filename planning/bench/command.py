@@ -58,7 +58,7 @@ def run_batch_bench(args: argparse.Namespace) -> int:
     """``worldmodel bench`` with several scenes or an engine (:mod:`planning.bench.batch`)."""
     from worldmodel.batch import EXIT_OK, EXIT_SOME_FAILED, batch_client, engine_name
 
-    from .batch import bench_distributed, bench_many
+    from .batch import bench_distributed, bench_many, load_kernels
 
     scenes = list(args.scene) or ["corner"]
     if args.chunk is not None and args.chunk < 1:
@@ -70,7 +70,7 @@ def run_batch_bench(args: argparse.Namespace) -> int:
         configs.append(c)
     out = Path(args.output)
     _check_output(out)
-    with batch_client(args.workers, args.scheduler, warm="bench") as client:
+    with batch_client(args.workers, args.scheduler, also_warm=load_kernels) as client:
         engine = engine_name(client)
         if len(configs) == 1:
             t0 = time.perf_counter()
