@@ -5,8 +5,8 @@ capsules), the three robot types with batched forward kinematics (compiled, in
 :mod:`planning.kernels`), self-collision, the metric, interpolation and displacement bound
 the planner needs, each type's part of a fused-kernel program (``robot.kernel_program()``),
 the URDF reader and :func:`make_robot` for command-line specs. It may import
-:mod:`worldmodel` (errors), :mod:`planning.kernels` and ``fixtures`` (the bundled Panda),
-never the collision layer, the planner or the commands: :mod:`planning.collision` reads a
+:mod:`worldmodel` (errors) and :mod:`planning.kernels` (the bundled Panda lies in ``data/``),
+never ``fixtures``, the collision layer, the planner or the commands: :mod:`planning.collision` reads a
 robot only through its ``RobotLike`` protocol.
 """
 

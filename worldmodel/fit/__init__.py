@@ -3,6 +3,11 @@ orthogonal-distance refinement, robust estimation and model selection.
 
 Public names: :func:`fit_plane`, :func:`fit_quadric` (-> :class:`QuadricFit`),
 :func:`fit_segment`.
+
+Owns every fit of primitives to points (also margins, support trimming, box assembly and
+regularisation); imports numpy, scipy, :mod:`worldmodel.primitives`,
+:mod:`worldmodel.quadric`, :mod:`worldmodel.pieces`, :mod:`worldmodel.tolerances` and the
+errors, never segmentation, the model builder, ``planning`` or ``fixtures``.
 """
 
 from __future__ import annotations
