@@ -266,6 +266,7 @@ def _register_bench(sub) -> None:
     s.add_argument("--model-source", choices=MODEL_SOURCES, default=DEFAULTS["model_source"],
                    help="the model benchmarked: auto segments the scan (a failure is an error); ground_truth "
                         "fits a simulated scene's ground-truth labels")
+    add_units(s, "a scan-file SCENE")
     g = s.add_argument_group("scale-out (several SCENEs: one benchmark each into DIR/<scene>/, "
                              "DIR/summary.md over all)")
     add_cluster_arguments(g, "run")

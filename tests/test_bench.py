@@ -349,3 +349,22 @@ def test_model_source_option_reaches_the_config():
     assert config("--model-source", "ground_truth").model_source == "ground_truth"
     with pytest.raises(InputError, match="--model-source"):
         bench.BenchConfig(model_source="guess").check()
+
+
+def test_a_scan_file_in_millimetres_benchmarks_as_the_same_scene_in_metres(tmp_path, capsys):
+    """`--units mm` rescales a scan file before everything else: the scene (raw mesh, model)
+    equals the one of the same scan written in metres; a fixture scene refuses --units."""
+    from fixtures.scenes import load_scene
+
+    points = load_scene("corner", seed=0, rays=3000).scan.points
+    np.save(tmp_path / "corner_m.npy", points)
+    np.save(tmp_path / "corner_mm.npy", points * 1000.0)
+    metres = bench.load_bench_scene(str(tmp_path / "corner_m.npy"))
+    millimetres = bench.load_bench_scene(str(tmp_path / "corner_mm.npy"), units="mm")
+    assert "warning" not in capsys.readouterr().err  # a unit given is not second-guessed
+    np.testing.assert_allclose(millimetres.scan.points, metres.scan.points, rtol=0, atol=1e-12)
+    assert len(millimetres.faces) == len(metres.faces)
+    assert ([(p.type, p.source) for p in millimetres.model.primitives]
+            == [(p.type, p.source) for p in metres.model.primitives])
+    with pytest.raises(InputError, match="--units applies to scan files only"):
+        bench.load_bench_scene("corner", rays=3000, units="mm")

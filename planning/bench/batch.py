@@ -67,7 +67,7 @@ def worker_scene(config: BenchConfig) -> tuple[Robot, dict[str, Checker], Screen
     key = _scene_key(config)
     if key not in _SCENES:
         with silenced():
-            scene = load_bench_scene(config.scene, config.seed, config.rays, config.model_source)
+            scene = load_bench_scene(config.scene, config.seed, config.rays, config.model_source, config.units)
             robot = bench_robot(config.robot, scene, config.base)
             checkers = build_representations(scene, config.margin_k, config.octree_resolution, config.seed)
             screen = ScreenedMesh(checkers[BASELINE], scene.vertices, scene.faces, robot)

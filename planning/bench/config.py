@@ -39,6 +39,7 @@ DEFAULTS: dict[str, Any] = {
     "rays": None,
     "base": None,
     "model_source": "auto",
+    "units": "auto",
 }
 #: ``--quick`` (about a minute): these options' defaults instead; explicit options still win.
 QUICK: dict[str, Any] = {"problems": 2, "runs": 1, "time": 2.0, "queries": 200, "motions": 30}
@@ -111,6 +112,9 @@ class BenchConfig:
         arm the largest part of the collision timing).
     model_source : str
         One of :data:`MODEL_SOURCES`.
+    units : str
+        Length unit of a scan-file scene (``auto``, ``m``, ``cm``, ``mm``; see
+        :func:`worldmodel.units.load_scan_in_metres`); fixture scenes are in metres.
 
     Examples
     --------
@@ -135,6 +139,7 @@ class BenchConfig:
     base: list[float] | None = DEFAULTS["base"]
     motions: int = DEFAULTS["motions"]
     model_source: str = DEFAULTS["model_source"]
+    units: str = DEFAULTS["units"]
 
     def check(self) -> None:
         """Raise :class:`~worldmodel.errors.InputError` naming the first bad option."""
@@ -159,6 +164,10 @@ class BenchConfig:
             raise InputError(f"--clearance must be >= 0, got {self.clearance}")
         if self.rays is not None and self.rays < 1:
             raise InputError(f"--rays must be positive, got {self.rays}")
+        from worldmodel.units import UNIT_CHOICES
+
+        if self.units not in UNIT_CHOICES:
+            raise InputError(f"--units must be one of {', '.join(UNIT_CHOICES)}, got {self.units!r}")
         if self.model_source not in MODEL_SOURCES:
             raise InputError(f"--model-source must be one of {', '.join(MODEL_SOURCES)}, got {self.model_source!r}")
 

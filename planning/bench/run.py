@@ -184,7 +184,7 @@ def run_benchmark(config: BenchConfig, planning_runner: PlanningRunner | None = 
     say(f"robot {config.robot}: {config.problems} problems x {config.runs} runs, {config.time_limit:g} s limit, "
         f"{config.queries} queries per set, {config.motions} motions")
     try:
-        scene = load_bench_scene(config.scene, config.seed, config.rays, config.model_source)
+        scene = load_bench_scene(config.scene, config.seed, config.rays, config.model_source, config.units)
         done("scene")
         say(f"scene: {len(scene.scan.points)} points, {len(scene.faces)} raw triangles, "
             f"{len(scene.model.primitives)} primitives ({stage_seconds['scene']:.1f} s)")

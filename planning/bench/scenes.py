@@ -63,7 +63,8 @@ class BenchScene:
     mesh_seconds: float
 
 
-def load_bench_scene(scene: str, seed: int = 0, rays: int | None = None, model_source: str = "auto") -> BenchScene:
+def load_bench_scene(scene: str, seed: int = 0, rays: int | None = None, model_source: str = "auto",
+                     units: str = "auto") -> BenchScene:
     """Load (or simulate) a scan, triangulate it, and fit its world model.
 
     Parameters
@@ -78,11 +79,15 @@ def load_bench_scene(scene: str, seed: int = 0, rays: int | None = None, model_s
     model_source : {"auto", "ground_truth"}
         ``auto``: segment the scan automatically; ``ground_truth``: fit the simulated
         scene's labels.
+    units : {"auto", "m", "cm", "mm"}
+        A scan file's length unit (:func:`worldmodel.units.load_scan_in_metres`: ``auto``
+        warns when the scan looks like another unit); the fixture scenes are in metres.
 
     Raises
     ------
     InputError
         An unknown scene or unreadable scan; ``ground_truth`` for a scene without labels;
+        ``units`` other than ``auto`` for a fixture scene;
         a scan whose automatic segmentation fails or finds nothing (named).
 
     Examples
@@ -95,9 +100,12 @@ def load_bench_scene(scene: str, seed: int = 0, rays: int | None = None, model_s
     from worldmodel.build import build_model
     from worldmodel.io import load_scan
     from worldmodel.mesh import triangulate_scan
+    from worldmodel.units import load_scan_in_metres
 
     if model_source not in ("auto", "ground_truth"):
         raise ValueError(f"model_source must be 'auto' or 'ground_truth', got {model_source!r}")
+    if units != "auto" and scene in FIXTURE_SCENES:
+        raise InputError(f"--units applies to scan files only; the fixture scene {scene!r} is in metres", scene)
     sim = None
     if scene in FIXTURE_SCENES and scene != "mug":
         from fixtures.scenes import load_scene
@@ -107,7 +115,7 @@ def load_bench_scene(scene: str, seed: int = 0, rays: int | None = None, model_s
     elif scene == "mug":
         scan, name = load_scan(fixtures.MUG_SCAN), "mug"
     elif os.path.exists(scene):
-        scan, name = load_scan(scene), Path(scene).stem
+        scan, name = load_scan_in_metres(scene, units, "worldmodel bench"), Path(scene).stem
     else:
         raise InputError(f"scene {scene!r} is neither a scan file nor a fixture ({', '.join(FIXTURE_SCENES)})",
                          scene)
