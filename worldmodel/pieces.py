@@ -238,6 +238,50 @@ def _dense_sphere(radius: float) -> np.ndarray:
     return v * radius * (1 + 4.0 / n)
 
 
+def _solid_ball(prim: Primitive) -> tuple[np.ndarray, float]:
+    """A centre inside the primitive's unclipped solid and a radius about it that holds the
+    whole solid (a cone's mid-axis point and its far rim's distance)."""
+    if isinstance(prim, Cone):
+        near, far = (float(v) for v in prim.range)
+        centre = prim.apex + prim.axis * (0.5 * (near + far))
+        return centre, float(np.hypot(0.5 * (far - near), far * math.tan(prim.half_angle)))
+    if isinstance(prim, Cylinder):
+        return np.asarray(prim.center, dtype=np.float64), float(np.hypot(prim.radius, 0.5 * prim.height))
+    if isinstance(prim, Ellipsoid):
+        return np.asarray(prim.center, dtype=np.float64), float(np.max(prim.radii))
+    return np.asarray(prim.center, dtype=np.float64), float(prim.radius)
+
+
+#: Candidate interior points per axis of the lattice :func:`_interior_point` searches.
+_LATTICE = 13
+
+
+def _interior_point(halfspaces: np.ndarray, centre: np.ndarray, reach: float) -> np.ndarray | None:
+    """A point strictly inside ``A x + b <= 0`` (rows ``[A, b]``), well away from every plane.
+
+    Of a lattice of points over the cube ``centre +- reach`` (which holds the solid), the one
+    farthest inside every half-space: an approximate Chebyshev centre, which is all
+    ``HalfspaceIntersection`` needs. When no lattice point is inside (a sliver), the exact
+    Chebyshev centre by linear programming decides; scipy.optimize is imported only then (it
+    costs 0.4 s to import, more than all of a model's clipped solids together).
+    """
+    norm = np.linalg.norm(halfspaces[:, :3], axis=1)
+    a, b = halfspaces[:, :3] / norm[:, None], halfspaces[:, 3] / norm
+    t = np.linspace(-1.0, 1.0, _LATTICE) * reach * 1.05
+    grid = np.stack(np.meshgrid(t, t, t, indexing="ij"), axis=-1).reshape(-1, 3) + centre
+    depth = -np.max(grid @ a.T + b, axis=1)
+    best = int(np.argmax(depth))
+    if depth[best] > 1e-6 * reach:
+        return grid[best]
+    from scipy.optimize import linprog
+
+    res = linprog(np.r_[0, 0, 0, -1.0], A_ub=np.column_stack([a, np.ones(len(a))]), b_ub=-b,
+                  bounds=[(None, None)] * 3 + [(0, None)], method="highs")
+    if not res.success or res.x[3] <= 1e-9:
+        return None
+    return res.x[:3]
+
+
 def clipped_solid(prim: Primitive) -> tuple[np.ndarray, np.ndarray] | None:
     """(vertices, outward faces) of a curved primitive's solid cut by its ``clip`` half-spaces.
 
@@ -246,7 +290,6 @@ def clipped_solid(prim: Primitive) -> tuple[np.ndarray, np.ndarray] | None:
     ellipsoids), so the result contains the true clipped solid. None when the intersection
     is empty or flat, or the type has no closed solid.
     """
-    from scipy.optimize import linprog
     from scipy.spatial import HalfspaceIntersection, QhullError
 
     hs = _solid_halfspaces(prim)
@@ -254,15 +297,17 @@ def clipped_solid(prim: Primitive) -> tuple[np.ndarray, np.ndarray] | None:
         return None
     box = np.column_stack([prim.clip[:, :3], -prim.clip[:, 3]])
     allhs = np.vstack([hs, box])
-    norm = np.linalg.norm(allhs[:, :3], axis=1)
-    # an interior point: the centre of the largest ball inside (Chebyshev centre)
-    res = linprog(np.r_[0, 0, 0, -1.0], A_ub=np.column_stack([allhs[:, :3], norm]), b_ub=-allhs[:, 3],
-                  bounds=[(None, None)] * 3 + [(0, None)], method="highs")
-    if not res.success or res.x[3] <= 1e-9:
+    inside = _interior_point(allhs, *_solid_ball(prim))
+    if inside is None:
         return None
     try:
-        verts = HalfspaceIntersection(allhs, res.x[:3]).intersections
+        verts = HalfspaceIntersection(allhs, inside).intersections
         verts = verts[np.all(np.isfinite(verts), axis=1)]
+        # a vertex where more than three planes meet comes out once per triple, a few ulps
+        # apart: one copy each, or the hull gets sliver faces and its mesh leaks on export
+        tol = 1e-9 * max(float(np.abs(verts).max(initial=0.0)), 1.0)
+        _, first = np.unique(np.round(verts / tol), axis=0, return_index=True)
+        verts = verts[np.sort(first)]
         if len(verts) < 4:
             return None
         v, f = hull_mesh(verts)
