@@ -45,11 +45,11 @@ from ompl import util as ou
 from worldmodel.errors import InputError
 
 from .collision.protocol import Checker, RobotLike
+from .defaults import DEFAULT_PLANNER, DEFAULT_TIME_LIMIT
 
 _CANDIDATES = ("RRTConnect", "RRT", "RRTstar", "PRM", "PRMstar", "BITstar", "KPIECE1", "BKPIECE1",
                "LBKPIECE1", "EST", "BiEST", "SBL", "LazyPRM", "LazyPRMstar", "InformedRRTstar",
                "SORRTstar", "AORRTC", "FMT", "BFMT", "TRRT", "LazyRRT", "ABITstar", "AITstar", "EITstar")
-DEFAULT_PLANNER = "RRTConnect"
 DEFAULT_INTRUSION = 5e-4
 # Time given to path simplification, as a fraction of the planning time limit.
 SIMPLIFY_FRACTION = 0.2
@@ -291,7 +291,7 @@ def _configuration(robot: RobotLike, q: Sequence[float], what: str) -> np.ndarra
 
 
 def plan(robot: RobotLike, checker: Checker, start: Sequence[float], goal: Sequence[float], planner: str = DEFAULT_PLANNER,
-         time_limit: float = 5.0, seed: int = 0, simplify: bool = True, clearance: float = 0.0,
+         time_limit: float = DEFAULT_TIME_LIMIT, seed: int = 0, simplify: bool = True, clearance: float = 0.0,
          resolution: float | None = None, intrusion: float = DEFAULT_INTRUSION) -> PlanResult:
     """Plan a collision-free motion with OMPL.
 

@@ -23,7 +23,7 @@ from .collision.motion import motion_parameters
 from .collision.protocol import BatchCollider, Checker, LocalizingChecker, RobotLike
 
 #: Robot motion between two re-checked states of a path, metres (the commands' and the
-#: benchmark's dense re-check against the raw scan).
+#: benchmark's dense re-check against the raw scan; 1 mm: the contract).
 VALIDATION_STEP = 0.001
 # States per collide_batch call while re-checking (bounds memory for long paths).
 _CHUNK = 4096
@@ -33,8 +33,6 @@ _CHUNK = 4096
 # scan needs only the triangles close to it).
 DISTANCE_REACHES = (0.005, 0.01, 0.02, 0.05)
 DISTANCE_REACH = DISTANCE_REACHES[-1]
-#: Step of the dense re-check of a path against the raw scan, metres (1 mm: the contract).
-VALIDATION_STEP = 0.001
 # Coarse stride of min_over_path (states).
 _STRIDE = 16
 

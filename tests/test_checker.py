@@ -5,12 +5,12 @@ import math
 import numpy as np
 import pytest
 
+from fixtures.kinds import every_kind
 from planning.collision import FastChecker, bisection_order, model_scene
 from planning.robots import make_robot
 from worldmodel.primitives import (
     Box,
     Cone,
-    Convex,
     Cylinder,
     Ellipsoid,
     Plane,
@@ -25,21 +25,7 @@ BAND = 1e-3
 
 
 def _model():
-    rot = orthonormal_frame(np.array([1.0, 1.0, 0.3]))
-    return [
-        Plane(id=0, normal=[0, 0, 1.0], offset=0.0, polygon=[[-2, -2, 0], [2, -2, 0], [2, 2, 0], [-2, 2, 0]]),
-        Box(id=1, center=[0.5, 0.2, 0.3], rotation=rot, size=[0.3, 0.4, 0.5]),
-        Cylinder(id=2, center=[-0.5, 0.5, 0.4], axis=[0.2, 0.1, 1], radius=0.15, height=0.6),
-        Sphere(id=3, center=[0, -0.8, 0.5], radius=0.2),
-        Ellipsoid(id=4, center=[-0.8, -0.5, 0.5], rotation=orthonormal_frame(np.array([1.0, 0, 1])),
-                  radii=[0.3, 0.15, 0.1]),
-        Cone(id=5, apex=[0.8, -0.6, 1.0], axis=[0, 0, -1], half_angle=0.4, range=[0.1, 0.8]),
-        Convex(id=6, vertices=[[1, 1, 0], [1.3, 1, 0], [1, 1.3, 0], [1.1, 1.1, 0.4]],
-               faces=[[0, 2, 1], [0, 1, 3], [1, 2, 3], [0, 3, 2]]),
-        # an L-shaped wall: a non-convex extent polygon
-        Plane(id=7, normal=[1, 0, 0], offset=-1.5,
-              polygon=[[-1.5, -1, 0], [-1.5, 1, 0], [-1.5, 1, 1], [-1.5, 0, 1], [-1.5, 0, 0.5], [-1.5, -1, 0.5]]),
-    ]
+    return every_kind()
 
 
 @pytest.fixture(scope="module")

@@ -24,6 +24,7 @@ import pytest
 import trimesh
 
 import fixtures
+from fixtures.kinds import every_kind
 from planning.collision import model_scene
 from planning.robots import make_robot
 from worldmodel.cli import main
@@ -33,15 +34,9 @@ from worldmodel.export.moveit import parse_scene, read_scene
 from worldmodel.export.solids import export_solids
 from worldmodel.model import WorldModel
 from worldmodel.primitives import (
-    Box,
-    Cone,
-    Convex,
-    Cylinder,
-    Ellipsoid,
     Plane,
     Quadric,
     Sphere,
-    orthonormal_frame,
 )
 
 PROBE_RADIUS = 1e-5
@@ -65,21 +60,7 @@ pytestmark = pytest.mark.filterwarnings("ignore:.*Scene.dump:DeprecationWarning"
 
 def kinds_model() -> WorldModel:
     """Every primitive type but the general quadric (tested on its own), and a residual obstacle."""
-    rot = orthonormal_frame(np.array([1.0, 1.0, 0.3]))
-    prims = [
-        Plane(id=0, normal=[0, 0, 1.0], offset=0.0, polygon=[[-2, -2, 0], [2, -2, 0], [2, 2, 0], [-2, 2, 0]]),
-        Box(id=1, center=[0.5, 0.2, 0.3], rotation=rot, size=[0.3, 0.4, 0.5]),
-        Cylinder(id=2, center=[-0.5, 0.5, 0.4], axis=[0.2, 0.1, 1], radius=0.15, height=0.6),
-        Sphere(id=3, center=[0, -0.8, 0.5], radius=0.2),
-        Ellipsoid(id=4, center=[-0.8, -0.5, 0.5], rotation=orthonormal_frame(np.array([1.0, 0, 1])),
-                  radii=[0.3, 0.15, 0.1]),
-        Cone(id=5, apex=[0.8, -0.6, 1.0], axis=[0, 0, -1], half_angle=0.4, range=[0.1, 0.8]),
-        Convex(id=6, vertices=[[1, 1, 0], [1.3, 1, 0], [1, 1.3, 0], [1.1, 1.1, 0.4]],
-               faces=[[0, 2, 1], [0, 1, 3], [1, 2, 3], [0, 3, 2]], source="residual"),
-        # an L-shaped wall: a non-convex extent polygon, several prisms
-        Plane(id=7, normal=[1, 0, 0], offset=-1.5,
-              polygon=[[-1.5, -1, 0], [-1.5, 1, 0], [-1.5, 1, 1], [-1.5, 0, 1], [-1.5, 0, 0.5], [-1.5, -1, 0.5]]),
-    ]
+    prims = every_kind(convex_source="residual")
     for p in prims:
         object.__setattr__(p, "rms", 0.002)  # the margin tests inflate by k x rms
     return WorldModel(prims)

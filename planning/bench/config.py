@@ -13,6 +13,8 @@ from typing import Any
 
 from worldmodel.errors import InputError
 
+from ..defaults import DEFAULT_PLANNER
+
 #: A collision checker of one representation (``prepare``, ``collide_prepared``,
 #: ``collide_batch``, ``distance``, ``validity_checker``, ``motion_valid``, ``size_stats``):
 #: the ``Checker`` protocol of ``planning.collision`` once that lands.
@@ -29,7 +31,7 @@ MODEL_SOURCES = ("auto", "ground_truth")
 #: The ``worldmodel bench`` option defaults, by option destination (``args.<key>``).
 DEFAULTS: dict[str, Any] = {
     "robot": "sphere:0.05",
-    "planners": "RRTConnect",
+    "planners": DEFAULT_PLANNER,
     # a single-scene bench in about 3 minutes on 2 shared cores (the Panda in the corner the longest)
     "problems": 3, "runs": 2, "time": 5.0, "queries": 500, "motions": 100,
     "seed": 0,

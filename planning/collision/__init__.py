@@ -7,7 +7,8 @@ small ones the dense re-check needs, in :mod:`.protocol`), the floor all checker
 mesh (:mod:`.scene`) and of an occupancy octree (:mod:`.octree`), the compiled closed-form
 checker (:mod:`.fast`), the indexed raw-scan re-check (:mod:`.rawscan`) and the benchmark's
 screened raw mesh and ground-truth scene (:mod:`.screened`). It may import
-:mod:`worldmodel` (pieces, primitives, errors) and :mod:`planning.kernels`, never
+:mod:`worldmodel` (pieces, primitives, errors), :mod:`planning.kernels` and
+:mod:`planning.defaults`, never
 :mod:`planning.robots`, the planner, the benchmark, the previews or a command module: a
 robot is read only through :class:`RobotLike`.
 """

@@ -99,7 +99,7 @@ from ..kernels import (
     spheres_query,
     spheres_query_batch,
 )
-from .motion import bisection_order, motion_parameters
+from .motion import bisection_order, check_resolution, motion_parameters
 from .protocol import RobotLike, Validity
 from .robotstate import (
     has_self_collision,
@@ -564,8 +564,7 @@ class FastChecker:
         program = self._program(robot)
         if program is None:
             return self._motion_valid_unfused(robot, q1, q2, resolution, clearance)
-        if not (resolution > 0 and math.isfinite(resolution)):
-            raise ValueError(f"motion-check resolution must be positive, got {resolution}")
+        check_resolution(resolution)
         ok, n = fused_check(state_array(robot, q1), state_array(robot, q2), float(resolution),
                             program[0], program[1], float(clearance), True)
         return bool(ok), int(n)

@@ -30,6 +30,13 @@ def bisection_order(n: int) -> np.ndarray:
     return bisection_order_kernel(int(n))
 
 
+def check_resolution(resolution: float) -> None:
+    """Raise ``ValueError`` unless ``resolution`` (metres of robot motion between checked
+    states) is a positive finite number."""
+    if not (resolution > 0 and math.isfinite(resolution)):
+        raise ValueError(f"motion-check resolution must be positive, got {resolution}")
+
+
 def motion_parameters(robot: RobotLike, q1: Sequence[float], q2: Sequence[float], resolution: float) -> np.ndarray:
     """Interpolation parameters ``t`` in (0, 1] of the states to check on ``q1 -> q2``.
 
@@ -47,8 +54,7 @@ def motion_parameters(robot: RobotLike, q1: Sequence[float], q2: Sequence[float]
     ValueError
         ``resolution`` is not a positive number.
     """
-    if not (resolution > 0 and math.isfinite(resolution)):
-        raise ValueError(f"motion-check resolution must be positive, got {resolution}")
+    check_resolution(resolution)
     d = float(robot.max_displacement(np.asarray(q1, dtype=np.float64), np.asarray(q2, dtype=np.float64)))
     n = max(1, math.ceil(d / resolution)) if math.isfinite(d) else 1
     return np.arange(1, n + 1, dtype=np.float64) / n

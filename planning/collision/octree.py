@@ -11,6 +11,7 @@ import numpy as np
 
 from worldmodel.errors import InputError
 
+from ..defaults import DEFAULT_OCTREE_RESOLUTION
 from .scene import CollisionScene
 
 # Rough sizes of octomap's nodes (bytes), for the ``memory_bytes`` estimate, and its depth.
@@ -70,7 +71,7 @@ def octomap_binary(keys: np.ndarray) -> tuple[bytes, int]:
     return data.tobytes(), len(mask)
 
 
-def octree_scene(points: np.ndarray, resolution: float = 0.02) -> CollisionScene:
+def octree_scene(points: np.ndarray, resolution: float = DEFAULT_OCTREE_RESOLUTION) -> CollisionScene:
     """An occupancy octree of scan points as one ``fcl.OcTree`` (MoveIt's representation
     of sensed geometry): every voxel of side ``resolution`` that holds a point is
     occupied, the rest unknown (FCL treats only occupied cells as obstacles).

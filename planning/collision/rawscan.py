@@ -34,7 +34,7 @@ from ..kernels import (
 )
 from .protocol import RobotLike
 from .robotstate import ALWAYS_FRACTION, MOUNT_SAMPLES, MOUNT_SEED, moving_links
-from .scene import CollisionScene, raw_mesh_scene
+from .scene import CollisionScene, mesh_arrays, raw_mesh_scene
 
 # Grid cells: at most this many, and no smaller than the median triangle box (so that a
 # triangle is listed in few cells).
@@ -108,12 +108,7 @@ class RawScanChecker:
 
     def __init__(self, vertices: np.ndarray, faces: np.ndarray) -> None:
         t0 = time.perf_counter()
-        v = np.ascontiguousarray(vertices, dtype=np.float64)
-        f = np.ascontiguousarray(faces, dtype=np.int64)
-        if v.ndim != 2 or v.shape[1] != 3:
-            raise ValueError(f"mesh vertices must have shape (V, 3), got {v.shape}")
-        if f.ndim != 2 or f.shape[1] != 3 or (len(f) and (f.min() < 0 or f.max() >= len(v))):
-            raise ValueError(f"mesh faces must be (F, 3) indices into the {len(v)} vertices")
+        v, f = mesh_arrays(vertices, faces)
         self.vertices, self.faces = v, f
         self.triangles = len(f)
         if len(f):

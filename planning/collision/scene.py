@@ -49,7 +49,7 @@ from .fclgeometry import (
     mesh_bytes,
     robot_fcl_geometry,
 )
-from .motion import bisection_order, motion_parameters
+from .motion import bisection_order, check_resolution, motion_parameters
 from .protocol import RobotLike, Validity
 from .robotstate import (
     has_self_collision,
@@ -459,8 +459,7 @@ class CollisionScene:
         body = self._body(robot)
         if body.program is None:
             return self._motion_valid_unfused(robot, q1, q2, resolution, clearance)
-        if not (resolution > 0 and math.isfinite(resolution)):
-            raise ValueError(f"motion-check resolution must be positive, got {resolution}")
+        check_resolution(resolution)
         valid = self._cached_validity(robot, clearance)
         fb, ib = body.program
         states = fused_motion_states(state_array(robot, q1), state_array(robot, q2), float(resolution), fb, ib)
@@ -521,6 +520,23 @@ def model_scene(model: WorldModel | Sequence[Primitive], margin: float | None = 
 
 
 
+def mesh_arrays(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A triangle mesh as contiguous float64 vertices (V, 3) and int64 faces (F, 3), checked.
+
+    Raises
+    ------
+    ValueError
+        Vertices not (V, 3), or faces not (F, 3) indices into them.
+    """
+    v = np.ascontiguousarray(vertices, dtype=np.float64)
+    f = np.ascontiguousarray(faces, dtype=np.int64)
+    if v.ndim != 2 or v.shape[1] != 3:
+        raise ValueError(f"mesh vertices must have shape (V, 3), got {v.shape}")
+    if f.ndim != 2 or f.shape[1] != 3 or (len(f) and (f.min() < 0 or f.max() >= len(v))):
+        raise ValueError(f"mesh faces must be (F, 3) indices into the {len(v)} vertices")
+    return v, f
+
+
 def raw_mesh_scene(vertices: np.ndarray, faces: np.ndarray) -> CollisionScene:
     """The raw triangulated scan as one FCL ``BVHModel`` (OBBRSS).
 
@@ -531,12 +547,7 @@ def raw_mesh_scene(vertices: np.ndarray, faces: np.ndarray) -> CollisionScene:
     """
     import fcl
 
-    v = np.asarray(vertices, dtype=np.float64)
-    f = np.asarray(faces, dtype=np.int64)
-    if v.ndim != 2 or v.shape[1] != 3:
-        raise ValueError(f"mesh vertices must have shape (V, 3), got {v.shape}")
-    if f.ndim != 2 or f.shape[1] != 3 or (len(f) and (f.min() < 0 or f.max() >= len(v))):
-        raise ValueError(f"mesh faces must be (F, 3) indices into the {len(v)} vertices")
+    v, f = mesh_arrays(vertices, faces)
     t0 = time.perf_counter()
     objects = [fcl.CollisionObject(fcl_bvh(v, f), fcl.Transform())] if len(f) else []
     scene = CollisionScene("raw_mesh", objects, primitives=0, triangles=len(f),

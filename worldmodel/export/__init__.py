@@ -222,31 +222,6 @@ def export(model: Any, path: str | os.PathLike, format: str | None = None, *, ma
     return ExportResult(target, fmt, tuple(files), bodies, int(solid_count))
 
 
-def run_export_command(args: Any) -> int:
-    """``worldmodel export``: write the model, or ``--check`` a MoveIt .scene file."""
-    if args.check:
-        from .moveit import check_scene_file
-
-        print(check_scene_file(args.model))
-        return 0
-    if not args.output:
-        raise InputError("-o/--output is required (or --check FILE.scene)")
-    from ..model import WorldModel
-
-    src, dst = Path(args.model), Path(args.output)
-    fmt = format_for_path(dst, args.format)
-    if dst.exists() and src.exists() and dst.resolve() == src.resolve():
-        raise InputError("the output would overwrite the input model", dst)
-    model = WorldModel.load(src)
-    if not model.primitives:
-        raise InputError("the model has no primitives: nothing to export", src)
-    margin = 0.0 if args.no_margin else args.margin
-    r = export(model, dst, fmt, margin=margin, plane_thickness=args.plane_thickness, up=args.up)
-    extra = f" + {len(r.files) - 1} mesh files" if len(r.files) > 1 else ""
-    print(f"{r.path}: {r.format}, {r.bodies} bodies, {r.solids} collision solids{extra}")
-    return 0
-
-
 class _CallableModule(type(contextlib)):
     """This package, callable as :func:`export`.
 

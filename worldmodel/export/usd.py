@@ -28,7 +28,7 @@ def _pxr():
 
 
 def _pose(xf, rotation: np.ndarray, translation: np.ndarray, scale=None) -> None:
-    Gf, UsdGeom = _pxr()[0], _pxr()[3]
+    Gf, _, _, UsdGeom, _, _ = _pxr()
     double = UsdGeom.XformOp.PrecisionDouble
     xf.AddTranslateOp(precision=double).Set(Gf.Vec3d(*map(float, translation)))
     w, x, y, z = quat_wxyz_from_matrix(rotation)
