@@ -622,6 +622,10 @@ def fit_many(paths: Iterable[str | os.PathLike], out_dir: str | os.PathLike, cli
         return FitResult(scan=job.scan, status="failed", options=dict(job.options),
                          error=f"{job.scan}: the Dask task failed ({e.__class__.__name__}: {e})".splitlines()[0])
 
+    if client is not None:
+        # Largest scans first (longest processing time first): the batch then ends on small
+        # scans, and the workers finish close together instead of one waiting on a late big scan.
+        todo.sort(key=lambda i: -(_stat(jobs[i].scan) or [0])[0])
     run_tasks(fit_one, [jobs[i] for i in todo], client, desc="scans", on_result=finished, on_error=lost,
               keys=[f"fit-{jobs[i].stem}-{os.urandom(4).hex()}" for i in todo])
     seconds = time.perf_counter() - t0
