@@ -40,6 +40,11 @@ def _load() -> list[float]:
     return [round(v, 2) for v in os.getloadavg()]
 
 
+def _cpu() -> float:
+    t = os.times()
+    return t.user + t.system
+
+
 def _timeless(d):
     if isinstance(d, dict):
         return {k: _timeless(v) for k, v in d.items() if "seconds" not in k}
@@ -68,12 +73,16 @@ def batch_fit(scans: list[Path], work: Path, client) -> dict:
     from worldmodel.batch import fit_many
 
     load0 = _load()
+    cpu0 = _cpu()
     t0 = time.perf_counter()
     batch = fit_many(scans, work, client)
     seconds = time.perf_counter() - t0
     assert not batch.failed, [r.error for r in batch.failed]
+    # cores this process kept busy on average (its threads: BLAS, the raw-mesh count): a
+    # serial run that already uses c cores bounds what N single-threaded workers can gain
+    # on N cores to N / c
     return {"seconds": seconds, "load_before": load0, "load_after": _load(),
-            "scan_seconds": [r.seconds for r in batch.results]}
+            "cores_used": (_cpu() - cpu0) / seconds, "scan_seconds": [r.seconds for r in batch.results]}
 
 
 def planning(problems_n: int, runs: int, client) -> dict:
@@ -89,8 +98,11 @@ def planning(problems_n: int, runs: int, client) -> dict:
     out = {"scene_build_seconds": build, "plans": len(problems) * runs * len(checkers)}
     load0 = _load()
     t0 = time.perf_counter()
+    cpu0 = _cpu()
     serial = run_planning(*args)
-    out["serial"] = {"seconds": time.perf_counter() - t0, "load_before": load0, "load_after": _load()}
+    seconds = time.perf_counter() - t0
+    out["serial"] = {"seconds": seconds, "load_before": load0, "load_after": _load(),
+                     "cores_used": (_cpu() - cpu0) / seconds}
     runner = chunked_planning(config, client)
     for name in ("cluster_fresh", "cluster_warm"):
         load0 = _load()
@@ -166,9 +178,12 @@ def main(argv=None) -> int:
     print(f"cluster start ({a.workers} workers): {result['cluster_start_seconds']:.1f} s")
     print(f"batch fit of {f['scans']} scans ({sum(f['finite_points'])} points): serial {f['serial']['seconds']:.1f} s, "
           f"{a.workers} workers {f['cluster']['seconds']:.1f} s: {f['speedup']:.2f}x "
-          f"({f['speedup_with_start']:.2f}x with the cluster's start); models identical: {f['models_identical']}; "
+          f"({f['speedup_with_start']:.2f}x with the cluster's start; the serial run kept "
+          f"{f['serial']['cores_used']:.2f} cores busy, so {a.workers} workers can gain at most "
+          f"{a.workers / max(1.0, f['serial']['cores_used']):.2f}x); models identical: {f['models_identical']}; "
           f"load {f['serial']['load_before']} -> {f['cluster']['load_after']}")
-    print(f"planning {pl['plans']} plans: serial {pl['serial']['seconds']:.1f} s, fresh cluster "
+    print(f"planning {pl['plans']} plans: serial {pl['serial']['seconds']:.1f} s "
+          f"({pl['serial']['cores_used']:.2f} cores busy), fresh cluster "
           f"{pl['cluster_fresh']['seconds']:.1f} s ({pl['speedup_fresh']:.2f}x), warm {pl['cluster_warm']['seconds']:.1f} s "
           f"({pl['speedup_warm']:.2f}x); records identical: {pl['records_identical']}; scene build "
           f"{pl['scene_build_seconds']:.1f} s")
