@@ -11,8 +11,12 @@ the command (``make install`` runs it after pip).
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
+import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -126,9 +130,55 @@ def _plan(robots: list[Robot]) -> None:
     plan(sphere, checker, [-0.8, -0.8, 0.5], [0.8, 0.8, 0.5], time_limit=0.5, seed=0)
 
 
-def warm_up(say: Callable[[str], None] = print) -> float:
+def _stages(robots: list[Robot]) -> list[tuple[str, Callable[[], None]]]:
+    from .robots import make_robot
+
+    def make_robots() -> None:
+        robots.extend([make_robot("sphere:0.05").with_bounds([-1, -1, 0], [1, 1, 1]),
+                       make_robot("box:0.1,0.05,0.02").with_bounds([-1, -1, 0], [1, 1, 1]),
+                       make_robot("panda")])
+        _robots(robots)
+
+    return [
+        ("convex hulls and the Dobkin-Kirkpatrick hierarchy", _convex),
+        ("robots: sphere, rigid box and the Panda arm", make_robots),
+        ("the compiled closed-form checker", lambda: _checkers(robots)),
+        ("FCL scenes and the raw-scan grid", lambda: _scenes(robots)),
+        ("OMPL planning", lambda: _plan(robots)),
+    ]
+
+
+#: Stages a second process compiles beside the others (numba compiles in one thread, so two
+#: processes on two cores take about half the time): the convex kernels and the FCL scenes.
+#: The scenes need the robots, so that process builds them too, unreported (their kinematics
+#: kernels are then compiled by both at once: numba writes its cache files by atomic rename).
+SIDE_STAGES = (0, 3)
+ROBOTS_STAGE = 1
+
+
+def _run(indices: Sequence[int], say: Callable[[str], None]) -> None:
+    robots: list[Robot] = []
+    stages = _stages(robots)
+    if ROBOTS_STAGE not in indices and any(k > ROBOTS_STAGE for k in indices):
+        stages[ROBOTS_STAGE][1]()
+    for k in indices:
+        name, fn = stages[k]
+        t0 = time.perf_counter()
+        fn()
+        say(f"warm-up {k + 1}/{len(stages)}: {name} ({time.perf_counter() - t0:.1f} s)")
+
+
+def warm_up(say: Callable[[str], None] = print, parallel: bool | None = None) -> float:
     """Compile (or load from numba's cache) every kernel the commands use; one line per
     stage through ``say``. Returns the seconds it took.
+
+    Parameters
+    ----------
+    say : callable
+        Receives each line (a stage's name and seconds, then the total).
+    parallel : bool, optional
+        Run some stages in a second Python process at the same time (default: when the
+        machine has more than one core).
 
     Examples
     --------
@@ -137,28 +187,34 @@ def warm_up(say: Callable[[str], None] = print) -> float:
     >>> lines[-1].startswith("warm-up done")
     True
     """
-    from .robots import make_robot
-
     t_all = time.perf_counter()
-    robots: list[Robot] = []
-    stages: list[tuple[str, Callable[[], None]]] = [
-        ("convex hulls and the Dobkin-Kirkpatrick hierarchy", _convex),
-        ("robots: sphere, rigid box and the Panda arm", lambda: robots.extend([
-            make_robot("sphere:0.05").with_bounds([-1, -1, 0], [1, 1, 1]),
-            make_robot("box:0.1,0.05,0.02").with_bounds([-1, -1, 0], [1, 1, 1]),
-            make_robot("panda")]) or _robots(robots)),
-        ("the compiled closed-form checker", lambda: _checkers(robots)),
-        ("FCL scenes and the raw-scan grid", lambda: _scenes(robots)),
-        ("OMPL planning", lambda: _plan(robots)),
-    ]
-    for k, (name, fn) in enumerate(stages, start=1):
-        t0 = time.perf_counter()
-        fn()
-        say(f"warm-up {k}/{len(stages)}: {name} ({time.perf_counter() - t0:.1f} s)")
+    if parallel is None:
+        parallel = (os.cpu_count() or 1) > 1
+    if not parallel:
+        _run(range(len(_stages([]))), say)
+    else:
+        with subprocess.Popen([sys.executable, "-m", "planning.warmup", *map(str, SIDE_STAGES)],
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) as side:
+            err: list[str] = []
+            readers = [threading.Thread(target=lambda: [say(line.rstrip("\n")) for line in side.stdout]),
+                       threading.Thread(target=lambda: err.extend(side.stderr))]
+            for r in readers:
+                r.start()
+            try:
+                _run([k for k in range(len(_stages([]))) if k not in SIDE_STAGES], say)
+            except BaseException:
+                side.kill()
+                raise
+            finally:
+                for r in readers:
+                    r.join()
+            if side.wait() != 0:
+                last = err[-1].strip() if err else f"exit code {side.returncode}"
+                raise RuntimeError(f"warm-up's second process failed: {last}")
     total = time.perf_counter() - t_all
     say(f"warm-up done in {total:.1f} s: later runs load the compiled kernels from numba's cache")
     return total
 
 
-if __name__ == "__main__":  # pragma: no cover
-    warm_up()
+if __name__ == "__main__":  # pragma: no cover - the second process of warm_up(parallel=True)
+    _run([int(a) for a in sys.argv[1:]], lambda line: print(line, flush=True))
