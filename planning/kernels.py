@@ -52,6 +52,9 @@ __all__ = [
     "COVER_SPHERES", "COVER_CAPSULES", "ProgramBuilder", "program_view",
     # fused checks
     "bisection_order_kernel", "fused_check", "fused_motion_states", "poses_from_transforms", "fused_pose_state",
+    # certified motion checks and compiled shortcutting
+    "S_X_LINKS", "S_X_LOCAL", "S_X_RADII", "S_X_ANC", "S_X_OUT", "S_X_BOUND", "S_X_DIST", "S_X_PAIR", "M_X_OBSTACLE", "certified_check",
+    "shortcut_path",
     # the raw scan's triangle grid (planning.collision.rawscan)
     "triangle_boxes", "triangle_grid_build", "triangle_grid_query", "triangle_grid_touch",
 ]
@@ -1396,3 +1399,442 @@ def triangle_grid_touch(lo, hi, tlo, thi, origin, h, shape, cell_start, items): 
                 break
         out[b] = hit
     return out
+
+
+# ---- certified motion checks and compiled shortcutting ------------------------------------------
+#
+# Conservative advancement (planning.collision.fast.FastChecker.certified_motion_valid). A state x
+# on the motion q1 -> q2 whose cover keeps distance d >= clearance c from the model, and whose
+# self-collision capsule pairs keep margin s >= 0, certifies every state x(t') with
+# |t' - t| * B <= d - c (and 2 |t' - t| * B_self <= s): B bounds how far any point of the cover
+# moves per unit of t. For an arm, B is the backward recursion of ArmRobot.max_displacement
+# evaluated at x for the whole motion's joint changes (valid for every |t' - t| <= 1, because
+# the recursion only grows with the step), on "certification points": each cover element's
+# centre (sphere centre; capsule segment midpoint with the half length as the lever's extra
+# radius), without the reach cap (which bounds the robot's shapes, not its covers). For an
+# SE(3) body B = |dp| + angle * max|point| (slerp turns at a constant rate), for a sphere robot
+# |dq|. The signed distances of the model are 1-Lipschitz in the cover's position, so every
+# certified state is valid. The states are those of the dense check (the same n equal steps
+# of motion_parameters); each is either evaluated or certified, so the answer is the dense
+# check's, from fewer evaluations.
+
+S_X_LINKS = 55      # int (K,): certification points' links (obstacle cover first, then self cover)
+S_X_LOCAL = 56      # float (K, 3): in the link frame
+S_X_RADII = 57      # float (K,): extra lever radius (capsule half length; 0 for sphere centres)
+S_X_ANC = 58        # int (K, J): 0/1, joint j moves point k (arms)
+S_X_OUT = 59        # scratch float (1, K, 3)
+S_X_BOUND = 60      # scratch float (K,): each point's motion bound for a step of t
+S_X_DIST = 61       # scratch float (K,): the obstacle cover's distances at the evaluated state
+S_X_PAIR = 62       # scratch float (P,): the self-collision pairs' margins there
+M_X_OBSTACLE = 4    # meta: how many of the certification points belong to the obstacle cover
+# relative slack kept off every certified step (floating-point rounding of d, B and t)
+_CERT_SLACK = 1e-9
+
+
+@njit(cache=True, error_model="numpy")
+def _cert_bound(dq, step, fb, ib, links, theta):  # pragma: no cover - compiled
+    """Fill S_X_BOUND: per certification point, an upper bound (metres) on its motion while t
+    changes by at most ``step`` from the state whose link transforms are ``links`` (already
+    computed), along dq (q2 - q1). For an arm, the backward recursion of the displacement
+    bound with the joint changes of that step: the levers grow with the motion below them,
+    so the bound per unit of t, bound / step, only grows with ``step``."""
+    meta = _i1(ib, S_META)
+    kind = meta[M_ROBOT]
+    bound = _f1(fb, ib, S_X_BOUND)
+    if kind == ROBOT_SPHERE:
+        s = 0.0
+        for k in range(dq.shape[0]):
+            s += dq[k] * dq[k]
+        for k in range(bound.shape[0]):
+            bound[k] = step * math.sqrt(s)
+        return
+    xl = _i1(ib, S_X_LINKS)
+    local = _f2(fb, ib, S_X_LOCAL)
+    rad = _f1(fb, ib, S_X_RADII)
+    if kind == ROBOT_SE3:
+        p = math.sqrt(dq[0] * dq[0] + dq[1] * dq[1] + dq[2] * dq[2])
+        angle = 2.0 * theta if theta > 0 else 0.0
+        for k in range(xl.shape[0]):
+            v = p + angle * (math.sqrt(local[k, 0] ** 2 + local[k, 1] ** 2 + local[k, 2] ** 2) + rad[k])
+            # the linear branch of the interpolation (quaternions within 1e-12): a turn too
+            # small to bound by its angle; a relative allowance covers it
+            bound[k] = step * (v * (1.0 + 1e-6) + 1e-12)
+        return
+    out = _f3(fb, ib, S_X_OUT)
+    points_kernel(links, xl, local, out)
+    A = _f2(fb, ib, S_ARM_A)
+    joints = _i1(ib, S_D_JOINTS)
+    jtype = _i1(ib, S_ARM_JTYPE)
+    axis = _f2(fb, ib, S_ARM_AXIS)
+    anc = _i2(ib, S_X_ANC)
+    dv = _f1(fb, ib, S_D_DV)
+    for j in range(joints.shape[0]):
+        s = 0.0
+        for k in range(A.shape[1]):
+            s += dq[k] * A[joints[j], k]
+        dv[j] = abs(s) * step
+    for k in range(xl.shape[0]):
+        below = 0.0
+        for j in range(joints.shape[0] - 1, -1, -1):
+            if not anc[k, j]:
+                continue
+            li = joints[j]
+            if jtype[li] == 2:
+                lever = 1.0
+            else:
+                ux = links[0, li, 0, 0] * axis[li, 0] + links[0, li, 0, 1] * axis[li, 1] + links[0, li, 0, 2] * axis[li, 2]
+                uy = links[0, li, 1, 0] * axis[li, 0] + links[0, li, 1, 1] * axis[li, 1] + links[0, li, 1, 2] * axis[li, 2]
+                uz = links[0, li, 2, 0] * axis[li, 0] + links[0, li, 2, 1] * axis[li, 1] + links[0, li, 2, 2] * axis[li, 2]
+                rx = out[0, k, 0] - links[0, li, 0, 3]
+                ry = out[0, k, 1] - links[0, li, 1, 3]
+                rz = out[0, k, 2] - links[0, li, 2, 3]
+                t = rx * ux + ry * uy + rz * uz
+                lever = math.sqrt(max(rx * rx + ry * ry + rz * rz - t * t, 0.0)) + rad[k] + below
+            below += dv[j] * lever
+        bound[k] = below
+
+
+@njit(cache=True, error_model="numpy")
+def _cert_width(step, fb, ib, clearance):  # pragma: no cover - compiled
+    """The largest w <= step that S_X_BOUND (computed for ``step``) certifies with the
+    distances in S_X_DIST and pair margins in S_X_PAIR: every element's bound scaled to w
+    stays within its margin (bound / step grows with step, so scaling down is safe)."""
+    meta = _i1(ib, S_META)
+    bound = _f1(fb, ib, S_X_BOUND)
+    dist = _f1(fb, ib, S_X_DIST)
+    k_obs = meta[M_X_OBSTACLE]
+    w = step
+    if meta[M_GEOMETRY]:
+        for k in range(k_obs):
+            if bound[k] > 0:
+                w = min(w, (dist[k] - clearance) * step / bound[k])
+    if meta[M_SELF]:
+        pairs = _i2(ib, S_SC_PAIRS)
+        margin = _f1(fb, ib, S_X_PAIR)
+        for p in range(pairs.shape[0]):
+            # both capsules move: the pair's distance drops at most by the sum of their bounds
+            rate = bound[k_obs + pairs[p, 0]] + bound[k_obs + pairs[p, 1]]
+            if rate > 0:
+                w = min(w, margin[p] * step / rate)
+    return max(w * (1.0 - _CERT_SLACK), 0.0)
+
+
+@njit(cache=True, error_model="numpy")
+def _cert_evaluate(x, dq, theta, span, fb, ib, clearance):  # pragma: no cover - compiled
+    """Evaluate state x of a motion: (valid, certified half-width in t, at most ``span``, the
+    half-width worth certifying, which also caps the distance search)."""
+    meta = _i1(ib, S_META)
+    kind = meta[M_ROBOT]
+    direct = kind == ROBOT_SPHERE and meta[M_COVER] == COVER_SPHERES
+    links = _f4(fb, ib, S_LINKS1)
+    qs = _f2(fb, ib, S_Q1)
+    a = _f3(fb, ib, S_CV_OUTA)
+    b = _f3(fb, ib, S_CV_OUTB)
+    if direct:
+        base = _f2(fb, ib, S_BASE)
+        for r in range(3):
+            a[0, 0, r] = x[0] * base[r, 0] + x[1] * base[r, 1] + x[2] * base[r, 2] + base[r, 3]
+    else:
+        for j in range(qs.shape[1]):
+            qs[0, j] = x[j]
+        _link_transforms(qs, fb, ib, links)
+    _cert_bound(dq, span, fb, ib, links, theta)
+    bound = _f1(fb, ib, S_X_BOUND)
+    dist = _f1(fb, ib, S_X_DIST)
+    if meta[M_SELF]:
+        sl = _i1(ib, S_SC_LINKS)
+        sa = _f3(fb, ib, S_SC_OUTA)
+        sb = _f3(fb, ib, S_SC_OUTB)
+        sr = _f1(fb, ib, S_SC_R)
+        pairs = _i2(ib, S_SC_PAIRS)
+        margin = _f1(fb, ib, S_X_PAIR)
+        points_kernel(links, sl, _f2(fb, ib, S_SC_A), sa)
+        points_kernel(links, sl, _f2(fb, ib, S_SC_B), sb)
+        for p in range(pairs.shape[0]):
+            i, j = pairs[p, 0], pairs[p, 1]
+            v = _capsule_distance(sa, sb, 0, i, j) - sr[i] - sr[j]
+            if v < 0.0:
+                return False, 0.0
+            margin[p] = v
+    if meta[M_GEOMETRY]:
+        radii = _f1(fb, ib, S_CV_R)
+        kinds = _i1(ib, S_G_KINDS)
+        starts = _i1(ib, S_G_STARTS)
+        margins = _f1(fb, ib, S_G_MARGINS)
+        data = _f1(fb, ib, S_G_DATA)
+        lo = _f2(fb, ib, S_G_LO)
+        hi = _f2(fb, ib, S_G_HI)
+        glo = _f2(fb, ib, S_G_GLO)
+        ghi = _f2(fb, ib, S_G_GHI)
+        gstart = _i1(ib, S_G_GSTART)
+        gend = _i1(ib, S_G_GEND)
+        spheres = meta[M_COVER] == COVER_SPHERES
+        cl = _i1(ib, S_CV_LINKS)
+        if not direct:
+            points_kernel(links, cl, _f2(fb, ib, S_CV_A), a)
+        if not spheres:
+            points_kernel(links, cl, _f2(fb, ib, S_CV_B), b)
+        # per cover element: its own distance (searched only up to what certifies the span)
+        # and its own bound, so elements that barely move (the arm's base, near its mount)
+        # do not limit the step of those that move far from everything
+        for k in range(radii.shape[0]):
+            cap = clearance + bound[k] * (1.0 + 2 * _CERT_SLACK) + 1e-12
+            if spheres:
+                d = spheres_min(a[0, k:k + 1], radii[k:k + 1], kinds, starts, margins, data, lo, hi, glo, ghi,
+                                gstart, gend, cap, clearance)
+            else:
+                d = capsules_min(a[0, k:k + 1], b[0, k:k + 1], radii[k:k + 1], kinds, starts, margins, data, lo, hi,
+                                 glo, ghi, gstart, gend, cap, clearance)
+            if d < clearance:
+                return False, 0.0
+            dist[k] = d
+    w = _cert_width(span, fb, ib, clearance)
+    if 0.0 < w < span:
+        # the bound of the shorter step is tighter: try the width it allows, keep it if the
+        # bound of that wider step still fits
+        _cert_bound(dq, w, fb, ib, links, theta)
+        w = max(w, _cert_grow(w, span, dq, fb, ib, links, theta, clearance))
+    return True, w
+
+
+@njit(cache=True, error_model="numpy")
+def _cert_grow(w, span, dq, fb, ib, links, theta, clearance):  # pragma: no cover - compiled
+    """A wider certified width than ``w`` (S_X_BOUND holds the bound of step w): the width
+    the step-w rate allows, kept if the bound recomputed for it still fits; else 0."""
+    meta = _i1(ib, S_META)
+    bound = _f1(fb, ib, S_X_BOUND)
+    dist = _f1(fb, ib, S_X_DIST)
+    k_obs = meta[M_X_OBSTACLE]
+    w2 = span
+    if meta[M_GEOMETRY]:
+        for k in range(k_obs):
+            if bound[k] > 0:
+                w2 = min(w2, (dist[k] - clearance) * w / bound[k])
+    if meta[M_SELF]:
+        pairs = _i2(ib, S_SC_PAIRS)
+        margin = _f1(fb, ib, S_X_PAIR)
+        for p in range(pairs.shape[0]):
+            rate = bound[k_obs + pairs[p, 0]] + bound[k_obs + pairs[p, 1]]
+            if rate > 0:
+                w2 = min(w2, margin[p] * w / rate)
+    w2 *= 1.0 - _CERT_SLACK
+    if not w2 > w:
+        return 0.0
+    _cert_bound(dq, w2, fb, ib, links, theta)
+    if _cert_width(w2, fb, ib, clearance) >= w2 * (1.0 - 2 * _CERT_SLACK):
+        return w2 * (1.0 - 2 * _CERT_SLACK)
+    return 0.0
+
+
+@njit(cache=True, error_model="numpy")
+def certified_check(q1, q2, resolution, fb, ib, clearance):  # pragma: no cover - compiled
+    """The motion q1 -> q2 at the dense check's states (fused_check with motion=True: the
+    same n, the same bounds test of the end), each state evaluated or certified by an
+    evaluated neighbour's clearance (the comment above S_X_LINKS). Returns (valid, evaluated,
+    n): the states evaluated (q1 included) and the dense check's state count.
+
+    Unlike fused_check, q1 is evaluated too (an invalid q1 rejects the motion).
+
+    Evaluation order: the end, then q1, then the middles of the uncertified runs,
+    breadth-first (a collision is found about as early as in bisection order).
+    """
+    meta = _i1(ib, S_META)
+    se3 = meta[M_ROBOT] == ROBOT_SE3
+    scratch = _f1(fb, ib, S_QX)
+    qa, qb, theta = _slerp_setup(q1, q2) if se3 else (scratch, scratch, -1.0)
+    n = _motion_count(q1, q2, resolution, fb, ib)
+    x = scratch
+    _interpolate(q1, q2, 1.0, se3, qa, qb, theta, x)
+    if not _in_bounds(x, fb, ib):
+        return False, 1, n
+    dq = np.empty(q1.shape[0])
+    for k in range(q1.shape[0]):
+        dq[k] = q2[k] - q1[k]
+    ok, rho_end = _cert_evaluate(x, dq, theta, 1.0, fb, ib, clearance)
+    if not ok:
+        return False, 1, n
+    evaluated = 1
+    if n == 1:
+        return True, 1, n
+    ok, rho_start = _cert_evaluate(q1, dq, theta, 1.0, fb, ib, clearance)
+    evaluated += 1
+    if not ok:
+        # the start is checked too (a shortcut's ends are points between checked states)
+        return False, evaluated, n
+    # uncertified states: indices lo..hi (state i at t = i / n)
+    lo = 1 + int(math.floor(rho_start * n))
+    hi = n - 1 - int(math.floor(rho_end * n))
+    if lo > hi:
+        return True, evaluated, n
+    qlo = np.empty(2 * n + 2, dtype=np.int64)
+    qhi = np.empty(2 * n + 2, dtype=np.int64)
+    head, tail = 0, 1
+    qlo[0], qhi[0] = lo, hi
+    while head < tail:
+        lo, hi = qlo[head], qhi[head]
+        head += 1
+        mid = (lo + hi) // 2
+        _interpolate(q1, q2, mid / n, se3, qa, qb, theta, x)
+        span = max(mid - lo, hi - mid) / n
+        ok, rho = _cert_evaluate(x, dq, theta, span, fb, ib, clearance)
+        evaluated += 1
+        if not ok:
+            return False, evaluated, n
+        w = int(math.floor(rho * n)) if rho < n else n
+        if mid - w - 1 >= lo:
+            qlo[tail], qhi[tail] = lo, mid - w - 1
+            tail += 1
+        if mid + w + 1 <= hi:
+            qlo[tail], qhi[tail] = mid + w + 1, hi
+            tail += 1
+    return True, evaluated, n
+
+
+@njit(cache=True, error_model="numpy")
+def _space_distance(a, b, se3):  # pragma: no cover - compiled
+    """OMPL's metric of the robot's space: Euclidean; SE(3): position distance plus the
+    quaternion angle acos(|a . b|) (SO3StateSpace::distance)."""
+    if not se3:
+        s = 0.0
+        for k in range(a.shape[0]):
+            s += (b[k] - a[k]) * (b[k] - a[k])
+        return math.sqrt(s)
+    s = 0.0
+    for k in range(3):
+        s += (b[k] - a[k]) * (b[k] - a[k])
+    dot = 0.0
+    na = 0.0
+    nb = 0.0
+    for k in range(3, 7):
+        dot += a[k] * b[k]
+        na += a[k] * a[k]
+        nb += b[k] * b[k]
+    c = abs(dot) / math.sqrt(na * nb)
+    return math.sqrt(s) + (0.0 if c > 1.0 - 1e-15 else math.acos(c))
+
+
+@njit(cache=True, error_model="numpy")
+def _segment_point(p, q, t, se3, out):  # pragma: no cover - compiled
+    qa, qb, theta = _slerp_setup(p, q) if se3 else (out, out, -1.0)
+    _interpolate(p, q, t, se3, qa, qb, theta, out)
+
+
+@njit(cache=True, error_model="numpy")
+def _motion_ok(q1, q2, resolution, fb, ib, clearance, certified):  # pragma: no cover - compiled
+    """(valid, evaluated) of a shortcut motion: certified_check, or q1's state check and then
+    fused_check's dense motion check."""
+    if certified:
+        ok, ev, _ = certified_check(q1, q2, resolution, fb, ib, clearance)
+        return ok, ev
+    ok, _ = fused_check(q1, q1, resolution, fb, ib, clearance, False)
+    if not ok:
+        return False, 1
+    ok, ev = fused_check(q1, q2, resolution, fb, ib, clearance, True)
+    return ok, ev + 1
+
+
+@njit(cache=True, error_model="numpy")
+def _reduce_vertices(buf, count, resolution, fb, ib, clearance, counts, certified):  # pragma: no cover - compiled
+    """Greedy vertex reduction: from each kept waypoint, jump to the farthest later one the
+    straight motion reaches (certified). Returns the new count."""
+    i = 0
+    while i < count - 2:
+        j = count - 1
+        while j > i + 1:
+            ok, ev = _motion_ok(buf[i], buf[j], resolution, fb, ib, clearance, certified)
+            counts[0] += 1
+            counts[1] += ev
+            if ok:
+                break
+            j -= 1
+        if j > i + 1:
+            gap = j - i - 1
+            for k in range(j, count):
+                buf[k - gap] = buf[k]
+            count -= gap
+        i += 1
+    return count
+
+
+@njit(cache=True, error_model="numpy")
+def shortcut_path(path, resolution, fb, ib, clearance, seed, attempts, max_failures, certified):  # pragma: no cover - compiled
+    """Shorten a valid path (m, dof) in one compiled call: greedy vertex reduction, then
+    random shortcuts between two points drawn uniformly along the path's length (OMPL's
+    shortcutPath: the points may lie inside segments, so corners are cut), kept when their
+    straight motion passes :func:`certified_check` (``certified``; else the dense
+    fused_check) and is shorter, then vertex reduction
+    again. Stops after ``attempts`` draws or ``max_failures`` draws in a row without gain.
+    Deterministic under ``seed``.
+
+    Returns (path (m', dof), motions checked, states evaluated).
+    """
+    np.random.seed(seed)
+    m, dof = path.shape
+    se3 = _i1(ib, S_META)[M_ROBOT] == ROBOT_SE3
+    buf = np.empty((m + 2 * attempts + 2, dof))
+    for i in range(m):
+        buf[i] = path[i]
+    count = m
+    counts = np.zeros(2, dtype=np.int64)
+    count = _reduce_vertices(buf, count, resolution, fb, ib, clearance, counts, certified)
+    cum = np.empty(buf.shape[0])
+    pa = np.empty(dof)
+    pb = np.empty(dof)
+    tmp = np.empty((buf.shape[0], dof))
+    fails = 0
+    for _ in range(attempts):
+        if count < 3 or fails >= max_failures:
+            break
+        cum[0] = 0.0
+        for i in range(1, count):
+            cum[i] = cum[i - 1] + _space_distance(buf[i - 1], buf[i], se3)
+        total = cum[count - 1]
+        if not total > 0:
+            break
+        ta = np.random.random() * total
+        tb = np.random.random() * total
+        if ta > tb:
+            ta, tb = tb, ta
+        ia = 0
+        while ia < count - 2 and cum[ia + 1] <= ta:
+            ia += 1
+        ib_ = ia
+        while ib_ < count - 2 and cum[ib_ + 1] <= tb:
+            ib_ += 1
+        if ia == ib_:
+            fails += 1
+            continue
+        la = cum[ia + 1] - cum[ia]
+        lb = cum[ib_ + 1] - cum[ib_]
+        _segment_point(buf[ia], buf[ia + 1], (ta - cum[ia]) / la if la > 0 else 0.0, se3, pa)
+        _segment_point(buf[ib_], buf[ib_ + 1], (tb - cum[ib_]) / lb if lb > 0 else 0.0, se3, pb)
+        old = (cum[ia + 1] - ta) + (tb - cum[ib_])
+        for k in range(ia + 1, ib_):
+            old += cum[k + 1] - cum[k]
+        if not _space_distance(pa, pb, se3) < old * (1.0 - 1e-9):
+            fails += 1
+            continue
+        ok, ev = _motion_ok(pa, pb, resolution, fb, ib, clearance, certified)
+        counts[0] += 1
+        counts[1] += ev
+        if not ok:
+            fails += 1
+            continue
+        fails = 0
+        # new path: buf[0..ia], pa, pb, buf[ib_+1..]
+        nt = 0
+        for k in range(ia + 1):
+            tmp[nt] = buf[k]
+            nt += 1
+        tmp[nt] = pa
+        nt += 1
+        tmp[nt] = pb
+        nt += 1
+        for k in range(ib_ + 1, count):
+            tmp[nt] = buf[k]
+            nt += 1
+        for k in range(nt):
+            buf[k] = tmp[k]
+        count = nt
+    count = _reduce_vertices(buf, count, resolution, fb, ib, clearance, counts, certified)
+    return buf[:count].copy(), counts[0], counts[1]

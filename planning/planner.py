@@ -19,6 +19,19 @@ the clearance it must keep:
   cut into an obstacle edge by at most ``r - sqrt(r^2 - d^2 / 4)``; the resolution keeps
   that below ``intrusion`` (0.5 mm by default): ``d = 2 sqrt(2 r delta - delta^2)``.
 
+Certified motion checks and compiled simplification (the compiled checker,
+:class:`~planning.collision.fast.FastChecker`, only). ``motion_check="certified"`` (the
+default there) answers each motion with
+:meth:`~planning.collision.fast.FastChecker.certified_motion_valid`: the same states as the
+dense check above (so the same guarantee), each either evaluated or certified free by an
+evaluated state's clearance and a bound of how far the robot's cover moves in between
+(conservative advancement); near contact every state is evaluated. ``simplifier="compiled"``
+(the default there) shortens the solution in one compiled call
+(:meth:`~planning.collision.fast.FastChecker.shortcut`: vertex reduction and random
+shortcuts, every new motion certified, seeded from OMPL's stream) instead of OMPL's
+``simplifySolution``, which calls back into Python once per motion. Other checkers keep the
+dense check and OMPL's simplification.
+
 State conversion. OMPL hands the callbacks its states; they are copied into numpy buffers
 with one ``serialize`` call each (:func:`state_reader`) and passed to the checker as they are,
 which takes a (dof,) float64 array without conversion.
@@ -54,6 +67,12 @@ DEFAULT_INTRUSION = 5e-4
 # Time given to path simplification, as a fraction of the planning time limit.
 SIMPLIFY_FRACTION = 0.2
 
+
+MOTION_CHECKS = ("auto", "certified", "dense")
+SIMPLIFIERS = ("auto", "compiled", "ompl")
+# Compiled shortcutting: random shortcut draws, and draws in a row without gain before it stops.
+SHORTCUT_ATTEMPTS = 200
+SHORTCUT_MAX_FAILURES = 40
 
 #: Planner name -> ``ompl.geometric`` class, for the planners these bindings offer.
 PLANNERS: dict[str, Any] = {name: getattr(og, name) for name in _CANDIDATES if hasattr(og, name)}
@@ -292,7 +311,8 @@ def _configuration(robot: RobotLike, q: Sequence[float], what: str) -> np.ndarra
 
 def plan(robot: RobotLike, checker: Checker, start: Sequence[float], goal: Sequence[float], planner: str = DEFAULT_PLANNER,
          time_limit: float = DEFAULT_TIME_LIMIT, seed: int = 0, simplify: bool = True, clearance: float = 0.0,
-         resolution: float | None = None, intrusion: float = DEFAULT_INTRUSION) -> PlanResult:
+         resolution: float | None = None, intrusion: float = DEFAULT_INTRUSION, motion_check: str = "auto",
+         simplifier: str = "auto") -> PlanResult:
     """Plan a collision-free motion with OMPL.
 
     Parameters
@@ -320,6 +340,12 @@ def plan(robot: RobotLike, checker: Checker, start: Sequence[float], goal: Seque
     intrusion : float, metres
         Tolerated cut into an obstacle edge between checked states (for the default
         resolution).
+    motion_check : {"auto", "certified", "dense"}
+        How motions are checked (module doc): ``auto`` certifies where the checker can
+        (:class:`~planning.collision.fast.FastChecker`), else dense.
+    simplifier : {"auto", "compiled", "ompl"}
+        ``auto``: compiled shortcutting where the checker offers it, else OMPL's
+        ``simplifySolution``.
 
     Returns
     -------
@@ -359,6 +385,10 @@ def plan(robot: RobotLike, checker: Checker, start: Sequence[float], goal: Seque
     res = default_resolution(robot, clearance, intrusion) if resolution is None else float(resolution)
     if not (math.isfinite(res) and res > 0):
         raise InputError(f"resolution must be positive, got {resolution}")
+    if motion_check not in MOTION_CHECKS:
+        raise InputError(f"unknown motion check {motion_check!r} (one of {', '.join(MOTION_CHECKS)})")
+    if simplifier not in SIMPLIFIERS:
+        raise InputError(f"unknown simplifier {simplifier!r} (one of {', '.join(SIMPLIFIERS)})")
 
     seed_ompl(seed)
     space = state_space(robot)
@@ -366,6 +396,21 @@ def plan(robot: RobotLike, checker: Checker, start: Sequence[float], goal: Seque
     read, read_a, read_b = (state_reader(robot, space) for _ in range(3))
     valid_q = checker.validity_checker(robot, clearance)
     motion_valid = checker.motion_valid
+    certified = getattr(checker, "certified_motion_valid", None)
+    shortcut = getattr(checker, "shortcut", None)
+    use_certified = motion_check != "dense" and certified is not None and \
+        certified(robot, q_start, q_start, res, clearance) is not None
+    if use_certified:
+        def motion_valid(robot, a, b, r, c):  # noqa: F811 - the certified check replaces it
+            return certified(robot, a, b, r, c)
+    elif motion_check == "certified":
+        raise InputError(f"checker {getattr(checker, 'name', checker)!r} has no certified motion check for robot "
+                         f"{robot.name}")
+    compiled_simplify = simplifier != "ompl" and shortcut is not None and \
+        shortcut(robot, np.stack([q_start, q_start]), res, clearance) is not None
+    if simplifier == "compiled" and not compiled_simplify:
+        raise InputError(f"checker {getattr(checker, 'name', checker)!r} has no compiled simplifier for robot "
+                         f"{robot.name}")
     # the first queries build the checker's per-robot state (FCL bodies, ignored links,
     # programs, numba dispatch): do them before the clock starts
     start_ok = bool(valid_q(q_start))
@@ -408,11 +453,27 @@ def plan(robot: RobotLike, checker: Checker, start: Sequence[float], goal: Seque
     exact = bool(solved and ss.haveExactSolutionPath())
     states: list[list[float]] = []
     length = 0.0
+    path = None
     if solved:
         # a straight two-state path has nothing to shortcut
-        if simplify and exact and ss.getSolutionPath().getStateCount() > 2:
-            ss.simplifySolution(float(time_limit) * SIMPLIFY_FRACTION)
         path = ss.getSolutionPath()
+        if simplify and exact and path.getStateCount() > 2:
+            if compiled_simplify:
+                raw = np.array([read(path.getState(i)).copy() for i in range(path.getStateCount())])
+                # the shortcut's seed comes from OMPL's stream: reproducible with the plan
+                out, n_motions, n_states = shortcut(robot, raw, res, clearance, seed=ou.RNG().uniformInt(0, 2**30),
+                                                    attempts=SHORTCUT_ATTEMPTS, max_failures=SHORTCUT_MAX_FAILURES,
+                                                    certified=use_certified)
+                counts["motions"] += n_motions
+                counts["states"] += n_states
+                path = og.PathGeometric(si)
+                st = space.allocState()
+                for q in out:
+                    write_state(robot, st, q)
+                    path.append(st)
+            else:
+                ss.simplifySolution(float(time_limit) * SIMPLIFY_FRACTION)
+                path = ss.getSolutionPath()
         states = [read(path.getState(i)).tolist() for i in range(path.getStateCount())]
         length = float(path.length())
     t2 = time.perf_counter()
@@ -421,5 +482,5 @@ def plan(robot: RobotLike, checker: Checker, start: Sequence[float], goal: Seque
                         status=status_text, motion_checks=counts["motions"], resolution=res,
                         plan_seconds=t1 - t0, simplify_seconds=t2 - t1)
     # release OMPL objects (and the Python validator they hold) before returning
-    del ss, validator, si
+    del ss, validator, path, si
     return result

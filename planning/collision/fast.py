@@ -72,6 +72,10 @@ from ..kernels import (
     K_TRIANGLE,
     M_COVER,
     M_GEOMETRY,
+    M_ROBOT,
+    M_SELF,
+    M_X_OBSTACLE,
+    ROBOT_ARM,
     S_CV_A,
     S_CV_B,
     S_CV_LINKS,
@@ -88,13 +92,23 @@ from ..kernels import (
     S_G_LO,
     S_G_MARGINS,
     S_G_STARTS,
+    S_X_ANC,
+    S_X_LINKS,
+    S_X_LOCAL,
+    S_X_BOUND,
+    S_X_DIST,
+    S_X_OUT,
+    S_X_PAIR,
+    S_X_RADII,
     capsules_collide,
     capsules_query,
     capsules_query_batch,
+    certified_check,
     fused_check,
     geometry_views,
     pack_geometry,
     points_sdf,
+    shortcut_path,
     spheres_collide,
     spheres_query,
     spheres_query_batch,
@@ -502,6 +516,8 @@ class FastChecker:
             p.scratch(S_CV_OUTB, (1, len(keep), 3))
             for slot, value in zip(_GEOMETRY_SLOTS, self._geometry):
                 (p.ints if value.dtype.kind == "i" else p.floats)(slot, value)
+            _certification_points(p, robot, np.asarray(links)[keep], np.asarray(a).reshape(-1, 3)[keep],
+                                  None if b is None else np.asarray(b).reshape(-1, 3)[keep])
             program = p.build()
         self._programs[key] = (robot, program)
         return program
@@ -593,3 +609,112 @@ class FastChecker:
         if first < len(states):
             return False, first + 1
         return True, len(states)
+
+    # ---- certified motion checks and compiled shortcutting ------------------------------
+    def certified_motion_valid(self, robot: RobotLike, q1: Sequence[float], q2: Sequence[float], resolution: float,
+                               clearance: float = 0.0) -> tuple[bool, int] | None:
+        """:meth:`motion_valid`'s answer from fewer evaluated states, by conservative
+        advancement (:func:`planning.kernels.certified_check`): every state of the dense check
+        (the same ``resolution`` steps) is either evaluated or certified free by the
+        clearance of an evaluated one and a bound of the cover's motion. ``q1`` is evaluated
+        too. None for a robot type the fused kernels do not know.
+
+        Returns
+        -------
+        (valid, evaluated) or None
+            ``evaluated``: the states whose distances were computed (``q1`` included).
+
+        Examples
+        --------
+        >>> import numpy as np
+        >>> from worldmodel.model import WorldModel
+        >>> from worldmodel.primitives import Box
+        >>> from planning.robots import make_robot
+        >>> wall = Box(id=0, inliers=100, rms=0.001, center=np.array([0.0, 0.0, 0.5]),
+        ...            size=np.array([0.2, 1.0, 1.0]))
+        >>> ball = make_robot("sphere:0.1").with_bounds([-1, -1, 0], [1, 1, 1])
+        >>> fc = FastChecker(WorldModel([wall]))
+        >>> fc.certified_motion_valid(ball, [-0.5, 0, 0.5], [0.5, 0, 0.5], 0.01)[0]
+        False
+        >>> ok, evaluated = fc.certified_motion_valid(ball, [-0.5, 0.8, 0.5], [0.5, 0.8, 0.5], 0.01)
+        >>> ok, evaluated < fc.motion_valid(ball, [-0.5, 0.8, 0.5], [0.5, 0.8, 0.5], 0.01)[1]
+        (True, True)
+        """
+        program = self._program(robot)
+        if program is None:
+            return None
+        check_resolution(resolution)
+        ok, n, _ = certified_check(state_array(robot, q1), state_array(robot, q2), float(resolution),
+                                   program[0], program[1], float(clearance))
+        return bool(ok), int(n)
+
+    def shortcut(self, robot: RobotLike, states: np.ndarray, resolution: float, clearance: float = 0.0,
+                 seed: int = 0, attempts: int = 200, max_failures: int = 40, certified: bool = True
+                 ) -> tuple[np.ndarray, int, int] | None:
+        """Shorten a valid path in one compiled call (:func:`planning.kernels.shortcut_path`:
+        vertex reduction, random shortcuts, vertex reduction), every new motion passing
+        :meth:`certified_motion_valid` (``certified``; else the dense check of
+        :meth:`motion_valid` with its start state checked too). Deterministic under ``seed``. None for a robot type
+        the fused kernels do not know.
+
+        Returns
+        -------
+        (states (m', dof), motions checked, states evaluated) or None
+
+        Examples
+        --------
+        >>> import numpy as np
+        >>> from worldmodel.model import WorldModel
+        >>> from worldmodel.primitives import Box
+        >>> from planning.robots import make_robot
+        >>> wall = Box(id=0, inliers=100, rms=0.001, center=np.array([0.0, 0.0, 0.5]),
+        ...            size=np.array([0.2, 1.0, 1.0]))
+        >>> ball = make_robot("sphere:0.1").with_bounds([-1, -1, 0], [1, 1, 1])
+        >>> zigzag = np.array([[-0.5, 0.8, 0.5], [0.0, 0.9, 0.5], [0.5, 0.8, 0.5]])
+        >>> out, motions, evaluated = FastChecker(WorldModel([wall])).shortcut(ball, zigzag, 0.01)
+        >>> len(out)  # the straight motion at y = 0.8 clears the wall
+        2
+        """
+        program = self._program(robot)
+        if program is None:
+            return None
+        check_resolution(resolution)
+        path = np.ascontiguousarray(np.asarray(states, dtype=np.float64).reshape(len(states), int(robot.dof)))
+        out, motions, evaluated = shortcut_path(path, float(resolution), program[0], program[1], float(clearance),
+                                                int(seed) & 0x7FFFFFFF, int(attempts), int(max_failures),
+                                                bool(certified))
+        return out, int(motions), int(evaluated)
+
+
+def _mids(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Capsule segments' midpoints and half lengths (the sphere around each segment)."""
+    return 0.5 * (a + b), 0.5 * np.linalg.norm(b - a, axis=1)
+
+
+def _certification_points(p: Any, robot: RobotLike, links: np.ndarray, a: np.ndarray, b: np.ndarray | None) -> None:
+    """The certification points of :func:`planning.kernels.certified_check` (the comment above
+    ``S_X_LINKS``): the checked cover's elements (sphere centres; capsule midpoints with half
+    their length as extra radius), then the self-collision capsules'."""
+    if b is None:
+        local, rad = a, np.zeros(len(a))
+    else:
+        local, rad = _mids(a, b)
+    xl, xloc, xrad = [links], [local], [rad]
+    if p.meta[M_SELF]:
+        sm, sr = _mids(np.asarray(robot.capsule_a_local).reshape(-1, 3), np.asarray(robot.capsule_b_local).reshape(-1, 3))
+        xl.append(np.asarray(robot.capsule_links))
+        xloc.append(sm)
+        xrad.append(sr)
+    all_links = np.concatenate(xl).astype(np.int64)
+    p.meta[M_X_OBSTACLE] = len(links)
+    p.ints(S_X_LINKS, all_links)
+    p.floats(S_X_LOCAL, np.concatenate(xloc).reshape(-1, 3))
+    p.floats(S_X_RADII, np.concatenate(xrad))
+    if p.meta[M_ROBOT] == ROBOT_ARM:
+        p.ints(S_X_ANC, robot.joint_ancestors(all_links))
+    else:
+        p.ints(S_X_ANC, np.zeros((len(all_links), 1), dtype=np.int64))
+    p.scratch(S_X_OUT, (1, len(all_links), 3))
+    p.scratch(S_X_BOUND, (len(all_links),))
+    p.scratch(S_X_DIST, (len(all_links),))
+    p.scratch(S_X_PAIR, (max(len(np.asarray(robot.self_collision_capsule_pairs).reshape(-1, 2)), 1),))

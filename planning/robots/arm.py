@@ -97,6 +97,7 @@ class ArmRobot(Robot):
                 anc[k, i] = True
                 i = self._parent[i]
         self._sphere_ancestors = readonly(anc[self.sphere_links][:, self._joint_links])
+        self._ancestors = readonly(anc)
         self.moving_links = readonly(np.any(anc[:, self._joint_links], axis=1))
         if ready is None:
             r = np.clip(np.zeros(self.dof), self.lower, self.upper)
@@ -155,6 +156,11 @@ class ArmRobot(Robot):
         centres = self._apply(links, self.sphere_links, self.sphere_centres_local)
         return arm_displacement_kernel(links, centres, self.sphere_radii, self._joint_links, self._jtype,
                                         self._axis, self._reach, self._sphere_ancestors, dv)
+
+    def joint_ancestors(self, links: np.ndarray) -> np.ndarray:
+        """(K, J) int 0/1: whether moving joint j (of the joints that move) moves link
+        ``links[k]`` (the joint's link is at or above it), for the certified motion checks."""
+        return self._ancestors[np.asarray(links, dtype=np.int64)][:, self._joint_links].astype(np.int64)
 
     # -- fused-kernel program
 
