@@ -1762,7 +1762,7 @@ def shortcut_path(path, resolution, fb, ib, clearance, seed, attempts, max_failu
     random shortcuts between two points drawn uniformly along the path's length (OMPL's
     shortcutPath: the points may lie inside segments, so corners are cut), kept when their
     straight motion passes :func:`certified_check` (``certified``; else the dense
-    fused_check) and is shorter, then vertex reduction
+    fused_check) and is shorter, and so do the kept pieces of the two cut segments, then vertex reduction
     again. Stops after ``attempts`` draws or ``max_failures`` draws in a row without gain.
     Deterministic under ``seed``.
 
@@ -1817,6 +1817,17 @@ def shortcut_path(path, resolution, fb, ib, clearance, seed, attempts, max_failu
         ok, ev = _motion_ok(pa, pb, resolution, fb, ib, clearance, certified)
         counts[0] += 1
         counts[1] += ev
+        if ok:
+            # the pieces kept of the two cut segments are checked again at their own states
+            # (between the states checked on a segment, a point may touch within the
+            # intrusion tolerance): every segment of the result passes the check
+            ok, ev = _motion_ok(buf[ia], pa, resolution, fb, ib, clearance, certified)
+            counts[0] += 1
+            counts[1] += ev
+        if ok:
+            ok, ev = _motion_ok(pb, buf[ib_ + 1], resolution, fb, ib, clearance, certified)
+            counts[0] += 1
+            counts[1] += ev
         if not ok:
             fails += 1
             continue
