@@ -53,7 +53,9 @@ __all__ = [
     # fused checks
     "bisection_order_kernel", "fused_check", "fused_motion_states", "poses_from_transforms", "fused_pose_state",
     # certified motion checks and compiled shortcutting
-    "S_X_LINKS", "S_X_LOCAL", "S_X_RADII", "S_X_ANC", "S_X_OUT", "S_X_BOUND", "S_X_DIST", "S_X_PAIR", "M_X_OBSTACLE", "certified_check",
+    "S_X_LINKS", "S_X_LOCAL", "S_X_RADII", "S_X_ANC", "S_X_OUT", "S_X_BOUND", "S_X_DIST", "S_X_PAIR", "M_X_OBSTACLE",
+    "S_LK_LINKS", "S_LK_LOCAL", "S_LK_R", "S_LK_START", "S_LK_ORDER", "S_LK_OUT", "M_LINKED", "spheres_min_linked",
+    "spheres_min_each", "certified_check",
     "shortcut_path",
     # the raw scan's triangle grid (planning.collision.rawscan)
     "triangle_boxes", "triangle_grid_build", "triangle_grid_query", "triangle_grid_touch",
@@ -1173,8 +1175,15 @@ def fused_check(q1, q2, resolution, fb, ib, clearance, motion):  # pragma: no co
         if meta[M_COVER] == COVER_SPHERES:
             if not direct:
                 points_kernel(links, cv_links, _f2(fb, ib, S_CV_A), a)
-            d = spheres_min(a[0], radii, kinds, starts, margins, data, lo, hi, glo, ghi, gstart, gend,
-                             clearance, clearance)
+            if meta[M_LINKED]:
+                lk = _f3(fb, ib, S_LK_OUT)
+                points_kernel(links, _i1(ib, S_LK_LINKS), _f2(fb, ib, S_LK_LOCAL), lk)
+                d = spheres_min_linked(a[0], radii, lk[0], _f1(fb, ib, S_LK_R), _i1(ib, S_LK_START),
+                                       _i1(ib, S_LK_ORDER), kinds, starts, margins, data, lo, hi, glo, ghi, gstart,
+                                       gend, clearance, clearance)
+            else:
+                d = spheres_min(a[0], radii, kinds, starts, margins, data, lo, hi, glo, ghi, gstart, gend,
+                                clearance, clearance)
         else:
             points_kernel(links, cv_links, _f2(fb, ib, S_CV_A), a)
             points_kernel(links, cv_links, _f2(fb, ib, S_CV_B), b)
@@ -1427,8 +1436,22 @@ S_X_BOUND = 60      # scratch float (K,): each point's motion bound for a step o
 S_X_DIST = 61       # scratch float (K,): the obstacle cover's distances at the evaluated state
 S_X_PAIR = 62       # scratch float (P,): the self-collision pairs' margins there
 M_X_OBSTACLE = 4    # meta: how many of the certification points belong to the obstacle cover
+# Link culling of a sphere cover (FastChecker's sphere cover): the spheres grouped by link, each
+# group inside one bounding sphere, so that a model group far from a link's bounding sphere is
+# skipped for all of that link's spheres with one box test.
+S_LK_LINKS = 31     # int (G,): the link of each sphere group
+S_LK_LOCAL = 38     # float (G, 3): its bounding sphere's centre, link frame
+S_LK_R = 39         # float (G,): and radius
+S_LK_START = 50     # int (G + 1,): group g holds spheres S_LK_ORDER[start[g]:start[g + 1]]
+S_LK_ORDER = 51     # int (K,)
+S_LK_OUT = 63       # scratch float (1, G, 3)
+M_LINKED = 5        # meta: 1 when the program has the link groups
 # relative slack kept off every certified step (floating-point rounding of d, B and t)
 _CERT_SLACK = 1e-9
+# Distances are searched only this far beyond the clearance (metres): certifying a longer
+# step from one state would need exact distances to far pieces, which the box tests no
+# longer skip, and costs more than the evaluations it saves.
+CERT_REACH = 0.05
 
 
 @njit(cache=True, error_model="numpy")
@@ -1577,8 +1600,20 @@ def _cert_evaluate(x, dq, theta, span, fb, ib, clearance):  # pragma: no cover -
         # per cover element: its own distance (searched only up to what certifies the span)
         # and its own bound, so elements that barely move (the arm's base, near its mount)
         # do not limit the step of those that move far from everything
+        if spheres and meta[M_LINKED]:
+            lk = _f3(fb, ib, S_LK_OUT)
+            points_kernel(links, _i1(ib, S_LK_LINKS), _f2(fb, ib, S_LK_LOCAL), lk)
+            # dist starts as the caps (spheres_min_each reads each cap before it lowers it)
+            for k in range(radii.shape[0]):
+                dist[k] = clearance + min(bound[k] * (1.0 + 2 * _CERT_SLACK) + 1e-12, CERT_REACH)
+            if not spheres_min_each(a[0], radii, dist, dist, lk[0], _f1(fb, ib, S_LK_R), _i1(ib, S_LK_START),
+                                    _i1(ib, S_LK_ORDER), kinds, starts, margins, data, lo, hi, glo, ghi, gstart, gend,
+                                    clearance):
+                return False, 0.0
         for k in range(radii.shape[0]):
-            cap = clearance + bound[k] * (1.0 + 2 * _CERT_SLACK) + 1e-12
+            if spheres and meta[M_LINKED]:
+                break
+            cap = clearance + min(bound[k] * (1.0 + 2 * _CERT_SLACK) + 1e-12, CERT_REACH)
             if spheres:
                 d = spheres_min(a[0, k:k + 1], radii[k:k + 1], kinds, starts, margins, data, lo, hi, glo, ghi,
                                 gstart, gend, cap, clearance)
@@ -1589,41 +1624,7 @@ def _cert_evaluate(x, dq, theta, span, fb, ib, clearance):  # pragma: no cover -
                 return False, 0.0
             dist[k] = d
     w = _cert_width(span, fb, ib, clearance)
-    if 0.0 < w < span:
-        # the bound of the shorter step is tighter: try the width it allows, keep it if the
-        # bound of that wider step still fits
-        _cert_bound(dq, w, fb, ib, links, theta)
-        w = max(w, _cert_grow(w, span, dq, fb, ib, links, theta, clearance))
     return True, w
-
-
-@njit(cache=True, error_model="numpy")
-def _cert_grow(w, span, dq, fb, ib, links, theta, clearance):  # pragma: no cover - compiled
-    """A wider certified width than ``w`` (S_X_BOUND holds the bound of step w): the width
-    the step-w rate allows, kept if the bound recomputed for it still fits; else 0."""
-    meta = _i1(ib, S_META)
-    bound = _f1(fb, ib, S_X_BOUND)
-    dist = _f1(fb, ib, S_X_DIST)
-    k_obs = meta[M_X_OBSTACLE]
-    w2 = span
-    if meta[M_GEOMETRY]:
-        for k in range(k_obs):
-            if bound[k] > 0:
-                w2 = min(w2, (dist[k] - clearance) * w / bound[k])
-    if meta[M_SELF]:
-        pairs = _i2(ib, S_SC_PAIRS)
-        margin = _f1(fb, ib, S_X_PAIR)
-        for p in range(pairs.shape[0]):
-            rate = bound[k_obs + pairs[p, 0]] + bound[k_obs + pairs[p, 1]]
-            if rate > 0:
-                w2 = min(w2, margin[p] * w / rate)
-    w2 *= 1.0 - _CERT_SLACK
-    if not w2 > w:
-        return 0.0
-    _cert_bound(dq, w2, fb, ib, links, theta)
-    if _cert_width(w2, fb, ib, clearance) >= w2 * (1.0 - 2 * _CERT_SLACK):
-        return w2 * (1.0 - 2 * _CERT_SLACK)
-    return 0.0
 
 
 @njit(cache=True, error_model="numpy")
@@ -1849,3 +1850,65 @@ def shortcut_path(path, resolution, fb, ib, clearance, seed, attempts, max_failu
         count = nt
     count = _reduce_vertices(buf, count, resolution, fb, ib, clearance, counts, certified)
     return buf[:count].copy(), counts[0], counts[1]
+
+
+@njit(cache=True, fastmath=False)
+def spheres_min_linked(centres, radii, lk_c, lk_r, lk_start, order, kinds, starts, margins, data, lo, hi, glo, ghi,
+                       gstart, gend, cap, stop_below):  # pragma: no cover - compiled
+    """:func:`spheres_min` with link culling: a model group at least ``best`` from a link's
+    bounding sphere (``lk_c``, ``lk_r``; it holds the spheres ``order[lk_start[l]:lk_start[l + 1]]``)
+    is skipped for all of them (a sphere inside it is at least as far). The same answer: the
+    minimum over every sphere and piece, or ``cap``."""
+    best = cap
+    for g in range(gstart.shape[0]):
+        for L in range(lk_r.shape[0]):
+            if _aabb_point(lk_c[L], glo[g], ghi[g]) - lk_r[L] >= best:
+                continue
+            for idx in range(lk_start[L], lk_start[L + 1]):
+                s = order[idx]
+                c = centres[s]
+                r = radii[s]
+                if _aabb_point(c, glo[g], ghi[g]) - r >= best:
+                    continue
+                for p in range(gstart[g], gend[g]):
+                    if _aabb_point(c, lo[p], hi[p]) - r >= best:
+                        continue
+                    v = _sdf(kinds[p], data, starts[p], c) - margins[p] - r
+                    if v < best:
+                        best = v
+                        if best < stop_below:
+                            return best
+    return best
+
+
+@njit(cache=True, fastmath=False)
+def spheres_min_each(centres, radii, caps, best, lk_c, lk_r, lk_start, order, kinds, starts, margins, data, lo, hi,
+                     glo, ghi, gstart, gend, stop_below):  # pragma: no cover - compiled
+    """Per sphere s: ``best[s]`` = min over pieces of (signed distance - radius - margin), or
+    ``caps[s]`` if none is below it, with link culling (a group is skipped for a link when
+    its bounding sphere is at least the largest of its spheres' current ``best`` away).
+    Returns False as soon as one drops below ``stop_below`` (``best`` then incomplete)."""
+    for s in range(radii.shape[0]):
+        best[s] = caps[s]
+    for L in range(lk_r.shape[0]):
+        for g in range(gstart.shape[0]):
+            worst = -BIG
+            for idx in range(lk_start[L], lk_start[L + 1]):
+                worst = max(worst, best[order[idx]])
+            if _aabb_point(lk_c[L], glo[g], ghi[g]) - lk_r[L] >= worst:
+                continue
+            for idx in range(lk_start[L], lk_start[L + 1]):
+                s = order[idx]
+                c = centres[s]
+                r = radii[s]
+                if _aabb_point(c, glo[g], ghi[g]) - r >= best[s]:
+                    continue
+                for p in range(gstart[g], gend[g]):
+                    if _aabb_point(c, lo[p], hi[p]) - r >= best[s]:
+                        continue
+                    v = _sdf(kinds[p], data, starts[p], c) - margins[p] - r
+                    if v < best[s]:
+                        best[s] = v
+                        if v < stop_below:
+                            return False
+    return True

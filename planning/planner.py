@@ -20,17 +20,19 @@ the clearance it must keep:
   that below ``intrusion`` (0.5 mm by default): ``d = 2 sqrt(2 r delta - delta^2)``.
 
 Certified motion checks and compiled simplification (the compiled checker,
-:class:`~planning.collision.fast.FastChecker`, only). ``motion_check="certified"`` (the
-default there) answers each motion with
-:meth:`~planning.collision.fast.FastChecker.certified_motion_valid`: the same states as the
-dense check above (so the same guarantee), each either evaluated or certified free by an
-evaluated state's clearance and a bound of how far the robot's cover moves in between
-(conservative advancement); near contact every state is evaluated. ``simplifier="compiled"``
-(the default there) shortens the solution in one compiled call
-(:meth:`~planning.collision.fast.FastChecker.shortcut`: vertex reduction and random
-shortcuts, every new motion certified, seeded from OMPL's stream) instead of OMPL's
-``simplifySolution``, which calls back into Python once per motion. Other checkers keep the
-dense check and OMPL's simplification.
+:class:`~planning.collision.fast.FastChecker`, only). ``motion_check="certified"`` answers
+each motion with :meth:`~planning.collision.fast.FastChecker.certified_motion_valid`: the same
+states as the dense check above (so the same guarantee), each either evaluated or certified
+free by an evaluated state's clearance and a bound of how far the robot's cover moves in
+between (conservative advancement). It evaluates about a third fewer states on the Panda
+corner problems, but each evaluation needs distances (up to 5 cm) where the dense check only
+needs a contact test that box tests mostly settle, so it is slower there and ``auto`` keeps
+the dense check (README, "Arm planning speed"). ``simplifier="compiled"`` (``auto``'s choice
+on the fast checker) shortens the solution in one compiled call
+(:meth:`~planning.collision.fast.FastChecker.shortcut`: vertex reduction and random shortcuts,
+every new segment checked as the planner checks motions, seeded from OMPL's stream) instead
+of OMPL's ``simplifySolution``, which calls back into Python once per motion. Other checkers
+keep the dense check and OMPL's simplification.
 
 State conversion. OMPL hands the callbacks its states; they are copied into numpy buffers
 with one ``serialize`` call each (:func:`state_reader`) and passed to the checker as they are,
@@ -71,8 +73,8 @@ SIMPLIFY_FRACTION = 0.2
 MOTION_CHECKS = ("auto", "certified", "dense")
 SIMPLIFIERS = ("auto", "compiled", "ompl")
 # Compiled shortcutting: random shortcut draws, and draws in a row without gain before it stops.
-SHORTCUT_ATTEMPTS = 200
-SHORTCUT_MAX_FAILURES = 40
+SHORTCUT_ATTEMPTS = 60
+SHORTCUT_MAX_FAILURES = 12
 
 #: Planner name -> ``ompl.geometric`` class, for the planners these bindings offer.
 PLANNERS: dict[str, Any] = {name: getattr(og, name) for name in _CANDIDATES if hasattr(og, name)}
@@ -331,7 +333,8 @@ def plan(robot: RobotLike, checker: Checker, start: Sequence[float], goal: Seque
     seed : int
         OMPL's seed (see the module doc on OMPL's once-per-process seeding).
     simplify : bool
-        Shortcut and smooth the path (OMPL's ``simplifySolution``).
+        Shorten the path: compiled shortcutting on the fast checker, else OMPL's
+        ``simplifySolution`` (shortcuts and smoothing; see ``simplifier``).
     clearance : float, metres
         Distance every checked state keeps from obstacles (0: contact-free only).
     resolution : float, metres, optional
@@ -341,8 +344,8 @@ def plan(robot: RobotLike, checker: Checker, start: Sequence[float], goal: Seque
         Tolerated cut into an obstacle edge between checked states (for the default
         resolution).
     motion_check : {"auto", "certified", "dense"}
-        How motions are checked (module doc): ``auto`` certifies where the checker can
-        (:class:`~planning.collision.fast.FastChecker`), else dense.
+        How motions are checked (module doc): ``auto`` is ``dense``; ``certified`` needs a
+        :class:`~planning.collision.fast.FastChecker`.
     simplifier : {"auto", "compiled", "ompl"}
         ``auto``: compiled shortcutting where the checker offers it, else OMPL's
         ``simplifySolution``.
@@ -398,7 +401,7 @@ def plan(robot: RobotLike, checker: Checker, start: Sequence[float], goal: Seque
     motion_valid = checker.motion_valid
     certified = getattr(checker, "certified_motion_valid", None)
     shortcut = getattr(checker, "shortcut", None)
-    use_certified = motion_check != "dense" and certified is not None and \
+    use_certified = motion_check == "certified" and certified is not None and \
         certified(robot, q_start, q_start, res, clearance) is not None
     if use_certified:
         def motion_valid(robot, a, b, r, c):  # noqa: F811 - the certified check replaces it

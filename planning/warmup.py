@@ -94,6 +94,8 @@ def _checkers(robots: list[Robot]) -> None:
                 valid(qs[0])
                 checker.validity_checker(robot, 0.02)(qs[0])
                 checker.motion_valid(robot, qs[0], qs[1], 0.01)
+                checker.certified_motion_valid(robot, qs[0], qs[1], 0.01)
+                checker.shortcut(robot, qs[:3], 0.01, attempts=2)
                 checker.collide_batch(robot, qs)
                 checker.min_distance_batch(robot, qs)
                 checker.collide_prepared(robot, checker.prepare(robot, qs), 0)

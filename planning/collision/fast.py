@@ -72,6 +72,7 @@ from ..kernels import (
     K_TRIANGLE,
     M_COVER,
     M_GEOMETRY,
+    M_LINKED,
     M_ROBOT,
     M_SELF,
     M_X_OBSTACLE,
@@ -92,11 +93,17 @@ from ..kernels import (
     S_G_LO,
     S_G_MARGINS,
     S_G_STARTS,
+    S_LK_LINKS,
+    S_LK_LOCAL,
+    S_LK_ORDER,
+    S_LK_OUT,
+    S_LK_R,
+    S_LK_START,
     S_X_ANC,
-    S_X_LINKS,
-    S_X_LOCAL,
     S_X_BOUND,
     S_X_DIST,
+    S_X_LINKS,
+    S_X_LOCAL,
     S_X_OUT,
     S_X_PAIR,
     S_X_RADII,
@@ -516,6 +523,8 @@ class FastChecker:
             p.scratch(S_CV_OUTB, (1, len(keep), 3))
             for slot, value in zip(_GEOMETRY_SLOTS, self._geometry):
                 (p.ints if value.dtype.kind == "i" else p.floats)(slot, value)
+            if self.cover == "spheres":
+                _link_groups(p, np.asarray(links)[keep], np.asarray(a).reshape(-1, 3)[keep], np.asarray(r)[keep])
             _certification_points(p, robot, np.asarray(links)[keep], np.asarray(a).reshape(-1, 3)[keep],
                                   None if b is None else np.asarray(b).reshape(-1, 3)[keep])
             program = p.build()
@@ -684,6 +693,31 @@ class FastChecker:
                                                 int(seed) & 0x7FFFFFFF, int(attempts), int(max_failures),
                                                 bool(certified))
         return out, int(motions), int(evaluated)
+
+
+def _link_groups(p: Any, links: np.ndarray, centres: np.ndarray, radii: np.ndarray) -> None:
+    """The sphere cover grouped by link, each group in one bounding sphere (link culling in
+    :func:`planning.kernels.spheres_min_linked`); only for robots with more than one link
+    among their spheres (a single group would be a test more per model group)."""
+    groups = list(dict.fromkeys(links.tolist()))
+    if len(groups) < 2:
+        return
+    order, start, local, rad = [], [0], [], []
+    for li in groups:
+        idx = np.flatnonzero(links == li)
+        c = centres[idx]
+        mid = 0.5 * (c.min(axis=0) + c.max(axis=0))
+        local.append(mid)
+        rad.append(float(np.max(np.linalg.norm(c - mid, axis=1) + radii[idx])) * (1 + 1e-12) + 1e-12)
+        order.extend(idx.tolist())
+        start.append(len(order))
+    p.meta[M_LINKED] = 1
+    p.ints(S_LK_LINKS, groups)
+    p.floats(S_LK_LOCAL, np.array(local).reshape(-1, 3))
+    p.floats(S_LK_R, rad)
+    p.ints(S_LK_START, start)
+    p.ints(S_LK_ORDER, order)
+    p.scratch(S_LK_OUT, (1, len(groups), 3))
 
 
 def _mids(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
