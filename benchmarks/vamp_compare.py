@@ -26,7 +26,8 @@ and simplification run on the same starts and goals; its times are its own (``na
 of the planning and simplification results). Skipped, with the reason, when ``vamp`` cannot
 be imported.
 
-Writes ``-o FILE`` (JSON) and prints a table::
+``--robot sphere:0.05`` plans the sphere robot's problems instead (no VAMP). Writes
+``-o FILE`` (JSON) and prints a table::
 
     .venv/bin/python benchmarks/vamp_compare.py --problems 3 --runs 2 -o out/bench/vamp_compare.json
 """
@@ -202,7 +203,8 @@ def profile(robot: Any, fast: Any, problems: list, seed: int, time_limit: float)
     return out
 
 
-def run(scene_name: str, problems_n: int, runs: int, seed: int, time_limit: float, quiet: bool) -> dict[str, Any]:
+def run(scene_name: str, problems_n: int, runs: int, seed: int, time_limit: float, quiet: bool,
+        robot_spec: str = "panda") -> dict[str, Any]:
     from planning.bench.problems import make_problems
     from planning.bench.results import machine_info
     from planning.bench.scenes import bench_robot, build_representations, load_bench_scene
@@ -213,7 +215,7 @@ def run(scene_name: str, problems_n: int, runs: int, seed: int, time_limit: floa
     load0 = os.getloadavg()
     _say(f"loading {scene_name} and fitting its model ...", quiet)
     scene = load_bench_scene(scene_name, seed)
-    robot = bench_robot("panda", scene)
+    robot = bench_robot(robot_spec, scene)
     checkers = build_representations(scene)
     truth = TruthScene(scene.sim) if scene.sim is not None else None
     problems = make_problems(checkers, robot, problems_n, seed, truth=truth)
@@ -240,10 +242,11 @@ def run(scene_name: str, problems_n: int, runs: int, seed: int, time_limit: floa
                                                             distances=False).valid)
                 records.append(rec)
             _say(f"problem {i + 1}/{len(problems)} run {run_i + 1}/{runs} done", quiet)
-    vamp_result = run_vamp(problems, fast, np.asarray(robot.base), runs, quiet)
+    vamp_result = (run_vamp(problems, fast, np.asarray(robot.base), runs, quiet) if robot_spec == "panda"
+                   else {"skipped": f"VAMP skipped: its robots are arms, not {robot_spec}"})
     _say("profiling main's pipeline ...", quiet)
     prof = profile(robot, fast, problems, seed, time_limit)
-    return {"format": "worldmodel-vamp-compare", "version": 1, "scene": scene_name, "seed": seed,
+    return {"format": "worldmodel-vamp-compare", "version": 1, "scene": scene_name, "robot": robot_spec, "seed": seed,
             "planner": "RRTConnect", "time_limit": time_limit, "machine": machine_info(),
             "load_average": [list(load0), list(os.getloadavg())],
             "problems": [p.to_dict() for p in problems], "records": records, "vamp": vamp_result,
@@ -276,6 +279,7 @@ def summary(res: dict[str, Any]) -> list[dict[str, Any]]:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scene", default="corner")
+    ap.add_argument("--robot", default="panda", help="robot spec (VAMP runs for the Panda only)")
     ap.add_argument("--problems", type=int, default=3)
     ap.add_argument("--runs", type=int, default=2)
     ap.add_argument("--seed", type=int, default=0)
@@ -284,7 +288,7 @@ def main() -> None:
     ap.add_argument("--quiet", action="store_true")
     args = ap.parse_args()
     t0 = time.perf_counter()
-    res = run(args.scene, args.problems, args.runs, args.seed, args.time, args.quiet)
+    res = run(args.scene, args.problems, args.runs, args.seed, args.time, args.quiet, args.robot)
     rows = summary(res)
     res["summary"] = rows
     from worldmodel.atomic import write_text
@@ -293,7 +297,7 @@ def main() -> None:
     out.parent.mkdir(parents=True, exist_ok=True)
     write_text(out, json.dumps(res, indent=1) + "\n")
     base = rows[0]
-    print(f"{args.scene}, Panda, RRTConnect, {len(res['problems'])} problems x {args.runs} runs, "
+    print(f"{args.scene}, {args.robot}, RRTConnect, {len(res['problems'])} problems x {args.runs} runs, "
           f"load average {res['load_average'][0][0]:.1f} -> {res['load_average'][1][0]:.1f}, "
           f"{time.perf_counter() - t0:.0f} s")
     print(f"{'mode':<20} {'solve ms':>9} {'+simplify ms':>13} {'x main':>7} {'success':>8} {'motions':>8} "
