@@ -146,3 +146,43 @@ def test_planner_modes_on_the_fast_checker(rng):
         plan(robot, fast, a, b, motion_check="sometimes")
     with pytest.raises(InputError, match="simplifier"):
         plan(robot, fast, a, b, simplifier="magic")
+
+
+def test_link_culled_sphere_queries_are_exactly_the_plain_ones(rng):
+    """spheres_min_linked and spheres_min_each (link culling) return exactly spheres_min's
+    minimum, over all spheres and per sphere, at caps from contact to unbounded."""
+    from planning.kernels import S_LK_LOCAL, S_LK_ORDER, S_LK_R, S_LK_START, spheres_min, spheres_min_each, \
+        spheres_min_linked
+
+    robot = _robot("panda")
+    fast = FastChecker(_model())
+    fb, ib = fast._program(robot)
+
+    def ints(slot):
+        o, *dims = (int(v) for v in ib[5 * slot:5 * slot + 5])
+        return ib[o:o + int(np.prod(dims))]
+
+    def floats(slot, shape):
+        o, *dims = (int(v) for v in ib[5 * slot:5 * slot + 5])
+        return fb[o:o + int(np.prod(dims))].reshape(shape)
+
+    start, order = ints(S_LK_START), ints(S_LK_ORDER)
+    radius = floats(S_LK_R, (-1,))
+    local = floats(S_LK_LOCAL, (-1, 3))
+    links = robot.link_transforms_batch(robot.random_configurations(rng, 200))
+    idx = fast._moving(robot)
+    centres_local = np.asarray(robot.sphere_centres_local)[idx]
+    radii = np.ascontiguousarray(np.asarray(robot.sphere_radii)[idx])
+    sphere_links = np.asarray(robot.sphere_links)[idx]
+    group_links = [sphere_links[order[start[g]]] for g in range(len(radius))]
+    g = fast._geometry
+    for T in links:
+        c = np.ascontiguousarray(np.einsum("kij,kj->ki", T[sphere_links, :3, :3], centres_local) + T[sphere_links, :3, 3])
+        lc = np.ascontiguousarray(np.einsum("kij,kj->ki", T[group_links, :3, :3], local) + T[group_links, :3, 3])
+        for cap in (0.0, 0.05, np.inf):
+            plain = spheres_min(c, radii, *g, cap, -np.inf)
+            assert spheres_min_linked(c, radii, lc, radius, start, order, *g, cap, -np.inf) == plain
+        each = np.full(len(radii), np.inf)
+        assert spheres_min_each(c, radii, each.copy(), each, lc, radius, start, order, *g, -np.inf)
+        per = [spheres_min(c[k:k + 1], radii[k:k + 1], *g, np.inf, -np.inf) for k in range(len(radii))]
+        np.testing.assert_array_equal(each, per)
