@@ -151,8 +151,15 @@ def test_planner_modes_on_the_fast_checker(rng):
 def test_link_culled_sphere_queries_are_exactly_the_plain_ones(rng):
     """spheres_min_linked and spheres_min_each (link culling) return exactly spheres_min's
     minimum, over all spheres and per sphere, at caps from contact to unbounded."""
-    from planning.kernels import S_LK_LOCAL, S_LK_ORDER, S_LK_R, S_LK_START, spheres_min, spheres_min_each, \
-        spheres_min_linked
+    from planning.kernels import (
+        S_LK_LOCAL,
+        S_LK_ORDER,
+        S_LK_R,
+        S_LK_START,
+        spheres_min,
+        spheres_min_each,
+        spheres_min_linked,
+    )
 
     robot = _robot("panda")
     fast = FastChecker(_model())
