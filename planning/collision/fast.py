@@ -43,6 +43,13 @@ The planner's checks (:meth:`FastChecker.validity_checker`, :meth:`FastChecker.m
 are one compiled call each (:func:`planning.kernels.fused_check`): bounds, the robot's
 kinematics and cover, self-collision and the distances, from a program of flat arrays built
 once per robot; they answer exactly as the chain of robot methods and queries they replace.
+A sphere cover is queried with link culling (:func:`planning.kernels.spheres_min_linked`:
+one bounding sphere per link skips far model groups for all of the link's spheres).
+
+Beyond the protocol: :meth:`FastChecker.certified_motion_valid` (the dense check's verdict by
+conservative advancement, :func:`planning.kernels.certified_check`) and
+:meth:`FastChecker.shortcut` (compiled path shortening, :func:`planning.kernels.shortcut_path`),
+which :func:`planning.planner.plan` uses on this checker.
 """
 
 from __future__ import annotations
