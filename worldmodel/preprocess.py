@@ -522,6 +522,36 @@ class Duplicates:
         return len(self.representative) - len(self.kept)
 
 
+def _exact_groups(p: np.ndarray) -> np.ndarray:
+    """Per row of ``p``: the lowest index of the rows equal to it.
+
+    The rows are sorted by one 64-bit mix of their coordinates' bits (a single-key sort,
+    about three times faster than a lexicographic sort of the three columns, itself
+    several times faster than ``np.unique(axis=0)``); equal rows have equal keys, and
+    a stable sort keeps each run in index order. Should two different rows share a key,
+    the lexicographic sort decides instead."""
+    n = len(p)
+    bits = (p + 0.0).view(np.uint64)  # + 0.0: -0.0 and 0.0 are the same coordinate
+    with np.errstate(over="ignore"):
+        key = (bits[:, 0] * np.uint64(0x9E3779B97F4A7C15) ^ bits[:, 1] * np.uint64(0xC2B2AE3D27D4EB4F)
+               ^ bits[:, 2] * np.uint64(0x165667B19E3779F9))
+    order = np.argsort(key, kind="stable")
+    sk = key[order]
+    same_row = sk[1:] == sk[:-1]
+    at = np.flatnonzero(same_row)  # only rows with equal keys can be equal
+    if not np.all(p[order[at]] == p[order[at + 1]]):  # a collision: sort the rows
+        order = np.lexsort((p[:, 2], p[:, 1], p[:, 0]))
+        sp = p[order]
+        same_row = np.all(sp[1:] == sp[:-1], axis=1)
+    starts = np.ones(n, bool)
+    starts[1:] = ~same_row
+    run = np.cumsum(starts) - 1
+    first_of_run = order[starts]  # both sorts are stable: a run's first is its lowest index
+    group = np.empty(n, np.int64)
+    group[order] = first_of_run[run]
+    return group
+
+
 def find_duplicates(points: np.ndarray, fraction: float = 0.02, k: int = 8, *,
                     near: bool = True) -> Duplicates:
     """Exact and near-duplicate points, grouped with a representative each.
@@ -564,16 +594,9 @@ def find_duplicates(points: np.ndarray, fraction: float = 0.02, k: int = 8, *,
     if n == 0:
         return Duplicates(np.zeros(0, np.int64), np.zeros(0, np.int64), 0)
     # exact copies first: a sort of the rows, whatever their multiplicity
-    # (a lexicographic sort of the rows: several times faster than np.unique(axis=0))
-    order = np.lexsort((p[:, 2], p[:, 1], p[:, 0]))
-    sp = p[order]
-    starts = np.ones(n, bool)
-    starts[1:] = np.any(sp[1:] != sp[:-1], axis=1)
-    run = np.cumsum(starts) - 1
-    first_of_run = order[starts]  # lexsort is stable: a run's first is its lowest index
-    group = np.empty(n, np.int64)
-    group[order] = first_of_run[run]  # per point: the first index of its exact group
-    uniq = np.sort(first_of_run)
+    group = _exact_groups(p)  # per point: the first index of its exact group
+    first = group == np.arange(n)
+    uniq = np.flatnonzero(first)
     exact = n - len(uniq)
     if near and len(uniq) > k:
         from scipy.sparse import coo_matrix
@@ -597,8 +620,12 @@ def find_duplicates(points: np.ndarray, fraction: float = 0.02, k: int = 8, *,
             to_rep = np.empty(n, np.int64)
             to_rep[uniq] = rep[comp]
             group = to_rep[group]
-    kept = np.unique(group)
-    return Duplicates(kept, np.searchsorted(kept, group), int(exact))
+    # every group's representative is its own group (its lowest index): no set operation
+    # (np.unique over every point is the slowest step here)
+    kept = np.flatnonzero(group == np.arange(n))
+    position = np.empty(n, np.int64)
+    position[kept] = np.arange(len(kept))
+    return Duplicates(kept, position[group], int(exact))
 
 
 # ---- scan-line strips --------------------------------------------------------------------

@@ -195,7 +195,7 @@ class RegionDetector:
                 return simple, par, mem
             # what the curved shape gains over the simpler one is a band of a rough
             # surface beside it (a plate's edge on vermiculite), not more of a surface
-            gain = np.setdiff1d(members, mem)
+            gain = np.setdiff1d(members, mem, assume_unique=True)  # local indices, each once
             if size >= 0.5 * len(members) and self._coverage(gain) < self.ctx.min_coverage:
                 return simple, par, mem
         return kind, params, members

@@ -99,11 +99,14 @@ def relabel_by_size(labels: np.ndarray, min_points: int) -> np.ndarray:
     ok = labels >= 0
     if not np.any(ok):
         return out
-    uniq, inv, counts = np.unique(labels[ok], return_inverse=True, return_counts=True)
+    lab = labels[ok]
+    # labels are small non-negative ids here: counting them beats np.unique's sort
+    counts = np.bincount(lab)
+    uniq = np.flatnonzero(counts)
+    counts = counts[uniq]
     order = np.lexsort((uniq, -counts))
-    rank = np.empty(len(uniq), np.int64)
-    rank[order] = np.arange(len(uniq))
-    new = rank[inv.ravel()]
-    new[counts[inv.ravel()] < min_points] = -1
-    out[ok] = new
+    rank = np.full(int(uniq[-1]) + 1, -1, np.int64)
+    rank[uniq[order]] = np.arange(len(uniq))
+    rank[uniq[counts < min_points]] = -1
+    out[ok] = rank[lab]
     return out

@@ -11,6 +11,7 @@ import numpy as np
 
 from ..preprocess import NEIGHBOURS, Neighbourhood, grid_image
 from ..scan import Scan
+from ..sets import isin_sorted, unique_sorted
 
 __all__ = ["FORWARD4", "Topology"]
 
@@ -155,9 +156,9 @@ class Topology:
         def key(k):
             return (k[:, 0] * dims[1] + k[:, 1]) * dims[2] + k[:, 2]
 
-        shell = np.unique(np.concatenate([key(km + np.array(o)) for o in np.ndindex(3, 3, 3)]
-                                         ) - key(np.ones((1, 3), np.int64))[0])
-        return int(np.count_nonzero(np.isin(key(ko), shell)))
+        shell = unique_sorted(np.concatenate([key(km + np.array(o)) for o in np.ndindex(3, 3, 3)]
+                                             ) - key(np.ones((1, 3), np.int64))[0])
+        return int(np.count_nonzero(isin_sorted(key(ko), shell)))
 
     def silhouette(self, members: np.ndarray, origin: np.ndarray, jump: float) -> float:
         """Organized scans: the share of the grid cells within two cells around the points
