@@ -37,12 +37,14 @@ def tolerance_rank(n: int, share: float = SHARE, confidence: float = CONFIDENCE)
     >>> tolerance_rank(1000, 0.999, 0.95)
     1001
     """
-    from scipy.stats import binom
+    # the binomial CDF as scipy.special's bdtr (= scipy.stats.binom.cdf to 1e-10): importing
+    # scipy.stats would cost every ``worldmodel fit`` about 0.5 s of CPU
+    from scipy.special import bdtr
 
     if n <= 0:
         return 1
     r = np.arange(1, n + 1)
-    ok = binom.cdf(r - 1, n, share) >= confidence
+    ok = bdtr(r - 1, n, share) >= confidence
     return int(r[np.argmax(ok)]) if ok.any() else n + 1
 
 

@@ -108,6 +108,18 @@ def merge_shapes(found: list[Found], ctx: Context, rng: np.random.Generator) -> 
     patches split by an occluder, pieces of one pipe). Same-kind pairs need compatible
     parameters; a smaller piece of another kind must already lie on the larger one."""
 
+    # The greedy merge restarts its pair search after every merge: the deterministic test
+    # of a pair of unchanged shapes is remembered (the shapes are kept alive with their
+    # answer, so an id is never reused for another shape while it is remembered).
+    lies: dict[tuple[int, int], tuple[Found, Found, bool]] = {}
+
+    def lies_on(piece: Found, host: Found) -> bool:
+        hit = lies.get((id(piece), id(host)))
+        if hit is None or hit[0] is not piece or hit[1] is not host:
+            hit = (piece, host, _lies_on(piece, host, ctx))
+            lies[(id(piece), id(host))] = hit
+        return hit[2]
+
     def join(a: Found, b: Found) -> Found | None:
         if a.kind is None or b.kind is None:
             return None
@@ -118,8 +130,8 @@ def merge_shapes(found: list[Found], ctx: Context, rng: np.random.Generator) -> 
         else:
             # a piece detected as another kind (a band of a large cylinder found
             # as a sphere) joins a primitive that already runs through it
-            if not _lies_on(b, a, ctx):
-                if not _lies_on(a, b, ctx):
+            if not lies_on(b, a):
+                if not lies_on(a, b):
                     return None
                 a, b = b, a
         union = np.concatenate([a.members, b.members])

@@ -156,8 +156,11 @@ class Topology:
         def key(k):
             return (k[:, 0] * dims[1] + k[:, 1]) * dims[2] + k[:, 2]
 
-        shell = unique_sorted(np.concatenate([key(km + np.array(o)) for o in np.ndindex(3, 3, 3)]
-                                             ) - key(np.ones((1, 3), np.int64))[0])
+        # the members' distinct voxels first (a surface puts several points in each), then
+        # their 27 neighbours: the same shell from a fraction of the keys
+        occupied = unique_sorted(key(km))
+        offsets = key(np.array(list(np.ndindex(3, 3, 3))) - 1)  # keys are linear in the voxel
+        shell = unique_sorted(occupied[:, None] + offsets[None, :])
         return int(np.count_nonzero(isin_sorted(key(ko), shell)))
 
     def silhouette(self, members: np.ndarray, origin: np.ndarray, jump: float) -> float:
