@@ -211,11 +211,34 @@ def boundary_spacing(uv: np.ndarray, polygon: np.ndarray) -> float:
     steps = np.minimum(np.ceil(length / (0.5 * overall)).astype(np.int64), 10_000) + 1
     samples = np.concatenate([a[i] + np.linspace(0.0, 1.0, steps[i], endpoint=False)[:, None] * (b[i] - a[i])
                               for i in range(len(a))])
-    dist, _ = cKDTree(samples).query(uv, k=1, distance_upper_bound=2.0 * overall)
-    band = np.flatnonzero(dist <= 2.0 * overall)
+    band = _near_samples(uv, samples, 2.0 * overall)
     if len(band) < 3:
         return overall
     return float(np.median(tree.query(uv[band], k=2)[0][:, 1]))
+
+
+def _near_samples(uv: np.ndarray, samples: np.ndarray, radius: float) -> np.ndarray:
+    """Indices (ascending) of the points ``uv`` within ``radius`` of some of ``samples``.
+
+    Only points in the cells (of edge ``radius``) next to a sample's cell can be that
+    close, so only they are queried: a large patch's interior, most of its points, is
+    skipped without a tree query."""
+    from scipy.spatial import cKDTree
+
+    from ..sets import isin_sorted, unique_sorted
+
+    lo = np.minimum(uv.min(axis=0), samples.min(axis=0)) - 2.0 * radius
+    cs = np.floor((samples - lo) / radius).astype(np.int64)
+    cu = np.floor((uv - lo) / radius).astype(np.int64)
+    width = int(max(cs[:, 1].max(), cu[:, 1].max())) + 2
+    occupied = unique_sorted(cs[:, 0] * width + cs[:, 1])
+    offsets = np.array([di * width + dj for di in (-1, 0, 1) for dj in (-1, 0, 1)])
+    shell = unique_sorted(occupied[:, None] + offsets[None, :])
+    cand = np.flatnonzero(isin_sorted(cu[:, 0] * width + cu[:, 1], shell))
+    if len(cand) == 0:
+        return cand
+    dist, _ = cKDTree(samples).query(uv[cand], k=1, distance_upper_bound=radius)
+    return cand[dist <= radius]
 
 
 def _signed_area(p: np.ndarray) -> float:
