@@ -522,6 +522,14 @@ class Duplicates:
         return len(self.representative) - len(self.kept)
 
 
+def _row_keys(p: np.ndarray) -> np.ndarray:
+    """One 64-bit key per row of ``p`` (N, 3), equal for equal rows (a multiplicative mix
+    of the coordinates' bits)."""
+    bits = np.ascontiguousarray(p + 0.0).view(np.uint64)  # + 0.0: -0.0 and 0.0 are one coordinate
+    return (bits[:, 0] * np.uint64(0x9E3779B97F4A7C15) ^ bits[:, 1] * np.uint64(0xC2B2AE3D27D4EB4F)
+            ^ bits[:, 2] * np.uint64(0x165667B19E3779F9))
+
+
 def _exact_groups(p: np.ndarray) -> np.ndarray:
     """Per row of ``p``: the lowest index of the rows equal to it.
 
@@ -531,10 +539,7 @@ def _exact_groups(p: np.ndarray) -> np.ndarray:
     a stable sort keeps each run in index order. Should two different rows share a key,
     the lexicographic sort decides instead."""
     n = len(p)
-    bits = (p + 0.0).view(np.uint64)  # + 0.0: -0.0 and 0.0 are the same coordinate
-    with np.errstate(over="ignore"):
-        key = (bits[:, 0] * np.uint64(0x9E3779B97F4A7C15) ^ bits[:, 1] * np.uint64(0xC2B2AE3D27D4EB4F)
-               ^ bits[:, 2] * np.uint64(0x165667B19E3779F9))
+    key = _row_keys(p)
     order = np.argsort(key, kind="stable")
     sk = key[order]
     same_row = sk[1:] == sk[:-1]
