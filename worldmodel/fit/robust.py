@@ -33,7 +33,9 @@ def local_geometry(points: np.ndarray, k: int = 12) -> tuple[np.ndarray, np.ndar
     idx = neighbourhoods(points, k)
     nb = points[idx]
     c = nb.mean(axis=1)
-    cov = np.einsum("nki,nkj->nij", nb - c[:, None], nb - c[:, None]) / idx.shape[1]
+    d = nb - c[:, None]
+    # batched matrix products: several times faster than einsum on (N, k, 3) stacks
+    cov = np.matmul(d.transpose(0, 2, 1), d) / idx.shape[1]
     lam, vec = np.linalg.eigh(cov)
     normals = vec[:, :, 0]
     thick = np.sqrt(np.maximum(lam[:, 0], 0.0))
@@ -238,17 +240,19 @@ def noise_level(points: np.ndarray, k: int = 20) -> float:
     nb = np.concatenate([points[:, None, :], points[idx]], axis=1)
     c = nb.mean(axis=1, keepdims=True)
     d = nb - c
-    _, vec = np.linalg.eigh(np.einsum("nki,nkj->nij", d, d))
-    local = np.einsum("nki,nij->nkj", d, vec)
+    # batched matrix products (matmul): several times faster than the same einsums here
+    _, vec = np.linalg.eigh(np.matmul(d.transpose(0, 2, 1), d))
+    local = np.matmul(d, vec)
     u, v, h = local[:, :, 2], local[:, :, 1], local[:, :, 0]
     a = np.stack([u * u, u * v, v * v, u, v, np.ones_like(u)], axis=2)
-    ata = np.einsum("nki,nkj->nij", a, a) + 1e-12 * np.eye(6)
-    atb = np.einsum("nki,nk->ni", a, h)
+    at = a.transpose(0, 2, 1)
+    ata = np.matmul(at, a) + 1e-12 * np.eye(6)
+    atb = np.matmul(at, h[:, :, None])[:, :, 0]
     try:
         coef = np.linalg.solve(ata, atb[:, :, None])[:, :, 0]
     except np.linalg.LinAlgError:
         return 0.0
-    res = h - np.einsum("nki,ni->nk", a, coef)
+    res = h - np.matmul(a, coef[:, :, None])[:, :, 0]
     dof = max(k + 1 - 6, 1)
     var = np.sum(res * res, axis=1) / dof
     median_ratio = (1 - 2 / (9 * dof)) ** 3
