@@ -11,9 +11,12 @@ points the previous planes left. On simulated scenes the point labels are compar
 ground truth (adjusted Rand index, share of primitive points within 1 cm of their
 primitive).
 
-Usage: ``python benchmarks/segmentation.py [OUT_DIR] [--repeats N] [--sizes 1000000,5000000]``
-(default ``out/benchmarks/segmentation/``); writes ``segmentation.json`` and
-``segmentation.png`` there and prints a table. Times are medians over ``--repeats`` runs.
+Usage: ``python benchmarks/segmentation.py [OUT_DIR] [--repeats N] [--sizes 1000000,5000000]
+[--only mug,corner] [--side-by-side N]`` (default ``out/benchmarks/segmentation/``); writes
+``segmentation.json`` and ``segmentation.png`` there and prints a table. Times are medians
+over ``--repeats`` runs. With Open3D, the mug is also segmented in one process against
+Open3D's five planes, the two alternated ``--side-by-side`` times (default 5) after one
+warm-up each, so that both see the same load (wall and CPU time of all threads).
 Open3D (``pip install open3d-cpu libusb-package``, the ``bench`` extra) is optional: without
 it only our side is measured.
 """
@@ -83,6 +86,60 @@ t2 = time.perf_counter()
 print(json.dumps({"seconds": t2 - t0, "segment_seconds": t2 - t1, "points": len(pcd.points),
                   "planes": planes, "peak_mb": peak_mb()}))
 """
+
+
+# In one child: our in-process segmentation of a scan (loaded once) and Open3D's five
+# planes on the same file, warmed once each and then alternated, so that both see the same
+# load; wall and CPU time (all threads) of every run, and whether the mug was found.
+_SIDE_BY_SIDE = r"""
+import json, statistics, sys, time
+import numpy as np
+import open3d as o3d
+from worldmodel.io import load_scan
+from worldmodel.progress import set_quiet
+from worldmodel.segment import segment_scan
+set_quiet(True)
+path, repeats = sys.argv[1], int(sys.argv[2])
+scan = load_scan(path)
+pcd = o3d.io.read_point_cloud(path, remove_nan_points=True, remove_infinite_points=True)
+def ours():
+    return segment_scan(scan, seed=0)
+def planes():
+    o3d.utility.random.seed(0)
+    rest = pcd
+    for _ in range(5):
+        model, inliers = rest.segment_plane(distance_threshold=0.01, ransac_n=3, num_iterations=1000)
+        rest = rest.select_by_index(inliers, invert=True)
+def timed(f):
+    w, c = time.perf_counter(), time.process_time()
+    out = f()
+    return time.perf_counter() - w, time.process_time() - c, out
+seg = ours(); planes()
+runs = {"ours": [], "open3d": []}
+for _ in range(repeats):
+    w, c, seg = timed(ours)
+    runs["ours"].append((w, c))
+    w, c, _ = timed(planes)
+    runs["open3d"].append((w, c))
+shapes = seg.shapes.values()
+table = max((s for s in shapes if s.kind == "plane"), key=lambda s: s.inliers)
+mug = [s for s in shapes if s.kind == "cylinder" and 0.035 <= s.params[6] <= 0.05
+       and abs(s.params[3:6] @ table.params[:3]) > 0.98]
+med = {k: {"wall": statistics.median(r[0] for r in v), "cpu": statistics.median(r[1] for r in v)}
+       for k, v in runs.items()}
+print(json.dumps({"repeats": repeats, "median": med, "runs": runs,
+                  "mug_radius": round(float(max(mug, key=lambda s: s.inliers).params[6]), 4) if mug else None,
+                  "kinds": sorted(str(k) for k in seg.kinds.values())}))
+"""
+
+
+def _side_by_side(scan_path: Path, repeats: int, env3d: dict) -> dict:
+    """Our in-process segmentation against Open3D's five planes, alternated in one process."""
+    r = _run(_SIDE_BY_SIDE, [str(scan_path), str(repeats)], env3d)
+    r["ratio_wall"] = round(r["median"]["ours"]["wall"] / r["median"]["open3d"]["wall"], 3)
+    r["ratio_cpu"] = round(r["median"]["ours"]["cpu"] / r["median"]["open3d"]["cpu"], 3)
+    r["load_average"] = [round(v, 2) for v in os.getloadavg()]
+    return r
 
 
 def _open3d_env(tmp: Path) -> dict | None:
@@ -202,6 +259,10 @@ def main() -> None:
     ap.add_argument("out", nargs="?", default="out/benchmarks/segmentation")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--sizes", default="1000000,5000000", help="rays of the large synthetic scans")
+    ap.add_argument("--only", default=None, help="comma-separated cases to run (default: all)")
+    ap.add_argument("--side-by-side", type=int, default=5, metavar="N",
+                    help="in-process segmentation of the mug against Open3D's five planes, "
+                         "alternated N times in one process (0: skip; needs Open3D)")
     args = ap.parse_args()
     from fixtures.scenes import load_scene
 
@@ -216,6 +277,18 @@ def main() -> None:
         for size in [int(s) for s in args.sizes.split(",") if s]:
             label = f"corner_{size // 1_000_000}M" if size >= 1_000_000 else f"corner_{size}"
             specs.append((label, "corner", {"rays": size}))
+        if args.only:
+            keep = set(args.only.split(","))
+            specs = [s for s in specs if s[0] in keep]
+        side = None
+        if env3d is not None and args.side_by_side > 0:
+            side = _side_by_side(Path(fixtures.MUG_SCAN), args.side_by_side, env3d)
+            m = side["median"]
+            print(f"mug in-process, median of {side['repeats']} alternated: segmentation "
+                  f"{m['ours']['wall']:.3f} s wall {m['ours']['cpu']:.3f} s CPU | Open3D five planes "
+                  f"{m['open3d']['wall']:.3f} s wall {m['open3d']['cpu']:.3f} s CPU | ratio "
+                  f"{side['ratio_wall']:.2f} wall {side['ratio_cpu']:.2f} CPU | mug radius "
+                  f"{side['mug_radius']} | load {side['load_average']}", flush=True)
         for name, scene, overrides in specs:
             sim = None
             path = fixtures.MUG_SCAN
@@ -236,7 +309,7 @@ def main() -> None:
     result = {
         "format": "worldmodel-bench-segmentation", "version": 1, "repeats": args.repeats,
         "machine": {"python": platform.python_version(), "platform": platform.platform(), "cpus": os.cpu_count()},
-        "open3d": env3d is not None, "cases": rows,
+        "open3d": env3d is not None, "cases": rows, "mug_in_process": side,
     }
     write_text(out_dir / "segmentation.json", json.dumps(result, indent=1) + "\n")
     _plot(rows, out_dir / "segmentation.png")
