@@ -101,3 +101,37 @@ def test_region_ids_by_size_match_the_unique_definition(seed):
     for min_points in (1, 30, 60):
         assert np.array_equal(relabel_by_size(labels, min_points), _reference_relabel(labels, min_points))
     assert np.all(relabel_by_size(np.full(5, -1), 1) == -1)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_voxel_components_dense_and_sparse_number_alike(seed):
+    from worldmodel.segment import topology as topo_mod
+
+    rng = np.random.default_rng(seed)
+    # a tilted plate with a cut through it and five specks off it: several components,
+    # numbered by their first voxel in raster order
+    uv = rng.random((1500, 2))
+    uv = uv[(uv[:, 0] < 0.4) | (uv[:, 0] > 0.5)]
+    rot = np.linalg.qr(rng.normal(size=(3, 3)))[0]
+    plate = np.column_stack([uv, 0.002 * rng.random(len(uv))])
+    specks = np.column_stack([rng.random((5, 2)), np.full(5, 0.2)])  # five cells off the plate
+    pts = np.vstack([plate, specks]) @ rot.T
+    cell = 0.04
+    dense = topo_mod._voxel_components(pts, cell)
+    key3 = np.floor((pts - pts.min(axis=0)) / cell).astype(np.int64) + 1
+    assert np.prod(key3.max(axis=0) + 2) <= 32 * len(pts)  # the dense image was labelled
+    sparse = topo_mod._sparse_voxel_components(key3, key3.max(axis=0) + 2)
+    assert np.array_equal(dense, sparse)
+    assert dense.max() + 1 >= 3  # the cut and the specks separate
+    # brute force: points in 26-adjacent voxels chain into one component
+    from scipy.sparse.csgraph import connected_components
+
+    adj = np.all(np.abs(key3[:, None, :] - key3[None, :, :]) <= 1, axis=2)
+    n, comp = connected_components(adj, directed=False)  # numbered by their first point
+
+    def by_first_point(lab):
+        _, first, inv = np.unique(lab, return_index=True, return_inverse=True)
+        return np.argsort(np.argsort(first))[inv.ravel()]
+
+    assert n == dense.max() + 1
+    assert np.array_equal(by_first_point(comp), by_first_point(dense))
