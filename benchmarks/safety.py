@@ -85,6 +85,10 @@ def measure(name: str, radius: float, n: int, seed: int) -> dict:
            "points_outside_not_dropped": int(outside.sum()) - int(cov.get("isolated_outliers", 0)),
            "max_support_ratio": sup.get("max_ratio"), "support_changes": sup.get("changed"),
            "boxes": model.stats.get("boxes", {}), "raw_triangles": int(len(f))}
+    stages = breakdown_stages(model)
+    from scipy.spatial import cKDTree
+
+    tree = cKDTree(scan.points)
     for set_name, qs in zip(("near", "away"), queries(scan.points, n, seed, radius)):
         r = raw.collide_batch(robot, qs)
         for label, c in (("model", fast), ("bare", bare)):
@@ -92,6 +96,73 @@ def measure(name: str, radius: float, n: int, seed: int) -> dict:
             out[f"{set_name}_{label}_missed"] = float(np.mean(r & ~m))
             out[f"{set_name}_{label}_over"] = float(np.mean(m & ~r))
         out[f"{set_name}_raw_collides"] = float(np.mean(r))
+        m = fast.collide_batch(robot, qs)
+        over = m & ~r
+        seen = seen_free(scan.points, scan.viewpoint[:3], qs[:, :3])
+        out[f"{set_name}_seen"] = float(np.mean(seen))
+        # the judgement-call measure beside the issue's: over-conservative only where the
+        # sensor saw the sphere's centre (its line of sight reached it through free space)
+        out[f"{set_name}_model_over_seen"] = float(np.mean(over & seen))
+        holds_point = tree.query(qs[:, :3], k=1)[0] < radius
+        out[f"{set_name}_over_holds_point"] = float(np.mean(over & holds_point))
+        out[f"{set_name}_over_by_stage"] = attribute(stages, robot, qs, over)
+    return out
+
+
+#: Stages of the conservative model, in build order; a query's over-conservatism is charged
+#: to the first stage whose obstacle set (cumulative) makes it collide.
+STAGES = ("fitted solids", "margin band", "boxes from faces", "residual boxes", "residual inflation")
+
+
+def breakdown_stages(model) -> list[list]:
+    """The cumulative primitive lists of :data:`STAGES` (margins 0 where a stage adds them)."""
+    import dataclasses
+
+    face_boxes = {int(k) for k in model.stats.get("boxes", {})}
+    fits = [p for p in model.primitives if p.source != "residual" and p.id not in face_boxes]
+    faces = [p for p in model.primitives if p.id in face_boxes]
+    res = [p for p in model.primitives if p.source == "residual"]
+
+    def bare(ps):
+        return [dataclasses.replace(p, margin=0.0) for p in ps]
+
+    return [bare(fits), fits, fits + faces, fits + faces + bare(res), fits + faces + res]
+
+
+def attribute(stages: list[list], robot, qs: np.ndarray, over: np.ndarray) -> dict:
+    """Share of the queries whose over-conservatism each stage first causes."""
+    from planning.collision import FastChecker
+
+    out, before = {}, np.zeros(len(qs), bool)
+    for name, prims in zip(STAGES, stages):
+        hit = FastChecker(prims).collide_batch(robot, qs) if prims else np.zeros(len(qs), bool)
+        out[name] = float(np.mean(over & hit & ~before))
+        before |= hit
+    return out
+
+
+def seen_free(points: np.ndarray, viewpoint: np.ndarray, centres: np.ndarray, spacings: float = 2.0) -> np.ndarray:
+    """(M,) bool: the sensor's line of sight to each centre passes no scan point before it
+    (no point within ``spacings`` median angular spacings of its direction is nearer the
+    sensor): space the scanner saw, as opposed to space behind seen surfaces (unknown)."""
+    from scipy.spatial import cKDTree
+
+    vp = np.asarray(viewpoint, dtype=np.float64)
+    rel = points - vp
+    rng = np.linalg.norm(rel, axis=1)
+    ok = rng > 0
+    u, rng = rel[ok] / rng[ok, None], rng[ok]
+    tree = cKDTree(u)
+    d, _ = tree.query(u[:: max(1, len(u) // 20000)], k=2)
+    nz = d[:, 1][d[:, 1] > 0]
+    tol = spacings * float(np.median(nz)) if len(nz) else 1e-3
+    crel = centres - vp
+    cr = np.linalg.norm(crel, axis=1)
+    cu = crel / np.maximum(cr, 1e-12)[:, None]
+    out = np.ones(len(centres), bool)
+    for i, lst in enumerate(tree.query_ball_point(cu, tol)):
+        if lst and rng[lst].min() < cr[i]:
+            out[i] = False
     return out
 
 

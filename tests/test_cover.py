@@ -128,3 +128,50 @@ def test_residual_obstacles_round_trip_and_reach_every_consumer(tmp_path):
         assert checker.collide(robot, q)
     for checker in (FastChecker(back, residual=False), model_scene(back, residual=False)):
         assert not checker.collide(robot, q)
+
+
+def test_fast_coverage_test_agrees_with_brute_force(rng):
+    """covered() (largest piece first, covered points skipped, plane-foot shortcut on
+    polytopes) answers as the exact distance of every point to every piece does: a clipped
+    cylinder's hull, a bounded plane's prism, a box, a sphere; and the polytope distance
+    equals the exact distance to its triangles."""
+    from worldmodel.primitives import Box, Cylinder
+    from worldmodel.solids import covered, piece_distance, triangles_distance
+
+    cyl = Cylinder(id=0, margin=0.004, center=[0, 0, 0.3], axis=[0, 0, 1], radius=0.15, height=0.4,
+                   clip=np.array([[1.0, 0, 0, 0.05]]))
+    square = np.array([[-0.5, -0.5, 0], [0.5, -0.5, 0], [0.5, 0.5, 0], [-0.5, 0.5, 0]])
+    plane = Plane(id=1, margin=0.006, normal=[0, 0, 1], offset=0.0, polygon=square)
+    box = Box(id=2, margin=0.003, center=[0.3, 0.3, 0.1], size=[0.1, 0.2, 0.05])
+    ball = Sphere(id=3, margin=0.002, center=[-0.3, 0.2, 0.15], radius=0.08)
+    pieces = model_pieces([cyl, plane, box, ball])
+    assert any(p.kind == "polytope" for p in pieces)
+    pts = rng.uniform([-0.6, -0.6, -0.1], [0.6, 0.6, 0.6], (5000, 3))
+    brute = np.min([piece_distance(p, pts) - p.margin for p in pieces], axis=0)
+    # points within 1 mm of the boundary make the comparison sharp at the margin
+    pts = np.vstack([pts, pts[np.abs(brute) < 0.05][:1500] * (1 + 1e-3 * rng.standard_normal((1, 1)))])
+    brute = np.min([piece_distance(p, pts) - p.margin for p in pieces], axis=0)
+    fast = covered(pieces, pts)
+    assert np.array_equal(fast, brute <= 0) and 100 < fast.sum() < len(pts) - 100
+    hull = next(p for p in pieces if p.kind == "polytope")
+    d = piece_distance(hull, pts)
+    v, f = hull.params["vertices"], hull.params["faces"]
+    out = d > 0
+    assert np.allclose(d[out], triangles_distance(pts[out], v[f]), atol=1e-12)
+
+
+def test_neighbour_distances_where_asked_equal_the_full_ones(rng):
+    from worldmodel.cover import median_angular_spacing, neighbour_index
+
+    pts = np.vstack([rng.uniform(0, 1, (3000, 3)), np.zeros((3, 3))])
+    pts = np.vstack([pts, pts[:500]])  # repeated points: the second *distinct* neighbour
+    full = second_neighbour_distance(pts)
+    at = rng.choice(len(pts), 700, replace=False)
+    assert np.array_equal(second_neighbour_distance(pts, tree=neighbour_index(pts), at=at), full[at])
+    # brute force on a few points
+    for i in at[:20]:
+        d = np.unique(np.linalg.norm(np.unique(pts, axis=0) - pts[i], axis=1))
+        assert full[i] == pytest.approx(d[d > 0][1])
+    # the strided sample's median is the full median within 2 % (uniform cloud)
+    ratio = full / np.maximum(np.linalg.norm(pts, axis=1), 1e-3)
+    assert median_angular_spacing(pts, sample=1000) == pytest.approx(np.median(ratio), rel=0.05)

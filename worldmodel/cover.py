@@ -33,7 +33,8 @@ import numpy as np
 
 from .primitives import Box, Primitive
 
-__all__ = ["ISOLATION_FACTOR", "CoverResult", "cover_points", "isolated_outliers", "residual_boxes",
+__all__ = ["ISOLATION_FACTOR", "CoverResult", "cover_points", "isolated_outliers", "median_angular_spacing",
+           "neighbour_index", "residual_boxes",
            "second_neighbour_distance", "typical_spacing"]
 
 #: A point is isolated when its second-nearest neighbour is farther than this many times the
@@ -92,27 +93,93 @@ def _ranges(points: np.ndarray, origin: np.ndarray) -> np.ndarray:
     return np.maximum(r, 1e-3 * max(scale, 1e-12))
 
 
-def second_neighbour_distance(points: np.ndarray, tree=None) -> np.ndarray:
-    """(N,) distance from each point to its second-nearest *distinct* other point, metres."""
+def _distinct(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(distinct rows, index of each point's row): np.unique(axis=0) by one lexsort."""
+    if len(points) == 0:
+        return points.reshape(0, 3), np.zeros(0, dtype=np.int64)
+    order = np.lexsort(points.T[::-1])
+    s = points[order]
+    new = np.empty(len(s), dtype=bool)
+    new[0] = True
+    np.any(s[1:] != s[:-1], axis=1, out=new[1:])
+    inverse = np.empty(len(s), dtype=np.int64)
+    inverse[order] = np.cumsum(new) - 1
+    return s[new], inverse
+
+
+def second_neighbour_distance(points: np.ndarray, tree=None, at: np.ndarray | None = None) -> np.ndarray:
+    """Distance from each point to its second-nearest *distinct* other point, metres.
+
+    Parameters
+    ----------
+    points : (N, 3) float64, metres
+    tree : tuple, optional
+        :func:`neighbour_index` of ``points``, when already built.
+    at : (M,) int, optional
+        Only these points' distances (the others are not computed).
+
+    Returns
+    -------
+    (N,) float64, or (M,) with ``at``; ``inf`` when there are fewer than 3 distinct points.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> pts = np.array([[0, 0, 0], [0, 0, 0], [1, 0, 0], [3, 0, 0]], float)
+    >>> second_neighbour_distance(pts).tolist()
+    [3.0, 3.0, 2.0, 3.0]
+    """
     from scipy.spatial import cKDTree
 
-    pts = np.asarray(points, dtype=np.float64)
-    uniq, inverse = np.unique(pts, axis=0, return_inverse=True)
-    inverse = inverse.ravel()
-    if len(uniq) < 3:
-        return np.full(len(pts), np.inf)
-    t = cKDTree(uniq)
-    d, _ = t.query(uniq, k=3)
-    return d[inverse, 2]
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    if isinstance(tree, tuple):  # (distinct rows, inverse, their k-d tree) from a previous call
+        uniq, inverse, kd = tree
+    else:
+        uniq, inverse = _distinct(pts)
+        kd = cKDTree(uniq) if len(uniq) >= 3 else None
+    rows = inverse if at is None else inverse[np.asarray(at, dtype=np.int64)]
+    if kd is None:
+        return np.full(len(rows), np.inf)
+    want, back = np.unique(rows, return_inverse=True)
+    d, _ = kd.query(uniq[want], k=3)
+    return d[back.ravel(), 2]
 
 
-def typical_spacing(points: np.ndarray, viewpoint: np.ndarray | None, d2: np.ndarray) -> np.ndarray:
+def neighbour_index(points: np.ndarray) -> tuple:
+    """What :func:`second_neighbour_distance` builds (distinct rows, inverse, k-d tree), to
+    pass as its ``tree`` when asking the same points twice."""
+    from scipy.spatial import cKDTree
+
+    uniq, inverse = _distinct(np.asarray(points, dtype=np.float64).reshape(-1, 3))
+    return uniq, inverse, (cKDTree(uniq) if len(uniq) >= 3 else None)
+
+
+def median_angular_spacing(points: np.ndarray, viewpoint: np.ndarray | None = None, sample: int = 20_000,
+                           tree: tuple | None = None) -> float:
+    """The scan's median of (second-neighbour distance / range from the sensor), over an
+    evenly strided sample of ``sample`` points (a median needs no more)."""
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    if len(pts) == 0:
+        return np.inf
+    at = np.arange(0, len(pts), max(1, len(pts) // sample))
+    d2 = second_neighbour_distance(pts, tree=tree, at=at)
+    origin = np.zeros(3) if viewpoint is None else np.asarray(viewpoint, dtype=np.float64)[:3]
+    ratio = d2 / _ranges(pts, origin)[at]
+    finite = np.isfinite(ratio)
+    return float(np.median(ratio[finite])) if finite.any() else np.inf
+
+
+def typical_spacing(points: np.ndarray, viewpoint: np.ndarray | None, d2: np.ndarray | None,
+                    angular: float | None = None) -> np.ndarray:
     """(N,) the scan's median angular spacing (second-neighbour distance / range) times each
-    point's range from the sensor: the spacing of a surface seen face-on at that range."""
+    point's range from the sensor: the spacing of a surface seen face-on at that range.
+    ``angular`` gives that median when already known (:func:`median_angular_spacing`);
+    otherwise it is taken over ``d2``."""
     origin = np.zeros(3) if viewpoint is None else np.asarray(viewpoint, dtype=np.float64)[:3]
     r = _ranges(points, origin)
-    finite = np.isfinite(d2)
-    angular = float(np.median(d2[finite] / r[finite])) if finite.any() else np.inf
+    if angular is None:
+        finite = np.isfinite(d2)
+        angular = float(np.median(d2[finite] / r[finite])) if finite.any() else np.inf
     return angular * r
 
 
@@ -290,12 +357,19 @@ def cover_points(points: np.ndarray, fitted: list[Primitive], first_id: int,
     uncovered = ~inside
     if not uncovered.any():
         return CoverResult([], uncovered, np.zeros(len(pts), bool), time.perf_counter() - t0)
-    d2 = second_neighbour_distance(pts)
-    outliers = isolated_outliers(pts, uncovered, viewpoint, d2=d2)
-    keep = uncovered & ~outliers
+    # neighbour distances only where they are needed: at the uncovered points, and on a
+    # sample for the scan's median angular spacing
+    at = np.flatnonzero(uncovered)
+    index = neighbour_index(pts)
+    d2 = second_neighbour_distance(pts, tree=index, at=at)
+    spacing = typical_spacing(pts[at], viewpoint, None, angular=median_angular_spacing(pts, viewpoint, tree=index))
+    outliers = np.zeros(len(pts), dtype=bool)
+    if np.isfinite(d2).any():
+        outliers[at] = d2 > ISOLATION_FACTOR * spacing
+    keep = ~outliers[at]
     # cell sizes and margins from the spacing a surface at that range is sampled at, not
     # the (larger) spacing of sparse points themselves
-    typical = np.minimum(d2, typical_spacing(pts, viewpoint, d2))
+    typical = np.minimum(d2, spacing)
     reach = np.minimum(d2, REACH_SPACINGS * typical)
-    obstacles = residual_boxes(pts[keep], typical[keep], first_id=first_id, reach=reach[keep])
+    obstacles = residual_boxes(pts[at[keep]], typical[keep], first_id=first_id, reach=reach[keep])
     return CoverResult(obstacles, uncovered, outliers, time.perf_counter() - t0)

@@ -124,6 +124,15 @@ def piece_distance(piece: Piece, points: np.ndarray, within: float = np.inf) -> 
             far = (worst > 0) & (worst <= within)
         else:
             far = np.ones(len(p), bool)
+        if k != "mesh" and np.any(far):
+            # the nearest point is usually the foot of the perpendicular on the farthest
+            # face plane: when that foot lies in the solid, the plane distance is exact and
+            # only the rest (near edges and vertices) needs the triangles
+            top = np.argmax(p[far] @ n.T - np.einsum("ij,ij->i", n, a), axis=1)
+            foot = p[far] - out[far, None] * n[top]
+            slack = 1e-9 * max(float(np.abs(v).max(initial=0.0)), 1.0)
+            on = (foot @ n.T - np.einsum("ij,ij->i", n, a)).max(axis=1) <= slack
+            far[np.flatnonzero(far)[on]] = False
         if np.any(far):
             out[far] = triangles_distance(p[far], v[f], within=within)
         return out
@@ -265,5 +274,33 @@ def pieces_distance(pieces: list[Piece], points: np.ndarray, cap: float = np.inf
 
 
 def covered(pieces: list[Piece], points: np.ndarray, tol: float = 0.0) -> np.ndarray:
-    """(N,) bool: the point lies in some piece's solid inflated by its margin (+ ``tol``)."""
-    return pieces_distance(pieces, points, cap=max(tol, 0.0) + 1e-12) <= tol
+    """(N,) bool: the point lies in some piece's solid inflated by its margin (+ ``tol``).
+
+    The same answer as ``pieces_distance(pieces, points, cap) <= tol``, faster: a point
+    some piece holds is not tested against the others, and the pieces go largest first
+    (a scan's big planes hold most of its points).
+
+    Examples
+    --------
+    >>> from worldmodel.pieces import model_pieces
+    >>> from worldmodel.primitives import Box
+    >>> pieces = model_pieces([Box(id=0, center=[0, 0, 0], size=[2, 2, 2], margin=0.5)])
+    >>> covered(pieces, np.array([[1.4, 0, 0], [1.6, 0, 0]])).tolist()
+    [True, False]
+    """
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    cap = max(tol, 0.0) + 1e-12
+    out = np.zeros(len(p), dtype=bool)
+    boxes = [_piece_box(piece) for piece in pieces]
+    volume = [float(np.prod(np.minimum(hi - lo, 1e9))) for lo, hi in boxes]
+    for i in np.argsort(volume, kind="stable")[::-1]:
+        piece, (lo, hi) = pieces[i], boxes[i]
+        grow = piece.margin + cap
+        todo = np.flatnonzero(~out)
+        if len(todo) == 0:
+            break
+        q = p[todo]
+        idx = todo[np.all((q >= lo - grow) & (q <= hi + grow), axis=1)]
+        if len(idx):
+            out[idx] = piece_distance(piece, p[idx], within=grow) - piece.margin <= tol
+    return out
