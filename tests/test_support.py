@@ -92,3 +92,20 @@ def test_build_reports_support_ratios_within_the_bound(scene):
         mine = np.isin(ids, boxes[str(p.id)]) if str(p.id) in boxes else ids == p.id  # a box: its faces' points
         assert support_ratio(p, sim.scan.points[mine]) <= MAX_SUPPORT_RATIO + 0.01
     assert sup["max_ratio"] <= MAX_SUPPORT_RATIO + 0.01
+
+
+def test_trimmed_solid_of_a_small_patch_stays_within_twice_its_points(rng):
+    """A few-centimetre patch of a 15 cm pipe (the real scans' trimmed cylinders: 1-2 cm
+    thin axes, where the 1 mm clip slack once pushed the ratio to 2.08): the trimmed solid
+    is at most twice the points' extent along every axis."""
+    for seed in range(5):
+        g = np.random.default_rng(seed)
+        n, r = 200, 0.15
+        a = g.uniform(np.pi - 0.42, np.pi + 0.42, n)  # 13 mm deep seen from -x
+        z = g.uniform(0, 0.04, n)
+        pts = np.column_stack([r * np.cos(a), r * np.sin(a), z]) + g.normal(0, 0.0005, (n, 3))
+        cyl = Cylinder(id=2, inliers=n, rms=0.0005, center=[0, 0, 0.2], axis=[0, 0, 1.0], radius=r, height=0.4)
+        out, ratio, action = supported_primitive(cyl, pts, viewpoint=np.array([-2.0, 0, 0.0]))
+        assert action == "trimmed" and ratio == support_ratio(out, pts)
+        # worst over the 5 seeds: 1.958 (before the fix: 2.027 with seed 0)
+        assert ratio <= MAX_SUPPORT_RATIO

@@ -147,10 +147,11 @@ def _trimmed(prim: Primitive, points: np.ndarray, viewpoint: np.ndarray | None =
     dist = np.linalg.norm(away)
     # an axis within 60 degrees of the line of sight has a hidden side
     side = np.where(np.abs(away) > 0.5 * dist, np.sign(away), 0.0) if dist > 0 else np.zeros(3)
-    # a little slack on the sensor's side too: no inlier lies exactly on a clip plane
-    slack = np.maximum(0.02 * ext, 1e-3)
-    lo = lo - np.where(side < 0, ext, np.where(side > 0, slack, ext / 2))
-    hi = hi + np.where(side > 0, ext, np.where(side < 0, slack, ext / 2))
+    # a little slack on the sensor's side too: no inlier lies exactly on a clip plane; it
+    # comes off the hidden side's growth, so the box is still at most twice the extent
+    slack = np.minimum(np.maximum(0.02 * ext, 1e-3), 0.1 * ext)
+    lo = lo - np.where(side < 0, ext - slack, np.where(side > 0, slack, ext / 2))
+    hi = hi + np.where(side > 0, ext - slack, np.where(side < 0, slack, ext / 2))
     clip = []
     for j in range(3):
         u = axes[:, j]
