@@ -13,7 +13,13 @@ For each scan (a file, or a fixture scene name): build the model (timed), then
   points (or touches them) and half farther, uniformly in the scan's bounding box (as
   ``worldmodel bench`` samples its near and free sets): the share where
   the raw mesh collides and the model is free (missed), and where the model collides and the
-  raw mesh is free (over-conservative), for the default conservative model and the bare fits.
+  raw mesh is free (over-conservative), for the default conservative model and the bare fits;
+- where the over-conservatism comes from: each such query is charged to the first of the
+  build's stages (:data:`STAGES`, cumulative obstacle sets: the bare fitted solids, their
+  certified margins, the boxes from faces, the residual boxes, their inflation) that blocks
+  it; and the share of it in space the sensor saw (:func:`seen_free`: the line of sight to
+  the sphere's centre passes no scan point), beside the issue's definition, which also counts
+  space behind seen surfaces (unknown, where the raw mesh is hollow).
 
 Writes ``safety.json`` and prints a Markdown table.
 """
@@ -192,6 +198,17 @@ def main(argv=None) -> int:
               f"({r['near_bare_missed']:.1%} / {r['away_bare_missed']:.1%}) "
               f"| {r['near_model_over']:.1%} / {r['away_model_over']:.1%} "
               f"({r['near_bare_over']:.1%} / {r['away_bare_over']:.1%}) |")
+    print()
+    print("Over-conservative near / away, by the stage that first blocks the query (cumulative: "
+          + ", ".join(STAGES) + "), and only where the sensor saw the sphere's centre:")
+    print()
+    print("| scan | " + " | ".join(STAGES) + " | total | in seen space |")
+    print("| --- |" + " ---: |" * (len(STAGES) + 2))
+    for r in rows:
+        cells = [f"{r['near_over_by_stage'][k]:.1%} / {r['away_over_by_stage'][k]:.1%}" for k in STAGES]
+        print(f"| {os.path.basename(r['scan'])} | " + " | ".join(cells)
+              + f" | {r['near_model_over']:.1%} / {r['away_model_over']:.1%}"
+              f" | {r['near_model_over_seen']:.1%} / {r['away_model_over_seen']:.1%} |")
     return 0
 
 
