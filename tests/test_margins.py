@@ -9,7 +9,7 @@ from worldmodel.errors import InputError
 from worldmodel.fit import fit_segment_with_inliers
 from worldmodel.fit.margins import CONFIDENCE, SHARE, certified_margin, tolerance_rank
 from worldmodel.pieces import model_pieces
-from worldmodel.primitives import Box, Plane, Sphere
+from worldmodel.primitives import Box, Sphere
 
 
 def _surface(kind: str, n: int, rng: np.random.Generator) -> np.ndarray:
@@ -102,31 +102,3 @@ def test_checker_and_fcl_inflate_by_the_certified_margin():
         assert checker.collide(robot, inside_margin) and not checker.collide(robot, beyond)
     for checker in (FastChecker([box], margin=0), model_scene([box], margin=0)):
         assert not checker.collide(robot, inside_margin)
-
-
-@pytest.mark.parametrize("margin", [0.003, 0.015])
-def test_a_planes_solid_behind_its_surface_is_the_plane_thickness_deep_with_its_margin(margin):
-    """The margin bounds the points on both sides of a plane; behind it the prism is that
-    much thinner, so the obstacle reaches ``plane_thickness`` behind the surface (not
-    thickness + margin), or margin + a tenth of it when the margin is thicker. Every point
-    within the margin stays inside; the compiled checker and FCL agree."""
-    from planning.collision import FastChecker, model_scene
-    from planning.robots import make_robot
-
-    square = [[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]]
-    plane = Plane(id=0, rms=0.001, margin=margin, normal=[0, 0, 1], offset=0.0, polygon=square)
-    t = 0.01
-    back = max(t, margin + 0.1 * t)
-    fast = FastChecker([plane], plane_thickness=t)
-    z = np.array([margin - 1e-4, -margin + 1e-4, -back + 1e-4, -back - 1e-4, margin + 1e-4])
-    d = fast.point_distance(np.column_stack([np.zeros((5, 2)), z]))
-    assert (d[:3] <= 0).all() and (d[3:] > 0).all()
-    assert d[3] == pytest.approx(1e-4, abs=1e-9)
-    robot = make_robot("sphere:0.01")
-    # FCL's inflated prism is a superset of the rounded one by up to 0.26 x margin
-    # (fcl_geometry): a sphere 0.3 x margin + 0.2 mm clear of the back is free in both
-    below = [0, 0, -back - 0.0102 - 0.3 * margin]
-    for checker in (fast, model_scene([plane], plane_thickness=t)):
-        assert not checker.collide(robot, below) and checker.collide(robot, [0, 0, -back - 0.0098])
-    # the old solid (prism t deep, rounded by the margin) reached t + margin behind
-    assert not fast.collide(robot, [0, 0, -t - margin - 0.0098 + (back - t)])

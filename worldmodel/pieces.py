@@ -85,12 +85,6 @@ def plane_frame(plane: Plane) -> tuple[np.ndarray, np.ndarray]:
     return plane.normal * plane.offset, r
 
 
-#: A bounded plane's prism is ``plane_thickness`` deep behind its surface *including* its
-#: margin (the margin's rounding would otherwise add a second band behind it, in space the
-#: scanner never saw and the points do not reach).
-BACK_MARGIN_INSIDE = True
-
-
 def model_pieces(model_or_primitives: Any, margin: float | None = None, plane_thickness: float = 0.01,
                  quadric_sections: int | None = None, *, margin_metres: float | None = None,
                  residual: bool = True) -> list[Piece]:
@@ -175,12 +169,8 @@ def _primitive_pieces(prim: Primitive, m: float, thickness: float, sections: int
             # no extent: the plane is unbounded; its solid is the half-space behind it
             return [Piece("halfspace", pid, m, {"normal": prim.normal.copy(), "offset": prim.offset})]
         local = (prim.polygon - origin) @ rot[:, :2]
-        # the margin's rounding reaches m behind the prism too: the prism is that much
-        # thinner, so the solid behind the surface is ``thickness`` deep with its margin
-        # (at least a tenth of it when the margin is thicker)
-        depth = max(float(thickness) - m, 0.1 * float(thickness)) if BACK_MARGIN_INSIDE else float(thickness)
         return [Piece("prism", pid, m, {"origin": origin, "rotation": rot, "polygon": poly,
-                                         "thickness": depth})
+                                         "thickness": float(thickness)})
                 for poly in convex_polygon_pieces(local)]
     if isinstance(prim, Box):
         return [Piece("box", pid, m, {"center": prim.center.copy(), "rotation": prim.rotation.copy(),
