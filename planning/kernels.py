@@ -561,6 +561,20 @@ def _aabb_segment(a, b, lo, hi):
 
 
 @njit(cache=True, fastmath=False)
+def _group_min(c, r, p0, p1, kinds, starts, margins, data, lo, hi, best):
+    """min(best, min over pieces p0..p1-1 of (signed distance from c - radius - margin)),
+    skipping pieces whose box is at least ``best`` away (the inner loop of every sphere
+    query below)."""
+    for p in range(p0, p1):
+        if _aabb_point(c, lo[p], hi[p]) - r >= best:
+            continue
+        v = _sdf(kinds[p], data, starts[p], c) - margins[p] - r
+        if v < best:
+            best = v
+    return best
+
+
+@njit(cache=True, fastmath=False)
 def spheres_min(centres, radii, kinds, starts, margins, data, lo, hi, glo, ghi, gstart, gend, cap, stop_below):
     """min over spheres and pieces of (signed distance - radius - margin), or ``cap`` if
     none is below it.
@@ -574,14 +588,9 @@ def spheres_min(centres, radii, kinds, starts, margins, data, lo, hi, glo, ghi, 
         for g in range(gstart.shape[0]):
             if _aabb_point(c, glo[g], ghi[g]) - r >= best:
                 continue
-            for p in range(gstart[g], gend[g]):
-                if _aabb_point(c, lo[p], hi[p]) - r >= best:
-                    continue
-                v = _sdf(kinds[p], data, starts[p], c) - margins[p] - r
-                if v < best:
-                    best = v
-                    if best < stop_below:
-                        return best
+            best = _group_min(c, r, gstart[g], gend[g], kinds, starts, margins, data, lo, hi, best)
+            if best < stop_below:
+                return best
     return best
 
 
@@ -1870,14 +1879,9 @@ def spheres_min_linked(centres, radii, lk_c, lk_r, lk_start, order, kinds, start
                 r = radii[s]
                 if _aabb_point(c, glo[g], ghi[g]) - r >= best:
                     continue
-                for p in range(gstart[g], gend[g]):
-                    if _aabb_point(c, lo[p], hi[p]) - r >= best:
-                        continue
-                    v = _sdf(kinds[p], data, starts[p], c) - margins[p] - r
-                    if v < best:
-                        best = v
-                        if best < stop_below:
-                            return best
+                best = _group_min(c, r, gstart[g], gend[g], kinds, starts, margins, data, lo, hi, best)
+                if best < stop_below:
+                    return best
     return best
 
 
@@ -1903,12 +1907,7 @@ def spheres_min_each(centres, radii, caps, best, lk_c, lk_r, lk_start, order, ki
                 r = radii[s]
                 if _aabb_point(c, glo[g], ghi[g]) - r >= best[s]:
                     continue
-                for p in range(gstart[g], gend[g]):
-                    if _aabb_point(c, lo[p], hi[p]) - r >= best[s]:
-                        continue
-                    v = _sdf(kinds[p], data, starts[p], c) - margins[p] - r
-                    if v < best[s]:
-                        best[s] = v
-                        if v < stop_below:
-                            return False
+                best[s] = _group_min(c, r, gstart[g], gend[g], kinds, starts, margins, data, lo, hi, best[s])
+                if best[s] < stop_below:
+                    return False
     return True
