@@ -25,35 +25,98 @@ def _tilted(normal, deg, about):
     return Rotation.from_rotvec(math.radians(deg) * np.asarray(about, float)).apply(normal)
 
 
-def test_near_orthogonal_planes_snap_to_an_exact_frame_and_a_true_tilt_is_kept():
-    rng = np.random.default_rng(sweep(31))
-    truth = [np.array([0, 0, 1.0]), np.array([1.0, 0, 0]), np.array([0, 1.0, 0])]
-    pts = [_plane_points(rng, n, 0.0) for n in truth]
-    # a ramp truly tilted 2.5 degrees from the floor, noise-free: snapping it would grow its
-    # rms far beyond 10 %, so the guard keeps it
-    ramp_n = _tilted(truth[0], 2.5, [1, 0, 0])
+def _ls_plane(k, pts):
+    """The least-squares plane of the points (as the fitting core gives it)."""
+    c = pts.mean(axis=0)
+    n = np.linalg.svd(pts - c)[2][-1]
+    r = (pts - c) @ n
+    return Plane(id=k, normal=n, offset=float(c @ n), inliers=len(pts), rms=float(np.sqrt(np.mean(r * r))))
+
+
+def _angle(a, b):
+    return math.degrees(math.acos(min(1.0, abs(float(np.dot(a, b))))))
+
+
+def _room_with_a_strip_and_a_ramp(rng):
+    """A floor, a large wall, a narrow noisy wall strip (3 cm tall: its normal is uncertain
+    by about 2.5 degrees across) and a ramp truly tilted 2.5 degrees from the floor, scanned
+    with little noise (its normal is certain)."""
+    def sample(n, u, v, w, noise):
+        return np.column_stack([rng.uniform(*u, n), rng.uniform(*v, n), rng.uniform(*w, n)]), rng.normal(0, noise, n)
+
+    floor, e = sample(600, (-1, 1), (-1, 1), (0, 0), 0.002)
+    floor[:, 2] += e
+    wall, e = sample(400, (-1, 1), (0, 0), (0, 1), 0.002)  # y = 0
+    wall[:, 1] += e
+    strip, e = sample(60, (0, 0), (-1, 1), (0, 0.03), 0.003)  # x = 0
+    strip[:, 0] += e
+    ramp_n = _tilted([0, 0, 1.0], 2.5, [1, 0, 0])
     ramp = _plane_points(rng, ramp_n, 3.0, noise=1e-4)
-    prims = []
-    for k, (n, p) in enumerate(zip(truth + [ramp_n], pts + [ramp])):
-        fitted = n if k == 3 else _tilted(n, 0.4 + 0.2 * k, [0.6, 0.8, 0])  # fits a little off
-        off = float(np.mean(p @ fitted))
-        r = p @ fitted - off
-        prims.append(Plane(id=k, normal=fitted, offset=off, inliers=len(p), rms=float(np.sqrt(np.mean(r * r)))))
-    ids = np.repeat(np.arange(4), [len(p) for p in pts + [ramp]])
-    out, snaps = regularize(prims, np.vstack(pts + [ramp]), ids)
+    truth = [np.array([0, 0, 1.0]), np.array([0, 1.0, 0]), np.array([1.0, 0, 0]), ramp_n]
+    return [floor, wall, strip, ramp], truth
+
+
+def test_a_noisy_strip_joins_the_frame_by_its_own_uncertainty_and_a_true_tilt_is_kept():
+    # seeds 0-9 (WORLDMODEL_TEST_SEED_OFFSET sweep): the strip's fit is 0.65-4.1 degrees off
+    # (its standard error 2.2-3.1 deg, tolerance 6.5-9.2 deg; the former fixed 1-degree
+    # tolerance left 7 of the 10 out); after, every plane is at most 0.022 deg from the truth (the
+    # frame comes from the floor and the large wall, 0.01-0.02 deg certain; bound 0.1); rms
+    # growth at most 2.9 % (guard 10 %)
+    rng = np.random.default_rng(sweep(31))
+    pts, truth = _room_with_a_strip_and_a_ramp(rng)
+    prims = [_ls_plane(k, p) for k, p in enumerate(pts)]
+    ids = np.repeat(np.arange(4), [len(p) for p in pts])
+    out, snaps = regularize(prims, np.vstack(pts), ids)
+    by_id = {s.id: s for s in snaps}
     n = np.array([p.normal for p in out[:3]])
     np.testing.assert_allclose(np.abs(n @ n.T), np.eye(3), atol=1e-12)  # an exact frame
-    for p, t in zip(out[:3], truth):  # the compromise frame: within the fits' own tilts (0.4-0.8 deg)
-        assert math.degrees(math.acos(min(1.0, abs(p.normal @ t)))) < 0.8
-    by_id = {s.id: s for s in snaps}
-    assert by_id[3].kept is False or by_id[3].relation == "none"
-    np.testing.assert_allclose(out[3].normal, prims[3].normal)
-    assert {by_id[k].relation.split("+")[0] for k in range(3)} == {"frame-1", "frame-2", "frame-3"}
     for k in range(3):
+        assert by_id[k].kept and by_id[k].relation.startswith("frame-")
+        assert _angle(out[k].normal, truth[k]) < 0.1
         assert by_id[k].rms_after <= 1.1 * by_id[k].rms_before
-    # the heaviest plane cluster (here the floor alone) is the frame's first axis, unmoved;
-    # the walls turn by about their misfit
-    assert by_id[0].moved_deg < 1e-9 and all(0.1 < by_id[k].moved_deg < 1.5 for k in (1, 2))
+    # the strip's reported uncertainty is its own (degrees across its 3 cm), the floor's tiny
+    assert 1.0 < by_id[2].sigma_deg < 5.0 and by_id[0].sigma_deg < 0.05
+    assert by_id[2].tolerance_deg > 3 * by_id[2].sigma_deg * 0.9
+    # the ramp is certain and 2.5 degrees off the floor: never moved onto it (it is truly
+    # orthogonal to the strip, and may join that relation: it then moves <= 0.02 deg)
+    assert abs(_angle(out[3].normal, out[0].normal) - 2.5) < 0.05
+    assert _angle(out[3].normal, prims[3].normal) < 0.05
+    assert by_id[3].relation.split("+")[0] in ("none", "orthogonal")
+
+
+def test_direction_covariance_predicts_the_spread_of_fitted_directions():
+    # Monte Carlo over 200 noisy strips (plane) and 100 noisy 200-degree pipe arcs (cylinder,
+    # fitted by the fitting core): the mean squared error over predicted variance of the
+    # direction, per tangent component, is 1 for a calibrated covariance (the angular error
+    # of the previous estimate, rms / (sqrt(n) x the longest spread), gave 10-30 x the
+    # variance on the rack's post faces). Seeds 0-9 (sweep): plane 1.00-1.20, cylinder
+    # 0.92-1.30; bounds 0.75-1.5.
+    from worldmodel.fit.regularize import direction_covariance
+    from worldmodel.fit.select import fit_segment
+    from worldmodel.primitives import Cylinder
+
+    rng = np.random.default_rng(sweep(7))
+    z = []
+    for _ in range(200):
+        p = np.column_stack([rng.uniform(-1, 1, 80), rng.uniform(-0.02, 0.02, 80), rng.normal(0, 0.003, 80)])
+        f = _ls_plane(0, p)
+        c = direction_covariance(f, p)
+        d = f.normal if f.normal[2] > 0 else -f.normal
+        z.append([(d[j]) ** 2 / c[j, j] for j in (0, 1)])
+    zp = np.mean(z)
+    z = []
+    for _ in range(100):
+        t = rng.uniform(-math.radians(100), math.radians(100), 300)
+        h = rng.uniform(-0.3, 0.3, 300)
+        r = 0.1 + rng.normal(0, 0.002, 300)
+        p = np.column_stack([r * np.cos(t), r * np.sin(t), h])
+        f = fit_segment(p, kind="cylinder", seed=0)
+        assert isinstance(f, Cylinder)
+        c = direction_covariance(f, p)
+        d = f.axis if f.axis[2] > 0 else -f.axis
+        z.append([(d[j]) ** 2 / c[j, j] for j in (0, 1)])
+    zc = np.mean(z)
+    assert 0.75 < zp < 1.5 and 0.75 < zc < 1.5, (zp, zc)
 
 
 def test_corner_scene_pairs_become_exact_and_rms_barely_grows():

@@ -5,22 +5,27 @@ Independently fitted walls, floors and pipes come out a fraction of a degree off
 other, which shows as slivers and gaps where they meet. :func:`regularize` (CGAL's
 Shape_regularization does the plane half of this; here axes join the same frame):
 
-1. **Directions** (plane normals, cylinder and torus axes, up to sign) are clustered,
-   largest primitive first: a direction joins a cluster whose weighted mean is parallel to
-   it within the pair's tolerance (``max(min_angle, 3 sigma)``, at most ``max_angle``, with
-   ``sigma`` the fits' own angular standard errors: rms / (sqrt(n) x the inliers' spread)).
-2. **Frame**: the heaviest plane cluster (the floor, in a room) is the first axis; clusters
-   orthogonal to it within tolerance are made exactly orthogonal; the heaviest of those is
+1. **Uncertainty**: each fit's direction covariance (:func:`direction_covariance`, the
+   Gauss-Newton covariance of its orthogonal-distance fit: a long narrow post face is
+   uncertain across its short side, a pipe axis along its length barely at all).
+2. **Directions** (plane normals, cylinder and torus axes, up to sign) are clustered, most
+   certain first: a direction joins the cluster whose information-weighted mean it is
+   nearest to, if within the pair's tolerance: ``CONFIDENCE`` (3) standard deviations of
+   their angle, the variance being both covariances along the discrepancy, and at least
+   ``min_angle`` (as-built regularity), at most ``max_angle``.
+3. **Frame**: the heaviest plane cluster (the floor, in a room) is the first axis; clusters
+   orthogonal to it within their pair tolerance are made exactly orthogonal; the heaviest of those is
    the second axis, and a cluster orthogonal to both becomes the third (their cross product);
    the remaining orthogonal clusters pair up the same way (a box turned on the floor).
-3. **Snap and refit**: every member takes its cluster's direction; a plane refits its offset
+4. **Snap and refit**: every member takes its cluster's direction; a plane refits its offset
    (the mean of its inliers along the normal), planes of one direction whose offsets agree
    within 3 rms share one (coplanar); a cylinder refits its axis position and radius with
    the axis held (circle fit in the normal plane); a torus keeps its centre and radii.
-4. **Guard**: a primitive whose rms would grow by more than ``max_rms_growth`` (default 10 %)
+5. **Guard**: a primitive whose rms would grow by more than ``max_rms_growth`` (default 10 %)
    keeps its own fit.
 
-Each primitive's relation and how far it moved are reported (:class:`Snap`).
+Each primitive's relation, its standard error and tolerance, and how far it moved are
+reported (:class:`Snap`).
 """
 
 from __future__ import annotations
@@ -30,14 +35,18 @@ from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
-from ..primitives import Cylinder, Plane, Primitive, Torus
+from ..primitives import Cylinder, Plane, Primitive, Torus, orthonormal_frame
 
-__all__ = ["Snap", "regularize"]
+__all__ = ["Snap", "direction_covariance", "regularize"]
 
-#: Largest angle (degrees) a direction is moved to join a relation.
-MAX_ANGLE = 3.0
-#: Smallest tolerance (degrees): as-built surfaces are regular to about this, beyond the noise.
+#: Largest angle (degrees) a direction is moved to join a relation, however uncertain its fit:
+#: beyond this two directions are not "nearly" parallel or orthogonal.
+MAX_ANGLE = 10.0
+#: Smallest tolerance (degrees): as-built surfaces are regular to about this, beyond the noise
+#: (and a fit's systematic error, e.g. from range noise along oblique rays, is below it).
 MIN_ANGLE = 1.0
+#: A pair's tolerance is this many standard deviations of its angle (from both fits' covariances).
+CONFIDENCE = 3.0
 #: A snap may grow a primitive's rms by at most this fraction.
 MAX_RMS_GROWTH = 0.10
 
@@ -62,6 +71,12 @@ class Snap:
     rms_before, rms_after : float, metres
     kept : bool
         False where the guard rejected the snap (the primitive is unchanged).
+    sigma_deg : float
+        The fit's angular standard error (largest, of its direction's covariance).
+    tolerance_deg : float
+        The tolerance of the relation it joined (0 for the first member of a cluster that
+        joined no frame): ``CONFIDENCE`` standard deviations of the pair's angle, within
+        ``[min_angle, max_angle]``.
     """
 
     id: int
@@ -71,6 +86,59 @@ class Snap:
     rms_before: float
     rms_after: float
     kept: bool
+    sigma_deg: float = 0.0
+    tolerance_deg: float = 0.0
+
+
+@dataclass(frozen=True)
+class _Item:
+    """A primitive with a direction: its index, direction, weight, direction covariance,
+    inlier points, whether a plane, and the tolerance it joined its cluster at."""
+
+    index: int
+    dir: np.ndarray
+    weight: int
+    cov: np.ndarray
+    pts: np.ndarray
+    plane: bool
+    join_tol: float = 0.0
+
+
+@dataclass
+class _Cluster:
+    """Parallel directions (members index the items); mutable while the frame is built."""
+
+    members: list[int]
+    dir: np.ndarray
+    cov: np.ndarray
+    weight: int
+    planes: int
+    relation: str = "none"
+    frame_tol: float = 0.0
+
+
+def _mean_direction(members: list[_Item], m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The members' information-weighted mean direction (up to sign) and its covariance.
+
+    Gauss-Newton on the tangent plane of the current mean ``m``: each member's direction is
+    an observation of the mean with its own covariance, so a well-determined floor or pipe
+    axis outweighs a small noisy face (which then moves most and the guard judges it).
+    """
+    for _ in range(3):
+        e = orthonormal_frame(m)[:, :2]
+        info = np.zeros((2, 2))
+        rhs = np.zeros(2)
+        for it in members:
+            d = it.dir if it.dir @ m >= 0 else -it.dir
+            c2 = e.T @ it.cov @ e + 1e-30 * np.eye(2)
+            w = np.linalg.inv(c2)
+            info += w
+            rhs += w @ (e.T @ d)
+        x = np.linalg.solve(info, rhs)
+        m = m + e @ x
+        m = m / np.linalg.norm(m)
+    e = orthonormal_frame(m)[:, :2]
+    return m, e @ np.linalg.inv(info) @ e.T
 
 
 def _direction(p: Primitive) -> np.ndarray | None:
@@ -81,15 +149,97 @@ def _direction(p: Primitive) -> np.ndarray | None:
     return None
 
 
-def _sigma(p: Primitive, pts: np.ndarray) -> float:
-    """Angular standard error (radians) of a fitted direction."""
-    n = max(len(pts), 1)
-    if len(pts) < 3:
-        return math.radians(MAX_ANGLE)
-    c = pts - pts.mean(axis=0)
-    lam = np.linalg.eigvalsh(c.T @ c / n)
-    spread = math.sqrt(max(lam[-1], 1e-24))  # along the longest extent
-    return float(max(p.rms, 1e-9) / (math.sqrt(n) * spread))
+def _tilted(a: np.ndarray, e: np.ndarray, u: np.ndarray) -> np.ndarray:
+    v = a + e @ u
+    return v / np.linalg.norm(v)
+
+
+def _residuals(p: Primitive, pts: np.ndarray):
+    """``(r, k, e)``: the primitive's signed orthogonal residuals as a function of ``k`` local
+    parameters (the first two tilt the direction along the columns of ``e``), zero = the fit."""
+    f = orthonormal_frame(_direction(p))
+    e, a = f[:, :2], f[:, 2]
+    if isinstance(p, Cylinder):
+        def r(t: np.ndarray) -> np.ndarray:
+            n = _tilted(a, e, t[:2])
+            d = pts - (p.center + e @ t[2:4])
+            return np.linalg.norm(d - np.outer(d @ n, n), axis=1) - (p.radius + t[4])
+        return r, 5, e
+
+    def r(t: np.ndarray) -> np.ndarray:  # torus
+        n = _tilted(a, e, t[:2])
+        d = pts - (p.center + t[2:5])
+        h = d @ n
+        rho = np.linalg.norm(d - np.outer(h, n), axis=1)
+        return np.hypot(rho - (p.major_radius + t[5]), h) - (p.minor_radius + t[6])
+    return r, 7, e
+
+
+def direction_covariance(p: Primitive, pts: np.ndarray, *, max_angle: float = MAX_ANGLE) -> np.ndarray:
+    """Covariance (radians squared, 3 x 3, in the plane orthogonal to the direction) of a
+    fitted plane normal or cylinder/torus axis.
+
+    The Gauss-Newton covariance of the orthogonal-distance fit, ``s^2 (J^T J)^-1`` restricted to
+    the direction's two tilt parameters, with ``J`` the Jacobian of the point residuals with
+    respect to all of the primitive's parameters (position and radii too, so their correlation
+    with the direction counts) and ``s^2`` the residual variance (sum of squares over n - k).
+    A plane's normal is closed form: ``s^2 (Q^T Q)^-1`` with ``Q`` the centred points in the
+    plane's own coordinates, so a long narrow face is uncertain across its short side. An
+    undetermined direction (too few points, a degenerate spread) gets ``max_angle`` squared.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from worldmodel.primitives import Plane
+    >>> rng = np.random.default_rng(0)
+    >>> pts = np.column_stack([rng.uniform(-1, 1, 400), rng.uniform(-0.05, 0.05, 400), rng.normal(0, 0.002, 400)])
+    >>> c = direction_covariance(Plane(id=0, normal=[0, 0, 1.0], offset=0.0, rms=0.002), pts)
+    >>> s = np.degrees(np.sqrt(np.abs(np.diag(c))))  # tilting toward x (the 2 m side), toward y (10 cm)
+    >>> bool(s[0] < 0.01 < s[1] < 0.3), bool(abs(c[2, 2]) < 1e-15)
+    (True, True)
+    """
+    d0 = _direction(p)
+    big = math.radians(max_angle) ** 2 * (np.eye(3) - np.outer(d0, d0))
+    k = 3 if isinstance(p, Plane) else 5 if isinstance(p, Cylinder) else 7
+    if len(pts) <= k:
+        return big
+    if isinstance(p, Plane):
+        e = orthonormal_frame(d0)[:, :2]
+        q = (pts - pts.mean(axis=0)) @ e
+        r = pts @ d0 - p.offset
+        jtj = np.zeros((k, k))
+        jtj[:2, :2] = q.T @ q
+        jtj[2, 2] = len(pts)
+    else:
+        fn, k, e = _residuals(p, pts)
+        scale = float(np.sqrt(np.mean(np.sum((pts - pts.mean(axis=0)) ** 2, axis=1)))) or 1.0
+        t0 = np.zeros(k)
+        r = fn(t0)
+        jac = np.empty((len(pts), k))
+        for j in range(k):  # central differences: tilts in radians, the rest in metres
+            h = 1e-6 if j < 2 else 1e-6 * scale
+            tp, tm = t0.copy(), t0.copy()
+            tp[j] += h
+            tm[j] -= h
+            jac[:, j] = (fn(tp) - fn(tm)) / (2 * h)
+        jtj = jac.T @ jac
+    w = np.linalg.eigvalsh(jtj)
+    if not np.all(np.isfinite(w)) or w[0] <= 1e-12 * max(w[-1], 1e-300):
+        return big
+    s2 = float(r @ r) / (len(pts) - k)
+    c2 = s2 * np.linalg.inv(jtj)[:2, :2]
+    c = e @ c2 @ e.T
+    return big if np.linalg.eigvalsh(c)[-1] > math.radians(max_angle) ** 2 else c
+
+
+def _sd(c: np.ndarray, u: np.ndarray) -> float:
+    """Standard deviation (radians) of a direction with covariance ``c`` along unit ``u``."""
+    return math.sqrt(max(float(u @ c @ u), 0.0))
+
+
+def _unit_or_none(v: np.ndarray) -> np.ndarray | None:
+    n = float(np.linalg.norm(v))
+    return v / n if n > 1e-15 else None
 
 
 def _circle_fit(q: np.ndarray) -> tuple[np.ndarray, float]:
@@ -124,8 +274,6 @@ def _refit(p: Primitive, d: np.ndarray, pts: np.ndarray) -> tuple[Primitive, flo
         return replace(p, normal=d, offset=off, polygon=poly, rms=float(np.sqrt(np.mean(r * r))),
                        max_residual=float(np.abs(r).max())), moved
     if isinstance(p, Cylinder):
-        from ..primitives import orthonormal_frame
-
         f = orthonormal_frame(d)
         q = (pts - p.center) @ f[:, :2]
         c2, rad = _circle_fit(q)
@@ -146,8 +294,46 @@ def _refit(p: Primitive, d: np.ndarray, pts: np.ndarray) -> tuple[Primitive, flo
     return p, 0.0
 
 
+def _frame_rotation(first: _Cluster, second: _Cluster | None, third: _Cluster | None) -> np.ndarray:
+    """The rotation (columns: the frame's axes) nearest, in each cluster's own covariance, to
+    the first, second and third axes' mean directions (up to sign).
+
+    Start from ``first`` and ``second`` made orthogonal (Gram-Schmidt), then Gauss-Newton
+    on a small rotation ``exp([w]x)``: the residual of each axis is its observed direction's
+    tangent components, weighted by the inverse of its cluster's covariance, so the frame
+    does not favour the first axis over better-determined others.
+    """
+    a = first.dir
+    if second is None:
+        return np.column_stack([a, orthonormal_frame(a)[:, :2]])
+    b = second.dir - (second.dir @ a) * a
+    b = b / np.linalg.norm(b)
+    rot = np.column_stack([a, b, np.cross(a, b)])
+    obs = [(0, first), (1, second)] + ([(2, third)] if third is not None else [])
+    for _ in range(5):
+        h = np.zeros((3, 3))
+        g = np.zeros(3)
+        for col, c in obs:
+            x = rot[:, col]
+            d = c.dir if c.dir @ x >= 0 else -c.dir
+            e = orthonormal_frame(x)[:, :2]
+            w = np.linalg.inv(e.T @ c.cov @ e + 1e-30 * np.eye(2))
+            # d(R x)/dw = -[x]_x, projected on the tangent plane of x
+            jx = -e.T @ np.array([[0, -x[2], x[1]], [x[2], 0, -x[0]], [-x[1], x[0], 0]])
+            r = e.T @ (d - x)
+            h += jx.T @ w @ jx
+            g += jx.T @ w @ r
+        step = np.linalg.lstsq(h, g, rcond=None)[0]
+        from scipy.spatial.transform import Rotation
+
+        rot = Rotation.from_rotvec(step).as_matrix() @ rot
+        if np.linalg.norm(step) < 1e-12:
+            break
+    return rot
+
+
 def regularize(primitives: list[Primitive], points: np.ndarray, ids: np.ndarray, *,
-               max_angle: float = MAX_ANGLE, min_angle: float = MIN_ANGLE,
+               max_angle: float = MAX_ANGLE, min_angle: float = MIN_ANGLE, confidence: float = CONFIDENCE,
                max_rms_growth: float = MAX_RMS_GROWTH) -> tuple[list[Primitive], list[Snap]]:
     """Snap plane normals and cylinder/torus axes to a common frame and refit.
 
@@ -160,6 +346,8 @@ def regularize(primitives: list[Primitive], points: np.ndarray, ids: np.ndarray,
         Per point, the id of the primitive it is an inlier of (-1 none).
     max_angle, min_angle : float, degrees
         Tolerance bounds of a relation (see the module notes).
+    confidence : float
+        A pair's tolerance in standard deviations of its angle.
     max_rms_growth : float
         Largest accepted relative growth of a primitive's rms.
 
@@ -192,93 +380,159 @@ def regularize(primitives: list[Primitive], points: np.ndarray, ids: np.ndarray,
         pts = points[ids == p.id]
         if len(pts) < 3:
             continue
-        items.append((k, d, max(p.inliers, 1), _sigma(p, pts), pts))
+        items.append(_Item(k, d, max(p.inliers, 1), direction_covariance(p, pts, max_angle=max_angle), pts,
+                           isinstance(p, Plane)))
     if not items:
         return list(primitives), []
     lo, hi = math.radians(min_angle), math.radians(max_angle)
 
-    def tol(s1: float, s2: float) -> float:
-        return min(hi, max(lo, 3.0 * math.hypot(s1, s2)))
+    def tol(var: float) -> float:
+        """The pair's tolerance (radians) from its angular variance along the discrepancy."""
+        return min(hi, max(lo, confidence * math.sqrt(var)))
 
-    # 1. clusters of parallel directions, heaviest first
-    order = sorted(range(len(items)), key=lambda i: -items[i][2])
-    clusters: list[dict] = []
+    def parallel_tol(d: np.ndarray, cd: np.ndarray, m: np.ndarray, cm: np.ndarray) -> tuple[float, float]:
+        """(angle, tolerance) between directions ``d`` and ``m`` (up to sign)."""
+        d = d if d @ m >= 0 else -d
+        u = _unit_or_none(d - m - ((d - m) @ m) * m)
+        if u is None:
+            return 0.0, lo
+        ang = math.acos(min(1.0, float(d @ m)))
+        return ang, tol(_sd(cd, u) ** 2 + _sd(cm, u) ** 2)
+
+    def orthogonal_tol(c: _Cluster, a: _Cluster) -> tuple[float, float]:
+        """(angle from orthogonal, tolerance) between two clusters' directions."""
+        uc = _unit_or_none(a.dir - (a.dir @ c.dir) * c.dir)
+        ua = _unit_or_none(c.dir - (c.dir @ a.dir) * a.dir)
+        var = (_sd(c.cov, uc) ** 2 if uc is not None else 0.0) + (_sd(a.cov, ua) ** 2 if ua is not None else 0.0)
+        return math.asin(min(1.0, abs(float(c.dir @ a.dir)))), tol(var)
+
+    # 1. clusters of parallel directions, most certain first; a direction joins the cluster it
+    # is nearest to in units of the pair's own uncertainty, if within that pair's tolerance
+    order = sorted(range(len(items)), key=lambda i: float(np.trace(items[i].cov)))
+    clusters: list[_Cluster] = []
     for i in order:
-        _, d, w, s, _ = items[i]
+        it = items[i]
+        best, best_z = None, math.inf
         for c in clusters:
-            m = c["sum"] / np.linalg.norm(c["sum"])
-            if abs(float(m @ d)) >= math.cos(tol(s, c["sigma"])):
-                c["sum"] += w * (d if d @ m >= 0 else -d)
-                c["members"].append(i)
-                c["weight"] += w
-                c["planes"] += isinstance(primitives[items[i][0]], Plane)
-                break
+            ang, t = parallel_tol(it.dir, it.cov, c.dir, c.cov)
+            z = ang / t
+            if z <= 1.0 and z < best_z:
+                best, best_z = c, z
+        if best is None:
+            clusters.append(_Cluster([i], it.dir.astype(float), it.cov, it.weight, int(it.plane)))
+            items[i] = replace(it, join_tol=0.0)
         else:
-            clusters.append({"sum": w * d.astype(float), "members": [i], "weight": w, "sigma": s,
-                             "planes": int(isinstance(primitives[items[i][0]], Plane))})
+            items[i] = replace(it, join_tol=parallel_tol(it.dir, it.cov, best.dir, best.cov)[1])
+            best.members.append(i)
+            best.weight += it.weight
+            best.planes += int(it.plane)
+            best.dir, best.cov = _mean_direction([items[j] for j in best.members], best.dir)
     for c in clusters:
-        c["dir"] = c["sum"] / np.linalg.norm(c["sum"])
-        c["relation"] = "parallel" if len(c["members"]) > 1 else "none"
-    # 2. the frame: the heaviest plane cluster, what is orthogonal to it, the third axis
-    plane_clusters = [c for c in clusters if c["planes"]]
-    if plane_clusters:
-        first = max(plane_clusters, key=lambda c: c["weight"])
-        first["relation"] = "frame-1"
-        a = first["dir"]
-        ortho = [c for c in clusters if c is not first and abs(float(c["dir"] @ a)) <= math.sin(tol(c["sigma"], first["sigma"]))]
-        for c in ortho:
-            v = c["dir"] - (c["dir"] @ a) * a
-            c["dir"] = v / np.linalg.norm(v)
-            c["relation"] = "orthogonal"
-        # within the orthogonal clusters, heaviest first: each unpaired one is an axis, and
-        # a cluster orthogonal to it (within tolerance) becomes exactly first x it
-        assigned: list[int] = []
-        for rank, c in enumerate(sorted(ortho, key=lambda c: -c["weight"])):
+        c.relation = "parallel" if len(c.members) > 1 else "none"
+    # 2. the frame: a plane cluster, the clusters orthogonal to it, and pairs of those
+    # orthogonal to each other; chosen to hold the most inliers (a floor with its walls, not
+    # a large ramp on its own), then its rotation refined from all three axes' members
+    def is_orthogonal(c: _Cluster, f: _Cluster) -> bool:
+        ang, t = orthogonal_tol(c, f)
+        return ang <= t
+
+    def pairs_of(a: _Cluster, ortho: list[_Cluster]) -> list[tuple[_Cluster, _Cluster | None, float]]:
+        """Orthogonal clusters paired, heaviest first: (axis, its partner or None, tolerance)."""
+        out, assigned = [], set()
+        for c in sorted(ortho, key=lambda c: -c.weight):
             if id(c) in assigned:
                 continue
-            assigned.append(id(c))
-            first_pair = rank == 0
-            c["relation"] = "frame-2" if first_pair else "orthogonal"
-            third = np.cross(a, c["dir"])
-            for e in ortho:
-                if id(e) not in assigned and abs(float(e["dir"] @ third)) >= math.cos(tol(e["sigma"], c["sigma"])):
-                    e["dir"] = third if e["dir"] @ third >= 0 else -third
-                    e["relation"] = "frame-3" if first_pair else "orthogonal-pair"
-                    assigned.append(id(e))
+            assigned.add(id(c))
+            third = _unit_or_none(np.cross(a.dir, c.dir))
+            partner, ptol = None, 0.0
+            if third is not None:
+                pt = np.eye(3) - np.outer(third, third)
+                ct = pt @ (a.cov + c.cov) @ pt  # the cross product inherits both tilts
+                best = math.inf
+                for e in ortho:
+                    if id(e) not in assigned:
+                        ang, t = parallel_tol(e.dir, e.cov, third, ct)
+                        if ang <= t and ang / t < best:
+                            partner, ptol, best = e, t, ang / t
+            if partner is not None:
+                assigned.add(id(partner))
+            out.append((c, partner, ptol))
+        return out
+
+    def frame_support(f: _Cluster) -> tuple[int, int, int]:
+        ortho = [c for c in clusters if c is not f and is_orthogonal(c, f)]
+        paired = pairs_of(f, ortho)
+        best_pair = max((c.weight + (e.weight if e is not None else 0) for c, e, _ in paired), default=0)
+        return f.weight + sum(c.weight for c in ortho), best_pair, f.weight
+
+    plane_clusters = [c for c in clusters if c.planes]
+    if plane_clusters:
+        first = max(plane_clusters, key=frame_support)
+        first.relation = "frame-1"
+        ortho = [c for c in clusters if c is not first and is_orthogonal(c, first)]
+        for c in ortho:
+            c.frame_tol = orthogonal_tol(c, first)[1]
+            c.relation = "orthogonal"
+        paired = pairs_of(first, ortho)
+        # the second axis: the pair holding the most inliers
+        paired.sort(key=lambda ce: -(ce[0].weight + (ce[1].weight if ce[1] is not None else 0)))
+        for rank, (c, e, ptol) in enumerate(paired):
+            if rank == 0:
+                c.relation = "frame-2"
+            if e is not None:
+                e.relation = "frame-3" if rank == 0 else "orthogonal-pair"
+                e.frame_tol = max(e.frame_tol, ptol)
+        second, third = (paired[0][0], paired[0][1]) if paired else (None, None)
+        # the first axis's tolerance: that of its relation to the other two (a symmetric test)
+        first.frame_tol = max((orthogonal_tol(c, first)[1] for c in (second, third) if c is not None), default=0.0)
+        rot = _frame_rotation(first, second, third)
+        first.dir = rot[:, 0]
+        for c, e, _ in paired:
+            if c is second:
+                c.dir = rot[:, 1]
+            else:
+                v = c.dir - (c.dir @ first.dir) * first.dir
+                c.dir = v / np.linalg.norm(v)
+            if e is not None:
+                t = np.cross(first.dir, c.dir)
+                e.dir = t if e.dir @ t >= 0 else -t
     # 3. snap, refit, guard
     out = list(primitives)
     snaps: dict[int, Snap] = {}
     for c in clusters:
-        for i in c["members"]:
-            k, d, _, _, pts = items[i]
+        for i in c.members:
+            it = items[i]
+            k, d, pts = it.index, it.dir, it.pts
             p = primitives[k]
-            new, moved = _refit(p, c["dir"], pts)
-            turned = math.degrees(math.acos(min(1.0, abs(float(c["dir"] @ d)))))
+            new, moved = _refit(p, c.dir, pts)
+            turned = math.degrees(math.acos(min(1.0, abs(float(c.dir @ d)))))
             ok = new.rms <= (1 + max_rms_growth) * p.rms + 1e-12
             out[k] = new if ok else p
-            snaps[k] = Snap(p.id, c["relation"], turned, moved, p.rms, new.rms if ok else p.rms, bool(ok))
+            snaps[k] = Snap(p.id, c.relation, turned, moved, p.rms, new.rms if ok else p.rms, bool(ok),
+                            sigma_deg=math.degrees(math.sqrt(max(float(np.linalg.eigvalsh(it.cov)[-1]), 0.0))),
+                            tolerance_deg=math.degrees(max(it.join_tol, c.frame_tol)))
         # coplanar planes: one offset where they agree within 3 rms
-        planes = [i for i in c["members"] if isinstance(out[items[i][0]], Plane) and snaps[items[i][0]].kept]
+        planes = [i for i in c.members if isinstance(out[items[i].index], Plane) and snaps[items[i].index].kept]
         done: set[int] = set()
         for i in planes:
             if i in done:
                 continue
-            ki = items[i][0]
+            ki = items[i].index
             base = out[ki]
             group = [j for j in planes if j not in done
-                     and abs(out[items[j][0]].offset * (out[items[j][0]].normal @ base.normal) - base.offset)
-                     <= 3 * max(base.rms, out[items[j][0]].rms)]
+                     and abs(out[items[j].index].offset * (out[items[j].index].normal @ base.normal) - base.offset)
+                     <= 3 * max(base.rms, out[items[j].index].rms)]
             if len(group) < 2:
                 continue
             n = out[ki].normal
-            allpts = np.vstack([items[j][4] for j in group])
+            allpts = np.vstack([items[j].pts for j in group])
             off = float(np.mean(allpts @ n))
             trial = {}
             for j in group:
-                kj = items[j][0]
+                kj = items[j].index
                 pj = out[kj]
                 sign = 1.0 if pj.normal @ n >= 0 else -1.0
-                r = items[j][4] @ pj.normal - sign * off
+                r = items[j].pts @ pj.normal - sign * off
                 rms = float(np.sqrt(np.mean(r * r)))
                 if rms > (1 + max_rms_growth) * primitives[kj].rms + 1e-12:
                     trial = {}
