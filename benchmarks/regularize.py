@@ -1,7 +1,8 @@
 """As-built regularisation: plane-pair and axis angles against the ground truth, before and
 after :func:`worldmodel.fit.regularize.regularize`.
 
-    python benchmarks/regularize.py [-o out/benchmarks/regularize] [--seeds 0,1,2]
+    python benchmarks/regularize.py [-o out/benchmarks/regularize] [--seeds 0,1,2] [--auto]
+    python benchmarks/regularize.py --mosd ../shared/scans/mosd
 
 For the simulated scenes ``corner``, ``pipe_rack`` and ``pipe_rack_elbows`` (ground-truth
 labels, so primitive ids are the truth's surfaces): every pair of fitted planes and axes
@@ -9,7 +10,20 @@ whose true directions are parallel or orthogonal, the largest error of their ang
 pairs of primitives that joined a relation)
 (degrees) without and with regularisation; the largest per-primitive rms growth; and the
 room corner's gap (the distance of the three fitted walls' and floor's common point from
-the true corner). Writes ``regularize.json`` and prints a table.
+the true corner). Box primitives (assembled from the regularised faces afterwards) are
+reported apart. Per plane in a pair left inexact, the rms it would have at its *true*
+direction (offset refitted) over its own fit's: above 1.1, no snap honouring the 10 % guard
+can make its pairs exact.
+
+``--auto``: the same scenes segmented automatically (no labels; one segmentation,
+regularised after): each fitted primitive stands for the true surface holding most of its
+inliers (at least half, same type; the larger of two claiming one surface).
+
+``--mosd DIR``: the mOSD box scans (``learn0``, ``learn10``, ``learn20`` by default),
+segmented automatically; without ground-truth directions, per object (mOSD label // 10,
+the table being object 0) the planes holding mostly its points, and the angles of every
+pair of those planes and of each with the table, before and after, as their deviation from
+the nearest of 0 and 90 degrees; and the rms growth.
 """
 
 from __future__ import annotations
@@ -24,7 +38,8 @@ import numpy as np
 
 from fixtures.scenes import load_scene
 from worldmodel.atomic import write_text
-from worldmodel.build import build_model
+from worldmodel.build import build_model, build_model_with_labels
+from worldmodel.fit.regularize import regularize
 from worldmodel.primitives import Cylinder, Plane, Torus
 
 
@@ -56,23 +71,166 @@ def corner_gap(model) -> float | None:
     return float(np.linalg.norm(np.linalg.solve(n, o)))  # the true corner is the origin
 
 
+def pair_errors_by_id(model, truth) -> dict[tuple[int, int], float]:
+    """:func:`pair_errors` keyed by the pair's ids."""
+    prims = [p for p in model.primitives if _dir(p) is not None and p.id in truth and truth[p.id].type == p.type]
+    out = {}
+    for i, a in enumerate(prims):
+        for b in prims[i + 1:]:
+            ct = abs(float(_dir(truth[a.id]) @ _dir(truth[b.id])))
+            if ct > 1 - 1e-12 or ct < 1e-12:
+                cf = min(1.0, abs(float(_dir(a) @ _dir(b))))
+                out[(a.id, b.id)] = abs(math.degrees(math.acos(cf)) - math.degrees(math.acos(min(ct, 1.0))))
+    return out
+
+
+def inexact_truth_ratios(model_before, model_after, truth, points, ids) -> dict:
+    """Per plane in a pair left inexact (> 1e-4 deg) after: the rms it would have at its
+    *true* normal (offset refitted) over its own fit's; above 1.1 no snap honouring the 10 %
+    guard can make its pairs exact."""
+    left = {i for pair, e in pair_errors_by_id(model_after, truth).items() if e > 1e-4 for i in pair}
+    before = {p.id: p for p in model_before}
+    out = {}
+    for k in sorted(left):
+        p, t = before.get(k), truth.get(k)
+        if isinstance(p, Plane) and isinstance(t, Plane):
+            r = points[ids == p.id] @ t.normal
+            out[str(k)] = round(float(np.sqrt(np.mean((r - r.mean()) ** 2))) / p.rms, 3)
+        else:
+            out[str(k)] = None
+    return out
+
+
+def _deviation(a, b) -> float:
+    """Angle between two directions (up to sign) from the nearest of parallel/orthogonal."""
+    ang = math.degrees(math.acos(min(1.0, abs(float(np.dot(a, b))))))
+    return min(ang, abs(90.0 - ang))
+
+
+def run_auto(name: str, seed: int) -> dict:
+    """A scene segmented automatically; fitted primitives matched to the truth by inliers."""
+    sim = load_scene(name, seed)
+    model, ids = build_model_with_labels(sim.scan, seed=seed, regularize=False, cover=False, boxes=False)
+    fits = [p for p in model.primitives if p.source == "fit"]
+    after, snaps = regularize(fits, sim.scan.points, ids)
+    labels = sim.labels[sim.scan.source_index] if sim.labels.shape != (len(sim.scan),) else sim.labels
+    owner: dict[int, tuple[int, int]] = {}  # truth id -> (fitted id, inliers)
+    for p in fits:
+        lab = labels[ids == p.id]
+        lab = lab[lab >= 0]
+        if len(lab) == 0:
+            continue
+        k = int(np.bincount(lab).argmax())
+        if np.mean(lab == k) >= 0.5 and sim.surfaces[k].type == p.type and owner.get(k, (0, -1))[1] < len(lab):
+            owner[k] = (p.id, len(lab))
+    fit_to_truth = {f: k for k, (f, _) in owner.items()}
+
+    def relabel(prims):
+        class _M:
+            primitives = [replace(p, id=fit_to_truth[p.id]) for p in prims if p.id in fit_to_truth]
+        return _M
+
+    from dataclasses import replace
+
+    truth = {s.id: s for s in sim.surfaces}
+    eb, ea = pair_errors(relabel(fits), truth), pair_errors(relabel(after), truth)
+    rb = {p.id: p.rms for p in fits}
+    growth = max((p.rms / rb[p.id] - 1 for p in after if rb.get(p.id)), default=0.0)
+    rel: dict[str, int] = {}
+    for s in snaps:
+        rel[s.relation] = rel.get(s.relation, 0) + 1
+    snapped = {fit_to_truth[s.id] for s in snaps if s.kept and s.relation != "none" and s.id in fit_to_truth}
+    es = pair_errors(relabel(after), truth, snapped)
+    return {"scene": name, "seed": seed, "segmentation": "automatic", "fitted": len(fits), "matched": len(owner),
+            "pairs": len(eb), "max_pair_error_before_deg": max(eb, default=0.0),
+            "max_pair_error_after_deg": max(ea, default=0.0), "snapped_pairs": len(es),
+            "max_pair_error_after_snapped_deg": max(es, default=0.0), "max_rms_growth": growth,
+            "rejected": sum(not s.kept for s in snaps), "relations": rel}
+
+
+def run_mosd(path: Path, seed: int = 0) -> dict:
+    """An mOSD scan: angles between the planes of each labelled object and the table."""
+    from worldmodel.io import load_scan
+
+    scan = load_scan(path)
+    label = scan.attributes["label"].astype(np.int64)  # per finite point
+    model, ids = build_model_with_labels(scan, seed=seed, regularize=False, cover=False, boxes=False)
+    fits = [p for p in model.primitives if p.source == "fit"]
+    after, snaps = regularize(fits, scan.points, ids)
+    by_snap = {s.id: s for s in snaps}
+    obj = {}
+    for p in fits:
+        if not isinstance(p, Plane):
+            continue
+        lab = label[ids == p.id]
+        lab = lab[lab > 0] // 10  # 0: the table (labels 1-9), 2, 3, ...: the objects
+        if len(lab) and np.mean(lab == np.bincount(lab).argmax()) >= 0.5:
+            obj.setdefault(int(np.bincount(lab).argmax()), []).append(p.id)
+    table = max(obj.get(0, []), key=lambda i: next(p.inliers for p in fits if p.id == i), default=None)
+    bef = {p.id: p for p in fits}
+    aft = {p.id: p for p in after}
+    pairs = []
+    for o, faces in sorted(obj.items()):
+        if o == 0:
+            continue
+        cand = faces + ([table] if table is not None else [])
+        for i, a in enumerate(cand):
+            for b in cand[i + 1:]:
+                if a not in faces and b not in faces:
+                    continue
+                pairs.append({"object": o, "planes": [a, b], "with_table": table in (a, b),
+                              "before_deg": round(_deviation(bef[a].normal, bef[b].normal), 4),
+                              "after_deg": round(_deviation(aft[a].normal, aft[b].normal), 6),
+                              "kept": [by_snap[i].kept for i in (a, b)],
+                              "relations": [by_snap[i].relation for i in (a, b)]})
+    growth = max((aft[i].rms / bef[i].rms - 1 for i in bef if bef[i].rms > 0), default=0.0)
+    return {"scene": path.stem, "segmentation": "automatic", "planes": sum(isinstance(p, Plane) for p in fits),
+            "object_planes": {str(k): v for k, v in obj.items()}, "pairs": pairs,
+            "max_pair_deviation_before_deg": max((p["before_deg"] for p in pairs), default=0.0),
+            "max_pair_deviation_after_deg": max((p["after_deg"] for p in pairs), default=0.0),
+            # pairs made exactly parallel/orthogonal, how far off they were, and those left
+            "exact_pairs": sum(p["after_deg"] < 1e-4 for p in pairs),
+            "max_before_of_exact_deg": max((p["before_deg"] for p in pairs if p["after_deg"] < 1e-4), default=0.0),
+            "left_pairs_deg": sorted(p["after_deg"] for p in pairs if p["after_deg"] >= 1e-4),
+            "max_rms_growth": growth, "rejected": sum(not s.kept for s in snaps),
+            "snaps": {str(s.id): {"relation": s.relation, "moved_deg": round(s.moved_deg, 4), "kept": s.kept,
+                                  "sigma_deg": round(s.sigma_deg, 4), "tolerance_deg": round(s.tolerance_deg, 3)}
+                      for s in snaps}}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("-o", "--output", default="out/benchmarks/regularize")
     ap.add_argument("--seeds", default="0,1,2")
     ap.add_argument("--scenes", default="corner,pipe_rack,pipe_rack_elbows")
+    ap.add_argument("--auto", action="store_true", help="segment the scenes automatically (no labels)")
+    ap.add_argument("--mosd", metavar="DIR", help="the mOSD scans' folder (../shared/scans/mosd)")
+    ap.add_argument("--mosd-scans", default="learn0,learn10,learn20")
     args = ap.parse_args(argv)
     rows = []
-    for name in args.scenes.split(","):
+    if args.mosd:
+        for stem in args.mosd_scans.split(","):
+            row = run_mosd(Path(args.mosd) / f"{stem}.pcd")
+            rows.append(row)
+            print(json.dumps({k: v for k, v in row.items() if k not in ("pairs", "snaps")}))
+    for name in ([] if args.mosd else args.scenes.split(",")):
+        if args.auto:
+            for seed in (int(s) for s in args.seeds.split(",")):
+                rows.append(run_auto(name, seed))
+                print(json.dumps(rows[-1]))
+            continue
         for seed in (int(s) for s in args.seeds.split(",")):
             sim = load_scene(name, seed)
             truth = {s.id: s for s in sim.surfaces}
-            before = build_model(sim.scan, sim.labels, seed=seed, regularize=False)
+            before, before_ids = build_model_with_labels(sim.scan, sim.labels, seed=seed, regularize=False)
             after = build_model(sim.scan, sim.labels, seed=seed)
             eb, ea = pair_errors(before, truth), pair_errors(after, truth)
             rb = {p.id: p.rms for p in before.primitives}
-            growth = max((p.rms / rb[p.id] - 1 for p in after.primitives if rb.get(p.id)), default=0.0)
             snaps = after.stats.get("regularization", {})
+            growth = max((p.rms / rb[p.id] - 1 for p in after.primitives if rb.get(p.id) and str(p.id) in snaps),
+                         default=0.0)
+            box_growth = max((p.rms / rb[p.id] - 1 for p in after.primitives if rb.get(p.id) and p.type == "box"
+                              and str(p.id) in after.stats.get("boxes", {})), default=0.0)
             rel = {}
             for s in snaps.values():
                 rel[s["relation"]] = rel.get(s["relation"], 0) + 1
@@ -81,7 +239,10 @@ def main(argv=None) -> int:
             row = {"scene": name, "seed": seed, "pairs": len(eb), "max_pair_error_before_deg": max(eb, default=0.0),
                    "max_pair_error_after_deg": max(ea, default=0.0), "snapped_pairs": len(es),
                    "max_pair_error_after_snapped_deg": max(es, default=0.0), "max_rms_growth": growth,
+                   "max_box_rms_growth": box_growth,
                    "rejected": sum(not s["kept"] for s in snaps.values()), "relations": rel,
+                   "inexact_rms_ratio_at_truth": inexact_truth_ratios(before.primitives, after, truth,
+                                                                      sim.scan.points, before_ids),
                    "max_moved_deg": max((s["moved_deg"] for s in snaps.values()), default=0.0)}
             if name == "corner":
                 row["corner_gap_before_m"], row["corner_gap_after_m"] = corner_gap(before), corner_gap(after)
@@ -89,7 +250,8 @@ def main(argv=None) -> int:
             print(json.dumps(row))
     out = Path(args.output)
     out.mkdir(parents=True, exist_ok=True)
-    write_text(out / "regularize.json", json.dumps({"format": "worldmodel-regularize", "version": 1, "rows": rows},
+    name = "regularize-mosd.json" if args.mosd else "regularize-auto.json" if args.auto else "regularize.json"
+    write_text(out / name, json.dumps({"format": "worldmodel-regularize", "version": 1, "rows": rows},
                                                    indent=1) + "\n")
     return 0
 

@@ -175,6 +175,42 @@ def _residuals(p: Primitive, pts: np.ndarray):
     return r, 7, e
 
 
+def _block_jackknife(pts: np.ndarray, jac: np.ndarray, r: np.ndarray, jtj: np.ndarray,
+                     blocks: int = 4) -> np.ndarray | None:
+    """Delete-a-block jackknife (2 x 2) of the two tilt parameters, linearised at the fit.
+
+    The points are cut into ``blocks`` x ``blocks`` patches of equal count along their two
+    principal directions; leaving patch ``b`` out moves the Gauss-Newton estimate by
+    ``(J^T J - J_b^T J_b)^-1 J_b^T r_b``. With independent noise this agrees with the
+    analytic covariance; where the error is correlated over patches (depth-camera bias,
+    quantisation bands, a bulging box face) it is larger, and the tolerance follows.
+    ``None`` when there are too few points per patch.
+    """
+    n, k = jac.shape
+    m = blocks * blocks
+    if n < m * (k + 3):
+        return None
+    c = pts - pts.mean(axis=0)
+    ax = np.linalg.eigh(c.T @ c)[1][:, ::-1]
+    u, v = c @ ax[:, 0], c @ ax[:, 1]
+    iu = np.minimum((np.argsort(np.argsort(u)) * blocks) // n, blocks - 1)
+    label = np.empty(n, dtype=np.int64)
+    for a in range(blocks):  # equal-count bins along the second direction within each first bin
+        sel = np.flatnonzero(iu == a)
+        label[sel] = a * blocks + np.minimum((np.argsort(np.argsort(v[sel])) * blocks) // max(len(sel), 1), blocks - 1)
+    deltas = []
+    for b in range(m):
+        s = label == b
+        jb = jac[s]
+        try:
+            deltas.append(np.linalg.solve(jtj - jb.T @ jb, jb.T @ r[s])[:2])
+        except np.linalg.LinAlgError:
+            return None
+    d = np.array(deltas)
+    d -= d.mean(axis=0)
+    return (m - 1) / m * (d.T @ d)
+
+
 def direction_covariance(p: Primitive, pts: np.ndarray, *, max_angle: float = MAX_ANGLE) -> np.ndarray:
     """Covariance (radians squared, 3 x 3, in the plane orthogonal to the direction) of a
     fitted plane normal or cylinder/torus axis.
@@ -195,7 +231,7 @@ def direction_covariance(p: Primitive, pts: np.ndarray, *, max_angle: float = MA
     >>> pts = np.column_stack([rng.uniform(-1, 1, 400), rng.uniform(-0.05, 0.05, 400), rng.normal(0, 0.002, 400)])
     >>> c = direction_covariance(Plane(id=0, normal=[0, 0, 1.0], offset=0.0, rms=0.002), pts)
     >>> s = np.degrees(np.sqrt(np.abs(np.diag(c))))  # tilting toward x (the 2 m side), toward y (10 cm)
-    >>> bool(s[0] < 0.01 < s[1] < 0.3), bool(abs(c[2, 2]) < 1e-15)
+    >>> bool(s[0] < 0.02 < s[1] < 0.3), bool(abs(c[2, 2]) < 1e-15)
     (True, True)
     """
     d0 = _direction(p)
@@ -205,11 +241,8 @@ def direction_covariance(p: Primitive, pts: np.ndarray, *, max_angle: float = MA
         return big
     if isinstance(p, Plane):
         e = orthonormal_frame(d0)[:, :2]
-        q = (pts - pts.mean(axis=0)) @ e
         r = pts @ d0 - p.offset
-        jtj = np.zeros((k, k))
-        jtj[:2, :2] = q.T @ q
-        jtj[2, 2] = len(pts)
+        jac = np.column_stack([(pts - pts.mean(axis=0)) @ e, -np.ones(len(pts))])
     else:
         fn, k, e = _residuals(p, pts)
         scale = float(np.sqrt(np.mean(np.sum((pts - pts.mean(axis=0)) ** 2, axis=1)))) or 1.0
@@ -222,12 +255,15 @@ def direction_covariance(p: Primitive, pts: np.ndarray, *, max_angle: float = MA
             tp[j] += h
             tm[j] -= h
             jac[:, j] = (fn(tp) - fn(tm)) / (2 * h)
-        jtj = jac.T @ jac
+    jtj = jac.T @ jac
     w = np.linalg.eigvalsh(jtj)
     if not np.all(np.isfinite(w)) or w[0] <= 1e-12 * max(w[-1], 1e-300):
         return big
     s2 = float(r @ r) / (len(pts) - k)
     c2 = s2 * np.linalg.inv(jtj)[:2, :2]
+    jk = _block_jackknife(pts, jac, r, jtj)
+    if jk is not None and np.linalg.eigvalsh(jk)[-1] > np.linalg.eigvalsh(c2)[-1]:
+        c2 = jk  # correlated error (a depth camera's bias over patches) beyond the noise
     c = e @ c2 @ e.T
     return big if np.linalg.eigvalsh(c)[-1] > math.radians(max_angle) ** 2 else c
 
@@ -406,111 +442,142 @@ def regularize(primitives: list[Primitive], points: np.ndarray, ids: np.ndarray,
         var = (_sd(c.cov, uc) ** 2 if uc is not None else 0.0) + (_sd(a.cov, ua) ** 2 if ua is not None else 0.0)
         return math.asin(min(1.0, abs(float(c.dir @ a.dir)))), tol(var)
 
-    # 1. clusters of parallel directions, most certain first; a direction joins the cluster it
-    # is nearest to in units of the pair's own uncertainty, if within that pair's tolerance
-    order = sorted(range(len(items)), key=lambda i: float(np.trace(items[i].cov)))
-    clusters: list[_Cluster] = []
-    for i in order:
-        it = items[i]
-        best, best_z = None, math.inf
-        for c in clusters:
-            ang, t = parallel_tol(it.dir, it.cov, c.dir, c.cov)
-            z = ang / t
-            if z <= 1.0 and z < best_z:
-                best, best_z = c, z
-        if best is None:
-            clusters.append(_Cluster([i], it.dir.astype(float), it.cov, it.weight, int(it.plane)))
-            items[i] = replace(it, join_tol=0.0)
-        else:
-            items[i] = replace(it, join_tol=parallel_tol(it.dir, it.cov, best.dir, best.cov)[1])
-            best.members.append(i)
-            best.weight += it.weight
-            best.planes += int(it.plane)
-            best.dir, best.cov = _mean_direction([items[j] for j in best.members], best.dir)
-    for c in clusters:
-        c.relation = "parallel" if len(c.members) > 1 else "none"
-    # 2. the frame: a plane cluster, the clusters orthogonal to it, and pairs of those
-    # orthogonal to each other; chosen to hold the most inliers (a floor with its walls, not
-    # a large ramp on its own), then its rotation refined from all three axes' members
-    def is_orthogonal(c: _Cluster, f: _Cluster) -> bool:
-        ang, t = orthogonal_tol(c, f)
-        return ang <= t
-
-    def pairs_of(a: _Cluster, ortho: list[_Cluster]) -> list[tuple[_Cluster, _Cluster | None, float]]:
-        """Orthogonal clusters paired, heaviest first: (axis, its partner or None, tolerance)."""
-        out, assigned = [], set()
-        for c in sorted(ortho, key=lambda c: -c.weight):
-            if id(c) in assigned:
+    def solve(alone: set[int], fixed: set[int]):
+        """One pass: clusters, frame, snaps. Items in ``alone`` form clusters of their own,
+        items in ``fixed`` take no part."""
+        # 1. clusters of parallel directions, most certain first; a direction joins the cluster it
+        # is nearest to in units of the pair's own uncertainty, if within that pair's tolerance
+        items = list(base)  # the join tolerances are this solve's own
+        order = sorted(range(len(items)), key=lambda i: float(np.trace(items[i].cov)))
+        clusters: list[_Cluster] = []
+        for i in order:
+            if i in fixed:
                 continue
-            assigned.add(id(c))
-            third = _unit_or_none(np.cross(a.dir, c.dir))
-            partner, ptol = None, 0.0
-            if third is not None:
-                pt = np.eye(3) - np.outer(third, third)
-                ct = pt @ (a.cov + c.cov) @ pt  # the cross product inherits both tilts
-                best = math.inf
-                for e in ortho:
-                    if id(e) not in assigned:
-                        ang, t = parallel_tol(e.dir, e.cov, third, ct)
-                        if ang <= t and ang / t < best:
-                            partner, ptol, best = e, t, ang / t
-            if partner is not None:
-                assigned.add(id(partner))
-            out.append((c, partner, ptol))
-        return out
-
-    def frame_support(f: _Cluster) -> tuple[int, int, int]:
-        ortho = [c for c in clusters if c is not f and is_orthogonal(c, f)]
-        paired = pairs_of(f, ortho)
-        best_pair = max((c.weight + (e.weight if e is not None else 0) for c, e, _ in paired), default=0)
-        return f.weight + sum(c.weight for c in ortho), best_pair, f.weight
-
-    plane_clusters = [c for c in clusters if c.planes]
-    if plane_clusters:
-        first = max(plane_clusters, key=frame_support)
-        first.relation = "frame-1"
-        ortho = [c for c in clusters if c is not first and is_orthogonal(c, first)]
-        for c in ortho:
-            c.frame_tol = orthogonal_tol(c, first)[1]
-            c.relation = "orthogonal"
-        paired = pairs_of(first, ortho)
-        # the second axis: the pair holding the most inliers
-        paired.sort(key=lambda ce: -(ce[0].weight + (ce[1].weight if ce[1] is not None else 0)))
-        for rank, (c, e, ptol) in enumerate(paired):
-            if rank == 0:
-                c.relation = "frame-2"
-            if e is not None:
-                e.relation = "frame-3" if rank == 0 else "orthogonal-pair"
-                e.frame_tol = max(e.frame_tol, ptol)
-        second, third = (paired[0][0], paired[0][1]) if paired else (None, None)
-        # the first axis's tolerance: that of its relation to the other two (a symmetric test)
-        first.frame_tol = max((orthogonal_tol(c, first)[1] for c in (second, third) if c is not None), default=0.0)
-        rot = _frame_rotation(first, second, third)
-        first.dir = rot[:, 0]
-        for c, e, _ in paired:
-            if c is second:
-                c.dir = rot[:, 1]
-            else:
-                v = c.dir - (c.dir @ first.dir) * first.dir
-                c.dir = v / np.linalg.norm(v)
-            if e is not None:
-                t = np.cross(first.dir, c.dir)
-                e.dir = t if e.dir @ t >= 0 else -t
-    # 3. snap, refit, guard
-    out = list(primitives)
-    snaps: dict[int, Snap] = {}
-    for c in clusters:
-        for i in c.members:
             it = items[i]
-            k, d, pts = it.index, it.dir, it.pts
-            p = primitives[k]
-            new, moved = _refit(p, c.dir, pts)
-            turned = math.degrees(math.acos(min(1.0, abs(float(c.dir @ d)))))
-            ok = new.rms <= (1 + max_rms_growth) * p.rms + 1e-12
-            out[k] = new if ok else p
-            snaps[k] = Snap(p.id, c.relation, turned, moved, p.rms, new.rms if ok else p.rms, bool(ok),
-                            sigma_deg=math.degrees(math.sqrt(max(float(np.linalg.eigvalsh(it.cov)[-1]), 0.0))),
-                            tolerance_deg=math.degrees(max(it.join_tol, c.frame_tol)))
+            best, best_z = None, math.inf
+            for c in clusters if i not in alone else []:
+                if c.members[0] in alone:
+                    continue
+                ang, t = parallel_tol(it.dir, it.cov, c.dir, c.cov)
+                z = ang / t
+                if z <= 1.0 and z < best_z:
+                    best, best_z = c, z
+            if best is None:
+                clusters.append(_Cluster([i], it.dir.astype(float), it.cov, it.weight, int(it.plane)))
+                items[i] = replace(it, join_tol=0.0)
+            else:
+                items[i] = replace(it, join_tol=parallel_tol(it.dir, it.cov, best.dir, best.cov)[1])
+                best.members.append(i)
+                best.weight += it.weight
+                best.planes += int(it.plane)
+                best.dir, best.cov = _mean_direction([items[j] for j in best.members], best.dir)
+        for c in clusters:
+            c.relation = "parallel" if len(c.members) > 1 else "none"
+        # 2. the frame: a plane cluster, the clusters orthogonal to it, and pairs of those
+        # orthogonal to each other; chosen to hold the most inliers (a floor with its walls, not
+        # a large ramp on its own), then its rotation refined from all three axes' members
+        def is_orthogonal(c: _Cluster, f: _Cluster) -> bool:
+            ang, t = orthogonal_tol(c, f)
+            return ang <= t
+
+        def pairs_of(a: _Cluster, ortho: list[_Cluster]) -> list[tuple[_Cluster, _Cluster | None, float]]:
+            """Orthogonal clusters paired, heaviest first: (axis, its partner or None, tolerance)."""
+            out, assigned = [], set()
+            for c in sorted(ortho, key=lambda c: -c.weight):
+                if id(c) in assigned:
+                    continue
+                assigned.add(id(c))
+                third = _unit_or_none(np.cross(a.dir, c.dir))
+                partner, ptol = None, 0.0
+                if third is not None:
+                    pt = np.eye(3) - np.outer(third, third)
+                    ct = pt @ (a.cov + c.cov) @ pt  # the cross product inherits both tilts
+                    best = math.inf
+                    for e in ortho:
+                        if id(e) not in assigned:
+                            ang, t = parallel_tol(e.dir, e.cov, third, ct)
+                            if ang <= t and ang / t < best:
+                                partner, ptol, best = e, t, ang / t
+                if partner is not None:
+                    assigned.add(id(partner))
+                out.append((c, partner, ptol))
+            return out
+
+        def frame_support(f: _Cluster) -> tuple[int, int, int]:
+            ortho = [c for c in clusters if c is not f and is_orthogonal(c, f)]
+            paired = pairs_of(f, ortho)
+            best_pair = max((c.weight + (e.weight if e is not None else 0) for c, e, _ in paired), default=0)
+            return f.weight + sum(c.weight for c in ortho), best_pair, f.weight
+
+        plane_clusters = [c for c in clusters if c.planes]
+        if plane_clusters:
+            first = max(plane_clusters, key=frame_support)
+            first.relation = "frame-1"
+            ortho = [c for c in clusters if c is not first and is_orthogonal(c, first)]
+            for c in ortho:
+                c.frame_tol = orthogonal_tol(c, first)[1]
+                c.relation = "orthogonal"
+            paired = pairs_of(first, ortho)
+            # the second axis: the pair holding the most inliers
+            paired.sort(key=lambda ce: -(ce[0].weight + (ce[1].weight if ce[1] is not None else 0)))
+            for rank, (c, e, ptol) in enumerate(paired):
+                if rank == 0:
+                    c.relation = "frame-2"
+                if e is not None:
+                    e.relation = "frame-3" if rank == 0 else "orthogonal-pair"
+                    e.frame_tol = max(e.frame_tol, ptol)
+            second, third = (paired[0][0], paired[0][1]) if paired else (None, None)
+            # the first axis's tolerance: that of its relation to the other two (a symmetric test)
+            first.frame_tol = max((orthogonal_tol(c, first)[1] for c in (second, third) if c is not None), default=0.0)
+            rot = _frame_rotation(first, second, third)
+            first.dir = rot[:, 0]
+            for c, e, _ in paired:
+                if c is second:
+                    c.dir = rot[:, 1]
+                else:
+                    v = c.dir - (c.dir @ first.dir) * first.dir
+                    c.dir = v / np.linalg.norm(v)
+                if e is not None:
+                    t = np.cross(first.dir, c.dir)
+                    e.dir = t if e.dir @ t >= 0 else -t
+        # 3. snap, refit, guard
+        out = list(primitives)
+        snaps: dict[int, Snap] = {}
+        growth: dict[int, float] = {}
+        for c in clusters:
+            for i in c.members:
+                it = items[i]
+                k, d, pts = it.index, it.dir, it.pts
+                p = primitives[k]
+                new, moved = _refit(p, c.dir, pts)
+                turned = math.degrees(math.acos(min(1.0, abs(float(c.dir @ d)))))
+                ok = new.rms <= (1 + max_rms_growth) * p.rms + 1e-12
+                growth[i] = new.rms / max(p.rms, 1e-300)
+                out[k] = new if ok else p
+                snaps[k] = Snap(p.id, c.relation, turned, moved, p.rms, new.rms if ok else p.rms, bool(ok),
+                                sigma_deg=math.degrees(math.sqrt(max(float(np.linalg.eigvalsh(it.cov)[-1]), 0.0))),
+                                tolerance_deg=math.degrees(max(it.join_tol, c.frame_tol)))
+        return clusters, items, out, snaps, growth
+
+    # a refused snap takes its primitive out of its relation and the rest are solved again
+    # (so one face that cannot follow does not drag its cluster's mean): first it stands
+    # alone (it may still join the frame), then, if refused again, it keeps its own fit
+    base = items
+    alone: set[int] = set()
+    fixed: dict[int, Snap] = {}
+    while True:
+        clusters, items, out, snaps, growth = solve(alone, set(fixed))
+        refused = [(growth[i], i) for c in clusters for i in c.members if not snaps[items[i].index].kept]
+        if not refused:
+            break
+        _, i = max(refused)
+        if i in alone or not any(len(c.members) > 1 and i in c.members for c in clusters):
+            fixed[i] = snaps[items[i].index]
+        else:
+            alone.add(i)
+    for i, s in fixed.items():
+        snaps[base[i].index] = s
+    for c in clusters:
         # coplanar planes: one offset where they agree within 3 rms
         planes = [i for i in c.members if isinstance(out[items[i].index], Plane) and snaps[items[i].index].kept]
         done: set[int] = set()
