@@ -20,7 +20,9 @@ Shape_regularization does the plane half of this; here axes join the same frame)
 4. **Snap and refit**: every member takes its cluster's direction; a plane refits its offset
    (the mean of its inliers along the normal), planes of one direction whose offsets agree
    within 3 rms share one (coplanar); a cylinder refits its axis position and radius with
-   the axis held (circle fit in the normal plane); a torus keeps its centre and radii.
+   the axis held (circle fit in the normal plane); a torus its centre and radii (Gauss-Newton), then
+   an elbow moves onto its pipes: its centre into the plane of their axes and, between two
+   pipes, onto their bisector at the bend radius from both (bend radius refitted).
 5. **Guard**: a primitive whose rms would grow by more than ``max_rms_growth`` (default 10 %)
    keeps its own fit.
 
@@ -62,7 +64,8 @@ class Snap:
         ``"frame-1"``/``"frame-2"``/``"frame-3"`` (an axis of the common frame), ``"orthogonal"``
         (orthogonal to the first axis), ``"orthogonal-pair"`` (orthogonal to the first axis and
         to an ``"orthogonal"`` one), ``"parallel"`` (a direction shared with others),
-        ``"coplanar"`` may be appended for planes sharing one offset; ``"none"``.
+        ``"coplanar"`` may be appended for planes sharing one offset, ``"elbow"`` for a torus
+    moved onto its pipes (into their axes' plane, tangent to both); ``"none"``.
     moved_deg : float
         Angle the direction turned.
     moved_m : float
@@ -324,9 +327,32 @@ def _refit(p: Primitive, d: np.ndarray, pts: np.ndarray) -> tuple[Primitive, flo
         if p.ref is not None:
             ref = p.ref - (p.ref @ d) * d
             ref = ref / np.linalg.norm(ref)
-        t = replace(p, axis=d, ref=ref)
+        # Gauss-Newton on the centre and both radii with the axis held
+        x = np.concatenate([p.center, [p.major_radius, p.minor_radius]])
+
+        def res(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            dd = pts - x[:3]
+            h = dd @ d
+            radial = dd - np.outer(h, d)
+            rho = np.maximum(np.linalg.norm(radial, axis=1), 1e-300)
+            q = np.maximum(np.hypot(rho - x[3], h), 1e-300)
+            g = (rho - x[3]) / q  # d q / d rho
+            jc = -(g[:, None] * radial / rho[:, None] + (h / q)[:, None] * d)
+            return q - x[4], np.column_stack([jc, -g, -np.ones(len(pts))])
+
+        for _ in range(20):
+            r, jac = res(x)
+            step = np.linalg.lstsq(jac, -r, rcond=None)[0]
+            x = x + step
+            if np.linalg.norm(step) < 1e-12 * max(x[3], 1e-12):
+                break
+        cand = p
+        if 0 < x[4] < x[3]:
+            cand = replace(p, center=x[:3], major_radius=float(x[3]), minor_radius=float(x[4]))
+        t = replace(cand, axis=d, ref=ref)
         r = t.signed_distance(pts)
-        return replace(t, rms=float(np.sqrt(np.mean(r * r))), max_residual=float(np.abs(r).max())), 0.0
+        return (replace(t, rms=float(np.sqrt(np.mean(r * r))), max_residual=float(np.abs(r).max())),
+                float(np.linalg.norm(t.center - p.center)))
     return p, 0.0
 
 
@@ -447,7 +473,7 @@ def regularize(primitives: list[Primitive], points: np.ndarray, ids: np.ndarray,
         items in ``fixed`` take no part."""
         # 1. clusters of parallel directions, most certain first; a direction joins the cluster it
         # is nearest to in units of the pair's own uncertainty, if within that pair's tolerance
-        items = list(base)  # the join tolerances are this solve's own
+        items = list(every)  # the join tolerances are this solve's own
         order = sorted(range(len(items)), key=lambda i: float(np.trace(items[i].cov)))
         clusters: list[_Cluster] = []
         for i in order:
@@ -562,7 +588,7 @@ def regularize(primitives: list[Primitive], points: np.ndarray, ids: np.ndarray,
     # a refused snap takes its primitive out of its relation and the rest are solved again
     # (so one face that cannot follow does not drag its cluster's mean): first it stands
     # alone (it may still join the frame), then, if refused again, it keeps its own fit
-    base = items
+    every = items
     alone: set[int] = set()
     fixed: dict[int, Snap] = {}
     while True:
@@ -576,7 +602,7 @@ def regularize(primitives: list[Primitive], points: np.ndarray, ids: np.ndarray,
         else:
             alone.add(i)
     for i, s in fixed.items():
-        snaps[base[i].index] = s
+        snaps[every[i].index] = s
     for c in clusters:
         # coplanar planes: one offset where they agree within 3 rms
         planes = [i for i in c.members if isinstance(out[items[i].index], Plane) and snaps[items[i].index].kept]
@@ -612,7 +638,79 @@ def regularize(primitives: list[Primitive], points: np.ndarray, ids: np.ndarray,
                 snaps[kj] = replace(s, relation=s.relation + "+coplanar", rms_after=pj.rms,
                                     moved_m=max(s.moved_m, abs(pj.offset - primitives[kj].offset)))
             done.update(group)
+    # elbows: a torus shares the plane of its pipes' axes and is tangent to them
+    pts_of = {it.index: it.pts for it in every}
+    for k, p in enumerate(out):
+        if isinstance(p, Torus) and k in pts_of and k in snaps:
+            new = _elbow_fit(p, [q for q in out if isinstance(q, Cylinder) and q.source == "fit"], pts_of[k])
+            if new is not None and new.rms <= (1 + max_rms_growth) * primitives[k].rms + 1e-12:
+                s = snaps[k]
+                snaps[k] = replace(s, relation=s.relation + "+elbow", rms_after=new.rms, kept=True,
+                                   moved_m=max(s.moved_m, float(np.linalg.norm(new.center - primitives[k].center))))
+                out[k] = new
     return out, [snaps[k] for k in sorted(snaps)]
+
+
+def _elbow_fit(t: Torus, cylinders: list[Cylinder], pts: np.ndarray) -> Torus | None:
+    """The torus moved onto its pipes: its centre into the plane of their axes and, with two
+    pipes, onto their bisector at the bend radius from both (tangent), the bend radius
+    refitted (1-D) and the tube radius the mean; ``None`` without a pipe.
+
+    A pipe of the elbow: a cylinder of the tube's radius (within 15 %), its axis in the torus
+    plane (orthogonal to the torus axis within 1 degree, within a tube radius of the plane)
+    and at the bend radius from the centre (within a tube radius).
+    """
+    from scipy.optimize import minimize_scalar
+
+    from ..elbows import _axis_corner
+
+    a, c0, big, small = t.axis, t.center, t.major_radius, t.minor_radius
+    pipes = []
+    for c in cylinders:
+        if abs(c.radius - small) > 0.15 * small or abs(float(c.axis @ a)) > math.sin(math.radians(1.0)):
+            continue
+        d = c.center - c0
+        h = float(d @ a)
+        v = d - h * a
+        v = v - (v @ c.axis) * c.axis  # from the centre to the axis line, in the torus plane
+        if abs(h) <= small and abs(float(np.linalg.norm(v)) - big) <= small:
+            pipes.append((c, h))
+    if not pipes:
+        return None
+    w = np.array([c.inliers for c, _ in pipes], float)
+    center = c0 + float(np.average([h for _, h in pipes], weights=w)) * a
+
+    def shaped(centre: np.ndarray, major: float) -> Torus:
+        d = pts - centre
+        hh = d @ a
+        rho = np.linalg.norm(d - np.outer(hh, a), axis=1)
+        minor = float(np.mean(np.hypot(rho - major, hh)))
+        if not 0 < minor < major:
+            return t
+        new = replace(t, center=centre, major_radius=major, minor_radius=minor)
+        r = new.signed_distance(pts)
+        return replace(new, rms=float(np.sqrt(np.mean(r * r))), max_residual=float(np.abs(r).max()))
+
+    if len(pipes) == 2:
+        (c1, _), (c2, _) = pipes
+        u1, u2 = c1.axis - (c1.axis @ a) * a, c2.axis - (c2.axis @ a) * a
+        u1, u2 = u1 / np.linalg.norm(u1), u2 / np.linalg.norm(u2)
+        if abs(float(u1 @ u2)) < math.cos(math.radians(20.0)):  # a bend, not two pipes in line
+            corner, _ = _axis_corner(c1.center, u1, c2.center, u2)
+            corner = corner + float((center - corner) @ a) * a
+            to_c = center - corner
+            cands = [b / np.linalg.norm(b) for b in (u1 + u2, u1 - u2)]
+            b = max(cands, key=lambda b: abs(float(b @ to_c)))
+            b = b if b @ to_c >= 0 else -b
+            s = abs(float(np.linalg.norm(np.cross(b, u1))))  # sin of the half bend
+
+            def rms(major: float) -> float:
+                return shaped(corner + (major / s) * b, major).rms
+
+            res = minimize_scalar(rms, bounds=(0.5 * big, 1.5 * big), method="bounded",
+                                  options={"xatol": 1e-6 * big})
+            return shaped(corner + (float(res.x) / s) * b, float(res.x))
+    return shaped(center, big)
 
 
 def snap_stats(snaps: list[Snap]) -> dict:

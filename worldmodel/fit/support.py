@@ -31,7 +31,7 @@ import math
 import numpy as np
 
 from ..errors import FitError, InputError
-from ..primitives import Cone, Plane, Primitive, Quadric
+from ..primitives import Cone, Plane, Primitive, Quadric, Torus
 
 __all__ = ["EXTENT_FLOOR", "FLAT_CONE_DEGREES", "MAX_SUPPORT_RATIO", "principal_frame", "solid_extents",
            "support_ratio", "supported_primitive"]
@@ -198,6 +198,10 @@ def supported_primitive(prim: Primitive, points: np.ndarray,
         return prim, ratio, "kept"  # a steep cone the points do bend along: its solid is seen
     if isinstance(prim, Quadric):
         return prim, ratio, "kept"  # a patch mesh: a surface, bounded by its own points
+    if isinstance(prim, Torus):
+        # a pipe elbow: its sector spans the swept angles its points cover, and the tube
+        # behind the side the scanner saw (the ratio's 2 r over at most r) is the pipe's own
+        return prim, ratio, "kept"
     trimmed = _trimmed(prim, pts, viewpoint)
     if trimmed is None:
         return None, math.inf, "refused"
