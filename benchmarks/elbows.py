@@ -8,7 +8,8 @@ the ground truth: per elbow the fitted torus nearest its centre (major and minor
 errors in %, axis error in degrees, or a miss), per straight pipe the number of fitted
 cylinders along it, and the spurious primitives (fitted primitives whose points mostly lie
 on no ground-truth surface, or on one a larger primitive of the same surface already
-explains, or of another type). Writes ``elbows.json`` and prints a table.
+explains, or of another type; the residual obstacles are counted apart). Writes
+``elbows.json`` and prints a table.
 """
 
 from __future__ import annotations
@@ -53,7 +54,9 @@ def evaluate(name: str, seed: int, noise: float) -> dict:
         pipes.append(sum(1 for f in cyls if _angle(f.axis, c.axis) < 3 and abs(f.radius - c.radius) < 0.2 * c.radius
                          and np.linalg.norm(np.cross(f.center - c.center, c.axis)) < c.radius))
     spurious, claimed = 0, set()
-    for p in sorted(model.primitives, key=lambda p: -p.inliers):
+    # fitted primitives only: the residual obstacles (source "residual") cover what no
+    # primitive explains and are counted apart
+    for p in sorted((p for p in model.primitives if p.source == "fit"), key=lambda p: -p.inliers):
         lab = sim.labels[ids == p.id]
         lab = lab[lab >= 0]
         if len(lab) == 0:
@@ -63,7 +66,9 @@ def evaluate(name: str, seed: int, noise: float) -> dict:
         if k in claimed or sim.surfaces[k].type != p.type or np.mean(lab == k) < 0.5:
             spurious += 1
         claimed.add(k)
-    return {"scene": name, "seed": seed, "noise": noise, "seconds": seconds, "primitives": len(model.primitives),
+    return {"scene": name, "seed": seed, "noise": noise, "seconds": seconds,
+            "primitives": sum(p.source == "fit" for p in model.primitives),
+            "residual_obstacles": sum(p.source != "fit" for p in model.primitives),
             "elbows": elbows, "cylinders_per_pipe": pipes, "spurious": spurious}
 
 
