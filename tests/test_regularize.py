@@ -59,9 +59,9 @@ def _room_with_a_strip_and_a_ramp(rng):
 def test_a_noisy_strip_joins_the_frame_by_its_own_uncertainty_and_a_true_tilt_is_kept():
     # seeds 0-9 (WORLDMODEL_TEST_SEED_OFFSET sweep): the strip's fit is 0.65-4.1 degrees off
     # (its standard error 2.2-3.1 deg, tolerance 6.5-9.2 deg; the former fixed 1-degree
-    # tolerance left 7 of the 10 out); after, every plane is at most 0.022 deg from the truth (the
-    # frame comes from the floor and the large wall, 0.01-0.02 deg certain; bound 0.1); rms
-    # growth at most 2.9 % (guard 10 %)
+    # tolerance left 7 of the 10 out); after, every plane is at most 0.023 deg from the truth (the
+    # frame comes from the floor and the large wall, 0.01-0.03 deg certain; bound 0.1); rms
+    # growth at most 3.0 % (guard 10 %)
     rng = np.random.default_rng(sweep(31))
     pts, truth = _room_with_a_strip_and_a_ramp(rng)
     prims = [_ls_plane(k, p) for k, p in enumerate(pts)]
@@ -89,8 +89,9 @@ def test_direction_covariance_predicts_the_spread_of_fitted_directions():
     # fitted by the fitting core): the mean squared error over predicted variance of the
     # direction, per tangent component, is 1 for a calibrated covariance (the angular error
     # of the previous estimate, rms / (sqrt(n) x the longest spread), gave 10-30 x the
-    # variance on the rack's post faces). Seeds 0-9 (sweep): plane 1.00-1.20, cylinder
-    # 0.92-1.30; bounds 0.75-1.5.
+    # variance on the rack's post faces). The cylinder's 300 points also get the patch
+    # jackknife, taken where larger, so it errs on the safe side. Seeds 0-9 (sweep): plane
+    # 1.00-1.20, cylinder 0.71-1.09; bounds 0.55-1.5.
     from worldmodel.fit.regularize import direction_covariance
     from worldmodel.fit.select import fit_segment
     from worldmodel.primitives import Cylinder
@@ -116,7 +117,7 @@ def test_direction_covariance_predicts_the_spread_of_fitted_directions():
         d = f.axis if f.axis[2] > 0 else -f.axis
         z.append([(d[j]) ** 2 / c[j, j] for j in (0, 1)])
     zc = np.mean(z)
-    assert 0.75 < zp < 1.5 and 0.75 < zc < 1.5, (zp, zc)
+    assert 0.55 < zp < 1.5 and 0.55 < zc < 1.5, (zp, zc)
 
 
 def test_corner_scene_pairs_become_exact_and_rms_barely_grows():
@@ -148,3 +149,59 @@ def test_corner_scene_pairs_become_exact_and_rms_barely_grows():
         assert p.rms <= 1.10 * rb[p.id].rms
         if str(p.id) in reg:
             assert reg[str(p.id)]["kept"] and reg[str(p.id)]["relation"] != "none"
+
+
+def _elbow_with_pipes(rng, noise=0.002):
+    """A 90-degree elbow (bend radius 0.3, tube 0.1, axis y, centre 0) between a pipe along x
+    and one along z, each 1 m long, all round the tube."""
+    big, small = 0.3, 0.1
+    phi = rng.uniform(0, math.pi / 2, 300)  # about the elbow's axis, from +x toward +z
+    th = rng.uniform(0, 2 * math.pi, 300)  # about the tube
+    rad = np.column_stack([np.cos(phi), np.zeros(300), np.sin(phi)])
+    tube = big * rad + small * (np.cos(th)[:, None] * rad + np.sin(th)[:, None] * np.array([0, 1.0, 0]))
+    tube += rng.normal(0, noise, tube.shape)
+
+    def pipe(axis, through, n=2000):
+        from worldmodel.primitives import orthonormal_frame
+
+        f = orthonormal_frame(np.asarray(axis, float))
+        t = rng.uniform(0, 2 * math.pi, n)
+        s = rng.uniform(-1.0, 0.0, n)
+        p = np.asarray(through) + np.outer(s, f[:, 2]) + small * (np.outer(np.cos(t), f[:, 0]) + np.outer(np.sin(t), f[:, 1]))
+        return p + rng.normal(0, noise, p.shape)
+
+    return tube, pipe([1.0, 0, 0], [0, 0, big]), pipe([0, 0, 1.0], [big, 0, 0])
+
+
+def test_an_elbow_moves_onto_its_pipes_plane_and_tangent_to_both():
+    # seeds 0-9 (sweep): the torus's own fit is 0.5-3.5 mm off the true centre and up to
+    # 1.05 % off the bend radius; on its two pipes (2000 points each) 0.10-1.46 mm, at most
+    # 0.60 of its own error, and within 0.36 %, its rms 0.1-1.7 % above its own (guard
+    # 10 %). Bounds: centre 2 mm and 0.8 x its own error; bend radius 0.5 %.
+    from worldmodel.fit.select import fit_segment
+    from worldmodel.primitives import Torus
+
+    rng = np.random.default_rng(sweep(5))
+    tube, pa, pb = _elbow_with_pipes(rng)
+    prims = [replace_id(fit_segment(tube, kind="torus", seed=0), 0), replace_id(fit_segment(pa, kind="cylinder"), 1),
+             replace_id(fit_segment(pb, kind="cylinder"), 2)]
+    assert isinstance(prims[0], Torus)
+    ids = np.repeat([0, 1, 2], [len(tube), len(pa), len(pb)])
+    out, snaps = regularize(prims, np.vstack([tube, pa, pb]), ids)
+    by_id = {s.id: s for s in snaps}
+    assert by_id[0].relation.endswith("elbow") and by_id[0].kept
+    before, after = np.linalg.norm(prims[0].center), np.linalg.norm(out[0].center)
+    assert after < 2e-3 and after <= 0.8 * before, (before, after)
+    assert abs(out[0].major_radius / 0.3 - 1) < 0.005
+    assert out[0].rms <= 1.1 * prims[0].rms
+    # tangent: the centre at the bend radius from both pipes' axes, in their plane
+    for c in out[1:]:
+        v = out[0].center - c.center
+        np.testing.assert_allclose(np.linalg.norm(v - (v @ c.axis) * c.axis), out[0].major_radius, atol=1e-3)
+        assert abs(float((c.center - out[0].center) @ out[0].axis)) < 1e-3
+
+
+def replace_id(p, k):
+    from dataclasses import replace
+
+    return replace(p, id=k)

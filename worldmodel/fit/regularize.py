@@ -440,6 +440,10 @@ def regularize(primitives: list[Primitive], points: np.ndarray, ids: np.ndarray,
         if d is None or p.source != "fit":
             continue
         pts = points[ids == p.id]
+        if p.max_residual is not None and p.max_residual > 0 and len(pts):
+            # the fit's own inliers (a robust fit leaves its segment's outliers out of its
+            # rms): the guard compares rms over the same points before and after
+            pts = pts[p.distance(pts) <= p.max_residual * (1 + 1e-9) + 1e-12]
         if len(pts) < 3:
             continue
         items.append(_Item(k, d, max(p.inliers, 1), direction_covariance(p, pts, max_angle=max_angle), pts,
@@ -645,7 +649,9 @@ def regularize(primitives: list[Primitive], points: np.ndarray, ids: np.ndarray,
             new = _elbow_fit(p, [q for q in out if isinstance(q, Cylinder) and q.source == "fit"], pts_of[k])
             if new is not None and new.rms <= (1 + max_rms_growth) * primitives[k].rms + 1e-12:
                 s = snaps[k]
+                turned = math.degrees(math.acos(min(1.0, abs(float(new.axis @ primitives[k].axis)))))
                 snaps[k] = replace(s, relation=s.relation + "+elbow", rms_after=new.rms, kept=True,
+                                   moved_deg=max(s.moved_deg, turned),
                                    moved_m=max(s.moved_m, float(np.linalg.norm(new.center - primitives[k].center))))
                 out[k] = new
     return out, [snaps[k] for k in sorted(snaps)]
@@ -677,6 +683,14 @@ def _elbow_fit(t: Torus, cylinders: list[Cylinder], pts: np.ndarray) -> Torus | 
             pipes.append((c, h))
     if not pipes:
         return None
+    if len(pipes) == 2:  # the elbow's axis: the normal of its pipes' axes (they bend in one plane)
+        n = np.cross(pipes[0][0].axis, pipes[1][0].axis)
+        if np.linalg.norm(n) > math.sin(math.radians(20.0)):
+            n = n / np.linalg.norm(n)
+            a = n if n @ a >= 0 else -n
+            ref = None if t.ref is None else _unit_or_none(t.ref - (t.ref @ a) * a)
+            t = replace(t, axis=a, ref=ref)
+            pipes = [(c, float((c.center - c0) @ a)) for c, _ in pipes]
     w = np.array([c.inliers for c, _ in pipes], float)
     center = c0 + float(np.average([h for _, h in pipes], weights=w)) * a
 
