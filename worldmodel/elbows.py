@@ -15,6 +15,8 @@ runs after segmentation (:func:`find_elbows`):
    geometric fit of :func:`worldmodel.fit.torus.fit_torus`.
 3. **Checks**: the tube radius matches the pipes', the torus is tangent to both pipe axes
    (its centre at the bend radius from each), and enough points lie on it closely.
+   A cone segment a cylinder explains as well (a short riser the detector took for a
+   steep cone) is a pipe candidate too; it becomes that cylinder only if it bounds an elbow.
 4. **Relabelling**: the points within the inlier distance of the torus and inside its
    wedge (between the two tangent points) become one segment of kind ``"torus"``;
    fragments that were mostly bend vanish into it; both pipes are refitted on the points
@@ -169,6 +171,33 @@ def _wedge(pts: np.ndarray, center: np.ndarray, axis: np.ndarray, pipes) -> np.n
     return np.mod(theta - a0, 2 * math.pi) <= span
 
 
+def _cones_as_pipes(points: np.ndarray, seg) -> dict:
+    """Per cone segment that a cylinder explains about as well (the robust cylinder fit keeps
+    80 % of its points, at an rms within 10 % of the cone's or within the detector's
+    epsilon/2): that cylinder as a detected shape."""
+    from .fit.select import fit_segment
+    from .primitives import Cylinder
+    from .segment import DetectedShape
+
+    out = {}
+    for k, s in seg.shapes.items():
+        if s.kind != "cone":
+            continue
+        pts = points[seg.labels == k]
+        if len(pts) < 20:
+            continue
+        try:
+            cyl = fit_segment(pts, kind="cylinder", seed=0)
+        except FitError:
+            continue
+        if not isinstance(cyl, Cylinder) or cyl.inliers < 0.8 * len(pts):
+            continue
+        if cyl.rms <= max(1.1 * s.rms, 0.5 * float(seg.epsilon)):  # over its own (robust) inliers
+            params = np.concatenate([cyl.center, cyl.axis, [cyl.radius]]).astype(np.float64)
+            out[k] = DetectedShape("cylinder", params, s.inliers, float(cyl.rms))
+    return out
+
+
 def find_elbows(points: np.ndarray, seg, rng: np.random.Generator | None = None):
     """The segmentation with each elbow between two pipes of one radius as one torus
     segment (kind ``"torus"``; its shape's params from :func:`torus_shape_params`).
@@ -207,8 +236,15 @@ def find_elbows(points: np.ndarray, seg, rng: np.random.Generator | None = None)
     kinds = dict(seg.kinds)
     shapes = dict(seg.shapes)
     used: set[int] = set()
+    # a short pipe the detector took for a cone (a steep, tilted cone on a few hundred
+    # noisy points of a riser) is a pipe candidate when a cylinder explains its points as
+    # well; it stays a cone unless it bounds an elbow
+    cones = _cones_as_pipes(points, seg)
+    for k, shape in cones.items():
+        shapes[k] = shape
+        kinds[k] = "cylinder"
     cur = replace(seg, labels=labels, kinds=kinds, shapes=shapes)
-    for ki, kj, corner in _pairs(seg, points):
+    for ki, kj, corner in _pairs(cur, points):
         if ki in used or kj in used:
             continue
         got = _try_elbow(cur, points, ki, kj, corner, eps, tau)
@@ -236,6 +272,9 @@ def find_elbows(points: np.ndarray, seg, rng: np.random.Generator | None = None)
                 p = _refit("cylinder", shapes[k].params, points[fit])
                 shapes[k] = DetectedShape("cylinder", p, int(len(idx)), shapes[k].rms)
         used.update((ki, kj))
+    for k in cones:
+        if k not in used:
+            shapes[k], kinds[k] = seg.shapes[k], seg.kinds[k]
     if not used:
         return seg
     for k in [k for k in kinds if not np.any(labels == k)]:
