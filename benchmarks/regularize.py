@@ -244,6 +244,15 @@ def main(argv=None) -> int:
                    "inexact_rms_ratio_at_truth": inexact_truth_ratios(before.primitives, after, truth,
                                                                       sim.scan.points, before_ids),
                    "max_moved_deg": max((s["moved_deg"] for s in snaps.values()), default=0.0)}
+            # pairs left inexact that no infeasible primitive (rms at its true direction > 1.1 x
+            # its own fit's) explains
+            ratios = row["inexact_rms_ratio_at_truth"]
+            infeasible = {k for k, v in ratios.items() if v is not None and v > 1.1}
+            left = [e for (a, b), e in pair_errors_by_id(after, truth).items()
+                    if e > 1e-4 and str(a) not in infeasible and str(b) not in infeasible]
+            row["infeasible"] = sorted(infeasible, key=int)
+            row["inexact_pairs_without_infeasible"] = len(left)
+            row["max_error_without_infeasible_deg"] = max(left, default=0.0)
             if name == "corner":
                 row["corner_gap_before_m"], row["corner_gap_after_m"] = corner_gap(before), corner_gap(after)
             rows.append(row)

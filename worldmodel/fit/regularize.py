@@ -660,7 +660,8 @@ def regularize(primitives: list[Primitive], points: np.ndarray, ids: np.ndarray,
 def _elbow_fit(t: Torus, cylinders: list[Cylinder], pts: np.ndarray) -> Torus | None:
     """The torus moved onto its pipes: its centre into the plane of their axes and, with two
     pipes, onto their bisector at the bend radius from both (tangent), the bend radius
-    refitted (1-D) and the tube radius the mean; ``None`` without a pipe.
+    refitted (1-D) and the tube radius the mean; each only where a likelihood-ratio test on
+    the torus's points accepts it; ``None`` without a pipe or when neither is accepted.
 
     A pipe of the elbow: a cylinder of the tube's radius (within 15 %), its axis in the torus
     plane (orthogonal to the torus axis within 1 degree, within a tube radius of the plane)
@@ -705,6 +706,17 @@ def _elbow_fit(t: Torus, cylinders: list[Cylinder], pts: np.ndarray) -> Torus | 
         r = new.signed_distance(pts)
         return replace(new, rms=float(np.sqrt(np.mean(r * r))), max_residual=float(np.abs(r).max()))
 
+    # a constrained elbow is taken only where the torus's own points allow it: a likelihood
+    # ratio test against the fit with the axis held (its sum of squares may grow by the 99 %
+    # chi-square quantile of the constraints' count, in units of the noise variance; a pipe
+    # whose axis is poorly placed, a short riser, does not drag the elbow off)
+    base = _refit(t, a, pts)[0]
+    n = len(pts)
+    s2 = n * base.rms**2 / max(n - 6, 1)
+
+    def consistent(cand: Torus, dof: int) -> bool:
+        return cand is not t and n * (cand.rms**2 - base.rms**2) <= {1: 6.63, 3: 11.34}[dof] * s2
+
     if len(pipes) == 2:
         (c1, _), (c2, _) = pipes
         u1, u2 = c1.axis - (c1.axis @ a) * a, c2.axis - (c2.axis @ a) * a
@@ -723,8 +735,13 @@ def _elbow_fit(t: Torus, cylinders: list[Cylinder], pts: np.ndarray) -> Torus | 
 
             res = minimize_scalar(rms, bounds=(0.5 * big, 1.5 * big), method="bounded",
                                   options={"xatol": 1e-6 * big})
-            return shaped(corner + (float(res.x) / s) * b, float(res.x))
-    return shaped(center, big)
+            tangent = shaped(corner + (float(res.x) / s) * b, float(res.x))
+            if consistent(tangent, 3):
+                return tangent
+    # in the pipes' plane only: the axis-held refit's centre moved into it
+    free = _refit(t, a, pts)[0]
+    plane = shaped(free.center + (float((center - free.center) @ a)) * a, free.major_radius)
+    return plane if consistent(plane, 1) else None
 
 
 def snap_stats(snaps: list[Snap]) -> dict:
