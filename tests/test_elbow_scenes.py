@@ -115,3 +115,25 @@ def test_find_elbows_leaves_a_segmentation_without_pipe_pairs_alone():
                        shapes={0: DetectedShape("cylinder", np.array([0, 0, 0, 0, 0, 1.0, 1.0]), 100, 0.1)},
                        epsilon=0.01, min_points=30)
     assert find_elbows(pts, seg) is seg
+
+
+@pytest.mark.slow
+def test_the_rack_finds_every_elbow_at_the_higher_noise_even_where_a_riser_looked_like_a_cone():
+    # pipe_rack_elbows at 2.5 mm, seed 0: the detector takes the 6 cm riser for a steep cone
+    # (half-angle 14 deg, holding some of the bend); a robust cylinder explains it as well, so
+    # it bounds its elbow. benchmarks/elbows.py seeds 0-2 at 1 and 2.5 mm: 9 / 9 elbows,
+    # worst bend radius 1.1 %, tube 0.5 %, axis 0.01 deg (regularised), 0 spurious;
+    # bounds the 2 % / 2 deg.
+    from worldmodel.build import build_model_with_labels
+
+    sim = load_scene("pipe_rack_elbows", sweep(0), noise_sigma=0.0025)
+    model, ids = build_model_with_labels(sim.scan, seed=0, cover=False)
+    tori = [p for p in model.primitives if isinstance(p, Torus)]
+    for truth in (s for s in sim.surfaces if isinstance(s, Torus)):
+        t = min(tori, key=lambda f: np.linalg.norm(f.center - truth.center))
+        assert np.linalg.norm(t.center - truth.center) < truth.minor_radius
+        assert abs(t.major_radius / truth.major_radius - 1) < 0.02
+        assert abs(t.minor_radius / truth.minor_radius - 1) < 0.02
+        assert math.degrees(math.acos(min(1.0, abs(float(t.axis @ truth.axis))))) < 2.0
+    assert len(tori) == 3
+    assert not any(p.type == "cone" for p in model.primitives)

@@ -6,25 +6,30 @@ other, which shows as slivers and gaps where they meet. :func:`regularize` (CGAL
 Shape_regularization does the plane half of this; here axes join the same frame):
 
 1. **Uncertainty**: each fit's direction covariance (:func:`direction_covariance`, the
-   Gauss-Newton covariance of its orthogonal-distance fit: a long narrow post face is
-   uncertain across its short side, a pipe axis along its length barely at all).
+   Gauss-Newton covariance of its orthogonal-distance fit, or a delete-a-patch jackknife
+   where larger: a long narrow post face is uncertain across its short side, a pipe axis
+   along its length barely at all, a depth camera's face by its correlated error).
 2. **Directions** (plane normals, cylinder and torus axes, up to sign) are clustered, most
    certain first: a direction joins the cluster whose information-weighted mean it is
    nearest to, if within the pair's tolerance: ``CONFIDENCE`` (3) standard deviations of
    their angle, the variance being both covariances along the discrepancy, and at least
    ``min_angle`` (as-built regularity), at most ``max_angle``.
-3. **Frame**: the heaviest plane cluster (the floor, in a room) is the first axis; clusters
-   orthogonal to it within their pair tolerance are made exactly orthogonal; the heaviest of those is
-   the second axis, and a cluster orthogonal to both becomes the third (their cross product);
-   the remaining orthogonal clusters pair up the same way (a box turned on the floor).
+3. **Frame**: the plane cluster that, with the clusters orthogonal to it, holds the most
+   inliers (the floor with its walls, in a room) is the first axis; clusters orthogonal to
+   it within their pair tolerance are made exactly orthogonal; the heaviest pair of those
+   orthogonal to each other are the second and third axes, and the frame's rotation is
+   fitted to all three axes' mean directions in their covariances; the remaining
+   orthogonal clusters pair up the same way (a box turned on the floor).
 4. **Snap and refit**: every member takes its cluster's direction; a plane refits its offset
    (the mean of its inliers along the normal), planes of one direction whose offsets agree
    within 3 rms share one (coplanar); a cylinder refits its axis position and radius with
    the axis held (circle fit in the normal plane); a torus its centre and radii (Gauss-Newton), then
    an elbow moves onto its pipes: its centre into the plane of their axes and, between two
    pipes, onto their bisector at the bend radius from both (bend radius refitted).
-5. **Guard**: a primitive whose rms would grow by more than ``max_rms_growth`` (default 10 %)
-   keeps its own fit.
+5. **Guard**: a primitive whose rms (over its own inliers) would grow by more than
+   ``max_rms_growth`` (default 10 %) leaves its relation and everything is solved again
+   without it: first it stands alone (it may still join the frame as an axis of its own),
+   and if refused again it keeps its own fit.
 
 Each primitive's relation, its standard error and tolerance, and how far it moved are
 reported (:class:`Snap`).
