@@ -498,7 +498,11 @@ def regularize(primitives: list[Primitive], points: np.ndarray, ids: np.ndarray,
                 if z <= 1.0 and z < best_z:
                     best, best_z = c, z
             if best is None:
-                clusters.append(_Cluster([i], it.dir.astype(float), it.cov, it.weight, int(it.plane)))
+                # the weighted sum normalised, as a mean of one (the same bits as before the
+                # covariance weighting: noise-free fits then keep their round-off residuals)
+                first_dir = it.weight * it.dir.astype(float)
+                clusters.append(_Cluster([i], first_dir / np.linalg.norm(first_dir), it.cov, it.weight,
+                                         int(it.plane)))
                 items[i] = replace(it, join_tol=0.0)
             else:
                 items[i] = replace(it, join_tol=parallel_tol(it.dir, it.cov, best.dir, best.cov)[1])
