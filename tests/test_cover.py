@@ -175,3 +175,18 @@ def test_neighbour_distances_where_asked_equal_the_full_ones(rng):
     # the strided sample's median is the full median within 2 % (uniform cloud)
     ratio = full / np.maximum(np.linalg.norm(pts, axis=1), 1e-3)
     assert median_angular_spacing(pts, sample=1000) == pytest.approx(np.median(ratio), rel=0.05)
+
+
+@pytest.mark.parametrize("regularize", [True, False])
+def test_a_noise_free_surface_needs_no_residual_obstacle(regularize, tmp_path):
+    # A noise-free tilted plane: its margin is a residual of round-off size, and points a
+    # hair beyond it (round-off again) must still count as covered by the plane.
+    from worldmodel.build import build_model
+    from worldmodel.io import load_scan
+
+    u, v = np.meshgrid(np.linspace(0, 1, 40), np.linspace(0, 1, 30))
+    path = tmp_path / "tilt.npy"
+    np.save(path, np.dstack([u, v, 0.2 + 0.1 * u]))
+    model = build_model(load_scan(path), regularize=regularize)
+    assert [p.type for p in model.primitives] == ["plane"]
+    assert model.unmodeled_points == 0
