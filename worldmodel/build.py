@@ -134,7 +134,8 @@ def with_support(prims: list[Primitive], points: np.ndarray, ids: np.ndarray,
 
 def with_margins(prims: list[Primitive], points: np.ndarray, ids: np.ndarray) -> list[Primitive]:
     """Each primitive with its certified ``margin`` (:func:`worldmodel.fit.margins.certified_margin`
-    of its inliers' orthogonal distances from its surface).
+    of its inliers' orthogonal distances from its surface, at least the round-off tolerance
+    of the points' magnitude, :data:`worldmodel.tolerances.DEGENERACY_RTOL`).
 
     Parameters
     ----------
@@ -144,13 +145,18 @@ def with_margins(prims: list[Primitive], points: np.ndarray, ids: np.ndarray) ->
         Per point: the id of the primitive it is an inlier of, -1 none.
     """
     from .fit.margins import certified_margin
+    from .tolerances import DEGENERACY_RTOL
 
+    # No margin below the round-off of the data's coordinates (micrometres at metres, far
+    # below any scanner's noise): a noise-free fit's residuals are of round-off size, and
+    # its own points must not fall a hair outside it.
+    floor = DEGENERACY_RTOL * float(np.abs(points).max()) if len(points) else 0.0
     of = _inlier_groups(ids)
     out = []
     for p in prims:
         idx = of(p.id)
         d = p.distance(points[idx]) if len(idx) else np.zeros(0)
-        out.append(p.with_fit(margin=certified_margin(d)))
+        out.append(p.with_fit(margin=max(certified_margin(d), floor)))
     return out
 
 

@@ -32,7 +32,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from .primitives import Box, Primitive
-from .tolerances import DEGENERACY_RTOL
 
 __all__ = ["ISOLATION_FACTOR", "CoverResult", "cover_points", "isolated_outliers", "median_angular_spacing",
            "neighbour_index", "residual_boxes",
@@ -354,12 +353,7 @@ def cover_points(points: np.ndarray, fitted: list[Primitive], first_id: int,
 
     t0 = time.perf_counter()
     pts = np.asarray(points, dtype=np.float64)
-    # a point on a fitted surface is covered, also when round-off puts it a hair beyond a
-    # margin computed from residuals of round-off size (a noise-free fit): the tolerance is
-    # the degeneracy tolerance of the data's magnitude (micrometres at metres), far below
-    # any scanner's noise
-    tol = DEGENERACY_RTOL * float(np.abs(pts).max()) if len(pts) else 0.0
-    inside = covered(model_pieces(fitted), pts, tol=tol) if fitted else np.zeros(len(pts), bool)
+    inside = covered(model_pieces(fitted), pts) if fitted else np.zeros(len(pts), bool)
     uncovered = ~inside
     if not uncovered.any():
         return CoverResult([], uncovered, np.zeros(len(pts), bool), time.perf_counter() - t0)
