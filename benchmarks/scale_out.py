@@ -78,9 +78,9 @@ def batch_fit(scans: list[Path], work: Path, client) -> dict:
     batch = fit_many(scans, work, client)
     seconds = time.perf_counter() - t0
     assert not batch.failed, [r.error for r in batch.failed]
-    # cores this process kept busy on average (its threads: BLAS, the raw-mesh count): a
-    # serial run that already uses c cores bounds what N single-threaded workers can gain
-    # on N cores to N / c
+    # cores this process kept busy on average: its threads (BLAS, the raw-mesh count) make a
+    # serial run use more than one core, though not all of it is useful work (OpenBLAS's
+    # threads spin while they wait)
     return {"seconds": seconds, "load_before": load0, "load_after": _load(),
             "cores_used": (_cpu() - cpu0) / seconds, "scan_seconds": [r.seconds for r in batch.results]}
 
@@ -179,8 +179,7 @@ def main(argv=None) -> int:
     print(f"batch fit of {f['scans']} scans ({sum(f['finite_points'])} points): serial {f['serial']['seconds']:.1f} s, "
           f"{a.workers} workers {f['cluster']['seconds']:.1f} s: {f['speedup']:.2f}x "
           f"({f['speedup_with_start']:.2f}x with the cluster's start; the serial run kept "
-          f"{f['serial']['cores_used']:.2f} cores busy, so {a.workers} workers can gain at most "
-          f"{a.workers / max(1.0, f['serial']['cores_used']):.2f}x); models identical: {f['models_identical']}; "
+          f"{f['serial']['cores_used']:.2f} cores busy); models identical: {f['models_identical']}; "
           f"load {f['serial']['load_before']} -> {f['cluster']['load_after']}")
     print(f"planning {pl['plans']} plans: serial {pl['serial']['seconds']:.1f} s "
           f"({pl['serial']['cores_used']:.2f} cores busy), fresh cluster "
