@@ -42,8 +42,11 @@ if TYPE_CHECKING:
     from planning.robots import Robot
 
 #: Chunks per worker when the chunk size is not given: small enough to even out the
-#: workers' loads (problems differ in cost), large enough to keep task overhead low.
-CHUNKS_PER_WORKER = 4
+#: workers' loads (problems differ in cost), large enough to keep task overhead low. Measured
+#: on 40 corner problems x 6 representations, 2 warm workers, idle machine, four rounds: 5
+#: problems a chunk (4 per worker) 1.81x serial, 2 problems (10 per worker) 1.93x, 1 problem
+#: 1.79x (median speed-ups).
+CHUNKS_PER_WORKER = 10
 #: Scenes a worker keeps built (each holds a raw mesh's BVH and an octree).
 SCENES_KEPT = 4
 
