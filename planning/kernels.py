@@ -930,6 +930,15 @@ def _i2(ib, s):  # pragma: no cover - compiled
     return _i1(ib, s).reshape((ib[h + 1], ib[h + 2]))
 
 
+@njit(cache=True, inline="always")
+def _program_geometry(fb, ib):  # pragma: no cover - compiled
+    """A kernel program's model geometry (:func:`geometry_views`' ten arrays, in the program's
+    slots): piece kinds, data offsets, margins and data, piece and group boxes, group ranges."""
+    return (_i1(ib, S_G_KINDS), _i1(ib, S_G_STARTS), _f1(fb, ib, S_G_MARGINS), _f1(fb, ib, S_G_DATA),
+            _f2(fb, ib, S_G_LO), _f2(fb, ib, S_G_HI), _f2(fb, ib, S_G_GLO), _f2(fb, ib, S_G_GHI),
+            _i1(ib, S_G_GSTART), _i1(ib, S_G_GEND))
+
+
 # ---- fused checks -------------------------------------------------------------------------------
 
 @njit(cache=True)
@@ -1155,16 +1164,7 @@ def fused_check(q1, q2, resolution, fb, ib, clearance, motion):  # pragma: no co
     a = _f3(fb, ib, S_CV_OUTA)
     b = _f3(fb, ib, S_CV_OUTB)
     radii = _f1(fb, ib, S_CV_R)
-    kinds = _i1(ib, S_G_KINDS)
-    starts = _i1(ib, S_G_STARTS)
-    margins = _f1(fb, ib, S_G_MARGINS)
-    data = _f1(fb, ib, S_G_DATA)
-    lo = _f2(fb, ib, S_G_LO)
-    hi = _f2(fb, ib, S_G_HI)
-    glo = _f2(fb, ib, S_G_GLO)
-    ghi = _f2(fb, ib, S_G_GHI)
-    gstart = _i1(ib, S_G_GSTART)
-    gend = _i1(ib, S_G_GEND)
+    kinds, starts, margins, data, lo, hi, glo, ghi, gstart, gend = _program_geometry(fb, ib)
     for k in range(n):
         if motion:
             _interpolate(q1, q2, (order[k] + 1) / n, se3, qa, qb, theta, x)
@@ -1590,16 +1590,7 @@ def _cert_evaluate(x, dq, theta, span, fb, ib, clearance):  # pragma: no cover -
             margin[p] = v
     if meta[M_GEOMETRY]:
         radii = _f1(fb, ib, S_CV_R)
-        kinds = _i1(ib, S_G_KINDS)
-        starts = _i1(ib, S_G_STARTS)
-        margins = _f1(fb, ib, S_G_MARGINS)
-        data = _f1(fb, ib, S_G_DATA)
-        lo = _f2(fb, ib, S_G_LO)
-        hi = _f2(fb, ib, S_G_HI)
-        glo = _f2(fb, ib, S_G_GLO)
-        ghi = _f2(fb, ib, S_G_GHI)
-        gstart = _i1(ib, S_G_GSTART)
-        gend = _i1(ib, S_G_GEND)
+        kinds, starts, margins, data, lo, hi, glo, ghi, gstart, gend = _program_geometry(fb, ib)
         spheres = meta[M_COVER] == COVER_SPHERES
         cl = _i1(ib, S_CV_LINKS)
         if not direct:

@@ -4,21 +4,16 @@ the same resolution, with fewer evaluated states; compiled shortcutting keeps pa
 import numpy as np
 import pytest
 
+from fixtures.kinds import every_kind
 from planning.collision import FastChecker
 from planning.planner import plan
 from planning.robots import make_robot
 from worldmodel.errors import InputError
-from worldmodel.primitives import Box, Cylinder, Plane, Sphere, orthonormal_frame
 
 
 def _model():
-    # a table top under the arm's reach, a post, a ball and a tilted box around it
-    return [
-        Plane(id=0, normal=[0, 0, 1.0], offset=0.0, polygon=[[-2, -2, 0], [2, -2, 0], [2, 2, 0], [-2, 2, 0]]),
-        Box(id=1, center=[0.5, 0.2, 0.3], rotation=orthonormal_frame(np.array([1.0, 1.0, 0.3])), size=[0.3, 0.4, 0.5]),
-        Cylinder(id=2, center=[-0.5, 0.5, 0.4], axis=[0.2, 0.1, 1], radius=0.15, height=0.6),
-        Sphere(id=3, center=[0, -0.6, 0.5], radius=0.2),
-    ]
+    # a table top under the arm's reach, a tilted box, a post and a ball around it
+    return every_kind()[:4]
 
 
 @pytest.fixture(scope="module")

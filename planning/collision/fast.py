@@ -130,6 +130,7 @@ from ..kernels import (
 from .motion import bisection_order, check_resolution, motion_parameters
 from .protocol import RobotLike, Validity
 from .robotstate import (
+    admissible,
     has_self_collision,
     ignored_links,
     margin_label,
@@ -569,9 +570,7 @@ class FastChecker:
 
         def valid(q: Sequence[float]) -> bool:
             x = np.asarray(q, dtype=np.float64)
-            if not within_bounds(robot, x):
-                return False
-            if self_check and robot.in_self_collision(x):
+            if not admissible(robot, x, self_check):
                 return False
             return not query(robot, x, c, c) < c
 

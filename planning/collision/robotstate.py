@@ -95,6 +95,13 @@ def has_self_collision(robot: RobotLike) -> bool:
     return len(robot.self_collision_pairs) > 0
 
 
+def admissible(robot: RobotLike, q: np.ndarray, self_check: bool) -> bool:
+    """``q`` lies within the robot's bounds and (when ``self_check``, see
+    :func:`has_self_collision`) is free of self-collision: what every checker's validity test
+    asks before it looks at the world."""
+    return within_bounds(robot, q) and not (self_check and robot.in_self_collision(q))
+
+
 def state_array(robot: RobotLike, q: Sequence[float]) -> np.ndarray:
     """``q`` as a writable, C-contiguous (dof,) float64 array, the form the fused kernels
     take (``q`` itself when it is one already).

@@ -52,11 +52,11 @@ from .fclgeometry import (
 from .motion import bisection_order, check_resolution, motion_parameters
 from .protocol import RobotLike, Validity
 from .robotstate import (
+    admissible,
     has_self_collision,
     ignored_links,
     margin_label,
     state_array,
-    within_bounds,
 )
 
 if TYPE_CHECKING:
@@ -421,9 +421,7 @@ class CollisionScene:
 
         def valid(q: Sequence[float]) -> bool:
             x = np.asarray(q, dtype=np.float64)
-            if not within_bounds(robot, x):
-                return False
-            if self_check and robot.in_self_collision(x):
+            if not admissible(robot, x, self_check):
                 return False
             if c > 0:
                 return self.distance(robot, x) >= c
