@@ -5,6 +5,12 @@
    PCD files, fitted by :func:`worldmodel.batch.fit_many` serially in this process and on a
    ``LocalCluster`` of ``--workers`` processes (one thread each). The cluster's start-up is
    timed apart from the batch; the models of the two runs are compared (timing fields aside).
+   Both sides start warm: this process runs :func:`worldmodel.batch.warm_up` before its
+   serial batch, as every worker does when it joins. A third run fits the same scans serially
+   in a child process held to one core with one BLAS thread (a worker's budget and
+   environment): serial / that run is how much of a core the serial process gets from its
+   own threads (BLAS, the k-d tree queries, the raw-mesh count), and that run / the cluster's
+   is the engine's own scaling.
 2. **Benchmark planning**: the planning stage of ``worldmodel bench corner`` (``--problems``
    start/goal pairs x 5 representations x ``--runs``, RRTConnect, dense re-checks against
    the raw scan and the truth): :func:`planning.bench.run.run_planning` serially against
@@ -85,6 +91,27 @@ def batch_fit(scans: list[Path], work: Path, client) -> dict:
             "cores_used": (_cpu() - cpu0) / seconds, "scan_seconds": [r.seconds for r in batch.results]}
 
 
+def one_core_fit(scans: list[Path], work: Path) -> dict:
+    """:func:`batch_fit` serially in a child process on one core, one BLAS thread, warmed."""
+    import subprocess
+
+    env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
+    cmd = [sys.executable, __file__, str(work), "--one-core-fit", *map(str, scans)]
+    # the child pins itself (sched_setaffinity) before numpy starts any thread
+    out = subprocess.run(cmd, env=env, check=True, capture_output=True, text=True)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def _one_core_child(work: Path, scans: list[Path]) -> int:
+    from worldmodel.batch import warm_up
+    from worldmodel.progress import set_quiet
+
+    set_quiet(True)
+    warm_up()
+    print(json.dumps(batch_fit(scans, work, None)))
+    return 0
+
+
 def planning(problems_n: int, runs: int, client) -> dict:
     from planning.bench import BenchConfig, make_problems, run_planning
     from planning.bench.batch import chunked_planning, worker_scene
@@ -135,8 +162,12 @@ def main(argv=None) -> int:
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--problems", type=int, default=40)
     p.add_argument("--runs", type=int, default=1)
+    p.add_argument("--one-core-fit", nargs="+", type=Path, help=argparse.SUPPRESS)
     a = p.parse_args(argv)
-    from worldmodel.batch import batch_client
+    if a.one_core_fit:
+        os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
+        return _one_core_child(Path(a.out), a.one_core_fit)
+    from worldmodel.batch import batch_client, warm_up
     from worldmodel.progress import set_quiet
 
     set_quiet(True)
@@ -149,17 +180,22 @@ def main(argv=None) -> int:
 
         points = [len(load_scan(s)) for s in scans]
         result["fit"] = {"scans": len(scans), "finite_points": points}
-        # serial first: this process then has every import loaded, as the workers will
+        # warm as the workers are when they join (their warm-up is part of the cluster's start)
+        warm_up()
         result["fit"]["serial"] = batch_fit(scans, tmp / "serial", None)
+        result["fit"]["one_core"] = one_core_fit(scans, tmp / "one_core")
         t0 = time.perf_counter()
         with batch_client(workers=a.workers) as client:
             result["cluster_start_seconds"] = time.perf_counter() - t0
             result["fit"]["cluster"] = batch_fit(scans, tmp / "cluster", client)
             same = all(_timeless(json.loads((tmp / "serial" / f"{s.stem}.json").read_text()))
-                       == _timeless(json.loads((tmp / "cluster" / f"{s.stem}.json").read_text())) for s in scans)
+                       == _timeless(json.loads((tmp / run / f"{s.stem}.json").read_text()))
+                       for s in scans for run in ("cluster", "one_core"))
             result["fit"]["models_identical"] = same
             f = result["fit"]
             f["speedup"] = f["serial"]["seconds"] / f["cluster"]["seconds"]
+            f["speedup_over_one_core"] = f["one_core"]["seconds"] / f["cluster"]["seconds"]
+            f["serial_own_threads_gain"] = f["one_core"]["seconds"] / f["serial"]["seconds"]
             f["speedup_with_start"] = f["serial"]["seconds"] / (f["cluster"]["seconds"]
                                                                  + result["cluster_start_seconds"])
             f["seconds_per_point"] = f["serial"]["seconds"] / sum(points)
@@ -179,7 +215,9 @@ def main(argv=None) -> int:
     print(f"batch fit of {f['scans']} scans ({sum(f['finite_points'])} points): serial {f['serial']['seconds']:.1f} s, "
           f"{a.workers} workers {f['cluster']['seconds']:.1f} s: {f['speedup']:.2f}x "
           f"({f['speedup_with_start']:.2f}x with the cluster's start; the serial run kept "
-          f"{f['serial']['cores_used']:.2f} cores busy); models identical: {f['models_identical']}; "
+          f"{f['serial']['cores_used']:.2f} cores busy); on one core {f['one_core']['seconds']:.1f} s, so "
+          f"{f['speedup_over_one_core']:.2f}x over one core and {f['serial_own_threads_gain']:.2f}x from the "
+          f"serial process's own threads; models identical: {f['models_identical']}; "
           f"load {f['serial']['load_before']} -> {f['cluster']['load_after']}")
     print(f"planning {pl['plans']} plans: serial {pl['serial']['seconds']:.1f} s "
           f"({pl['serial']['cores_used']:.2f} cores busy), fresh cluster "
