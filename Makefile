@@ -16,6 +16,9 @@ $(BIN)/python:
 
 $(VENV)/.installed: $(BIN)/python pyproject.toml $(CONSTRAINTS)
 	$(PIP) -e .
+	@# byte-code for our own modules (pip compiles site-packages, not an editable source tree):
+	@# with PYTHONDONTWRITEBYTECODE set, as here, every command would otherwise compile them again
+	$(BIN)/python -m compileall -q worldmodel planning fixtures
 	$(BIN)/worldmodel warmup
 	touch $@
 
