@@ -399,3 +399,49 @@ def test_refit_jacobian_matches_finite_differences_and_recovers_the_shape(rng, k
     start = local_step(kind, params, 0.05 * np.ones(jac.shape[1]))
     fit = refit_shape(kind, start, surf, iters=30)
     assert np.max(np.abs(signed_residual(kind, fit, surf))) < 1e-6
+
+
+# ---- coplanar patches: one surface cut by an occluder, or two surfaces apart ------------
+
+def _floor_scene(seed: int, objects: str):
+    from fixtures.scanner import look_at, rectangle, simulate_scan
+    from worldmodel.primitives import Box, Plane
+
+    floor = Plane(normal=[0, 0, 1.0], offset=0.0,
+                  polygon=rectangle(np.array([2.0, 0, 0]), np.array([1.0, 0, 0]), np.array([0, 1.0, 0]), 1.5, 1.5))
+    if objects == "two boxes":  # two boxes of one height, 30 cm apart: floor seen between their tops
+        objs = [floor, Box(center=[2.0, -0.35, 0.2], size=[0.4, 0.4, 0.4]),
+                Box(center=[2.0, 0.35, 0.2], size=[0.4, 0.4, 0.4])]
+    else:  # a beam across the view hides a band of the floor: a near and a far piece
+        objs = [floor, Box(center=[1.4, 0.0, 0.8], size=[0.15, 4.0, 0.15])]
+    pose = look_at([0.0, 0.0, 1.6], [2.0, 0.0, 0.0])
+    return simulate_scan(objs, pose, (120, 160), (math.radians(70), math.radians(55)), noise_sigma=0.002,
+                         seed=seed)
+
+
+def _segment_of(sim, seg, k: int) -> tuple[int, float]:
+    ids, counts = np.unique(seg.labels[sim.labels == k], return_counts=True)
+    return int(ids[np.argmax(counts)]), float(counts.max() / np.sum(sim.labels == k))
+
+
+@pytest.mark.parametrize("grid", [True, False], ids=["organized", "unorganized"])
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_coplanar_patches_merge_across_an_occluder_not_across_seen_free_space(seed, grid):
+    for objects in ("two boxes", "beam"):
+        sim = _floor_scene(seed, objects)
+        scan = sim.scan if grid else Scan(points=sim.scan.points, viewpoint=sim.scan.viewpoint)
+        seg = segment_scan(scan, seed=seed)
+        tops = [k for k, s in enumerate(sim.surfaces) if s.normal[2] > 0.9 and k > 0 and np.sum(sim.labels == k) > 100]
+        if objects == "two boxes":
+            # the tops were one plane before (merged however far apart): now one segment
+            # each, holding >= 97 % of it (worst over seeds 0-2 and both topologies: 97.1 %)
+            assert len(tops) == 2
+            (s1, share1), (s2, share2) = (_segment_of(sim, seg, k) for k in tops)
+            assert s1 >= 0 and s2 >= 0 and s1 != s2 and min(share1, share2) > 0.95
+        else:
+            # the floor really is two pieces 70 cm apart in the scan ...
+            x = np.sort(sim.scan.points[sim.labels == 0, 0])
+            assert np.max(np.diff(x)) > 0.7
+            # ... and one plane holds >= 96.6 % of it (worst over seeds and topologies)
+            s, share = _segment_of(sim, seg, 0)
+            assert s >= 0 and share > 0.95 and seg.shapes[s].kind == "plane"

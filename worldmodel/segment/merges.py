@@ -12,6 +12,7 @@ import numpy as np
 
 from ..fit.algebraic import sampson_quadric
 from ..fit.geometric import refit_shape
+from ..sets import isin_sorted, unique_sorted
 from .candidates import NPARAMS, Context, Found, dist_normal, is_thin, plausible
 from .detection import RegionDetector
 from .topology import Topology
@@ -103,10 +104,116 @@ def _greedy_merge(shapes: list[Found], join) -> list[Found]:
     return shapes
 
 
+class _Sight:
+    """Lines of sight from the sensor: the unit direction and range of every point (which
+    point does the ray through a place meet?)."""
+
+    def __init__(self, points: np.ndarray, origin: np.ndarray) -> None:
+        v = points - origin
+        self.origin = origin
+        self.range = np.linalg.norm(v, axis=1)
+        self.dirs = v / np.maximum(self.range, 1e-12)[:, None]
+
+    def first_hits(self, places: np.ndarray, pitch: float) -> tuple[np.ndarray, np.ndarray]:
+        """Per place: the range of the point whose ray comes nearest to the place's (inf
+        where none comes within ``pitch`` radians), and the place's own range."""
+        v = places - self.origin
+        r = np.linalg.norm(v, axis=1)
+        u = v / np.maximum(r, 1e-12)[:, None]
+        # only the points inside the cone around the places' rays can be hit: one product
+        # with every direction, then the nearest among those few
+        c = u.mean(axis=0)
+        c /= max(float(np.linalg.norm(c)), 1e-12)
+        cos_cone = math.cos(min(math.pi, math.acos(float(np.clip((u @ c).min(), -1.0, 1.0))) + pitch))
+        cand = np.flatnonzero(self.dirs @ c >= cos_cone)
+        out = np.full(len(places), np.inf)
+        if len(cand) == 0:
+            return out, r
+        if len(cand) > 4000:
+            from scipy.spatial import cKDTree
+
+            dist, k = cKDTree(self.dirs[cand]).query(u, distance_upper_bound=pitch)
+        else:
+            d2 = ((u[:, None, :] - self.dirs[cand][None, :, :]) ** 2).sum(axis=2)
+            k = np.argmin(d2, axis=1)
+            dist = np.sqrt(d2[np.arange(len(u)), k])
+        ok = dist <= pitch
+        out[ok] = self.range[cand[k[ok]]]
+        return out, r
+
+
+def _cells_meet(a: np.ndarray, b: np.ndarray, cell: float) -> bool:
+    """Do the point sets ``a`` and ``b`` occupy neighbouring (26-connected) cubes of edge
+    ``cell``? True for points closer than ``cell``, never for points further apart than
+    ``2 sqrt(3) cell``: a voxel test, without a k-d tree over tens of thousands of points."""
+    lo = np.minimum(a.min(axis=0), b.min(axis=0)) - 2 * cell
+    ka = np.floor((a - lo) / cell).astype(np.int64)
+    kb = np.floor((b - lo) / cell).astype(np.int64)
+    dims = np.maximum(ka.max(axis=0), kb.max(axis=0)) + 3
+
+    def key(k):
+        return (k[:, 0] * dims[1] + k[:, 1]) * dims[2] + k[:, 2]
+
+    occupied = unique_sorted(key(ka))
+    offsets = key(np.array(list(np.ndindex(3, 3, 3))) - 1)  # keys are linear in the voxel
+    shell = unique_sorted((occupied[:, None] + offsets[None, :]).ravel())
+    return bool(np.any(isin_sorted(unique_sorted(key(kb)), shell)))
+
+
+def _seen_apart(a: Found, b: Found, ctx: Context, sight: list[_Sight]) -> bool:
+    """Are the coplanar patches ``a`` and ``b`` apart, with the gap between them seen empty?
+
+    Patches that come within two cluster epsilons of each other are not apart. Otherwise
+    the gap is looked at along the sensor's rays at 16 places on each of the five shortest
+    links between the patches: a ray that passes the place and meets the scan beyond it
+    saw free space there; one that meets something in front of it (an occluder) or at it,
+    or nothing (no return), says nothing against one surface. The patches are apart when at
+    least half of the places are free on every link: the tops of two boxes of one height
+    with the floor seen between them, not a table that an object in front cuts in two.
+    """
+    gap = 2.0 * ctx.topo.cluster_eps
+    pa, pb = ctx.points[a.members], ctx.points[b.members]
+    if _cells_meet(pa, pb, gap):
+        return False
+    if ctx.origin is None:
+        return True  # no sensor position to look from: apart by distance alone
+    from scipy.spatial import cKDTree
+
+    small, large = (pa, pb) if len(pa) <= len(pb) else (pb, pa)
+    probe = small[::max(1, len(small) // 256)]
+    large = large[::max(1, len(large) // 20000)]
+    # each probe's nearest point of the larger patch (a tree on the few probes)
+    d, k = cKDTree(probe).query(large)
+    best = np.full(len(probe), np.inf)
+    np.minimum.at(best, k, d)
+    links = np.argsort(best)[:5]
+    links = links[np.isfinite(best[links])]
+    if len(links) == 0:
+        return False
+    partner = np.empty((len(links), 3))
+    for n, i in enumerate(links):
+        mine = np.flatnonzero(k == i)
+        partner[n] = large[mine[np.argmin(d[mine])]]
+    if not sight:
+        sight.append(_Sight(ctx.points, np.asarray(ctx.origin, np.float64)))
+    s = sight[0]
+    t = np.linspace(0.1, 0.9, 16)
+    places = (probe[links][:, None, :] + t[None, :, None] * (partner - probe[links])[:, None, :]).reshape(-1, 3)
+    # the angular pitch of the scan where the links are: the spacing over the range
+    r_mid = float(np.median(np.linalg.norm(places - s.origin, axis=1)))
+    pitch = 2.0 * ctx.spacing / max(r_mid, 1e-9)
+    tol = max(3.0 * float(np.median(ctx.eps[a.members[:100]])), 2.0 * ctx.spacing)
+    hit, r = s.first_hits(places, pitch)
+    free = (hit > r + tol) & np.isfinite(hit)
+    return bool(np.all(free.reshape(len(links), len(t)).sum(axis=1) >= len(t) // 2))
+
+
 def merge_shapes(found: list[Found], ctx: Context, rng: np.random.Generator) -> list[Found]:
     """Greedily merge primitives whose union one refitted primitive explains (coplanar
     patches split by an occluder, pieces of one pipe). Same-kind pairs need compatible
-    parameters; a smaller piece of another kind must already lie on the larger one."""
+    parameters; a smaller piece of another kind must already lie on the larger one.
+    Coplanar patches apart with free space seen between them stay apart
+    (:func:`_seen_apart`: the tops of two boxes of one height)."""
 
     # The greedy merge restarts its pair search after every merge: the deterministic test
     # of a pair of unchanged shapes is remembered (the shapes are kept alive with their
@@ -119,6 +226,8 @@ def merge_shapes(found: list[Found], ctx: Context, rng: np.random.Generator) -> 
             hit = (piece, host, _lies_on(piece, host, ctx))
             lies[(id(piece), id(host))] = hit
         return hit[2]
+
+    sight: list[_Sight] = []  # built on the first pair of planes that needs it
 
     def join(a: Found, b: Found) -> Found | None:
         if a.kind is None or b.kind is None:
@@ -144,7 +253,11 @@ def merge_shapes(found: list[Found], ctx: Context, rng: np.random.Generator) -> 
         # each part must stay on the merged surface, not just the larger one
         na = np.count_nonzero(ok[:len(a.members)]) / len(a.members)
         nb = np.count_nonzero(ok[len(a.members):]) / len(b.members)
-        return Found(a.kind, params, union[ok]) if na >= 0.9 and nb >= 0.9 else None
+        if na < 0.9 or nb < 0.9:
+            return None
+        if a.kind == "plane" and b.kind == "plane" and _seen_apart(a, b, ctx, sight):
+            return None
+        return Found(a.kind, params, union[ok])
 
     return _greedy_merge(found, join)
 

@@ -221,27 +221,28 @@ def _voxel_components(pts: np.ndarray, cell: float) -> np.ndarray:
 
 def _sparse_voxel_components(key3: np.ndarray, dims: np.ndarray) -> np.ndarray:
     """:func:`_voxel_components` through the sparse graph of the occupied voxels."""
-    from scipy.sparse import coo_matrix
+    from scipy.sparse import csr_matrix
     from scipy.sparse.csgraph import connected_components
 
     key = (key3[:, 0] * dims[1] + key3[:, 1]) * dims[2] + key3[:, 2]
     uniq, inv = np.unique(key, return_inverse=True)
     inv = inv.ravel()
-    ux = uniq // (dims[1] * dims[2])
-    uy = (uniq // dims[2]) % dims[1]
-    uz = uniq % dims[2]
+    # Keys are linear in the voxel and the box has a free cell on every side, so a
+    # neighbour's key is the key plus a constant (no wrap-around), and the shifted keys
+    # stay sorted: each lookup is a search with sorted queries.
     a_list, b_list = [], []
+    last = len(uniq) - 1
     for dx, dy, dz in _FORWARD13:
-        nk = ((ux + dx) * dims[1] + (uy + dy)) * dims[2] + (uz + dz)
-        pos = np.searchsorted(uniq, nk)
-        pos = np.minimum(pos, len(uniq) - 1)
-        hit = uniq[pos] == nk
-        a_list.append(np.nonzero(hit)[0])
+        shifted = uniq + ((dx * dims[1] + dy) * dims[2] + dz)
+        pos = np.searchsorted(uniq, shifted)
+        np.minimum(pos, last, out=pos)
+        hit = np.flatnonzero(uniq[pos] == shifted)
+        a_list.append(hit)
         b_list.append(pos[hit])
     a = np.concatenate(a_list)
     b = np.concatenate(b_list)
     m = len(uniq)
-    graph = coo_matrix((np.ones(len(a), np.int8), (a, b)), shape=(m, m))
+    graph = csr_matrix((np.ones(len(a), np.int8), (a, b)), shape=(m, m))
     _, comp = connected_components(graph, directed=False)
     return comp[inv].astype(np.int64)
 
