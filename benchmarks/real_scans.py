@@ -8,7 +8,9 @@ and reported: points, organized or not, seconds, primitives by type, the unmodel
 share, duplicates merged, the units check, the detected depth quantization, the smallest
 plane rms over the noise model at its points (median over the plane's points of
 ``Preprocessed.noise_at``), and on mOSD's labelled scenes the table's share on one plane
-and the IoU of every labelled object part with the primitive covering most of it.
+and the IoU of every labelled object part with the primitive covering most of it (once
+more with every assembled box holding its faces' points: mOSD labels a box's visible faces
+as one part).
 
 Usage: ``python benchmarks/real_scans.py [SCANS_DIR] [-o OUT_DIR]`` (default
 ``out/benchmarks/real_scans/``); writes ``real_scans.json`` and ``real_scans.md`` there and
@@ -70,15 +72,23 @@ def run_one(name: str, scan: Scan, seed: int = 0) -> dict:
         "min_plane_rms_over_noise": round(min(ratios), 3) if ratios else None,
     }
     if "label" in scan.attributes:
-        share, ious = mosd_scores(scan.attributes["label"].astype(np.int64), ids)
+        truth = scan.attributes["label"].astype(np.int64)
+        share, ious = mosd_scores(truth, ids)
+        # a box seen as two or three faces is one mOSD part: scored once more with every
+        # assembled box holding its faces' points (stats["boxes"])
+        boxes = {int(k): v for k, v in model.stats.get("boxes", {}).items()}
+        _, box_ious = mosd_scores(truth, ids, boxes)
         row["mosd"] = {"table_share": round(share, 3), "part_ious": [round(v, 3) for v in ious],
-                       "parts_at_iou_0_5": int(sum(v >= 0.5 for v in ious)), "parts": len(ious)}
+                       "parts_at_iou_0_5": int(sum(v >= 0.5 for v in ious)), "parts": len(ious),
+                       "part_ious_with_boxes": [round(v, 3) for v in box_ious],
+                       "parts_at_iou_0_5_with_boxes": int(sum(v >= 0.5 for v in box_ious))}
     return row
 
 
 def markdown(rows: list[dict]) -> str:
     lines = ["| scan | points (finite) | organized | fit s | primitives by type | unmodelled | duplicates "
-             "| quantized depth | min plane rms / noise | mOSD: table on one plane, parts with IoU >= 0.5 |",
+             "| quantized depth | min plane rms / noise | mOSD: table on one plane, parts with IoU >= 0.5 "
+             "(a box's faces as one) |",
              "| --- | ---: | --- | ---: | --- | ---: | ---: | --- | ---: | --- |"]
     for r in rows:
         types = ", ".join(f"{v} {k}" for k, v in r["by_type"].items()) or "-"
@@ -86,7 +96,8 @@ def markdown(rows: list[dict]) -> str:
         qs = "-" if q is None else (f"{q['depth']}, step {q['coefficient'] * 1000:.2g} mm"
                                     + (f" x d^{q['exponent']:.1f}" if q["exponent"] > 0.05 else ""))
         m = r.get("mosd")
-        ms = "-" if m is None else f"{m['table_share']:.1%}, {m['parts_at_iou_0_5']} / {m['parts']}"
+        ms = "-" if m is None else (f"{m['table_share']:.1%}, {m['parts_at_iou_0_5']} / {m['parts']} "
+                                    f"({m['parts_at_iou_0_5_with_boxes']} / {m['parts']})")
         ratio = "-" if r["min_plane_rms_over_noise"] is None else f"{r['min_plane_rms_over_noise']:.2f}"
         lines.append(f"| {r['scan']} | {r['points']:,} ({r['finite_points']:,}) | "
                      f"{'yes' if r['organized'] else 'no'} | {r['seconds']:.1f} | {types} | "

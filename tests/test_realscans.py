@@ -194,10 +194,18 @@ def test_unorganized_mosd_scenes_segment_as_well_as_organized_ones(mosd_runs):
     # (observed IoUs 0.53 / 0.74 with the grid, 0.57 / 0.73 without)
     assert scores["organized"][1] == scores["stripped"][1] == 1.0
     # test56's parts are whole objects (a box's two or three faces are one part), so one
-    # plane reaches IoU 0.5 only where one face dominates: 7 of its 14 parts reach 0.5
-    # (6 is the margin; the issue's 70 % is not met on this scene)
-    assert np.count_nonzero(scores["unorganized"][2] >= 0.5) >= 6
+    # plane reaches IoU 0.5 only where one face dominates: 8 of its 14 parts reach 0.5
+    # (7 before the tops of two boxes of one height were kept apart; 7 is the margin)
+    assert np.count_nonzero(scores["unorganized"][2] >= 0.5) >= 7
     scan, _, model, ids = mosd_runs["unorganized"]
+    truth = scan.attributes["label"].astype(np.int64)
+    # those two tops (parts 70 and 130, the floor seen between them) are two primitives
+    top70, top130 = (np.bincount(ids[(truth == lab) & (ids >= 0)]).argmax() for lab in (70, 130))
+    assert top70 != top130
+    # with each assembled box holding its faces' points, 10 of 14 parts reach IoU 0.5
+    # (71 %; 9 is the margin)
+    boxes = {int(k): v for k, v in model.stats["boxes"].items()}
+    assert np.count_nonzero(mosd_scores(truth, ids, boxes)[1] >= 0.5) >= 9
     assert model.unmodeled_points / len(scan) < 0.15  # 0.10 observed; 0.86 before
 
 

@@ -136,7 +136,10 @@ class RegionDetector:
             new = refit_shape(kind, params, self.p[fit_idx])
             if not plausible(kind, new, self.ctx):
                 break
-            grown = self._component(self._inliers(kind, new, alive_idx))
+            inl = self._inliers(kind, new, alive_idx)
+            if len(inl) < len(members):
+                break  # its largest component cannot have grown: no components needed
+            grown = self._component(inl)
             if len(grown) < len(members):
                 break
             params, previous, members = new, len(members), grown
