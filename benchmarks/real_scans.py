@@ -4,7 +4,8 @@ For each PCD under the scans folder (default ``../shared/scans``, mOSD's in ``mo
 for organized mOSD scans, the same scan with its grid stripped (``*-nogrid``), the scan is
 fitted as ``worldmodel fit SCAN -o MODEL.json --no-raw-mesh`` would (load, duplicates,
 preprocessing, segmentation, fitting; timed from loading to the model, in this process)
-and reported: points, organized or not, seconds, primitives by type, the unmodelled
+and reported: points, organized or not, seconds, fitted primitives by type (assembled boxes
+included) and the residual obstacles' count, the unmodelled
 share, duplicates merged, the units check, the detected depth quantization, the smallest
 plane rms over the noise model at its points (median over the plane's points of
 ``Preprocessed.noise_at``), and on mOSD's labelled scenes the table's share on one plane
@@ -61,7 +62,9 @@ def run_one(name: str, scan: Scan, seed: int = 0) -> dict:
         "scan": name, "points": int(scan.input_points), "finite_points": int(len(scan)),
         "organized": scan.grid_shape is not None, "seconds": round(seconds, 2),
         "primitives": len(model.primitives),
-        "by_type": dict(sorted(Counter(p.type for p in model.primitives).items())),
+        # fitted primitives (assembled boxes included) by type; the residual obstacles apart
+        "by_type": dict(sorted(Counter(p.type for p in model.primitives if p.source != "residual").items())),
+        "residual_obstacles": sum(p.source == "residual" for p in model.primitives),
         "unmodelled": round(float(np.mean(ids < 0)), 4),
         "duplicates": int(model.stats.get("duplicate_points", 0)),
         "units_warning": units_warning(scan),
@@ -92,6 +95,7 @@ def markdown(rows: list[dict]) -> str:
              "| --- | ---: | --- | ---: | --- | ---: | ---: | --- | ---: | --- |"]
     for r in rows:
         types = ", ".join(f"{v} {k}" for k, v in r["by_type"].items()) or "-"
+        types += f" (+{r['residual_obstacles']} residual)" if r.get("residual_obstacles") else ""
         q = r["quantization"]
         qs = "-" if q is None else (f"{q['depth']}, step {q['coefficient'] * 1000:.2g} mm"
                                     + (f" x d^{q['exponent']:.1f}" if q["exponent"] > 0.05 else ""))
