@@ -445,3 +445,20 @@ def test_coplanar_patches_merge_across_an_occluder_not_across_seen_free_space(se
             # ... and one plane holds >= 96.6 % of it (worst over seeds and topologies)
             s, share = _segment_of(sim, seg, 0)
             assert s >= 0 and share > 0.95 and seg.shapes[s].kind == "plane"
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_cells_meet_against_brute_force_distances(seed):
+    from worldmodel.segment.merges import _cells_meet
+
+    rng = np.random.default_rng(seed)
+    for _ in range(40):
+        a = rng.random((int(rng.integers(1, 60)), 3))
+        b = rng.random((int(rng.integers(1, 60)), 3)) + rng.random(3) * rng.choice([0.2, 1.0, 3.0])
+        cell = float(rng.uniform(0.02, 0.3))
+        gap = np.min(np.linalg.norm(a[:, None] - b[None], axis=2))
+        meet = _cells_meet(a, b, cell)
+        if gap < cell:
+            assert meet
+        elif gap > 2 * math.sqrt(3) * cell:
+            assert not meet
