@@ -176,7 +176,7 @@ def _seen_apart(a: Found, b: Found, ctx: Context, sight: list[_Sight]) -> bool:
     if _cells_meet(pa, pb, gap):
         return False
     if ctx.origin is None:
-        return True  # no sensor position to look from: apart by distance alone
+        return False  # no sensor position to look from: merged as the refit allows
     from scipy.spatial import cKDTree
 
     small, large = (pa, pb) if len(pa) <= len(pb) else (pb, pa)
