@@ -4,11 +4,14 @@ For each PCD under the scans folder (default ``../shared/scans``, mOSD's in ``mo
 for organized mOSD scans, the same scan with its grid stripped (``*-nogrid``), the scan is
 fitted as ``worldmodel fit SCAN -o MODEL.json --no-raw-mesh`` would (load, duplicates,
 preprocessing, segmentation, fitting; timed from loading to the model, in this process)
-and reported: points, organized or not, seconds, primitives by type, the unmodelled
+and reported: points, organized or not, seconds, fitted primitives by type (assembled boxes
+included) and the residual obstacles' count, the unmodelled
 share, duplicates merged, the units check, the detected depth quantization, the smallest
 plane rms over the noise model at its points (median over the plane's points of
 ``Preprocessed.noise_at``), and on mOSD's labelled scenes the table's share on one plane
-and the IoU of every labelled object part with the primitive covering most of it.
+and the IoU of every labelled object part with the primitive covering most of it (once
+more with every assembled box holding its faces' points: mOSD labels a box's visible faces
+as one part).
 
 Usage: ``python benchmarks/real_scans.py [SCANS_DIR] [-o OUT_DIR]`` (default
 ``out/benchmarks/real_scans/``); writes ``real_scans.json`` and ``real_scans.md`` there and
@@ -59,7 +62,9 @@ def run_one(name: str, scan: Scan, seed: int = 0) -> dict:
         "scan": name, "points": int(scan.input_points), "finite_points": int(len(scan)),
         "organized": scan.grid_shape is not None, "seconds": round(seconds, 2),
         "primitives": len(model.primitives),
-        "by_type": dict(sorted(Counter(p.type for p in model.primitives).items())),
+        # fitted primitives (assembled boxes included) by type; the residual obstacles apart
+        "by_type": dict(sorted(Counter(p.type for p in model.primitives if p.source != "residual").items())),
+        "residual_obstacles": sum(p.source == "residual" for p in model.primitives),
         "unmodelled": round(float(np.mean(ids < 0)), 4),
         "duplicates": int(model.stats.get("duplicate_points", 0)),
         "units_warning": units_warning(scan),
@@ -70,23 +75,33 @@ def run_one(name: str, scan: Scan, seed: int = 0) -> dict:
         "min_plane_rms_over_noise": round(min(ratios), 3) if ratios else None,
     }
     if "label" in scan.attributes:
-        share, ious = mosd_scores(scan.attributes["label"].astype(np.int64), ids)
+        truth = scan.attributes["label"].astype(np.int64)
+        share, ious = mosd_scores(truth, ids)
+        # a box seen as two or three faces is one mOSD part: scored once more with every
+        # assembled box holding its faces' points (stats["boxes"])
+        boxes = {int(k): v for k, v in model.stats.get("boxes", {}).items()}
+        _, box_ious = mosd_scores(truth, ids, boxes)
         row["mosd"] = {"table_share": round(share, 3), "part_ious": [round(v, 3) for v in ious],
-                       "parts_at_iou_0_5": int(sum(v >= 0.5 for v in ious)), "parts": len(ious)}
+                       "parts_at_iou_0_5": int(sum(v >= 0.5 for v in ious)), "parts": len(ious),
+                       "part_ious_with_boxes": [round(v, 3) for v in box_ious],
+                       "parts_at_iou_0_5_with_boxes": int(sum(v >= 0.5 for v in box_ious))}
     return row
 
 
 def markdown(rows: list[dict]) -> str:
     lines = ["| scan | points (finite) | organized | fit s | primitives by type | unmodelled | duplicates "
-             "| quantized depth | min plane rms / noise | mOSD: table on one plane, parts with IoU >= 0.5 |",
+             "| quantized depth | min plane rms / noise | mOSD: table on one plane, parts with IoU >= 0.5 "
+             "(a box's faces as one) |",
              "| --- | ---: | --- | ---: | --- | ---: | ---: | --- | ---: | --- |"]
     for r in rows:
         types = ", ".join(f"{v} {k}" for k, v in r["by_type"].items()) or "-"
+        types += f" (+{r['residual_obstacles']} residual)" if r.get("residual_obstacles") else ""
         q = r["quantization"]
         qs = "-" if q is None else (f"{q['depth']}, step {q['coefficient'] * 1000:.2g} mm"
                                     + (f" x d^{q['exponent']:.1f}" if q["exponent"] > 0.05 else ""))
         m = r.get("mosd")
-        ms = "-" if m is None else f"{m['table_share']:.1%}, {m['parts_at_iou_0_5']} / {m['parts']}"
+        ms = "-" if m is None else (f"{m['table_share']:.1%}, {m['parts_at_iou_0_5']} / {m['parts']} "
+                                    f"({m['parts_at_iou_0_5_with_boxes']} / {m['parts']})")
         ratio = "-" if r["min_plane_rms_over_noise"] is None else f"{r['min_plane_rms_over_noise']:.2f}"
         lines.append(f"| {r['scan']} | {r['points']:,} ({r['finite_points']:,}) | "
                      f"{'yes' if r['organized'] else 'no'} | {r['seconds']:.1f} | {types} | "
