@@ -205,3 +205,76 @@ def replace_id(p, k):
     from dataclasses import replace
 
     return replace(p, id=k)
+
+
+def _axis_line_gap(a, b):
+    """Distance of cylinder b's axis point from a's axis line, and the angle of the axes."""
+    d = b.center - a.center
+    return float(np.linalg.norm(d - (d @ a.axis) * a.axis)), _angle(a.axis, b.axis)
+
+
+def _off_truth(c, axis_point, half_length):
+    """Largest distance of the cylinder's axis line from the true axis (along x) over the
+    true pipe's length."""
+    x = np.array([1.0, 0, 0])
+    ends = [c.center + (s * half_length - c.center @ x) / (c.axis @ x) * c.axis for s in (-1, 1)]
+    return max(float(np.linalg.norm((p - axis_point) - ((p - axis_point) @ x) * x)) for p in ends)
+
+
+def test_two_runs_of_an_occluded_pipe_share_one_exact_axis_line():
+    # fixtures/occluded.py: one pipe (r 8 cm) behind a post, 2.5 mm noise, its two runs
+    # labelled apart. Scanner seeds 0-9: fitted apart the axis lines are 0.37-1.59 mm and
+    # 0.007-0.051 deg apart; coaxial they are one line (< 1e-15 m, < 2e-6 deg) and the worse
+    # run's axis is 0.20-0.81 mm from the truth, at most 0.76 x the worse run's own fit
+    # (0.60-2.12 mm; bound 0.9 x); rms growth at most 2.1 % (guard 10 %).
+    from fixtures.occluded import PIPE_AXIS_POINT, PIPE_RADIUS, occluded_pipe, split_pipe_labels
+    from worldmodel.build import build_model_with_labels
+    from worldmodel.primitives import Cylinder
+
+    sim = occluded_pipe(seed=sweep(0))
+    model, ids = build_model_with_labels(sim.scan, split_pipe_labels(sim), regularize=False, cover=False, boxes=False)
+    fits = [p for p in model.primitives if p.source == "fit"]
+    out, snaps = regularize(fits, sim.scan.points, ids)
+    before = [p for p in fits if isinstance(p, Cylinder)]
+    after = [p for p in out if isinstance(p, Cylinder)]
+    assert len(before) == len(after) == 2
+    gap_before = _axis_line_gap(*before)
+    assert gap_before[0] > 1e-4 and gap_before[1] > 1e-3  # independent fits are off each other
+    gap_after = _axis_line_gap(*after)
+    assert gap_after[0] < 1e-9 and gap_after[1] < 1e-5
+    assert after[0].radius == after[1].radius
+    by_id = {s.id: s for s in snaps}
+    for a, b in zip(after, before):
+        s = by_id[a.id]
+        assert s.kept and s.relation.endswith("+coaxial") and s.coaxial == tuple(c.id for c in after if c is not a)
+        assert a.rms <= 1.1 * b.rms
+    worst_before = max(_off_truth(c, PIPE_AXIS_POINT, 1.5) for c in before)
+    worst_after = max(_off_truth(c, PIPE_AXIS_POINT, 1.5) for c in after)
+    assert worst_after <= 0.9 * worst_before, (worst_before, worst_after)
+    assert abs(after[0].radius / PIPE_RADIUS - 1) < 0.01
+
+
+def test_parallel_pipes_a_third_of_a_radius_apart_stay_two_lines():
+    # two noise-free-ish parallel runs of radius 0.1 whose axes are 3.5 cm apart (beyond the
+    # largest coaxial tolerance, a quarter radius) and a third of one radius 0.12 on the first
+    # one's line: none of them joins another as coaxial; they stay parallel (one direction)
+    from worldmodel.primitives import Cylinder, orthonormal_frame
+
+    rng = np.random.default_rng(sweep(3))
+
+    def run(y, x0, radius, n=600):
+        t = rng.uniform(0, 2 * math.pi, n)
+        x = rng.uniform(x0, x0 + 1.0, n)
+        p = np.column_stack([x, y + radius * np.cos(t), radius * np.sin(t)])
+        return p + rng.normal(0, 5e-4, p.shape)
+
+    pts = [run(0.0, -1.2, 0.1), run(0.035, 0.2, 0.1), run(0.0, 1.6, 0.12)]
+    prims = []
+    for k, (p, (y, r)) in enumerate(zip(pts, [(0.0, 0.1), (0.035, 0.1), (0.0, 0.12)])):
+        f = orthonormal_frame(np.array([1.0, 0, 0]))
+        res = np.linalg.norm((p - [0, y, 0]) @ f[:, :2], axis=1) - r
+        prims.append(Cylinder(id=k, center=[p[:, 0].mean(), y, 0.0], axis=[1.0, 0, 0], radius=r, height=1.0,
+                              inliers=len(p), rms=float(np.sqrt(np.mean(res**2))), max_residual=float(np.abs(res).max())))
+    out, snaps = regularize(prims, np.vstack(pts), np.repeat([0, 1, 2], 600))
+    assert not any("coaxial" in s.relation for s in snaps)
+    assert abs(_axis_line_gap(out[0], out[1])[0] - 0.035) < 1e-3

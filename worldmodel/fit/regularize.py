@@ -44,7 +44,7 @@ import numpy as np
 
 from ..primitives import Cylinder, Plane, Primitive, Torus, orthonormal_frame
 
-__all__ = ["Snap", "direction_covariance", "regularize"]
+__all__ = ["Edge", "Snap", "close_corners", "direction_covariance", "edge_gaps", "regularize"]
 
 #: Largest angle (degrees) a direction is moved to join a relation, however uncertain its fit:
 #: beyond this two directions are not "nearly" parallel or orthogonal.
@@ -56,6 +56,11 @@ MIN_ANGLE = 1.0
 CONFIDENCE = 3.0
 #: A snap may grow a primitive's rms by at most this fraction.
 MAX_RMS_GROWTH = 0.10
+#: Bounds of the coaxial tolerance (the distance of two parallel axis lines, and the radii's
+#: difference), as fractions of the pipe's radius: as-built runs of one pipe are straight to
+#: about 2 % of its radius beyond the fits' noise (the lower bound), and two lines further
+#: apart than a quarter radius are not "nearly" one pipe however uncertain the fits.
+MIN_COAXIAL, MAX_COAXIAL = 0.02, 0.25
 
 
 @dataclass(frozen=True)
@@ -71,6 +76,8 @@ class Snap:
         to an ``"orthogonal"`` one), ``"parallel"`` (a direction shared with others),
         ``"coplanar"`` may be appended for planes sharing one offset, ``"elbow"`` for a torus
     moved onto its pipes (into their axes' plane, tangent to both); ``"none"``.
+        ``"coaxial"`` for a cylinder sharing one exact axis line and radius with others (one
+        pipe seen as several runs), ``"none"``.
     moved_deg : float
         Angle the direction turned.
     moved_m : float
@@ -85,6 +92,12 @@ class Snap:
         The tolerance of the relation it joined (0 for the first member of a cluster that
         joined no frame): ``CONFIDENCE`` standard deviations of the pair's angle, within
         ``[min_angle, max_angle]``.
+    coaxial : tuple of int
+        The ids of the other cylinders sharing its axis line (``"coaxial"``).
+    edges : tuple of (int, float, float or None)
+        For a plane, per edge that ends it (:func:`edge_gaps`): the other plane's id and
+        the outline's gap from the intersection line before and after closing (metres;
+        positive short of the line, negative past it).
     """
 
     id: int
@@ -96,6 +109,8 @@ class Snap:
     kept: bool
     sigma_deg: float = 0.0
     tolerance_deg: float = 0.0
+    coaxial: tuple[int, ...] = ()
+    edges: tuple[tuple[int, float, float | None], ...] = ()
 
 
 @dataclass(frozen=True)
@@ -401,7 +416,8 @@ def _frame_rotation(first: _Cluster, second: _Cluster | None, third: _Cluster | 
 
 def regularize(primitives: list[Primitive], points: np.ndarray, ids: np.ndarray, *,
                max_angle: float = MAX_ANGLE, min_angle: float = MIN_ANGLE, confidence: float = CONFIDENCE,
-               max_rms_growth: float = MAX_RMS_GROWTH) -> tuple[list[Primitive], list[Snap]]:
+               max_rms_growth: float = MAX_RMS_GROWTH, close_gaps: bool = True
+               ) -> tuple[list[Primitive], list[Snap]]:
     """Snap plane normals and cylinder/torus axes to a common frame and refit.
 
     Parameters
@@ -417,6 +433,9 @@ def regularize(primitives: list[Primitive], points: np.ndarray, ids: np.ndarray,
         A pair's tolerance in standard deviations of its angle.
     max_rms_growth : float
         Largest accepted relative growth of a primitive's rms.
+    close_gaps : bool
+        Move plane outlines onto the intersection lines of the edges they meet along
+        (:func:`close_corners`), reported per plane in :attr:`Snap.edges`.
 
     Returns
     -------
@@ -651,8 +670,14 @@ def regularize(primitives: list[Primitive], points: np.ndarray, ids: np.ndarray,
                 snaps[kj] = replace(s, relation=s.relation + "+coplanar", rms_after=pj.rms,
                                     moved_m=max(s.moved_m, abs(pj.offset - primitives[kj].offset)))
             done.update(group)
-    # elbows: a torus shares the plane of its pipes' axes and is tangent to them
+    # coaxial: parallel pipe runs of one radius whose axes are within tolerance of one line
     pts_of = {it.index: it.pts for it in every}
+    for k, (new, partners, shift) in _coaxial(out, pts_of, primitives, snaps, confidence, max_rms_growth).items():
+        s = snaps[k]
+        out[k] = new
+        snaps[k] = replace(s, relation=s.relation + "+coaxial", rms_after=new.rms, coaxial=partners,
+                           moved_m=max(s.moved_m, shift))
+    # elbows: a torus shares the plane of its pipes' axes and is tangent to them
     for k, p in enumerate(out):
         if isinstance(p, Torus) and k in pts_of and k in snaps:
             new = _elbow_fit(p, [q for q in out if isinstance(q, Cylinder) and q.source == "fit"], pts_of[k])
@@ -663,6 +688,18 @@ def regularize(primitives: list[Primitive], points: np.ndarray, ids: np.ndarray,
                                    moved_deg=max(s.moved_deg, turned),
                                    moved_m=max(s.moved_m, float(np.linalg.norm(new.center - primitives[k].center))))
                 out[k] = new
+    if close_gaps:  # corner gaps: outlines onto the intersection lines of the snapped planes
+        out, edges = close_corners(out, points, ids)
+        index = {p.id: k for k, p in enumerate(out)}
+        for before, after in edges:
+            for pid, other, gb, ga in ((before.a, before.b, before.gap_a, after.gap_a),
+                                       (before.b, before.a, before.gap_b, after.gap_b)):
+                k = index[pid]
+                if gb is None or k not in snaps:
+                    continue
+                s = snaps[k]
+                snaps[k] = replace(s, edges=s.edges + ((int(other), round(float(gb), 9),
+                                                         None if ga is None else round(float(ga), 9)),))
     return out, [snaps[k] for k in sorted(snaps)]
 
 
@@ -758,3 +795,483 @@ def snap_stats(snaps: list[Snap]) -> dict:
     and rms before/after."""
     return {str(s.id): {k: (round(v, 9) if isinstance(v, float) else v) for k, v in asdict(s).items() if k != "id"}
             for s in snaps}
+
+
+def _axis_position(p: Cylinder, f: np.ndarray, pts: np.ndarray) -> tuple[np.ndarray, float, np.ndarray]:
+    """The cylinder's axis point in the plane orthogonal to ``f[:, 2]`` (coordinates along
+    ``f[:, :2]``), its radius, and their 3 x 3 Gauss-Newton covariance (axis held): the
+    residual variance times ``(J^T J)^-1`` of the circle fit of the projected points."""
+    q = pts @ f[:, :2]
+    c = p.center @ f[:, :2]
+    d = q - c
+    rho = np.maximum(np.linalg.norm(d, axis=1), 1e-300)
+    res = rho - p.radius
+    jac = np.column_stack([-d / rho[:, None], -np.ones(len(q))])
+    jtj = jac.T @ jac
+    s2 = float(res @ res) / max(len(q) - 3, 1)
+    try:
+        cov = s2 * np.linalg.inv(jtj)
+    except np.linalg.LinAlgError:
+        cov = np.full((3, 3), np.inf)
+    return c, float(p.radius), cov
+
+
+def _coaxial(out: list[Primitive], pts_of: dict[int, np.ndarray], primitives: list[Primitive],
+             snaps: dict[int, Snap], confidence: float, max_rms_growth: float
+             ) -> dict[int, tuple[Cylinder, tuple[int, ...], float]]:
+    """Cylinders that are one pipe, refitted about one exact common axis line and radius.
+
+    Two fitted cylinders (whose directions regularisation left exactly parallel) are one pipe
+    when their radii differ, and their axis lines lie apart (in the plane orthogonal to the
+    common direction), by at most ``confidence`` standard deviations of that difference
+    (from both circle fits' Gauss-Newton covariances, the axis held), bounded to
+    [:data:`MIN_COAXIAL`, :data:`MAX_COAXIAL`] x the radius. Groups (connected through such
+    pairs) take one circle fit over all their points; a member whose rms would grow by more
+    than ``max_rms_growth`` (over its own inliers) leaves its group, the largest growth first,
+    and the rest are fitted again. Returns, per index of ``out``, the refitted cylinder, the
+    ids of its partners and how far its axis moved (metres).
+    """
+    from .shapes import cylinder_extent
+
+    cyl = [k for k, p in enumerate(out) if isinstance(p, Cylinder) and k in pts_of and k in snaps
+           and snaps[k].kept and p.source == "fit"]
+    done: set[int] = set()
+    result: dict[int, tuple[Cylinder, tuple[int, ...], float]] = {}
+    for k0 in cyl:
+        if k0 in done:
+            continue
+        d = out[k0].axis
+        par = [k for k in cyl if k not in done and abs(float(out[k].axis @ d)) > 1 - 1e-12]
+        if len(par) < 2:
+            continue
+        f = orthonormal_frame(d)
+        est = {k: _axis_position(out[k], f, pts_of[k]) for k in par}
+        # connected components of the "one pipe" pairs
+        parent = {k: k for k in par}
+
+        def root(k: int) -> int:
+            while parent[k] != k:
+                k = parent[k]
+            return k
+
+        for i, a in enumerate(par):
+            for b in par[i + 1:]:
+                (ca, ra, va), (cb, rb, vb) = est[a], est[b]
+                r = 0.5 * (ra + rb)
+                lo, hi = MIN_COAXIAL * r, MAX_COAXIAL * r
+                gap = cb - ca
+                dist = float(np.linalg.norm(gap))
+                u = gap / dist if dist > 0 else np.array([1.0, 0.0])
+                sd_pos = math.sqrt(max(float(u @ (va[:2, :2] + vb[:2, :2]) @ u), 0.0))
+                sd_rad = math.sqrt(max(float(va[2, 2] + vb[2, 2]), 0.0))
+                tol_pos = min(hi, max(lo, confidence * sd_pos))
+                tol_rad = min(hi, max(lo, confidence * sd_rad))
+                if dist <= tol_pos and abs(ra - rb) <= tol_rad:
+                    parent[root(b)] = root(a)
+        groups: dict[int, list[int]] = {}
+        for k in par:
+            groups.setdefault(root(k), []).append(k)
+        for group in groups.values():
+            done.update(group)
+            members = list(group)
+            while len(members) >= 2:
+                q = np.vstack([pts_of[k] @ f[:, :2] for k in members])
+                c2, rad = _circle_fit(q)
+                point = f[:, :2] @ c2
+                trial, worst = {}, (0.0, None)
+                for k in members:
+                    p, pts = out[k], pts_of[k]
+                    mid, height = cylinder_extent(pts, point, p.axis)
+                    dd = pts - mid
+                    res = np.linalg.norm(dd - np.outer(dd @ p.axis, p.axis), axis=1) - rad
+                    rms = float(np.sqrt(np.mean(res * res)))
+                    growth = rms / max(primitives[k].rms, 1e-300)
+                    if rms > (1 + max_rms_growth) * primitives[k].rms + 1e-12 and growth > worst[0]:
+                        worst = (growth, k)
+                    shift = float(np.linalg.norm(c2 - est[k][0]))
+                    trial[k] = (replace(p, center=mid, radius=rad, height=height, rms=rms,
+                                        max_residual=float(np.abs(res).max())), shift)
+                if worst[1] is None:
+                    for k in members:
+                        partners = tuple(sorted(out[j].id for j in members if j != k))
+                        result[k] = (trial[k][0], partners, trial[k][1])
+                    break
+                members.remove(worst[1])
+    return result
+
+
+
+# ---------------------------------------------------------------------------------------
+# corner gaps: plane outlines that meet along their exact intersection line
+# ---------------------------------------------------------------------------------------
+#: Planes at least this far from parallel (degrees) can meet along an edge.
+EDGE_MIN_ANGLE = 20.0
+#: Where a plane's points come within this many point spacings (plus 3 rms) of an
+#: intersection line, and do not cross it by more, they *support* the line as the plane's
+#: edge: the outermost points of a surface sampled at spacing s lie up to about s inside its
+#: true edge, more where mixed pixels at the corner were rejected or went to the other surface.
+EDGE_SUPPORT_SPACINGS = 3.0
+#: The line is examined in bins of this many support distances along it; a bin counts where
+#: both planes' points support the line in it (a shadow on one of them, the floor behind a
+#: drum, does not).
+EDGE_BIN_SUPPORTS = 2.0
+#: Share of a plane's points near the line allowed on its far side for the line to be the
+#: plane's edge (noise, mixed pixels); beyond it the plane continues (a T-junction: the
+#: floor under a box's face continues, the face ends on the floor).
+EDGE_FAR_SHARE = 0.02
+
+
+@dataclass(frozen=True)
+class Edge:
+    """Two fitted planes meeting along their intersection line.
+
+    Attributes
+    ----------
+    a, b : int
+        The planes' ids.
+    gap_a, gap_b : float or None, metres
+        For a plane whose *edge* the line is (its points end at it, on one side), the outline's
+        largest distance from the line, in its plane, over the stretches where both planes'
+        points support the line: positive where the outline stops short of it (a gap),
+        negative where it crosses it (an overlap). ``None`` where the plane continues across
+        the line (a T-junction).
+    length : float, metres
+        The length of those stretches.
+    """
+
+    a: int
+    b: int
+    gap_a: float | None
+    gap_b: float | None
+    length: float
+
+    @property
+    def gap(self) -> float:
+        """The larger absolute gap of the two sides."""
+        return max((abs(g) for g in (self.gap_a, self.gap_b) if g is not None), default=0.0)
+
+
+def _spacing(pts: np.ndarray) -> float:
+    from scipy.spatial import cKDTree
+
+    if len(pts) < 2:
+        return 0.0
+    sample = pts[:: max(1, len(pts) // 1000)]
+    d, _ = cKDTree(pts).query(sample, k=2)
+    return float(np.median(d[:, 1]))
+
+
+@dataclass(frozen=True)
+class _Side:
+    """One plane of an edge in the edge's coordinates: ``s`` the in-plane distance from the
+    line (positive on the side holding the plane's points near it), ``t`` along it."""
+
+    u: np.ndarray  # in-plane unit direction of increasing s
+    x0: np.ndarray  # a point of the line
+    line: np.ndarray  # the line's unit direction
+    s: np.ndarray  # per inlier point
+    t: np.ndarray
+
+    def st(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return (x - self.x0) @ self.u, (x - self.x0) @ self.line
+
+
+def _line(a: Plane, b: Plane) -> tuple[np.ndarray, np.ndarray] | None:
+    """A point and the unit direction of the intersection line of two planes."""
+    d = np.cross(a.normal, b.normal)
+    if float(np.linalg.norm(d)) < math.sin(math.radians(EDGE_MIN_ANGLE)):
+        return None
+    m = np.array([a.normal, b.normal, d])
+    return np.linalg.solve(m, [a.offset, b.offset, 0.0]), d / np.linalg.norm(d)
+
+
+def _side(p: Plane, x0: np.ndarray, line: np.ndarray, pts: np.ndarray, support: float) -> _Side:
+    u = np.cross(line, p.normal)  # in p's plane, orthogonal to the line
+    u = u / np.linalg.norm(u)
+    proj = pts - np.outer(pts @ p.normal - p.offset, p.normal)
+    s, t = (proj - x0) @ u, (proj - x0) @ line
+    near = np.abs(s) <= 3 * support
+    if np.count_nonzero(near) and np.median(s[near]) < 0:
+        u, s = -u, -s
+    return _Side(u, x0, line, s, t)
+
+
+def _chords(p: Plane, side: _Side, ts: np.ndarray) -> np.ndarray:
+    """Per position ``ts`` along the line, the outline's nearest signed distance from it (the
+    smallest s where the outline crosses the line's normal through that position; NaN where
+    the outline does not reach that position)."""
+    s, t = side.st(p.polygon)
+    s1, t1 = np.roll(s, -1), np.roll(t, -1)
+    cross = ((t[None] - ts[:, None]) * (t1[None] - ts[:, None]) <= 0) & (t != t1)[None]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        f = (ts[:, None] - t[None]) / (t1 - t)[None]
+    val = np.where(cross, s[None] + f * (s1 - s)[None], np.inf)
+    out = val.min(axis=1)
+    return np.where(np.isfinite(out), out, np.nan)
+
+
+def _supported_runs(sa: _Side, sb: _Side, support_a: float, support_b: float) -> list[tuple[float, float]]:
+    """Stretches ``[t1, t2]`` of the line where both planes' points support it as their
+    meeting line: per bin, each plane has points within its support of the line."""
+    width = EDGE_BIN_SUPPORTS * max(support_a, support_b)
+    na, nb = np.abs(sa.s) <= support_a, np.abs(sb.s) <= support_b
+    if np.count_nonzero(na) < 3 or np.count_nonzero(nb) < 3:
+        return []
+    lo = max(sa.t[na].min(), sb.t[nb].min())
+    hi = min(sa.t[na].max(), sb.t[nb].max())
+    if hi - lo < 2 * width:
+        return []
+    edges = np.arange(lo, hi + 1e-12 * max(1.0, abs(hi)), width)
+    ia = np.bincount(np.clip(np.searchsorted(edges, sa.t[na]) - 1, 0, len(edges) - 1), minlength=len(edges))
+    ib = np.bincount(np.clip(np.searchsorted(edges, sb.t[nb]) - 1, 0, len(edges) - 1), minlength=len(edges))
+    ok = (ia[: len(edges) - 1] > 0) & (ib[: len(edges) - 1] > 0)
+    runs, start = [], None
+    for k, v in enumerate(list(ok) + [False]):
+        if v and start is None:
+            start = k
+        elif not v and start is not None:
+            if k - start >= 2:  # a run of at least two bins
+                runs.append((float(edges[start]), float(edges[k])))
+            start = None
+    return runs
+
+
+def _run_samples(runs: list[tuple[float, float]], step: float) -> np.ndarray:
+    """Positions along the runs, about ``step`` apart, their ends left out (where an outline
+    turns away from the line)."""
+    return np.concatenate([np.linspace(a, b, max(3, int(math.ceil((b - a) / step)) + 1) + 2)[1:-1]
+                           for a, b in runs]) if runs else np.zeros(0)
+
+
+def _is_edge(p: Plane, side: _Side, runs, support: float) -> bool:
+    """The line is the plane's edge along ``runs``: its points there lie on one side (at most
+    :data:`EDGE_FAR_SHARE` beyond the support on the far side) and its outline does not
+    cross the line by more than the support (an outline reaching on, past the line, says the
+    plane continues: the floor under a box face)."""
+    inside = np.zeros(len(side.t), bool)
+    for a, b in runs:
+        inside |= (side.t >= a) & (side.t <= b)
+    near = inside & (np.abs(side.s) <= 3 * support)
+    if np.count_nonzero(near) < 3 or float(np.mean(side.s[near] < -support)) > EDGE_FAR_SHARE:
+        return False
+    g = _chords(p, side, _run_samples(runs, support))
+    return bool(np.all(np.isnan(g) | (g >= -support)))
+
+
+def _planes_and_points(primitives: list[Primitive], points: np.ndarray, ids: np.ndarray):
+    out = []
+    for k, p in enumerate(primitives):
+        if isinstance(p, Plane) and p.source == "fit" and len(p.polygon) >= 3:
+            pts = points[ids == p.id]
+            if len(pts) >= 10:
+                out.append((k, p, pts, EDGE_SUPPORT_SPACINGS * _spacing(pts) + 3 * p.rms))
+    return out
+
+
+def _candidate_pairs(planes) -> list[tuple[int, int]]:
+    """Pairs of planes whose points' bounding boxes come within both supports."""
+    lo = [q[2].min(axis=0) for q in planes]
+    hi = [q[2].max(axis=0) for q in planes]
+    out = []
+    for i in range(len(planes)):
+        for j in range(i + 1, len(planes)):
+            r = planes[i][3] + planes[j][3]
+            if np.all(lo[i] <= hi[j] + r) and np.all(lo[j] <= hi[i] + r):
+                out.append((i, j))
+    return out
+
+
+def _meeting(a: Plane, b: Plane, pa: np.ndarray, pb: np.ndarray, ra: float, rb: float):
+    """``(side_a, side_b, runs, a_ends, b_ends)`` for two planes that meet, else None."""
+    ln = _line(a, b)
+    if ln is None:
+        return None
+    sa, sb = _side(a, *ln, pa, ra), _side(b, *ln, pb, rb)
+    runs = _supported_runs(sa, sb, ra, rb)
+    if not runs:
+        return None
+    return sa, sb, runs, _is_edge(a, sa, runs, ra), _is_edge(b, sb, runs, rb)
+
+
+def _gap(p: Plane, side: _Side, runs, step: float) -> float | None:
+    g = _chords(p, side, _run_samples(runs, step))
+    g = g[~np.isnan(g)]
+    return float(g[np.argmax(np.abs(g))]) if len(g) else None
+
+
+def edge_gaps(primitives: list[Primitive], points: np.ndarray, ids: np.ndarray,
+              pairs: list[tuple[int, int]] | None = None) -> list[Edge]:
+    """The plane-to-plane edges of a model and the gaps of their outlines.
+
+    Two fitted planes (at least :data:`EDGE_MIN_ANGLE` apart) meet where both planes' inlier
+    points come within their support (:data:`EDGE_SUPPORT_SPACINGS` point spacings plus 3
+    rms) of their intersection line, along stretches of it (bins of
+    :data:`EDGE_BIN_SUPPORTS` supports, at least two in a row). The line is a plane's *edge*
+    when its points there lie on one side and its outline does not reach past; the gap of
+    that side is its outline's largest signed distance from the line over those stretches
+    (:class:`Edge`), the distance a robot would find open between the two surfaces' models
+    where the scan says they meet.
+
+    Parameters
+    ----------
+    primitives : list of Primitive
+    points : (N, 3) float64
+    ids : (N,) int64
+        Per point, the primitive id it is an inlier of.
+    pairs : list of (int, int), optional
+        Only these pairs of plane ids (to measure one model's edges on another).
+
+    Returns
+    -------
+    list of Edge
+        Pairs where neither plane ends at the line are left out.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from worldmodel.fit.plane import fit_plane
+    >>> g = np.stack(np.meshgrid(np.linspace(0.05, 1, 40), np.linspace(0, 1, 40)), -1).reshape(-1, 2)
+    >>> floor = np.column_stack([g, np.zeros(len(g))])                 # z = 0, x from 5 cm
+    >>> wall = np.column_stack([np.zeros(len(g)), g[:, 1], g[:, 0]])  # x = 0, z from 5 cm
+    >>> a, b = fit_plane(floor, id=0, grow=None), fit_plane(wall, id=1, grow=None)
+    >>> e = edge_gaps([a, b], np.vstack([floor, wall]), np.repeat([0, 1], 1600))
+    >>> [round(g, 3) for g in (e[0].gap_a, e[0].gap_b)]
+    [0.05, 0.05]
+    """
+    ids = np.asarray(ids)
+    planes = _planes_and_points(primitives, points, ids)
+    want = None if pairs is None else {tuple(sorted(p)) for p in pairs}
+    out = []
+    for i, j in _candidate_pairs(planes):
+        (_, a, pa, ra), (_, b, pb, rb) = planes[i], planes[j]
+        if want is not None and tuple(sorted((a.id, b.id))) not in want:
+            continue
+        m = _meeting(a, b, pa, pb, ra, rb)
+        if m is None or not (m[3] or m[4]):
+            continue
+        sa, sb, runs, ea, eb = m
+        step = min(ra, rb)
+        out.append(Edge(a.id, b.id, _gap(a, sa, runs, step) if ea else None, _gap(b, sb, runs, step) if eb else None,
+                        float(sum(y - x for x, y in runs))))
+    return out
+
+
+def _close_run(poly: np.ndarray, side: _Side, t1: float, t2: float) -> np.ndarray | None:
+    """The outline with its chain nearest the line between ``t1`` and ``t2`` replaced by the
+    line's segment there (joined to the outline by its normals at ``t1`` and ``t2``): the
+    union of the outline and the strip between it and the line, or, where the outline is
+    past the line, the outline trimmed to it. None where the chain cannot be found."""
+    s, t = side.st(poly)
+    k = len(poly)
+    s1, t1v = np.roll(s, -1), np.roll(t, -1)
+
+    def crossing(tt: float):
+        c = np.flatnonzero(((t - tt) * (t1v - tt) <= 0) & (t != t1v))
+        if not len(c):
+            return None
+        f = (tt - t[c]) / (t1v[c] - t[c])
+        sv = s[c] + f * (s1[c] - s[c])
+        j = int(np.argmin(sv))
+        return int(c[j]), float(f[j]), poly[c[j]] + f[j] * (poly[(c[j] + 1) % k] - poly[c[j]])
+
+    a, b = crossing(t1), crossing(t2)
+    if a is None or b is None:
+        return None
+    (i1, f1, c1), (i2, f2, c2) = a, b
+    pos1, pos2 = i1 + f1, i2 + f2
+    if abs(pos1 - pos2) < 1e-12:
+        return None
+    span = (pos2 - pos1) % k
+    order1 = sorted(range(k), key=lambda j: (j - pos1) % k)  # vertices from c1 onward
+    fwd = [j for j in order1 if (j - pos1) % k < span]  # between c1 and c2, forward
+    back = sorted((j for j in range(k) if (j - pos1) % k >= span), key=lambda j: (j - pos2) % k)
+
+    def on_line(x: np.ndarray) -> np.ndarray:
+        return x - ((x - side.x0) @ side.u) * side.u
+
+    def mean_s(idx: list[int]) -> float:
+        return float(np.mean(np.concatenate([s[idx], side.st(np.array([c1, c2]))[0]])))
+
+    l1, l2 = on_line(c1), on_line(c2)
+    if mean_s(fwd) <= mean_s(back):  # the forward chain faces the line: replace it
+        return np.vstack([[c1, l1, l2, c2], poly[back]]) if back else None
+    return np.vstack([[c2, l2, l1, c1], poly[fwd]]) if fwd else None
+
+
+def _close_side(p: Plane, side: _Side, runs, support: float) -> Plane | None:
+    """The plane with its outline onto the line along ``runs``, or None where the result
+    would not be a simple outline of the same orientation."""
+    from ..polygon import clean_polygon, polygon_area2
+    from .extent import _is_simple
+
+    frame = orthonormal_frame(p.normal)[:, :2]
+    poly = p.polygon
+    area0 = polygon_area2(poly @ frame)
+    for t1, t2 in runs:
+        new = _close_run(poly, side, t1, t2)
+        if new is None:
+            continue
+        uv = new @ frame
+        scale = float(np.ptp(uv, axis=0).max()) or 1.0
+        keep = np.linalg.norm(uv - np.roll(uv, 1, axis=0), axis=1) > 1e-9 * scale
+        new, uv = new[keep], uv[keep]
+        if len(uv) < 3 or not _is_simple(uv) or polygon_area2(uv) * area0 <= 0:
+            continue
+        clean = clean_polygon(uv, 1e-9 * scale)
+        idx = [int(np.argmin(np.linalg.norm(uv - q, axis=1))) for q in clean]
+        poly = new[idx]
+    if poly is p.polygon:
+        return None
+    return replace(p, polygon=poly - np.outer(poly @ p.normal - p.offset, p.normal))
+
+
+def close_corners(primitives: list[Primitive], points: np.ndarray, ids: np.ndarray
+                  ) -> tuple[list[Primitive], list[tuple[Edge, Edge]]]:
+    """Plane outlines extended (or trimmed) to the exact intersection lines of the edges
+    they end at, where their points support it.
+
+    Run after the planes are snapped (their intersection lines are then those of the
+    as-built frame): for every edge of :func:`edge_gaps`, the side that ends at the line has
+    its outline's chain nearest the line, over each stretch where both planes' points
+    support the line, replaced by the line's segment (the outline grows by the strip between
+    it and the line, or is trimmed to it where it reached past). A plane with several edges
+    (a wall on the floor and at the next wall) is closed edge by edge, so its corner lands on
+    the planes' common point. An outline that would not stay simple is left as it was.
+
+    Returns
+    -------
+    (primitives, edges)
+        The primitives (same order and ids) and, per edge, the :class:`Edge` before and
+        after.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from worldmodel.fit.plane import fit_plane
+    >>> g = np.stack(np.meshgrid(np.linspace(0.02, 1, 40), np.linspace(0, 1, 40)), -1).reshape(-1, 2)
+    >>> floor = np.column_stack([g, np.zeros(len(g))])
+    >>> wall = np.column_stack([np.zeros(len(g)), g[:, 1], g[:, 0]])
+    >>> a, b = fit_plane(floor, id=0, grow=None), fit_plane(wall, id=1, grow=None)
+    >>> out, edges = close_corners([a, b], np.vstack([floor, wall]), np.repeat([0, 1], 1600))
+    >>> before, after = edges[0]
+    >>> round(before.gap, 3), round(after.gap, 9)
+    (0.02, 0.0)
+    """
+    ids = np.asarray(ids)
+    out = list(primitives)
+    planes = _planes_and_points(primitives, points, ids)
+    where = {p.id: (k, pts, r) for k, p, pts, r in planes}
+    before = edge_gaps(primitives, points, ids)
+    for e in before:
+        (ka, pa, ra), (kb, pb, rb) = where[e.a], where[e.b]
+        m = _meeting(out[ka], out[kb], pa, pb, ra, rb)
+        if m is None:
+            continue
+        sa, sb, runs, ea, eb = m
+        for k, side, ends, r in ((ka, sa, ea, ra), (kb, sb, eb, rb)):
+            if ends:
+                new = _close_side(out[k], side, runs, r)
+                if new is not None:
+                    out[k] = new
+    after = {(e.a, e.b): e for e in edge_gaps(out, points, ids, [(e.a, e.b) for e in before])}
+    return out, [(e, after.get((e.a, e.b), Edge(e.a, e.b, None, None, 0.0))) for e in before]
