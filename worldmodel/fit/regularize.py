@@ -849,7 +849,7 @@ def _coaxial(out: list[Primitive], pts_of: dict[int, np.ndarray], primitives: li
         # connected components of the "one pipe" pairs
         parent = {k: k for k in par}
 
-        def root(k: int) -> int:
+        def root(k: int, parent: dict[int, int] = parent) -> int:
             while parent[k] != k:
                 k = parent[k]
             return k
