@@ -38,8 +38,8 @@ import numpy as np
 
 from fixtures.scenes import load_scene
 from worldmodel.atomic import write_text
-from worldmodel.build import build_model, build_model_with_labels
-from worldmodel.fit.regularize import regularize
+from worldmodel.build import build_model_with_labels
+from worldmodel.fit.regularize import edge_gaps, regularize
 from worldmodel.primitives import Cylinder, Plane, Torus
 
 
@@ -101,18 +101,67 @@ def inexact_truth_ratios(model_before, model_after, truth, points, ids) -> dict:
     return out
 
 
+def gap_summary(before_prims, after_prims, points, ids_before, ids_after) -> dict:
+    """Plane-to-plane edges (:func:`worldmodel.fit.regularize.edge_gaps`) found on the model
+    before regularisation, and the same pairs after: how many, and the largest and median
+    absolute outline gap of a side that ends at its edge (metres)."""
+    before = edge_gaps(before_prims, points, ids_before)
+    after = edge_gaps(after_prims, points, ids_after, [(e.a, e.b) for e in before])
+    side = lambda es: [abs(g) for e in es for g in (e.gap_a, e.gap_b) if g is not None]  # noqa: E731
+    gb, ga = side(before), side(after)
+    return {"edges": len(before), "edge_sides": len(gb),
+            "max_gap_before_m": max(gb, default=0.0), "median_gap_before_m": float(np.median(gb)) if gb else 0.0,
+            "max_gap_after_m": max(ga, default=0.0), "median_gap_after_m": float(np.median(ga)) if ga else 0.0,
+            "sides_closed": sum(g < 1e-6 for g in ga), "edges_after": len(after)}
+
+
+def run_occluded(seed: int, noise: float, guard: str = "rms") -> dict:
+    """The occluded pipe (``fixtures/occluded.py``), its two runs labelled apart: how far
+    apart their axis lines are, and how far from the true axis, before and after."""
+    from fixtures.occluded import PIPE_AXIS_POINT, PIPE_RADIUS, occluded_pipe, split_pipe_labels
+
+    sim = occluded_pipe(seed, noise)
+    model, ids = build_model_with_labels(sim.scan, split_pipe_labels(sim), seed=seed, regularize=False,
+                                         cover=False, boxes=False)
+    fits = [p for p in model.primitives if p.source == "fit"]
+    after, snaps = regularize(fits, sim.scan.points, ids, guard=guard, viewpoint=sim.scan.viewpoint[:3])
+    x = np.array([1.0, 0, 0])
+
+    def apart(a, b):
+        d = b.center - a.center
+        return float(np.linalg.norm(d - (d @ a.axis) * a.axis)), math.degrees(math.acos(min(1.0, abs(float(a.axis @ b.axis)))))
+
+    def off_truth(c):  # the axis line's largest distance from the true axis over the pipe's 3 m
+        ends = [c.center + (s * 1.5 - c.center @ x) / (c.axis @ x) * c.axis for s in (-1, 1)]
+        return max(float(np.linalg.norm((q - PIPE_AXIS_POINT) - ((q - PIPE_AXIS_POINT) @ x) * x)) for q in ends)
+
+    cb = [p for p in fits if isinstance(p, Cylinder)]
+    ca = [p for p in after if isinstance(p, Cylinder)]
+    sn = {s.id: s for s in snaps}
+    (sep_b, ang_b), (sep_a, ang_a) = apart(*cb), apart(*ca)
+    return {"scene": "occluded_pipe", "seed": seed, "noise_m": noise, "cylinders": len(cb),
+            "axis_gap_before_m": sep_b, "axis_angle_before_deg": ang_b,
+            "axis_gap_after_m": sep_a, "axis_angle_after_deg": ang_a,
+            "worst_off_truth_before_m": max(off_truth(c) for c in cb),
+            "worst_off_truth_after_m": max(off_truth(c) for c in ca),
+            "radius_error_before": [c.radius / PIPE_RADIUS - 1 for c in cb],
+            "radius_error_after": [c.radius / PIPE_RADIUS - 1 for c in ca],
+            "relations": [sn[c.id].relation for c in ca],
+            "max_rms_growth": max(a.rms / b.rms - 1 for a, b in zip(ca, cb))}
+
+
 def _deviation(a, b) -> float:
     """Angle between two directions (up to sign) from the nearest of parallel/orthogonal."""
     ang = math.degrees(math.acos(min(1.0, abs(float(np.dot(a, b))))))
     return min(ang, abs(90.0 - ang))
 
 
-def run_auto(name: str, seed: int) -> dict:
+def run_auto(name: str, seed: int, guard: str = "rms") -> dict:
     """A scene segmented automatically; fitted primitives matched to the truth by inliers."""
     sim = load_scene(name, seed)
     model, ids = build_model_with_labels(sim.scan, seed=seed, regularize=False, cover=False, boxes=False)
     fits = [p for p in model.primitives if p.source == "fit"]
-    after, snaps = regularize(fits, sim.scan.points, ids)
+    after, snaps = regularize(fits, sim.scan.points, ids, guard=guard, viewpoint=sim.scan.viewpoint[:3])
     labels = sim.labels[sim.scan.source_index] if sim.labels.shape != (len(sim.scan),) else sim.labels
     owner: dict[int, tuple[int, int]] = {}  # truth id -> (fitted id, inliers)
     for p in fits:
@@ -141,7 +190,8 @@ def run_auto(name: str, seed: int) -> dict:
         rel[s.relation] = rel.get(s.relation, 0) + 1
     snapped = {fit_to_truth[s.id] for s in snaps if s.kept and s.relation != "none" and s.id in fit_to_truth}
     es = pair_errors(relabel(after), truth, snapped)
-    return {"scene": name, "seed": seed, "segmentation": "automatic", "fitted": len(fits), "matched": len(owner),
+    gaps = gap_summary(fits, after, sim.scan.points, ids, ids)
+    return {**gaps, "scene": name, "seed": seed, "segmentation": "automatic", "fitted": len(fits), "matched": len(owner),
             "pairs": len(eb), "max_pair_error_before_deg": max(eb, default=0.0),
             "max_pair_error_after_deg": max(ea, default=0.0), "snapped_pairs": len(es),
             "max_pair_error_after_snapped_deg": max(es, default=0.0), "max_rms_growth": growth,
@@ -206,31 +256,53 @@ def main(argv=None) -> int:
     ap.add_argument("--auto", action="store_true", help="segment the scenes automatically (no labels)")
     ap.add_argument("--mosd", metavar="DIR", help="the mOSD scans' folder (../shared/scans/mosd)")
     ap.add_argument("--mosd-scans", default="learn0,learn10,learn20")
+    ap.add_argument("--guard", choices=("rms", "noise"), default="rms",
+                    help="the snaps' guard (worldmodel.fit.regularize.regularize): rms growth, or the noise model")
+    ap.add_argument("--occluded", action="store_true",
+                    help="the occluded pipe (two runs of one pipe) at 1 and 2.5 mm noise instead of the scenes")
     args = ap.parse_args(argv)
     rows = []
+    if args.occluded:
+        for noise in (0.001, 0.0025):
+            for seed in (int(s) for s in args.seeds.split(",")):
+                rows.append(run_occluded(seed, noise, args.guard))
+                print(json.dumps(rows[-1]))
+        args.scenes = ""
     if args.mosd:
         for stem in args.mosd_scans.split(","):
             row = run_mosd(Path(args.mosd) / f"{stem}.pcd")
             rows.append(row)
             print(json.dumps({k: v for k, v in row.items() if k not in ("pairs", "snaps")}))
-    for name in ([] if args.mosd else args.scenes.split(",")):
+    for name in ([] if args.mosd or not args.scenes else args.scenes.split(",")):
         if args.auto:
             for seed in (int(s) for s in args.seeds.split(",")):
-                rows.append(run_auto(name, seed))
+                rows.append(run_auto(name, seed, args.guard))
                 print(json.dumps(rows[-1]))
             continue
         for seed in (int(s) for s in args.seeds.split(",")):
             sim = load_scene(name, seed)
             truth = {s.id: s for s in sim.surfaces}
             before, before_ids = build_model_with_labels(sim.scan, sim.labels, seed=seed, regularize=False)
-            after = build_model(sim.scan, sim.labels, seed=seed)
+            if args.guard == "rms":  # as `worldmodel fit` builds it (boxes from the snapped faces)
+                after, after_ids = build_model_with_labels(sim.scan, sim.labels, seed=seed)
+                snaps = after.stats.get("regularization", {})
+            else:  # the noise guard: regularise the unregularised model's fits
+                fits = [p for p in before.primitives if p.source == "fit"]
+                prims, snap_list = regularize(fits, sim.scan.points, before_ids, guard=args.guard,
+                                              viewpoint=sim.scan.viewpoint[:3])
+
+                class after:  # noqa: N801 (the model's primitives, as pair_errors reads them)
+                    primitives = prims
+                after_ids = before_ids
+                from worldmodel.fit.regularize import snap_stats
+
+                snaps = snap_stats(snap_list)
             eb, ea = pair_errors(before, truth), pair_errors(after, truth)
             rb = {p.id: p.rms for p in before.primitives}
-            snaps = after.stats.get("regularization", {})
             growth = max((p.rms / rb[p.id] - 1 for p in after.primitives if rb.get(p.id) and str(p.id) in snaps),
                          default=0.0)
             box_growth = max((p.rms / rb[p.id] - 1 for p in after.primitives if rb.get(p.id) and p.type == "box"
-                              and str(p.id) in after.stats.get("boxes", {})), default=0.0)
+                              and args.guard == "rms" and str(p.id) in after.stats.get("boxes", {})), default=0.0)
             rel = {}
             for s in snaps.values():
                 rel[s["relation"]] = rel.get(s["relation"], 0) + 1
@@ -243,6 +315,7 @@ def main(argv=None) -> int:
                    "rejected": sum(not s["kept"] for s in snaps.values()), "relations": rel,
                    "inexact_rms_ratio_at_truth": inexact_truth_ratios(before.primitives, after, truth,
                                                                       sim.scan.points, before_ids),
+                   **gap_summary(before.primitives, after.primitives, sim.scan.points, before_ids, after_ids),
                    "max_moved_deg": max((s["moved_deg"] for s in snaps.values()), default=0.0)}
             # pairs left inexact that no infeasible primitive (rms at its true direction > 1.1 x
             # its own fit's) explains
@@ -259,7 +332,10 @@ def main(argv=None) -> int:
             print(json.dumps(row))
     out = Path(args.output)
     out.mkdir(parents=True, exist_ok=True)
-    name = "regularize-mosd.json" if args.mosd else "regularize-auto.json" if args.auto else "regularize.json"
+    name = "regularize-mosd.json" if args.mosd else "regularize-occluded.json" if args.occluded \
+        else "regularize-auto.json" if args.auto else "regularize.json"
+    if args.guard != "rms":
+        name = name.replace(".json", f"-{args.guard}.json")
     write_text(out / name, json.dumps({"format": "worldmodel-regularize", "version": 1, "rows": rows},
                                                    indent=1) + "\n")
     return 0

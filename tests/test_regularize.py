@@ -278,3 +278,159 @@ def test_parallel_pipes_a_third_of_a_radius_apart_stay_two_lines():
     out, snaps = regularize(prims, np.vstack(pts), np.repeat([0, 1, 2], 600))
     assert not any("coaxial" in s.relation for s in snaps)
     assert abs(_axis_line_gap(out[0], out[1])[0] - 0.035) < 1e-3
+
+
+def test_corner_outlines_close_onto_the_true_edges_where_the_scan_supports_them():
+    # the corner scene (labels): floor, two walls and the box's faces meet along 8 edges
+    # (14 sides ending at a line; the floor continues under the box's faces). Scanner seeds
+    # 0-9: before, the worst side's outline is 0.34-0.44 m off its edge (the floor's outline
+    # cuts across between the drum's and the box's shadows), after every side is on the
+    # fitted line (< 1e-9 m) and the vertices put there are at most 0.4 mm from the true
+    # line (bound 1.5 mm); no vertex ends further outside the true floor and walls than the
+    # fits' own outlines did (+ 1 mm), and the shadows stay open (the floor's outline still
+    # leaves out the box's shadow along the wall y = 0: 1.02-1.15 m of it; bound 0.5 m).
+    from worldmodel.build import build_model_with_labels
+
+    sim = load_scene("corner", sweep(2))
+    model, ids = build_model_with_labels(sim.scan, sim.labels, regularize=False, cover=False, boxes=False)
+    fits = [p for p in model.primitives if p.source == "fit"]
+    out, snaps = regularize(fits, sim.scan.points, ids)
+    truth = {s.id: s for s in sim.surfaces}
+    by_id = {p.id: p for p in out}
+    sides = [(s.id, o, b, a) for s in snaps for o, b, a in s.edges]
+    pairs = {tuple(sorted((k, o))) for k, o, _, _ in sides}
+    assert {(0, 1), (0, 2), (1, 2)} <= pairs and len(sides) >= 10
+    assert max(abs(b) for _, _, b, _ in sides) > 0.1
+    for k, o, _, a in sides:
+        assert a is not None and abs(a) < 1e-9, (k, o, a)
+        n1, n2 = truth[k].normal, truth[o].normal
+        d = np.cross(n1, n2)
+        d /= np.linalg.norm(d)
+        x0 = np.linalg.solve(np.array([n1, n2, d]), [truth[k].offset, truth[o].offset, 0.0])
+        p, q = by_id[k], by_id[o]
+        v = p.polygon[np.abs(p.polygon @ q.normal - q.offset) < 1e-9] - x0
+        assert len(v) >= 2
+        assert np.linalg.norm(v - np.outer(v @ d, d), axis=1).max() < 1.5e-3
+
+    def outside(poly, k):  # distance outside the true rectangle [0, 4] x [0, 4] (walls: height 2.6)
+        lo, hi = np.zeros(3), np.array([4.0, 4.0, 2.6])
+        axes = {0: [0, 1], 1: [1, 2], 2: [0, 2]}[k]
+        return float(np.max(np.maximum(lo[axes] - poly[:, axes], poly[:, axes] - hi[axes]).clip(0)))
+
+    before = {p.id: p for p in fits}
+    for k in (0, 1, 2):
+        assert outside(by_id[k].polygon, k) <= outside(before[k].polygon, k) + 1e-3
+    # the box's shadow on the floor along the wall y = 0 (x from about 1 to 1.9 m) stays open
+    floor, wall = by_id[0].polygon, by_id[2]
+    on_wall = floor[np.abs(floor @ wall.normal - wall.offset) < 1e-9, 0]
+    assert len(on_wall) >= 4
+    runs = np.sort(on_wall)
+    assert np.max(np.diff(runs)) > 0.5
+
+
+def test_a_box_of_snapped_faces_is_held_to_the_rms_guard():
+    # a box's two seen faces (1 m x 0.5 m front, 0.6 m x 0.5 m side, 1.5 mm noise). Faces
+    # snapped to the true frame (offsets refitted) give a box within the guard of the box of
+    # their own fits (seeds 0-9: 0.994-1.001 x its rms; bound 1.1 x), which is kept; one face
+    # turned 3 degrees by a snap its partner did not follow gives a box of 8.2-8.6 x the rms
+    # (bound 2 x): it is replaced by the box of the faces' own fits (its rotation 0.008-0.038
+    # deg from the truth; bound 0.5 deg).
+    from scipy.spatial.transform import Rotation
+
+    from worldmodel.fit.boxes import box_from_faces
+    from worldmodel.fit.plane import fit_plane
+    from worldmodel.fit.regularize import guard_boxes
+
+    rng = np.random.default_rng(sweep(11))
+    g = np.column_stack([rng.uniform(0, 1, 800), rng.uniform(0, 0.5, 800)])
+    front = np.column_stack([g[:, 0], rng.normal(0, 0.0015, 800), g[:, 1]])  # y = 0, seen from -y
+    h = np.column_stack([rng.uniform(0, 0.6, 500), rng.uniform(0, 0.5, 500)])
+    side = np.column_stack([rng.normal(0, 0.0015, 500), h[:, 0], h[:, 1]])  # x = 0, seen from -x
+    eye = np.array([-2.0, -3.0, 1.0])
+    own = [fit_plane(front, viewpoint=eye, id=0), fit_plane(side, viewpoint=eye, id=1)]
+    pts = {0: front, 1: side}
+
+    def snapped(face, pts_, normal):
+        n = normal if normal @ face.normal >= 0 else -normal
+        return face.with_fit(normal=n, offset=float(np.mean(pts_ @ n)))
+
+    base = box_from_faces(own, [front, side], id=5)
+    exact = [snapped(own[0], front, np.array([0, -1.0, 0])), snapped(own[1], side, np.array([-1.0, 0, 0]))]
+    good = box_from_faces(exact, [front, side], id=5)
+    turned = Rotation.from_rotvec(np.radians(3.0) * np.array([0, 0, 1.0])).apply([0, -1.0, 0])
+    bad = box_from_faces([snapped(own[0], front, turned), own[1]], [front, side], id=5)
+    assert good.rms <= 1.1 * base.rms and bad.rms > 2.0 * base.rms
+    kept, replaced = guard_boxes([good, bad], [[0, 1], [0, 1]], own, pts.__getitem__, eye)
+    assert kept is good
+    assert replaced.id == 5 and replaced.rms == base.rms and replaced.margin is not None
+    y = replaced.rotation.T @ np.array([0, 1.0, 0])
+    assert math.degrees(math.acos(min(1.0, float(np.max(np.abs(y)))))) < 0.5
+
+
+def _patch(rng, n, half, noise, normal=(0, 0, 1.0)):
+    from worldmodel.primitives import orthonormal_frame
+
+    normal = np.asarray(normal, float)
+    f = orthonormal_frame(normal)
+    uv = rng.uniform(-half, half, (n, 2))
+    return uv @ f[:, :2].T + np.outer(rng.normal(0, noise, n), normal)
+
+
+def test_the_noise_guard_accepts_a_small_faces_true_normal_that_the_rms_guard_refuses():
+    # 300 patches of 9 and of 30 points (3 cm square, 2 mm noise): the least-squares fit
+    # overfits its noise, so the true normal (offset refitted) grows the rms beyond the 10 %
+    # guard on 55-62 % (9 points; bound 30 %) and 7-11 % (30 points) of them; the chi-square
+    # test against the noise accepts the true normal on 97.7-100 % (its 99 % quantile; bound
+    # 95 %) and refuses a normal 40 degrees off on 30 points, and the offset 5 mm off, on
+    # 100 % (bound 95 %). Ranges over seeds 0-9 (sweep).
+    from worldmodel.fit.regularize import noise_consistent
+
+    rng = np.random.default_rng(sweep(17))
+    sigma = 0.002
+    z = np.array([0, 0, 1.0])
+    tilted = _tilted(z, 40.0, [1.0, 0, 0])
+    refused_by_rms, accepted, wrong_refused, shifted_refused = {9: 0, 30: 0}, {9: 0, 30: 0}, 0, 0
+    trials = 300
+    for n in (9, 30):
+        for _ in range(trials):
+            p = _patch(rng, n, 0.015, sigma)
+            fit = _ls_plane(0, p)
+            true = Plane(id=0, normal=z, offset=float(np.mean(p @ z)))
+            r = p @ z - true.offset
+            refused_by_rms[n] += float(np.sqrt(np.mean(r * r))) > 1.1 * fit.rms
+            accepted[n] += noise_consistent(true, p, sigma)
+            if n == 30:
+                wrong_refused += not noise_consistent(Plane(id=0, normal=tilted, offset=float(np.mean(p @ tilted))), p, sigma)
+                shifted_refused += not noise_consistent(Plane(id=0, normal=z, offset=true.offset + 0.005), p, sigma)
+    assert refused_by_rms[9] > 0.3 * trials  # the rms guard refuses the truth this often
+    assert accepted[9] >= 0.95 * trials and accepted[30] >= 0.95 * trials, accepted
+    assert wrong_refused >= 0.95 * trials and shifted_refused >= 0.95 * trials, (wrong_refused, shifted_refused)
+
+
+def test_the_noise_guard_snaps_a_tiny_post_face_exactly_and_keeps_a_true_tilt():
+    # the room of the strip test with a 16-point post face (5 cm x 4 cm, 2 mm noise) truly
+    # orthogonal to the floor and parallel to the large wall. guard="noise", seeds 0-9
+    # (sweep): the post face joins the frame exactly in 9 (the rms guard refuses it in 2 of
+    # those, its rms growing 17-25 % at the frame's normal), its rms after 0.55-1.06 sigma
+    # (bound 2.5 sigma); in the tenth its own fit is already beyond the noise (1.42 sigma over
+    # 16 points, past the chi-square's 99 % quantile) and the guard refuses it, as it must.
+    # The ramp (2.5 degrees off) keeps its tilt (2.495-2.512 deg; bound 0.05 off).
+    from worldmodel.fit.regularize import _NoiseModel, noise_consistent
+
+    rng = np.random.default_rng(sweep(23))
+    pts, truth = _room_with_a_strip_and_a_ramp(rng)
+    post = _patch(rng, 16, 0.025, 0.002, np.array([0, 1.0, 0])) * [1, 1, 0.8] + [0.5, -0.4, 0.5]
+    pts = pts + [post]
+    prims = [_ls_plane(k, p) for k, p in enumerate(pts)]
+    ids = np.repeat(np.arange(len(pts)), [len(p) for p in pts])
+    out, snaps = regularize(prims, np.vstack(pts), ids, guard="noise")
+    by_id = {s.id: s for s in snaps}
+    if by_id[4].kept:
+        assert by_id[4].relation != "none"
+        for k in (0, 1):
+            assert abs(abs(float(out[4].normal @ out[k].normal)) - (1.0 if k == 1 else 0.0)) < 1e-12
+        assert out[4].rms < 2.5 * 0.002
+    else:  # refused only where the noise model cannot explain even the face's own fit
+        sigma = _NoiseModel.estimate(list(zip(prims, pts)), None).sigma
+        assert not noise_consistent(prims[4], post, sigma)
+    assert abs(_angle(out[3].normal, out[0].normal) - 2.5) < 0.05

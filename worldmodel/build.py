@@ -198,6 +198,7 @@ def build_model_with_labels(scan: Scan, labels: np.ndarray | None = None, seed: 
         ids = np.where(detected_ids >= 0, detected_ids, ids)
     prims, ids, support = with_support(prims, scan.points, ids, scan.viewpoint[:3])
     extra["support"] = support
+    unsnapped = prims  # the fits before regularisation (the box guard's reference)
     if regularize:  # as-built regularity (worldmodel.fit.regularize), before the margins it moves
         from .fit.regularize import regularize as _regularize
         from .fit.regularize import snap_stats
@@ -212,6 +213,10 @@ def build_model_with_labels(scan: Scan, labels: np.ndarray | None = None, seed: 
         of = _inlier_groups(ids)
         found, faces = assemble_boxes(prims, lambda pid: scan.points[of(pid)], scan.points, scan.viewpoint[:3],
                                       max((p.id for p in prims), default=-1) + 1)
+        if regularize:  # a box of snapped faces is held to the snaps' rms guard
+            from .fit.regularize import guard_boxes
+
+            found = guard_boxes(found, faces, unsnapped, lambda pid: scan.points[of(pid)], scan.viewpoint[:3])
         for b, f in zip(found, faces):
             support["ratios"][str(b.id)] = round(support_ratio(b, np.vstack([scan.points[of(i)] for i in f])), 4)
         support["max_ratio"] = max(support["ratios"].values(), default=None)

@@ -44,7 +44,7 @@ import numpy as np
 
 from ..primitives import Cylinder, Plane, Primitive, Torus, orthonormal_frame
 
-__all__ = ["Edge", "Snap", "close_corners", "direction_covariance", "edge_gaps", "regularize"]
+__all__ = ["Edge", "Snap", "close_corners", "direction_covariance", "edge_gaps", "noise_consistent", "regularize"]
 
 #: Largest angle (degrees) a direction is moved to join a relation, however uncertain its fit:
 #: beyond this two directions are not "nearly" parallel or orthogonal.
@@ -416,8 +416,8 @@ def _frame_rotation(first: _Cluster, second: _Cluster | None, third: _Cluster | 
 
 def regularize(primitives: list[Primitive], points: np.ndarray, ids: np.ndarray, *,
                max_angle: float = MAX_ANGLE, min_angle: float = MIN_ANGLE, confidence: float = CONFIDENCE,
-               max_rms_growth: float = MAX_RMS_GROWTH, close_gaps: bool = True
-               ) -> tuple[list[Primitive], list[Snap]]:
+               max_rms_growth: float = MAX_RMS_GROWTH, close_gaps: bool = True, guard: str = "rms",
+               viewpoint: np.ndarray | None = None) -> tuple[list[Primitive], list[Snap]]:
     """Snap plane normals and cylinder/torus axes to a common frame and refit.
 
     Parameters
@@ -436,6 +436,16 @@ def regularize(primitives: list[Primitive], points: np.ndarray, ids: np.ndarray,
     close_gaps : bool
         Move plane outlines onto the intersection lines of the edges they meet along
         (:func:`close_corners`), reported per plane in :attr:`Snap.edges`.
+    guard : {"rms", "noise"}
+        ``"rms"``: a snap may grow a primitive's rms by ``max_rms_growth`` at most.
+        ``"noise"``: or else, if its snapped residuals are what the scan's noise gives
+        (:func:`noise_consistent`: a chi-square test against the range noise estimated from
+        the large planes): a fit of a few dozen points overfits its noise by more than 10 %,
+        so the rms guard refuses even its true direction. The rms of such a primitive may
+        then grow by more than ``max_rms_growth``.
+    viewpoint : (3,) float64, optional
+        The sensor position, for the noise model's incidence angles (``guard="noise"``);
+        without it the noise is taken as isotropic.
 
     Returns
     -------
@@ -474,6 +484,18 @@ def regularize(primitives: list[Primitive], points: np.ndarray, ids: np.ndarray,
                            isinstance(p, Plane)))
     if not items:
         return list(primitives), []
+    if guard not in ("rms", "noise"):
+        raise ValueError(f"guard must be 'rms' or 'noise', got {guard!r}")
+    noise = _NoiseModel.estimate([(primitives[it.index], it.pts) for it in items], viewpoint) \
+        if guard == "noise" else None
+
+    def accept(old: Primitive, new: Primitive, pts: np.ndarray) -> bool:
+        """The guard: rms growth within the bound, or (``guard="noise"``) residuals
+        consistent with the scan's noise."""
+        if new.rms <= (1 + max_rms_growth) * old.rms + 1e-12:
+            return True
+        return noise is not None and noise.consistent(new, pts)
+
     lo, hi = math.radians(min_angle), math.radians(max_angle)
 
     def tol(var: float) -> float:
@@ -609,7 +631,7 @@ def regularize(primitives: list[Primitive], points: np.ndarray, ids: np.ndarray,
                 p = primitives[k]
                 new, moved = _refit(p, c.dir, pts)
                 turned = math.degrees(math.acos(min(1.0, abs(float(c.dir @ d)))))
-                ok = new.rms <= (1 + max_rms_growth) * p.rms + 1e-12
+                ok = accept(p, new, pts)
                 growth[i] = new.rms / max(p.rms, 1e-300)
                 out[k] = new if ok else p
                 snaps[k] = Snap(p.id, c.relation, turned, moved, p.rms, new.rms if ok else p.rms, bool(ok),
@@ -659,11 +681,12 @@ def regularize(primitives: list[Primitive], points: np.ndarray, ids: np.ndarray,
                 sign = 1.0 if pj.normal @ n >= 0 else -1.0
                 r = items[j].pts @ pj.normal - sign * off
                 rms = float(np.sqrt(np.mean(r * r)))
-                if rms > (1 + max_rms_growth) * primitives[kj].rms + 1e-12:
+                poly = pj.polygon - np.outer(pj.polygon @ pj.normal - sign * off, pj.normal) if len(pj.polygon) else pj.polygon
+                cand = replace(pj, offset=sign * off, polygon=poly, rms=rms, max_residual=float(np.abs(r).max()))
+                if not accept(primitives[kj], cand, items[j].pts):
                     trial = {}
                     break
-                poly = pj.polygon - np.outer(pj.polygon @ pj.normal - sign * off, pj.normal) if len(pj.polygon) else pj.polygon
-                trial[kj] = replace(pj, offset=sign * off, polygon=poly, rms=rms, max_residual=float(np.abs(r).max()))
+                trial[kj] = cand
             for kj, pj in trial.items():
                 out[kj] = pj
                 s = snaps[kj]
@@ -1156,13 +1179,24 @@ def edge_gaps(primitives: list[Primitive], points: np.ndarray, ids: np.ndarray,
     return out
 
 
-def _close_run(poly: np.ndarray, side: _Side, t1: float, t2: float) -> np.ndarray | None:
+def _close_run(poly: np.ndarray, side: _Side, t1: float, t2: float, margin: float) -> np.ndarray | None:
     """The outline with its chain nearest the line between ``t1`` and ``t2`` replaced by the
     line's segment there (joined to the outline by its normals at ``t1`` and ``t2``): the
-    union of the outline and the strip between it and the line, or, where the outline is
-    past the line, the outline trimmed to it. None where the chain cannot be found."""
+    union of the outline and the strip between it and the line. Vertices past the line
+    within ``margin`` of the stretch are first moved back onto it (the outline trimmed).
+    None where the chain cannot be found."""
     s, t = side.st(poly)
+    past = (s < 0) & (t >= t1 - margin) & (t <= t2 + margin)
+    if np.any(past):
+        poly = poly - np.outer(np.where(past, s, 0.0), side.u)
+        s, t = side.st(poly)
     k = len(poly)
+    # the stretch within the outline's own extent along the line (its points may reach a
+    # little further than its outermost vertices)
+    eps = 1e-9 * max(1.0, float(np.ptp(t)))
+    t1, t2 = max(t1, float(t.min()) + eps), min(t2, float(t.max()) - eps)
+    if t2 <= t1:
+        return None
     s1, t1v = np.roll(s, -1), np.roll(t, -1)
 
     def crossing(tt: float):
@@ -1208,7 +1242,7 @@ def _close_side(p: Plane, side: _Side, runs, support: float) -> Plane | None:
     poly = p.polygon
     area0 = polygon_area2(poly @ frame)
     for t1, t2 in runs:
-        new = _close_run(poly, side, t1, t2)
+        new = _close_run(poly, side, t1, t2, support)
         if new is None:
             continue
         uv = new @ frame
@@ -1275,3 +1309,175 @@ def close_corners(primitives: list[Primitive], points: np.ndarray, ids: np.ndarr
                     out[k] = new
     after = {(e.a, e.b): e for e in edge_gaps(out, points, ids, [(e.a, e.b) for e in before])}
     return out, [(e, after.get((e.a, e.b), Edge(e.a, e.b, None, None, 0.0))) for e in before]
+
+
+# ---------------------------------------------------------------------------------------
+# the noise guard
+# ---------------------------------------------------------------------------------------
+#: Planes with at least this many inliers estimate the scan's range noise.
+NOISE_MIN_INLIERS = 200
+#: Significance of the noise guard's chi-square test.
+NOISE_QUANTILE = 0.99
+
+
+def _cos2(pts: np.ndarray, normals: np.ndarray, viewpoint: np.ndarray | None) -> np.ndarray:
+    """Squared cosine of each point's incidence (ray against the surface normal), at least
+    0.05 (grazing rays: the noise model's range error along a ray projects onto the normal
+    by the cosine; a floor for the rays the fit's mixed pixels sit on)."""
+    if viewpoint is None:
+        return np.ones(len(pts))
+    ray = pts - np.asarray(viewpoint, float)[:3]
+    c = np.einsum("ij,ij->i", ray, normals) / np.maximum(np.linalg.norm(ray, axis=1), 1e-300)
+    return np.maximum(c * c, 0.05)
+
+
+def _normals(p: Primitive, pts: np.ndarray) -> np.ndarray:
+    """Unit surface normals of a plane, cylinder or torus at (the feet of) the points."""
+    if isinstance(p, Plane):
+        return np.broadcast_to(p.normal, pts.shape)
+    if isinstance(p, Cylinder):
+        d = pts - p.center
+        v = d - np.outer(d @ p.axis, p.axis)
+    else:  # torus: from the tube's centre circle to the point
+        d = pts - p.center
+        h = d @ p.axis
+        radial = d - np.outer(h, p.axis)
+        rho = np.maximum(np.linalg.norm(radial, axis=1), 1e-300)
+        v = d - (p.major_radius / rho)[:, None] * radial
+    return v / np.maximum(np.linalg.norm(v, axis=1), 1e-300)[:, None]
+
+
+_FREE = {"plane": 1, "cylinder": 3, "torus": 5}  # parameters refitted once the direction is held
+
+
+@dataclass(frozen=True)
+class _NoiseModel:
+    """Range noise ``sigma`` (metres, along the rays) of a scan, estimated from its large
+    planes: each plane's residual variance (over n - 3) over its points' mean squared
+    incidence cosine, the median over the planes."""
+
+    sigma: float
+    viewpoint: np.ndarray | None
+
+    @staticmethod
+    def estimate(fits: list[tuple[Primitive, np.ndarray]], viewpoint: np.ndarray | None) -> _NoiseModel | None:
+        est = []
+        for p, pts in fits:
+            if isinstance(p, Plane) and len(pts) >= NOISE_MIN_INLIERS:
+                r = pts @ p.normal - p.offset
+                c2 = _cos2(pts, _normals(p, pts), viewpoint)
+                est.append(float(r @ r) / (len(pts) - 3) / float(np.mean(c2)))
+        if not est:
+            return None
+        return _NoiseModel(math.sqrt(float(np.median(est))), viewpoint)
+
+    def consistent(self, p: Primitive, pts: np.ndarray) -> bool:
+        return noise_consistent(p, pts, self.sigma, self.viewpoint)
+
+
+def noise_consistent(p: Primitive, pts: np.ndarray, sigma: float, viewpoint: np.ndarray | None = None,
+                     quantile: float = NOISE_QUANTILE) -> bool:
+    """Whether a (snapped) primitive's residuals are what a scanner's range noise gives.
+
+    Each point's residual is scaled by its expected standard deviation, ``sigma`` times the
+    cosine of its incidence (range noise along the ray, seen along the surface normal); the
+    sum of their squares is tested against the chi-square ``quantile`` with ``n - k``
+    degrees of freedom, ``k`` the parameters refitted with the direction held (a plane's
+    offset; a cylinder's axis position and radius; a torus's centre and radii). Unlike a
+    bound on the rms growth over the primitive's own least-squares fit, which overfits its
+    noise by ``k / n`` (a third on a 9-point face), this accepts a true direction whatever
+    the number of points, and refuses one that the points contradict.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from worldmodel.primitives import Plane
+    >>> rng = np.random.default_rng(0)
+    >>> pts = np.column_stack([rng.uniform(0, 0.03, 9), rng.uniform(0, 0.03, 9), rng.normal(0, 0.002, 9)])
+    >>> noise_consistent(Plane(id=0, normal=[0, 0, 1.0], offset=0.0), pts, sigma=0.002)
+    True
+    >>> noise_consistent(Plane(id=0, normal=[0, 0, 1.0], offset=0.01), pts, sigma=0.002)
+    False
+    """
+    from scipy.stats import chi2
+
+    if len(pts) <= _FREE.get(p.type, 3) or sigma <= 0:
+        return False
+    r = p.signed_distance(pts) if hasattr(p, "signed_distance") else p.distance(pts)
+    z = float(np.sum(r * r / (sigma**2 * _cos2(pts, _normals(p, pts), viewpoint))))
+    return z <= float(chi2.ppf(quantile, len(pts) - _FREE.get(p.type, 3)))
+
+
+
+def guard_boxes(boxes: list, faces: list[list[int]], unsnapped: list[Primitive], points_of,
+                sensor: np.ndarray | None = None, max_rms_growth: float = MAX_RMS_GROWTH) -> list:
+    """Boxes assembled from snapped faces, each held to the regularisation's rms guard.
+
+    A box (:func:`worldmodel.fit.boxes.assemble_boxes`) takes the nearest rotation to its
+    faces' normals. Where one face snapped to the frame and another could not (the guard
+    kept its own fit), that rotation fits neither and the box's rms over its faces' points
+    can grow well beyond the bound its faces were held to (43 % on one pipe_rack box).
+    Such a box is replaced by the box of its faces' own, unsnapped fits (the box
+    ``--no-regularize`` gives), with its certified margin.
+
+    Parameters
+    ----------
+    boxes : list of Box
+        The boxes assembled from the snapped faces.
+    faces : list of list of int
+        Each box's face ids.
+    unsnapped : list of Primitive
+        The primitives before regularisation (the faces' own fits, by id).
+    points_of : callable
+        ``points_of(primitive_id) -> (M, 3)`` its inlier points.
+    sensor : (3,) float64, optional
+        The sensor position (the faces' normals are turned toward it, as the assembly does).
+    max_rms_growth : float
+
+    Returns
+    -------
+    list of Box
+        Same order and ids.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from worldmodel.fit.plane import fit_plane
+    >>> from worldmodel.fit.boxes import box_from_faces
+    >>> g = np.stack(np.meshgrid(np.linspace(0, 1, 20), np.linspace(0, 0.5, 10)), -1).reshape(-1, 2)
+    >>> front = np.column_stack([g[:, 0], np.zeros(len(g)), g[:, 1]])
+    >>> side = np.column_stack([np.zeros(len(g)), g[:, 0] * 0.6, g[:, 1]])
+    >>> f1 = fit_plane(front, viewpoint=np.array([0.5, -3, 0.2]), id=0)
+    >>> f2 = fit_plane(side, viewpoint=np.array([-3, 0.3, 0.2]), id=1)
+    >>> pts = {0: front, 1: side}
+    >>> good = box_from_faces([f1, f2], [front, side], id=2)
+    >>> from dataclasses import replace
+    >>> from scipy.spatial.transform import Rotation
+    >>> bad = replace(good, rotation=Rotation.from_rotvec([0, 0, 0.1]).as_matrix() @ good.rotation,
+    ...               rms=3 * good.rms + 0.01)   # a box turned 5.7 degrees
+    >>> out = guard_boxes([bad], [[0, 1]], [f1, f2], pts.__getitem__)
+    >>> bool(np.allclose(out[0].rotation, good.rotation)), out[0].id
+    (True, 2)
+    """
+    from .boxes import box_from_faces
+    from .margins import certified_margin
+
+    by_id = {p.id: p for p in unsnapped}
+    out = []
+    for box, ids in zip(boxes, faces):
+        own = [by_id.get(i) for i in ids]
+        if any(not isinstance(f, Plane) for f in own):
+            out.append(box)
+            continue
+        pts = [points_of(i) for i in ids]
+        if sensor is not None:  # normals toward the sensor, as the assembly turns them
+            eye = np.asarray(sensor, float)[:3]
+            own = [f if (eye - q.mean(axis=0)) @ f.normal >= 0 else f.with_fit(normal=-f.normal, offset=-f.offset)
+                   for f, q in zip(own, pts)]
+        base = box_from_faces(own, pts, id=box.id)
+        if box.rms <= (1 + max_rms_growth) * base.rms + 1e-12:
+            out.append(box)
+            continue
+        allp = np.vstack(pts)
+        out.append(base.with_fit(margin=certified_margin(base.distance(allp))))
+    return out
