@@ -1223,11 +1223,23 @@ def _close_run(poly: np.ndarray, side: _Side, t1: float, t2: float, margin: floa
     def on_line(x: np.ndarray) -> np.ndarray:
         return x - ((x - side.x0) @ side.u) * side.u
 
-    def mean_s(idx: list[int]) -> float:
-        return float(np.mean(np.concatenate([s[idx], side.st(np.array([c1, c2]))[0]])))
+    tm = 0.5 * (t1 + t2)
+
+    def near_at_middle(chain: np.ndarray) -> float:
+        """The chain's (a polyline) nearest signed distance from the line half-way along
+        the stretch (inf where it does not cross there)."""
+        cs, ct = side.st(chain)
+        a, b = ct[:-1], ct[1:]
+        cross = ((a - tm) * (b - tm) <= 0) & (a != b)
+        if not np.any(cross):
+            return math.inf
+        f = (tm - a[cross]) / (b[cross] - a[cross])
+        return float(np.min(cs[:-1][cross] + f * (cs[1:][cross] - cs[:-1][cross])))
 
     l1, l2 = on_line(c1), on_line(c2)
-    if mean_s(fwd) <= mean_s(back):  # the forward chain faces the line: replace it
+    chain_f = np.vstack([[c1], poly[fwd], [c2]]) if fwd else np.array([c1, c2])
+    chain_b = np.vstack([[c2], poly[back], [c1]]) if back else np.array([c2, c1])
+    if near_at_middle(chain_f) <= near_at_middle(chain_b):  # the forward chain faces the line
         return np.vstack([[c1, l1, l2, c2], poly[back]]) if back else None
     return np.vstack([[c2, l2, l1, c1], poly[fwd]]) if fwd else None
 
