@@ -29,10 +29,20 @@ Shape_regularization does the plane half of this; here axes join the same frame)
 5. **Guard**: a primitive whose rms (over its own inliers) would grow by more than
    ``max_rms_growth`` (default 10 %) leaves its relation and everything is solved again
    without it: first it stands alone (it may still join the frame as an axis of its own),
-   and if refused again it keeps its own fit.
+   and if refused again it keeps its own fit. ``guard="noise"`` also accepts a snap whose
+   residuals the scan's range noise explains (:func:`noise_consistent`, a chi-square test:
+   a fit of a few points overfits its noise by more than 10 %).
+6. **Coaxial**: parallel cylinders that are one pipe (radii and axis lines within
+   ``CONFIDENCE`` standard deviations of their circle fits, bounded by
+   :data:`MIN_COAXIAL`/:data:`MAX_COAXIAL` of the radius) share one exact axis line and
+   radius, under the same guard.
+7. **Corner gaps**: plane outlines are closed onto the intersection lines of the edges they
+   end at, where both planes' points support the line (:func:`edge_gaps`,
+   :func:`close_corners`).
 
-Each primitive's relation, its standard error and tolerance, and how far it moved are
-reported (:class:`Snap`).
+Each primitive's relation, its standard error and tolerance, how far it moved, its coaxial
+partners and its edges' gaps are reported (:class:`Snap`). Boxes assembled afterwards from
+the snapped faces are held to the rms guard by :func:`guard_boxes`.
 """
 
 from __future__ import annotations
@@ -44,7 +54,8 @@ import numpy as np
 
 from ..primitives import Cylinder, Plane, Primitive, Torus, orthonormal_frame
 
-__all__ = ["Edge", "Snap", "close_corners", "direction_covariance", "edge_gaps", "noise_consistent", "regularize"]
+__all__ = ["Edge", "Snap", "close_corners", "direction_covariance", "edge_gaps", "guard_boxes", "noise_consistent",
+           "regularize"]
 
 #: Largest angle (degrees) a direction is moved to join a relation, however uncertain its fit:
 #: beyond this two directions are not "nearly" parallel or orthogonal.
