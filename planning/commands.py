@@ -61,21 +61,23 @@ def no_path_reason(result: Any, robot: Any, start: np.ndarray, goal: np.ndarray,
 
 
 def _checker(kind: str, model: Any, margin: float | None, checker: str, scan: Any, resolution: float):
+    # the model's pieces and the scan's triangles come from the on-disk cache
+    # (worldmodel.cache) when this model or scan was seen before: the same arrays, bit for bit
     from planning.collision import model_scene, octree_scene, raw_mesh_scene
 
     if kind == "model":
         if checker == "fast":
             from planning.collision import FastChecker
 
-            return FastChecker(model, margin=margin)
-        return model_scene(model, margin=margin)
+            return FastChecker(model, margin=margin, cache=True)
+        return model_scene(model, margin=margin, cache=True)
     if scan is None:
         raise InputError(f"--against {kind} needs --scan (the scan the model came from)")
     if kind == "raw":
-        from worldmodel.mesh import triangulate_scan
+        from planning.collision import RawScanChecker
 
-        v, f = triangulate_scan(scan)
-        return raw_mesh_scene(v, f)
+        raw = RawScanChecker.from_scan(scan)
+        return raw_mesh_scene(raw.vertices, raw.faces)
     return octree_scene(scan.points, resolution)
 
 
@@ -129,9 +131,8 @@ def _cmd_plan(args: argparse.Namespace) -> int:
         else:
             # the path's neighbourhood only (planning.collision.rawscan): as safe as the whole scan
             from planning.collision import RawScanChecker
-            from worldmodel.mesh import triangulate_scan
 
-            raw = RawScanChecker(*triangulate_scan(scan))
+            raw = RawScanChecker.from_scan(scan)
         raw_check = check_path(robot, raw, result.states, step=VALIDATION_STEP)
 
     extra = {"margin": "model" if margin is None else margin, "against": against,

@@ -18,9 +18,9 @@ from .errors import InputError
 from .polygon import convex_polygon_pieces
 from .primitives import Box, Cone, Convex, Cylinder, Ellipsoid, Plane, Primitive, Quadric, Sphere, Torus, orthonormal_frame
 
-__all__ = ["CONE_SECTIONS", "TORUS_SECTIONS", "TORUS_SECTOR", "Piece", "clipped_solid", "hull_mesh",
-           "icosahedron_vertices", "model_pieces", "piece_solid_vertices", "plane_frame", "primitive_margin",
-           "torus_pieces", "vertex_normals"]
+__all__ = ["CONE_SECTIONS", "TORUS_SECTIONS", "TORUS_SECTOR", "Piece", "cached_model_pieces", "clipped_solid",
+           "hull_mesh", "icosahedron_vertices", "model_pieces", "piece_solid_vertices", "pieces_from_arrays",
+           "pieces_to_arrays", "plane_frame", "primitive_margin", "torus_pieces", "vertex_normals"]
 
 # Sides of the polygon that stands for a cone's circular rims in FCL (circumscribed, so the
 # FCL solid contains the true frustum; the excess is r * (1/cos(pi/N) - 1) = 0.12 % of r).
@@ -422,3 +422,149 @@ def icosahedron_vertices(radius: float) -> np.ndarray:
     v /= np.linalg.norm(v[0])
     inradius = 0.7946544722917661  # of the unit-circumradius icosahedron
     return v * (radius / inradius)
+
+
+# ---- the on-disk cache of a model's pieces ------------------------------------------------
+
+# The code whose source decides the pieces (worldmodel.cache.source_digest) and the libraries
+# it calls (qhull through scipy.spatial, trimesh for quadric patches).
+_PIECE_CODE = ("worldmodel.pieces", "worldmodel.primitives", "worldmodel.polygon", "worldmodel.quadric",
+               "worldmodel.quadric_mesh", "worldmodel.solids", "worldmodel.errors")
+_PIECE_LIBRARIES = ("numpy", "scipy", "trimesh")
+
+
+def cached_model_pieces(model_or_primitives: Any, margin: float | None = None, plane_thickness: float = 0.01,
+                        quadric_sections: int | None = None, *, margin_metres: float | None = None,
+                        residual: bool = True) -> list[Piece]:
+    """:func:`model_pieces`, through the on-disk cache (:mod:`worldmodel.cache`).
+
+    The entry's key is a digest of every primitive's fields (type, arrays' bytes), the
+    arguments, the source of the modules that build pieces and the versions of numpy, scipy
+    and trimesh, so a hit is the list :func:`model_pieces` would build now, bit for bit: a
+    plan on a model already seen skips the clipped solids' half-space intersections and
+    convex hulls (and importing ``scipy.spatial`` for them). Without a cache
+    (``WORLDMODEL_CACHE=off``) or for values it cannot store, this is :func:`model_pieces`.
+
+    Examples
+    --------
+    >>> import os, tempfile
+    >>> from worldmodel.primitives import Sphere
+    >>> os.environ["WORLDMODEL_CACHE"] = tempfile.mkdtemp()
+    >>> s = Sphere(id=0, rms=0.001, margin=0.004, center=[0, 0, 0], radius=1.0)
+    >>> first, again = cached_model_pieces([s]), cached_model_pieces([s])  # built, then read
+    >>> again[0].kind, again[0].params["radius"] == first[0].params["radius"]
+    ('sphere', True)
+    >>> del os.environ["WORLDMODEL_CACHE"]
+    """
+    from . import cache
+
+    def build() -> list[Piece]:
+        return model_pieces(model_or_primitives, margin, plane_thickness, quadric_sections,
+                            margin_metres=margin_metres, residual=residual)
+
+    if cache.cache_dir() is None:
+        return build()
+    prims = list(getattr(model_or_primitives, "primitives", model_or_primitives))
+    try:
+        key = cache.Digest().update(cache.source_digest(*_PIECE_CODE), cache.library_digest(*_PIECE_LIBRARIES),
+                                    "model_pieces", margin, plane_thickness, quadric_sections, margin_metres,
+                                    residual, prims).hexdigest()
+    except TypeError:  # a field the digest cannot read: no cache
+        return build()
+    hit = cache.load("pieces", key)
+    if hit is not None:
+        try:
+            return pieces_from_arrays(hit)
+        except (ValueError, KeyError, TypeError, IndexError):
+            pass  # unreadable entry: build, and overwrite it
+    pieces = build()
+    try:
+        arrays = pieces_to_arrays(pieces)
+    except TypeError:
+        return pieces
+    cache.store("pieces", key, arrays)
+    return pieces
+
+
+def _encode_value(v: Any, buffers: dict[str, list[np.ndarray]], sizes: dict[str, int]) -> list:
+    if type(v) is float:
+        return ["f", v]
+    if type(v) is bool:
+        return ["b", v]
+    if type(v) is int:
+        return ["i", v]
+    if type(v) is str:
+        return ["u", v]
+    if isinstance(v, np.generic) and not isinstance(v, np.object_):
+        return ["s", v.dtype.str, v.tobytes().hex()]
+    if isinstance(v, np.ndarray) and not v.dtype.hasobject:
+        code = v.dtype.str
+        flat = np.ascontiguousarray(v).reshape(-1)
+        offset = sizes.get(code, 0)
+        buffers.setdefault(code, []).append(flat)
+        sizes[code] = offset + flat.size
+        return ["a", code, list(v.shape), offset]
+    raise TypeError(f"piece parameter of type {type(v).__name__} is not cached")
+
+
+def pieces_to_arrays(pieces: list[Piece]) -> dict[str, np.ndarray]:
+    """Pieces as plain arrays (one buffer per dtype and a JSON index), exactly: floats
+    keep their bits, arrays their dtype and shape, numpy scalars their type.
+
+    Raises
+    ------
+    TypeError
+        A parameter of a type the format does not hold.
+
+    Examples
+    --------
+    >>> from worldmodel.primitives import Sphere
+    >>> pcs = model_pieces([Sphere(id=3, rms=0.001, center=[0, 1, 2], radius=0.5)])
+    >>> back = pieces_from_arrays(pieces_to_arrays(pcs))
+    >>> back[0].primitive_id, back[0].params["center"].tolist(), back[0].params["radius"]
+    (3, [0.0, 1.0, 2.0], 0.5)
+    """
+    import json
+
+    buffers: dict[str, list[np.ndarray]] = {}
+    sizes: dict[str, int] = {}
+    index = []
+    for pc in pieces:
+        params = [[name, _encode_value(v, buffers, sizes)] for name, v in pc.params.items()]
+        index.append([pc.kind, _encode_value(pc.primitive_id, buffers, sizes),
+                      _encode_value(pc.margin, buffers, sizes), pc.source, params])
+    out = {"index": np.frombuffer(json.dumps(index).encode(), dtype=np.uint8)}
+    codes = sorted(buffers)
+    for n, code in enumerate(codes):
+        out[f"buffer{n}"] = np.concatenate(buffers[code]) if buffers[code] else np.zeros(0, dtype=code)
+    out["dtypes"] = np.frombuffer(json.dumps(codes).encode(), dtype=np.uint8)
+    return out
+
+
+def pieces_from_arrays(arrays: dict[str, np.ndarray]) -> list[Piece]:
+    """The pieces :func:`pieces_to_arrays` stored (every array a fresh copy)."""
+    import json
+
+    codes = json.loads(bytes(arrays["dtypes"]).decode())
+    buffers = {code: arrays[f"buffer{n}"] for n, code in enumerate(codes)}
+    for code, buf in buffers.items():
+        if buf.dtype.str != code:
+            raise ValueError(f"buffer of dtype {buf.dtype.str}, index says {code}")
+
+    def decode(e: list) -> Any:
+        tag = e[0]
+        if tag in ("f", "b", "i", "u"):
+            return {"f": float, "b": bool, "i": int, "u": str}[tag](e[1])
+        if tag == "s":
+            return np.frombuffer(bytes.fromhex(e[2]), dtype=np.dtype(e[1]))[0]
+        if tag == "a":
+            shape, offset = tuple(int(s) for s in e[2]), int(e[3])
+            size = math.prod(shape)
+            buf = buffers[e[1]]
+            if offset + size > len(buf):
+                raise ValueError("piece array beyond its buffer")
+            return buf[offset:offset + size].reshape(shape).copy()
+        raise ValueError(f"unknown tag {tag!r}")
+
+    return [Piece(kind, decode(pid), decode(margin), {name: decode(v) for name, v in params}, source)
+            for kind, pid, margin, source, params in json.loads(bytes(arrays["index"]).decode())]

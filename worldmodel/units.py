@@ -120,8 +120,11 @@ def units_warning(scan: Scan) -> str | None:
 
     if len(scan) < 10:
         return None
-    spacing, extent = point_spacing(scan.points, sample=5000), scan_extent(scan.points)
-    if not (spacing > _MAX_SPACING_M and extent > _LARGE_EXTENT_M):
+    extent = scan_extent(scan.points)
+    if not extent > _LARGE_EXTENT_M:  # cheap test first: the spacing needs a k-d tree of the scan
+        return None
+    spacing = point_spacing(scan.points, sample=5000)
+    if not spacing > _MAX_SPACING_M:
         return None
     guess = suspected_units(spacing, extent) or ("mm",)
     hint = " or ".join(f"--units {g}" for g in guess)

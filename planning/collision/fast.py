@@ -61,7 +61,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from worldmodel.pieces import Piece, model_pieces, piece_solid_vertices
+from worldmodel.pieces import Piece, cached_model_pieces, model_pieces, piece_solid_vertices
 
 from ..kernels import (
     BIG,
@@ -315,6 +315,10 @@ class FastChecker:
         One inflation in metres for every primitive instead.
     residual : bool
         Include the residual obstacles (``source == "residual"``).
+    cache : bool
+        Read the pieces from, and add them to, the on-disk cache
+        (:func:`worldmodel.pieces.cached_model_pieces`: the same pieces, bit for bit; the
+        interactive ``plan`` command uses it).
 
     Attributes
     ----------
@@ -326,14 +330,15 @@ class FastChecker:
 
     def __init__(self, model: WorldModel | Sequence[Primitive], margin: float | None = None, plane_thickness: float = 0.01,
                  cover: str = "spheres", quadric_sections: int | None = None, *,
-                 margin_metres: float | None = None, residual: bool = True) -> None:
+                 margin_metres: float | None = None, residual: bool = True, cache: bool = False) -> None:
         if cover not in _COVERS:
             raise ValueError(f"cover must be one of {', '.join(_COVERS)}, got {cover!r}")
         t0 = time.perf_counter()
         self.cover = cover
         self.margin = margin_label(margin, margin_metres)
-        self.pieces, piece_groups = spatial_order(model_pieces(model, margin, plane_thickness, quadric_sections,
-                                                               margin_metres=margin_metres, residual=residual))
+        build = cached_model_pieces if cache else model_pieces
+        self.pieces, piece_groups = spatial_order(build(model, margin, plane_thickness, quadric_sections,
+                                                        margin_metres=margin_metres, residual=residual))
         # the queries take the model as two buffers (planning.kernels.pack_geometry: two
         # arguments to unbox per call instead of ten); the arrays are views into them
         self._gi, self._gf = pack_geometry(*pack_pieces(self.pieces, piece_groups))

@@ -23,6 +23,7 @@ scene ignores the same links.
 from __future__ import annotations
 
 import time
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -36,11 +37,27 @@ from .protocol import RobotLike
 from .robotstate import ALWAYS_FRACTION, MOUNT_SAMPLES, MOUNT_SEED, moving_links
 from .scene import CollisionScene, mesh_arrays, raw_mesh_scene
 
+if TYPE_CHECKING:
+    from worldmodel.scan import Scan
+
 # Grid cells: at most this many, and no smaller than the median triangle box (so that a
 # triangle is listed in few cells).
 MAX_CELLS = 2_000_000
 # Shape boxes grow by this much beyond their exact extent (rounding of the poses).
 BOX_PAD = 1e-6
+# The code whose source decides a cached checker (worldmodel.cache.source_digest: the
+# triangulation and this index) and the libraries it calls (scipy's Delaunay for scans
+# without a grid).
+_RAW_CODE = ("worldmodel.mesh", "worldmodel.scan", "worldmodel.tolerances", "planning.collision.rawscan",
+             "planning.collision.scene", "planning.kernels")
+_RAW_LIBRARIES = ("numpy", "scipy", "numba")
+
+
+def _narrow(a: np.ndarray) -> np.ndarray:
+    """An int64 index array as int32 when its values fit (half the bytes on disk)."""
+    if a.size and (int(a.min()) < np.iinfo(np.int32).min or int(a.max()) > np.iinfo(np.int32).max):
+        return a
+    return a.astype(np.int32)
 
 
 def shape_local_boxes(robot: RobotLike) -> tuple[np.ndarray, np.ndarray]:
@@ -106,27 +123,90 @@ class RawScanChecker:
 
     name = "raw_mesh"
 
-    def __init__(self, vertices: np.ndarray, faces: np.ndarray) -> None:
+    def __init__(self, vertices: np.ndarray, faces: np.ndarray, *, _grid: dict | None = None) -> None:
         t0 = time.perf_counter()
         v, f = mesh_arrays(vertices, faces)
         self.vertices, self.faces = v, f
         self.triangles = len(f)
         if len(f):
             self._tlo, self._thi = triangle_boxes(v, f)
-            lo, hi = self._tlo.min(axis=0), self._thi.max(axis=0)
-            extent = np.maximum(hi - lo, 1e-9)
-            sample = slice(None, None, max(1, len(f) // 10_000))
-            typical = float(np.median(np.max(self._thi[sample] - self._tlo[sample], axis=1)))
-            h = max(float(np.prod(extent) / MAX_CELLS) ** (1 / 3), typical, 1e-6)
-            # whole cells must not exceed MAX_CELLS: grow h until they fit
-            while np.prod(np.floor(extent / h) + 1) > MAX_CELLS:
-                h *= 1.1
-            self.origin = lo.astype(np.float64)
-            self.cell = h
-            self.shape = np.floor(extent / h).astype(np.int64) + 1
-            self._start, self._items = triangle_grid_build(self._tlo, self._thi, self.origin, h, self.shape)
+            if _grid is not None:  # from the cache (from_scan): the grid built below, stored
+                self.origin, self.cell, self.shape = _grid["origin"], float(_grid["cell"]), _grid["shape"]
+                self._start, self._items = _grid["start"], _grid["items"]
+            else:
+                lo, hi = self._tlo.min(axis=0), self._thi.max(axis=0)
+                extent = np.maximum(hi - lo, 1e-9)
+                sample = slice(None, None, max(1, len(f) // 10_000))
+                typical = float(np.median(np.max(self._thi[sample] - self._tlo[sample], axis=1)))
+                h = max(float(np.prod(extent) / MAX_CELLS) ** (1 / 3), typical, 1e-6)
+                # whole cells must not exceed MAX_CELLS: grow h until they fit
+                while np.prod(np.floor(extent / h) + 1) > MAX_CELLS:
+                    h *= 1.1
+                self.origin = lo.astype(np.float64)
+                self.cell = h
+                self.shape = np.floor(extent / h).astype(np.int64) + 1
+                self._start, self._items = triangle_grid_build(self._tlo, self._thi, self.origin, h, self.shape)
             self._mark = np.zeros(len(f), dtype=np.uint8)
         self.build_seconds = time.perf_counter() - t0
+
+    @classmethod
+    def from_scan(cls, scan: Scan, cache: bool = True) -> RawScanChecker:
+        """The checker of a scan's raw triangulation (:func:`worldmodel.mesh.triangulate_scan`).
+
+        With ``cache``, the triangles and the grid come from the on-disk cache
+        (:mod:`worldmodel.cache`) when this scan was indexed before: the entry is keyed by a
+        digest of the scan's content (points, sensor grid, viewpoint, file faces), the
+        source of the triangulation and indexing code and the library versions, so a hit
+        is the checker this call would build, array for array (about 0.05 s instead of
+        0.6 s for the mug's 400 000 triangles).
+
+        Examples
+        --------
+        >>> from worldmodel.scan import Scan
+        >>> scan = Scan(points=np.array([[0., 0, 0], [1, 0, 0], [0, 1, 0]]), faces=np.array([[0, 1, 2]]))
+        >>> RawScanChecker.from_scan(scan, cache=False).triangles
+        1
+        """
+        from worldmodel import cache as store
+        from worldmodel.mesh import triangulate_scan
+
+        key = None
+        if cache and store.cache_dir() is not None:
+            key = store.Digest().update(store.source_digest(*_RAW_CODE), store.library_digest(*_RAW_LIBRARIES),
+                                        "raw_scan", scan.points, scan.grid_shape, scan.grid_index,
+                                        scan.viewpoint, scan.faces).hexdigest()
+            hit = store.load("rawscan", key)
+            if hit is not None:
+                try:
+                    return cls._from_arrays(scan, hit)
+                except (KeyError, ValueError, TypeError, IndexError):
+                    pass  # unreadable entry: build, and overwrite it
+        raw = cls(*triangulate_scan(scan))
+        if key is not None:
+            store.store("rawscan", key, raw._to_arrays())
+        return raw
+
+    def _to_arrays(self) -> dict[str, np.ndarray]:
+        """The triangles and the grid, index arrays narrowed to 32 bits where they fit."""
+        out = {"faces": _narrow(self.faces)}
+        if self.triangles:
+            out.update(origin=self.origin, cell=np.float64(self.cell), shape=self.shape,
+                       start=_narrow(self._start), items=_narrow(self._items))
+        return out
+
+    @classmethod
+    def _from_arrays(cls, scan: Scan, a: dict[str, np.ndarray]) -> RawScanChecker:
+        faces = a["faces"].astype(np.int64)
+        if len(faces) and (faces.min() < 0 or faces.max() >= len(scan.points)):
+            raise ValueError("cached faces do not index this scan")
+        grid = None
+        if len(faces):
+            grid = {"origin": a["origin"].astype(np.float64), "cell": float(a["cell"]),
+                    "shape": a["shape"].astype(np.int64), "start": a["start"].astype(np.int64),
+                    "items": a["items"].astype(np.int64)}
+            if int(np.prod(grid["shape"])) + 1 != len(grid["start"]) or int(grid["start"][-1]) != len(grid["items"]):
+                raise ValueError("cached grid does not fit its shape")
+        return cls(np.array(scan.points, dtype=np.float64), faces, _grid=grid)
 
     def triangles_near(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
         """Sorted indices of the triangles whose boxes overlap any box ``lo[b]..hi[b]`` (B, 3)."""

@@ -30,7 +30,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from worldmodel.pieces import model_pieces
+from worldmodel.pieces import cached_model_pieces, model_pieces
 
 from ..kernels import (
     S_P_LINKS,
@@ -480,7 +480,7 @@ class CollisionScene:
 
 def model_scene(model: WorldModel | Sequence[Primitive], margin: float | None = None, plane_thickness: float = 0.01,
                 quadric_sections: int | None = None, *, margin_metres: float | None = None,
-                residual: bool = True) -> CollisionScene:
+                residual: bool = True, cache: bool = False) -> CollisionScene:
     """The world model as FCL geometry, one object per convex piece, in one manager.
 
     Parameters
@@ -498,11 +498,14 @@ def model_scene(model: WorldModel | Sequence[Primitive], margin: float | None = 
         One inflation in metres for every primitive instead.
     residual : bool
         Include the residual obstacles (``source == "residual"``).
+    cache : bool
+        Read the pieces from, and add them to, the on-disk cache
+        (:func:`worldmodel.pieces.cached_model_pieces`).
     """
     import fcl
 
     t0 = time.perf_counter()
-    pieces = model_pieces(model, margin, plane_thickness, quadric_sections, margin_metres=margin_metres,
+    pieces = (cached_model_pieces if cache else model_pieces)(model, margin, plane_thickness, quadric_sections, margin_metres=margin_metres,
                           residual=residual)
     objects, tris, mem = [], 0, 0
     for piece in pieces:
