@@ -105,7 +105,7 @@ class Digest:
             self._h.update(b"F" + struct.pack("<d", v))
         elif t is np.ndarray and v.flags.c_contiguous and not v.dtype.hasobject:
             self._tag(b"A", f"{v.dtype.str}{v.shape}".encode())
-            self._h.update(v.data.cast("B") if v.ndim else v.tobytes())
+            self._h.update(v.data.cast("B") if v.size and v.ndim else v.tobytes())
         elif t is int:
             self._tag(b"I", str(v).encode())
         elif t is str:
@@ -151,12 +151,12 @@ class Digest:
         return self._h.hexdigest()
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _field_names(cls: type) -> tuple[str, ...]:
     return tuple(f.name for f in dataclasses.fields(cls))
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def source_digest(*modules: str) -> bytes:
     """Digest of the source files of ``modules`` (dotted names, found without importing
     them): any edit to that code makes a new cache key."""
@@ -170,7 +170,7 @@ def source_digest(*modules: str) -> bytes:
     return h.digest()
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def library_digest(*packages: str) -> bytes:
     """Digest of installed libraries' versions (their ``version.py`` or ``__init__.py``
     source, read without importing them): a library upgrade makes a new cache key."""
@@ -214,7 +214,7 @@ def load(kind: str, key: str) -> dict[str, np.ndarray] | None:
     if path is None or not path.is_file():
         return None
     try:
-        with np.load(path, allow_pickle=False) as z:
+        with open(path, "rb") as fh, np.load(fh, allow_pickle=False) as z:
             if _KEY not in z.files or bytes(z[_KEY]).decode() != key:
                 return None
             out = {name: z[name] for name in z.files if name != _KEY}

@@ -505,8 +505,8 @@ def model_scene(model: WorldModel | Sequence[Primitive], margin: float | None = 
     import fcl
 
     t0 = time.perf_counter()
-    pieces = (cached_model_pieces if cache else model_pieces)(model, margin, plane_thickness, quadric_sections, margin_metres=margin_metres,
-                          residual=residual)
+    build = cached_model_pieces if cache else model_pieces
+    pieces = build(model, margin, plane_thickness, quadric_sections, margin_metres=margin_metres, residual=residual)
     objects, tris, mem = [], 0, 0
     for piece in pieces:
         geom, tf, nt, nb = fcl_geometry(piece)
