@@ -9,8 +9,11 @@ Handlers import what they run when they run, so building the parser stays cheap.
 from __future__ import annotations
 
 import argparse
+import contextlib
+import gc
 import math
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -82,8 +85,30 @@ def _checker(kind: str, model: Any, margin: float | None, checker: str, scan: An
 
 
 
+@contextlib.contextmanager
+def _collector_paused() -> Iterator[None]:
+    """Python's cyclic garbage collector off for the block.
+
+    A plan is a short process whose work is mostly importing and initialising numba (about a
+    million long-lived objects): the collector's full passes over them cost about a tenth of
+    a warm plan's CPU time and free nothing (peak memory is the same without them; reference
+    counting still frees everything that is not in a cycle)."""
+    was = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was:
+            gc.enable()
+
+
 def _cmd_plan(args: argparse.Namespace) -> int:
     """Plan a motion around a world model and write the path JSON (interfaces.md)."""
+    with _collector_paused():
+        return _plan(args)
+
+
+def _plan(args: argparse.Namespace) -> int:
     from planning.pathio import path_dict, write_path
     from planning.planner import plan, set_ompl_log
     from planning.robots import make_robot
