@@ -12,7 +12,7 @@ import sys
 import numpy as np
 import pytest
 
-from planning.collision import FastChecker, RawScanChecker
+from planning.collision import FastChecker, RawScanChecker, model_scene
 from planning.robots import make_robot
 from planning.validate import check_path
 from worldmodel import cache
@@ -102,6 +102,11 @@ def test_a_hit_is_the_fresh_build_and_skips_it(prims, cache_dir, monkeypatch):
     monkeypatch.setenv(cache.CACHE_ENV, str(cache_dir))
     pts = np.random.default_rng(1).uniform([-1, -1, -0.1], [1, 1, 1.1], (2000, 3))
     assert np.array_equal(FastChecker(prims).point_distance(pts), FastChecker(prims, cache=True).point_distance(pts))
+    # and FCL's scene (--checker fcl) too
+    ball = make_robot("sphere:0.05")
+    hits = model_scene(prims).collide_batch(ball, pts[:300])
+    assert 0 < hits.sum() < len(hits)
+    assert np.array_equal(hits, model_scene(prims, cache=True).collide_batch(ball, pts[:300]))
 
 
 def test_any_change_is_a_miss(prims, cache_dir, monkeypatch):
