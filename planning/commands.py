@@ -104,8 +104,12 @@ def _collector_paused() -> Iterator[None]:
 
 def _cmd_plan(args: argparse.Namespace) -> int:
     """Plan a motion around a world model and write the path JSON (interfaces.md)."""
+    from worldmodel import quickexit
+
     with _collector_paused():
-        return _plan(args)
+        code = _plan(args)
+    quickexit.request()  # the path is written and closed; no threads: skip the teardown
+    return code
 
 
 def _plan(args: argparse.Namespace) -> int:

@@ -95,5 +95,17 @@ def main(argv: Sequence[str] | None = None) -> int:
             signal.signal(signal.SIGTERM, previous)
 
 
+def run() -> None:
+    """The console script: :func:`main`, then exit. A command that asked for it
+    (:mod:`worldmodel.quickexit`: ``plan``) leaves without tearing the interpreter down,
+    about 0.3 s of CPU after a warm plan."""
+    from . import quickexit
+
+    code = main()
+    if quickexit.requested():
+        quickexit.exit_now(code)
+    sys.exit(code)
+
+
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    run()
