@@ -9,8 +9,11 @@ Handlers import what they run when they run, so building the parser stays cheap.
 from __future__ import annotations
 
 import argparse
+import contextlib
+import gc
 import math
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -61,27 +64,55 @@ def no_path_reason(result: Any, robot: Any, start: np.ndarray, goal: np.ndarray,
 
 
 def _checker(kind: str, model: Any, margin: float | None, checker: str, scan: Any, resolution: float):
+    # the model's pieces and the scan's triangles come from the on-disk cache
+    # (worldmodel.cache) when this model or scan was seen before: the same arrays, bit for bit
     from planning.collision import model_scene, octree_scene, raw_mesh_scene
 
     if kind == "model":
         if checker == "fast":
             from planning.collision import FastChecker
 
-            return FastChecker(model, margin=margin)
-        return model_scene(model, margin=margin)
+            return FastChecker(model, margin=margin, cache=True)
+        return model_scene(model, margin=margin, cache=True)
     if scan is None:
         raise InputError(f"--against {kind} needs --scan (the scan the model came from)")
     if kind == "raw":
-        from worldmodel.mesh import triangulate_scan
+        from planning.collision import RawScanChecker
 
-        v, f = triangulate_scan(scan)
-        return raw_mesh_scene(v, f)
+        raw = RawScanChecker.from_scan(scan)
+        return raw_mesh_scene(raw.vertices, raw.faces)
     return octree_scene(scan.points, resolution)
 
 
 
+@contextlib.contextmanager
+def _collector_paused() -> Iterator[None]:
+    """Python's cyclic garbage collector off for the block.
+
+    A plan is a short process whose work is mostly importing and initialising numba (about a
+    million long-lived objects): the collector's full passes over them cost about a tenth of
+    a warm plan's CPU time and free nothing (peak memory is the same without them; reference
+    counting still frees everything that is not in a cycle)."""
+    was = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was:
+            gc.enable()
+
+
 def _cmd_plan(args: argparse.Namespace) -> int:
     """Plan a motion around a world model and write the path JSON (interfaces.md)."""
+    from worldmodel import quickexit
+
+    with _collector_paused():
+        code = _plan(args)
+    quickexit.request()  # the path is written and closed; no threads: skip the teardown
+    return code
+
+
+def _plan(args: argparse.Namespace) -> int:
     from planning.pathio import path_dict, write_path
     from planning.planner import plan, set_ompl_log
     from planning.robots import make_robot
@@ -129,9 +160,8 @@ def _cmd_plan(args: argparse.Namespace) -> int:
         else:
             # the path's neighbourhood only (planning.collision.rawscan): as safe as the whole scan
             from planning.collision import RawScanChecker
-            from worldmodel.mesh import triangulate_scan
 
-            raw = RawScanChecker(*triangulate_scan(scan))
+            raw = RawScanChecker.from_scan(scan)
         raw_check = check_path(robot, raw, result.states, step=VALIDATION_STEP)
 
     extra = {"margin": "model" if margin is None else margin, "against": against,
