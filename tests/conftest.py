@@ -1,4 +1,7 @@
+import atexit
 import os
+import shutil
+import tempfile
 
 import numpy as np
 import pytest
@@ -11,6 +14,12 @@ from seeding import OFFSET, sweep
 settings.register_profile("deterministic", derandomize=True, database=None)
 settings.register_profile("explore", derandomize=False, database=None)
 settings.load_profile("explore" if OFFSET else os.environ.get("HYPOTHESIS_PROFILE", "deterministic"))
+
+# The suite's geometry cache (worldmodel.cache) is its own, not the user's ~/.cache/worldmodel;
+# set before anything runs, so command subprocesses inherit it too.
+_CACHE = tempfile.mkdtemp(prefix="worldmodel-test-cache-")
+os.environ["WORLDMODEL_CACHE"] = _CACHE
+atexit.register(shutil.rmtree, _CACHE, ignore_errors=True)
 
 
 @pytest.fixture

@@ -55,10 +55,11 @@ def cache_dir() -> Path | None:
     Examples
     --------
     >>> import os
+    >>> saved = os.environ.get("WORLDMODEL_CACHE")
     >>> os.environ["WORLDMODEL_CACHE"] = "off"
     >>> cache_dir() is None
     True
-    >>> del os.environ["WORLDMODEL_CACHE"]
+    >>> _ = os.environ.pop("WORLDMODEL_CACHE") if saved is None else os.environ.update(WORLDMODEL_CACHE=saved)
     """
     value = os.environ.get(CACHE_ENV)
     if value is not None:
