@@ -35,7 +35,8 @@ from numba import njit
 __all__ = [
     # robot kinematics (planning.robots)
     "arm_fk_kernel", "se3_fk_kernel", "points_kernel", "frames_kernel", "segment_distance",
-    "capsule_pairs_kernel", "capsule_overlap_kernel", "arm_displacement_kernel",
+    "capsule_pairs_kernel", "capsule_overlap_kernel", "arm_displacement_kernel", "arm_segment_displacement_kernel",
+    "DISPLACEMENT_SEGMENT", "DISPLACEMENT_SEGMENTS_MAX",
     # closed-form distances to model pieces (planning.collision.fast)
     "K_SPHERE", "K_BOX", "K_CYLINDER", "K_ELLIPSOID", "K_CONE", "K_PRISM", "K_POLYTOPE", "K_HALFSPACE",
     "K_TRIANGLE", "K_TORUS", "TORUS_HULL_OFFSET", "BIG", "spheres_min", "segment_sdf_min", "capsules_min",
@@ -45,7 +46,8 @@ __all__ = [
     "N_SLOTS", "S_META", "S_LOWER", "S_UPPER", "S_BASE", "S_BODY_RADIUS", "S_ARM_A", "S_ARM_C", "S_ARM_PARENT",
     "S_ARM_ORIGIN", "S_ARM_JTYPE", "S_ARM_AXIS", "S_LINKS1", "S_LINKS2", "S_Q1", "S_Q2", "S_QX", "S_SC_LINKS",
     "S_SC_A", "S_SC_B", "S_SC_R", "S_SC_PAIRS", "S_SC_OUTA", "S_SC_OUTB", "S_D_LINKS", "S_D_LOCAL", "S_D_RADII",
-    "S_D_JOINTS", "S_D_REACH", "S_D_ANCESTORS", "S_D_CENTRES", "S_D_DV", "S_CV_LINKS", "S_CV_A", "S_CV_B",
+    "S_D_JOINTS", "S_D_REACH", "S_D_ANCESTORS", "S_D_CENTRES", "S_D_DV", "S_D_CAP", "S_D_SEG", "S_D_TWIST",
+    "S_CV_LINKS", "S_CV_A", "S_CV_B",
     "S_CV_R", "S_CV_OUTA", "S_CV_OUTB", "S_G_KINDS", "S_G_STARTS", "S_G_MARGINS", "S_G_DATA", "S_G_LO",
     "S_G_HI", "S_G_GLO", "S_G_GHI", "S_G_GSTART", "S_G_GEND", "S_P_LINKS", "S_P_LOCAL", "S_P_OUT",
     "M_ROBOT", "M_SELF", "M_COVER", "M_GEOMETRY", "META_SIZE", "ROBOT_SPHERE", "ROBOT_SE3", "ROBOT_ARM",
@@ -274,6 +276,152 @@ def arm_displacement_kernel(links, centres, radii, joint_links, jtype, axis, rea
                 below += dv[j] * lever
             best = min(best, below)
         worst = max(worst, best)
+    return worst
+
+
+# The arm's segment displacement bound (ArmRobot.max_displacement): the motion cut into
+# segments of at most this much joint motion (sum over joints of |dv|, radians or metres),
+# and at most this many segments (each costs a forward kinematics and the cover's speeds,
+# about a tenth of a state check; 32 keeps the bound within ~15 % of the true top speed on
+# random Panda motions).
+DISPLACEMENT_SEGMENT = 0.1
+DISPLACEMENT_SEGMENTS_MAX = 32
+
+
+@numba.njit(cache=True)
+def _arm_point_speeds(links, n, centres_local, s_links, radii, parent, jtype, axis, dvl, twist,
+                      out):  # pragma: no cover - compiled
+    # Per sphere k of the cover at configuration links[n]: an upper bound on the speed (per unit
+    # of t) of every point of the ball, |v_c| + |Omega| r, with v_c the centre's exact velocity
+    # and Omega its link's angular velocity. The links' twists first, root to tips
+    # (twist[i] = angular velocity, then the velocity of link i's origin, which lies on its
+    # joint's axis): Omega_i = Omega_p + dv_i u_i (revolute), v_i = v_p + Omega_p x (o_i - o_p)
+    # (+ dv_i u_i, prismatic); then v_c = v_L + Omega_L x (c - o_L).
+    for r in range(6):
+        twist[0, r] = 0.0
+    for i in range(1, parent.shape[0]):
+        p = parent[i]
+        dx = links[n, i, 0, 3] - links[n, p, 0, 3]
+        dy = links[n, i, 1, 3] - links[n, p, 1, 3]
+        dz = links[n, i, 2, 3] - links[n, p, 2, 3]
+        wx, wy, wz = twist[p, 0], twist[p, 1], twist[p, 2]
+        vx = twist[p, 3] + wy * dz - wz * dy
+        vy = twist[p, 4] + wz * dx - wx * dz
+        vz = twist[p, 5] + wx * dy - wy * dx
+        kind = jtype[i]
+        if kind != 0:
+            d = dvl[i]
+            ux = (links[n, i, 0, 0] * axis[i, 0] + links[n, i, 0, 1] * axis[i, 1] + links[n, i, 0, 2] * axis[i, 2]) * d
+            uy = (links[n, i, 1, 0] * axis[i, 0] + links[n, i, 1, 1] * axis[i, 1] + links[n, i, 1, 2] * axis[i, 2]) * d
+            uz = (links[n, i, 2, 0] * axis[i, 0] + links[n, i, 2, 1] * axis[i, 1] + links[n, i, 2, 2] * axis[i, 2]) * d
+            if kind == 1:
+                wx += ux
+                wy += uy
+                wz += uz
+            else:
+                vx += ux
+                vy += uy
+                vz += uz
+        twist[i, 0] = wx
+        twist[i, 1] = wy
+        twist[i, 2] = wz
+        twist[i, 3] = vx
+        twist[i, 4] = vy
+        twist[i, 5] = vz
+    for k in range(centres_local.shape[0]):
+        li = s_links[k]
+        x0, x1, x2 = centres_local[k, 0], centres_local[k, 1], centres_local[k, 2]
+        # the centre's offset from the link origin, in the world frame
+        rx = links[n, li, 0, 0] * x0 + links[n, li, 0, 1] * x1 + links[n, li, 0, 2] * x2
+        ry = links[n, li, 1, 0] * x0 + links[n, li, 1, 1] * x1 + links[n, li, 1, 2] * x2
+        rz = links[n, li, 2, 0] * x0 + links[n, li, 2, 1] * x1 + links[n, li, 2, 2] * x2
+        wx, wy, wz = twist[li, 0], twist[li, 1], twist[li, 2]
+        vx = twist[li, 3] + wy * rz - wz * ry
+        vy = twist[li, 4] + wz * rx - wx * rz
+        vz = twist[li, 5] + wx * ry - wy * rx
+        out[k] = math.sqrt(vx * vx + vy * vy + vz * vz) + math.sqrt(wx * wx + wy * wy + wz * wz) * radii[k]
+
+
+@numba.njit(cache=True, error_model="numpy")
+def arm_segment_displacement_kernel(q1, q2, ends, links, qbuf, A, c, parent, origin, jtype, axis, base, s_links,
+                                    centres_local, radii, joint_links, ancestors, lever_cap, scratch,
+                                    twist):  # pragma: no cover - compiled
+    """ArmRobot.max_displacement's segment bound: an upper bound on the speed, per unit of the
+    motion's parameter t, of every point of the sphere cover's balls along q1 -> q2 (straight
+    in joint space) -- so also on their path lengths, and equal steps of t move no point more
+    than the bound divided by the number of steps (what the motion checks need).
+
+    The motion is cut into M equal segments (M from the joint motion, DISPLACEMENT_SEGMENT).
+    Along it the joint values move at constant rates dv (per unit of t), and a point p fixed
+    in a link has velocity p' = sum_j w_j x (p - o_j) (w_j = dv_j u_j; dv_j u_j for a
+    prismatic joint) whose rate of change is bounded by a constant:
+    |p''| <= A_p = sum_j |dv_j| (2 W_j rho_j + V_j) over p's revolute joints j (W_j the sum of
+    |dv_i| over the revolute joints i above j, rho_j >= |p - o_j|, V_j = sum over the joints
+    i at or below j of |dv_i| rho_i, rho = 1 for prismatic i), plus |dv_j| W_j per prismatic
+    joint. (d/dt [w_j x (p - o_j)] = w_j' x (p - o_j) + w_j x (p' - o_j'), with
+    |w_j'| <= |dv_j| W_j because u_j turns with the links above j, and
+    |p' - o_j'| <= W_j rho_j + V_j.) So on a segment [a, b] (h = b - a) whose ends see speeds
+    s_a and s_b, the speed at s is at most min(s_a + A_p (s - a), s_b + A_p (b - s)) <=
+    (s_a + s_b + A_p h) / 2. ``lever_cap`` (K, J) bounds rho_j for every point of ball k over
+    all configurations (the chain from joint j to the ball stretched out, plus its radius);
+    the speeds at the segment ends are exact (:func:`_arm_point_speeds`: the centre's
+    velocity plus the link's angular speed times the radius). Returns the largest of these
+    per ball and segment.
+
+    ``ends`` (2, L, 4, 4) holds the link transforms at q1 and q2 (already computed), ``links``
+    (1, L, 4, 4) and ``qbuf`` (1, dof) are scratch for the inner states, ``scratch`` (4, K)
+    and ``twist`` (L, 7) too.
+    """
+    nj = joint_links.shape[0]
+    nk = radii.shape[0]
+    # joint rates per link (column 6 of twist; 0 for fixed links)
+    dvl = twist[:, 6]
+    for i in range(A.shape[0]):
+        s = 0.0
+        if jtype[i] != 0:
+            for k in range(A.shape[1]):
+                s += (q2[k] - q1[k]) * A[i, k]
+        dvl[i] = s
+    total = 0.0
+    for j in range(nj):
+        total += abs(dvl[joint_links[j]])
+    m = min(DISPLACEMENT_SEGMENTS_MAX, max(1, int(math.ceil(total / DISPLACEMENT_SEGMENT))))
+    h = 1.0 / m
+    acc = scratch[0]
+    prev = scratch[1]
+    cur = scratch[2]
+    for k in range(nk):
+        w = 0.0
+        a = 0.0
+        for j in range(nj):
+            if not ancestors[k, j]:
+                continue
+            dj = abs(dvl[joint_links[j]])
+            if jtype[joint_links[j]] == 2:
+                a += dj * w
+                continue
+            below = 0.0
+            for i in range(j, nj):
+                if ancestors[k, i]:
+                    below += abs(dvl[joint_links[i]]) * (1.0 if jtype[joint_links[i]] == 2 else lever_cap[k, i])
+            a += dj * (2.0 * w * lever_cap[k, j] + below)
+            w += dj
+        acc[k] = a
+    _arm_point_speeds(ends, 0, centres_local, s_links, radii, parent, jtype, axis, dvl, twist, prev)
+    worst = 0.0
+    for step in range(1, m + 1):
+        if step == m:
+            _arm_point_speeds(ends, 1, centres_local, s_links, radii, parent, jtype, axis, dvl, twist, cur)
+        else:
+            t = step * h
+            for k in range(q1.shape[0]):
+                qbuf[0, k] = q1[k] + t * (q2[k] - q1[k])
+            arm_fk_kernel(qbuf, A, c, parent, origin, jtype, axis, base, links)
+            _arm_point_speeds(links, 0, centres_local, s_links, radii, parent, jtype, axis, dvl, twist, cur)
+        for k in range(nk):
+            # within the segment the speed is at most prev + acc (s - a) and cur + acc (b - s)
+            worst = max(worst, 0.5 * (prev[k] + cur[k] + acc[k] * h))
+            prev[k] = cur[k]
     return worst
 
 
@@ -779,7 +927,7 @@ def points_sdf(points, kinds, starts, margins, data):
 # with trailing 1s. Slots a program does not use are empty. Kernels read slots through the
 # accessors below (views, no copies); "scratch" slots are work space the kernels write.
 
-N_SLOTS = 64
+N_SLOTS = 72
 # robot (filled by the robot's kernel_program method, planning.robots)
 S_META = 0          # int: M_* entries (robot type, self-collision flag, cover, model not empty)
 S_LOWER = 1         # float (n,): bounds (position bounds for SE(3))
@@ -812,6 +960,9 @@ S_D_REACH = 27      # float (L,)
 S_D_ANCESTORS = 28  # int (Ks, J): 0/1
 S_D_CENTRES = 29    # scratch float (2, Ks, 3)
 S_D_DV = 30         # scratch float (J,)
+S_D_CAP = 64        # float (Ks, J): lever caps of the segment bound (arm_segment_displacement_kernel)
+S_D_SEG = 65        # scratch float (4, Ks)
+S_D_TWIST = 66      # scratch float (L, 7)
 # environment cover (filled by the checker: the cover elements it tests)
 S_CV_LINKS = 32     # int (K,)
 S_CV_A = 33         # float (K, 3): sphere centres or capsule ends a, link frame
@@ -1064,8 +1215,15 @@ def _displacement(q1, q2, fb, ib):  # pragma: no cover - compiled
         for k in range(A.shape[1]):
             s += (q2[k] - q1[k]) * A[joints[j], k]
         dv[j] = abs(s)
-    return arm_displacement_kernel(links, centres, _f1(fb, ib, S_D_RADII), joints, _i1(ib, S_ARM_JTYPE),
-                                    _f2(fb, ib, S_ARM_AXIS), _f1(fb, ib, S_D_REACH), _i2(ib, S_D_ANCESTORS), dv)
+    coarse = arm_displacement_kernel(links, centres, _f1(fb, ib, S_D_RADII), joints, _i1(ib, S_ARM_JTYPE),
+                                     _f2(fb, ib, S_ARM_AXIS), _f1(fb, ib, S_D_REACH), _i2(ib, S_D_ANCESTORS), dv)
+    fine = arm_segment_displacement_kernel(q1, q2, links, _f4(fb, ib, S_LINKS1), _f2(fb, ib, S_Q1), A,
+                                           _f1(fb, ib, S_ARM_C), _i1(ib, S_ARM_PARENT), _f3(fb, ib, S_ARM_ORIGIN),
+                                           _i1(ib, S_ARM_JTYPE), _f2(fb, ib, S_ARM_AXIS), _f2(fb, ib, S_BASE),
+                                           _i1(ib, S_D_LINKS), _f2(fb, ib, S_D_LOCAL), _f1(fb, ib, S_D_RADII), joints,
+                                           _i2(ib, S_D_ANCESTORS), _f2(fb, ib, S_D_CAP), _f2(fb, ib, S_D_SEG),
+                                           _f2(fb, ib, S_D_TWIST))
+    return min(coarse, fine)
 
 
 @njit(cache=True, error_model="numpy")

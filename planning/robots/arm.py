@@ -18,6 +18,7 @@ from ..kernels import (
     S_ARM_ORIGIN,
     S_ARM_PARENT,
     S_D_ANCESTORS,
+    S_D_CAP,
     S_D_CENTRES,
     S_D_DV,
     S_D_JOINTS,
@@ -25,9 +26,12 @@ from ..kernels import (
     S_D_LOCAL,
     S_D_RADII,
     S_D_REACH,
+    S_D_SEG,
+    S_D_TWIST,
     ProgramBuilder,
     arm_displacement_kernel,
     arm_fk_kernel,
+    arm_segment_displacement_kernel,
 )
 from .base import Robot, capsule_pair_distances
 from .covers import COVER_EXCESS, MESH_VOXELS
@@ -98,6 +102,7 @@ class ArmRobot(Robot):
                 i = self._parent[i]
         self._sphere_ancestors = readonly(anc[self.sphere_links][:, self._joint_links])
         self._ancestors = readonly(anc)
+        self._lever_cap = readonly(self._sphere_lever_caps())
         self.moving_links = readonly(np.any(anc[:, self._joint_links], axis=1))
         if ready is None:
             r = np.clip(np.zeros(self.dof), self.lower, self.upper)
@@ -137,25 +142,66 @@ class ArmRobot(Robot):
             reach[p] = max(reach[p], step[i] + reach[i])
         return reach
 
+    def _sphere_lever_caps(self) -> np.ndarray:
+        """(K, J): per cover sphere k and moving joint j above it, an upper bound on the
+        distance from joint j's origin (on its axis) to any point of ball k, for every
+        configuration: the chain from link j down to the ball's link stretched out (each
+        joint offset plus its prismatic travel), plus the centre's offset in its link, plus
+        the radius (the triangle inequality; 0 where j does not move the ball)."""
+        caps = np.zeros((len(self.sphere_radii), len(self._joint_links)))
+        step = np.linalg.norm(self._origin[:, :3, 3], axis=1) + self._travel
+        for k, (link, local, radius) in enumerate(zip(self.sphere_links, self.sphere_centres_local,
+                                                      self.sphere_radii)):
+            for j, li in enumerate(self._joint_links):
+                if not self._sphere_ancestors[k, j]:
+                    continue
+                d, m = float(np.linalg.norm(local)) + float(radius), int(link)
+                while m != li:
+                    d += step[m]
+                    m = int(self._parent[m])
+                caps[k, j] = d
+        return caps
+
     def max_displacement(self, q1: np.ndarray, q2: np.ndarray) -> float:
         """Upper bound on the path length of any robot point from q1 to q2 (straight line
-        in joint space), metres.
+        in joint space), metres: the smaller of two rigorous bounds, each evaluated on the
+        sphere cover (every point of every ball). Both bound the points' speed per unit of
+        the motion's parameter t at every t, so n equal steps of t move no point more than
+        the bound / n (what the motion checks' equal steps rely on).
 
-        A point p moves at most ``sum_j |dv_j| * l_j`` where dv_j is joint j's change and
-        l_j bounds p's distance from joint j's axis along the motion (1 for prismatic
-        joints). Seen from link j, p moves only through the joints below j, so
+        *Lever bound.* A point p moves at most ``sum_j |dv_j| * l_j`` where dv_j is joint
+        j's change and l_j bounds p's distance from joint j's axis along the motion (1 for
+        prismatic joints). Seen from link j, p moves only through the joints below j, so
         ``l_j <= dist(p, axis_j) at q1 + (that motion's own bound)``: a backward recursion
         over p's joints, evaluated on the sphere cover (distance of the centre plus the
         radius) and capped by ``reach_j`` (the arm stretched out). Done from q1 and from
         q2 (the reversed motion), keeping the smaller bound per sphere.
+
+        *Segment bound* (:func:`~planning.kernels.arm_segment_displacement_kernel`). The
+        motion cut into up to 32 segments of at most 0.1 rad of joint motion; within each,
+        a ball's points move no faster than ``(s_a + s_b + A h) / 2``, with s_a, s_b their
+        exact speed bounds at the segment's ends (the centre's velocity from the joints'
+        twists, plus the link's angular speed times the radius) and A a bound on their
+        acceleration along the motion. The lever bound sums joint contributions by the
+        triangle inequality and grows with the square of the motion: on random Panda
+        motions it is about 3x the true top speed, the segment bound 1.1-1.25x.
         """
         a = np.asarray(q1, dtype=np.float64)
         b = np.asarray(q2, dtype=np.float64)
         dv = np.abs((b - a) @ self._A.T)[self._joint_links]
         links = self.link_transforms_batch(np.stack([a, b]))
         centres = self._apply(links, self.sphere_links, self.sphere_centres_local)
-        return arm_displacement_kernel(links, centres, self.sphere_radii, self._joint_links, self._jtype,
-                                        self._axis, self._reach, self._sphere_ancestors, dv)
+        coarse = arm_displacement_kernel(links, centres, self.sphere_radii, self._joint_links, self._jtype,
+                                         self._axis, self._reach, self._sphere_ancestors, dv)
+        # scratch per call (the fused kernels use the program's; this path may run in threads)
+        fine = arm_segment_displacement_kernel(a, b, links, np.empty((1, len(self.link_names), 4, 4)),
+                                               np.empty((1, self.dof)), self._A, self._c,
+                                               self._parent, self._origin, self._jtype, self._axis, self.base,
+                                               self.sphere_links, self.sphere_centres_local, self.sphere_radii,
+                                               self._joint_links, self._sphere_ancestors, self._lever_cap,
+                                               np.empty((4, len(self.sphere_radii))),
+                                               np.empty((len(self.link_names), 7)))
+        return min(coarse, fine)
 
     def joint_ancestors(self, links: np.ndarray) -> np.ndarray:
         """(K, J) int 0/1: whether moving joint j (of the joints that move) moves link
@@ -183,6 +229,9 @@ class ArmRobot(Robot):
         p.ints(S_D_JOINTS, self._joint_links)
         p.floats(S_D_REACH, self._reach)
         p.ints(S_D_ANCESTORS, self._sphere_ancestors)
+        p.floats(S_D_CAP, self._lever_cap)
+        p.scratch(S_D_SEG, (4, len(self.sphere_radii)))
+        p.scratch(S_D_TWIST, (len(self.link_names), 7))
         p.scratch(S_D_CENTRES, (2, len(self.sphere_radii), 3))
         p.scratch(S_D_DV, (len(self._joint_links),))
         return p
