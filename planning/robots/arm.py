@@ -43,6 +43,11 @@ from .urdf import parse_urdf
 SELF_COLLISION_SAMPLES = 10000
 ALWAYS_FRACTION = 0.95
 SELF_COLLISION_SEED = 0
+# Proof that a link pair never collides within the joint limits (branch and bound over the
+# joints between the two links): configurations evaluated per pair before giving up, and the
+# most joints between the two links it tries.
+PROOF_BUDGET = 100000
+PROOF_MAX_JOINTS = 4
 
 
 class ArmRobot(Robot):
@@ -59,8 +64,11 @@ class ArmRobot(Robot):
     collision at the ready configuration ("default"), and not in collision in at least
     ``ALWAYS_FRACTION`` of ``samples`` random configurations ("always") -- the filters of
     MoveIt's setup assistant, computed on the capsule cover. Pairs that never collided in
-    the samples are still checked (MoveIt would also drop them; it is cheap to keep them
-    and it is the safe choice). ``self_collision_report`` counts the link pairs per reason.
+    the samples are dropped only when :meth:`link_pair_never_collides` proves it ("proven":
+    a branch and bound over the joints between the two links; on the Panda 14 of the 41
+    candidate pairs, 56 capsule pairs becoming 41); the others are still checked ("never":
+    MoveIt would drop them on the samples' word, which is no proof).
+    ``self_collision_report`` counts the link pairs per reason.
 
     Parameters
     ----------
@@ -254,7 +262,7 @@ class ArmRobot(Robot):
         for i in range(1, L):
             if not self._moving[i]:
                 body[i] = body[self._parent[i]]
-        report = {"adjacent": 0, "rigid": 0, "default": 0, "always": 0, "never": 0, "checked": 0}
+        report = {"adjacent": 0, "rigid": 0, "default": 0, "always": 0, "proven": 0, "never": 0, "checked": 0}
         self.self_collision_fraction: dict[tuple[str, str], float] = {}
         cand = []
         for i in range(L):
@@ -281,13 +289,91 @@ class ArmRobot(Robot):
         frac /= max(samples, 1)
         always = ~default & (frac >= ALWAYS_FRACTION) if samples else np.zeros(len(cand_arr), dtype=bool)
         keep = ~default & ~always
+        # pairs that never collided in the samples: try to prove it (no sample is a proof)
+        proven = np.zeros(len(cand_arr), dtype=bool)
+        if samples:
+            for k in np.flatnonzero(keep & (frac == 0)):
+                proven[k] = self.link_pair_never_collides(int(cand_arr[k, 0]), int(cand_arr[k, 1]))
+        keep &= ~proven
         report["default"] = int(default.sum())
         report["always"] = int(always.sum())
+        report["proven"] = int(proven.sum())
         report["never"] = int(np.sum(keep & (frac == 0)))
         report["checked"] = int(keep.sum())
         self.self_collision_fraction = {(self.link_names[i], self.link_names[j]): float(f)
                                         for (i, j), f in zip(cand_arr, frac)}
         return cand_arr[keep], report
+
+
+    def link_pair_never_collides(self, i: int, j: int, budget: int = PROOF_BUDGET) -> bool:
+        """True if links i and j's capsules provably never touch within the joint limits.
+
+        Branch and bound over the configuration coordinates that move link j relative to
+        link i (the joints on the path from i down to j; i must be an ancestor of j, and at
+        most ``PROOF_MAX_JOINTS`` of them): a box of those coordinates is free when the
+        capsules' signed distance at its centre exceeds the most the distance can change in
+        it, ``sum_k half_width_k * lever_k``, where ``lever_k`` bounds how fast any point of
+        j's capsule axes moves (in link i's frame) per unit of coordinate k: for every joint
+        it drives, |A| times the chain from that joint down to the capsule's end stretched
+        out (1 for a prismatic joint). (The segments' distance changes at most as fast as
+        their ends move.) Boxes that are neither free nor in collision at their centre are
+        halved along their widest bound. False when a centre collides, when the budget of
+        evaluated boxes runs out, or when the pair does not fit the scheme: a proof or
+        nothing, never a sampled guess.
+        """
+        if not self._ancestors[j, i] or i == j:
+            return False
+        on_path = [jj for jj, li in enumerate(self._joint_links) if self._ancestors[j, li] and not self._ancestors[i, li]]
+        if not on_path:
+            return False
+        links = self._joint_links[on_path]
+        coords = np.flatnonzero(np.any(self._A[links] != 0, axis=0))
+        if len(coords) == 0 or len(coords) > PROOF_MAX_JOINTS:
+            return False
+        ci, cj = np.flatnonzero(self.capsule_links == i), np.flatnonzero(self.capsule_links == j)
+        if len(ci) == 0 or len(cj) == 0:
+            return False
+        pairs = np.array([(a, b) for a in ci for b in cj], dtype=np.int64)
+        # lever per coordinate: sum over its joints of |A| x (stretched chain to j's capsule ends)
+        step = np.linalg.norm(self._origin[:, :3, 3], axis=1) + self._travel
+        ends = max(float(np.max(np.linalg.norm(np.vstack([self.capsule_a_local[cj], self.capsule_b_local[cj]]),
+                                               axis=1))), 0.0)
+        lever = np.zeros(len(coords))
+        for li in links:
+            d, m = ends, int(j)
+            while m != li:
+                d += step[m]
+                m = int(self._parent[m])
+            arm = 1.0 if self._jtype[li] == 2 else d
+            lever += np.abs(self._A[li, coords]) * arm
+        base_q = np.asarray(self.ready_configuration, dtype=np.float64)
+        lo = np.asarray(self.lower, dtype=np.float64)[coords][None]
+        hi = np.asarray(self.upper, dtype=np.float64)[coords][None]
+        used = 0
+        while len(lo):
+            used += len(lo)
+            if used > budget:
+                return False
+            mid = 0.5 * (lo + hi)
+            qs = np.repeat(base_q[None], len(mid), axis=0)
+            qs[:, coords] = mid
+            d = np.min(capsule_pair_distances(self, pairs, qs), axis=1)
+            if np.any(d <= 0):
+                return False
+            half = 0.5 * (hi - lo) * lever
+            open_ = d <= np.sum(half, axis=1) * (1 + 1e-9)
+            lo, hi, half = lo[open_], hi[open_], half[open_]
+            if not len(lo):
+                return True
+            # halve each open box along its widest term
+            axis = np.argmax(half, axis=1)
+            rows = np.arange(len(lo))
+            cut = 0.5 * (lo[rows, axis] + hi[rows, axis])
+            lo2, hi2 = lo.copy(), hi.copy()
+            hi[rows, axis] = cut
+            lo2[rows, axis] = cut
+            lo, hi = np.vstack([lo, lo2]), np.vstack([hi, hi2])
+        return True
 
 
 
