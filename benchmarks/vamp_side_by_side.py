@@ -14,6 +14,9 @@ is re-checked here at 1 mm steps against the raw triangulated scan and against t
     git clone -q /work/main /tmp/main   # or: git worktree add /tmp/main main
     .venv/bin/python benchmarks/vamp_side_by_side.py --baseline /tmp/main --robot panda \\
         --problems 3 --runs 2 --rounds 3 -o out/bench/side_by_side-panda.json
+
+``--engine compiled`` plans this checkout's runs with ``plan(..., engine="compiled")`` (the
+compiled RRT-Connect); ``--baseline .`` then compares the two engines of one checkout.
 """
 
 from __future__ import annotations
@@ -60,7 +63,7 @@ def prepare(scene_name: str, robot_spec: str, problems_n: int, seed: int, path: 
     return {"scene": scene, "robot": robot, "checkers": checkers, "problems": problems}
 
 
-def worker(job_path: str, runs: int, time_limit: float) -> None:
+def worker(job_path: str, runs: int, time_limit: float, engine: str | None = None) -> None:
     """Plan the pickled problems with this process's ``planning``; JSON records on stdout."""
     import planning
     from planning.collision import FastChecker
@@ -78,13 +81,14 @@ def worker(job_path: str, runs: int, time_limit: float) -> None:
     fast = FastChecker(job["model"])
     seed = int(job["seed"])
     seed_ompl(seed)
+    options = {"engine": engine} if engine else {}
     start, goal = job["problems"][0]
-    plan(robot, fast, start, goal, time_limit=time_limit, seed=seed)  # compile / load the kernels
+    plan(robot, fast, start, goal, time_limit=time_limit, seed=seed, **options)  # compile / load the kernels
     records = []
     for i, (start, goal) in enumerate(job["problems"]):
         for run_i in range(runs):
             restart_ompl_stream(seed, run_i)
-            r = plan(robot, fast, start, goal, time_limit=time_limit, seed=seed)
+            r = plan(robot, fast, start, goal, time_limit=time_limit, seed=seed, **options)
             records.append({"problem": i, "run": run_i, "solved": bool(r.exact), "plan_seconds": r.plan_seconds,
                             "simplify_seconds": r.simplify_seconds, "seconds": r.seconds,
                             "motion_checks": r.motion_checks, "validity_checks": r.validity_checks,
@@ -92,10 +96,11 @@ def worker(job_path: str, runs: int, time_limit: float) -> None:
     json.dump({"planning": str(Path(planning.__file__).resolve().parent), "records": records}, sys.stdout)
 
 
-def run_worker(tree: Path, job: Path, runs: int, time_limit: float) -> dict[str, Any]:
+def run_worker(tree: Path, job: Path, runs: int, time_limit: float, engine: str | None = None) -> dict[str, Any]:
     env = dict(os.environ, PYTHONPATH=str(tree))
     out = subprocess.run([sys.executable, str(Path(__file__).resolve()), "--worker", str(job), "--runs", str(runs),
-                          "--time", str(time_limit)], env=env, capture_output=True, text=True, check=False)
+                          "--time", str(time_limit)] + (["--engine", engine] if engine else []),
+                         env=env, capture_output=True, text=True, check=False)
     if out.returncode != 0:
         raise SystemExit(f"worker for {tree} failed:\n{out.stderr[-2000:]}")
     res = json.loads(out.stdout)
@@ -128,10 +133,12 @@ def main() -> None:
     ap.add_argument("--time", type=float, default=10.0, help="planning time limit per run, seconds")
     ap.add_argument("-o", "--output", default="out/bench/side_by_side.json")
     ap.add_argument("--quiet", action="store_true")
+    ap.add_argument("--engine", help="plan()'s engine for this checkout (ompl or compiled; the baseline keeps "
+                    "its default): with --baseline . this compares the engines")
     ap.add_argument("--worker", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.worker:
-        worker(args.worker, args.runs, args.time)
+        worker(args.worker, args.runs, args.time, args.engine)
         return
     if not args.baseline:
         ap.error("--baseline DIR is required")
@@ -149,7 +156,7 @@ def main() -> None:
         records: dict[str, list] = {k: [] for k in trees}
         for rnd in range(args.rounds):
             for name, tree in trees.items():
-                res = run_worker(tree, job, args.runs, args.time)
+                res = run_worker(tree, job, args.runs, args.time, args.engine if name == "this" else None)
                 for r in res["records"]:
                     r["round"] = rnd
                 records[name].extend(res["records"])
@@ -165,6 +172,7 @@ def main() -> None:
                                                       distances=False).valid)
     rows = {k: summarise(v) for k, v in records.items()}
     out = {"format": "worldmodel-side-by-side", "version": 1, "scene": args.scene, "robot": args.robot,
+           "engine_this": args.engine,
            "seed": args.seed, "trees": {k: str(v) for k, v in trees.items()},
            "load_average": [list(load0), list(os.getloadavg())], "summary": rows, "records": records,
            "problems": [p.to_dict() for p in built["problems"]]}

@@ -59,6 +59,8 @@ __all__ = [
     "S_LK_LINKS", "S_LK_LOCAL", "S_LK_R", "S_LK_START", "S_LK_ORDER", "S_LK_OUT", "M_LINKED", "spheres_min_linked",
     "spheres_min_each", "certified_check",
     "shortcut_path",
+    # compiled RRT-Connect (planning.rrtc)
+    "rrt_connect_kernel", "rrt_connect_seed",
     # the raw scan's triangle grid (planning.collision.rawscan)
     "triangle_boxes", "triangle_grid_build", "triangle_grid_query", "triangle_grid_touch",
 ]
@@ -2060,3 +2062,103 @@ def spheres_min_each(centres, radii, caps, best, lk_c, lk_r, lk_start, order, ki
                 if best[s] < stop_below:
                     return False
     return True
+
+
+# ---- compiled RRT-Connect (planning.rrtc) ------------------------------------------------------
+
+@njit(cache=True, error_model="numpy")
+def _rrtc_extend(nodes, parent, counts, t, x, max_step, resolution, fb, ib, clearance, work, tallies):  # pragma: no cover - compiled
+    """Extend tree t toward x (RRT-Connect's EXTEND): from its nearest node, a step of at
+    most ``max_step`` toward x, kept if the motion passes fused_check. Returns (status,
+    index): 0 trapped (or the tree is full), 1 advanced, 2 reached x."""
+    dof = x.shape[0]
+    best = -1
+    bd = np.inf
+    for i in range(counts[t]):
+        d = 0.0
+        for k in range(dof):
+            e = nodes[t, i, k] - x[k]
+            d += e * e
+        if d < bd:
+            bd = d
+            best = i
+    if counts[t] >= nodes.shape[1]:
+        return 0, -1
+    d = math.sqrt(bd)
+    status = 2
+    if d > max_step:
+        status = 1
+        f = max_step / d
+        for k in range(dof):
+            work[k] = nodes[t, best, k] + f * (x[k] - nodes[t, best, k])
+    else:
+        for k in range(dof):
+            work[k] = x[k]
+    ok, n = fused_check(nodes[t, best], work, resolution, fb, ib, clearance, True)
+    tallies[0] += 1
+    tallies[1] += n
+    if not ok:
+        return 0, -1
+    m = counts[t]
+    for k in range(dof):
+        nodes[t, m, k] = work[k]
+    parent[t, m] = best
+    counts[t] = m + 1
+    return status, m
+
+
+@njit(cache=True, error_model="numpy")
+def rrt_connect_kernel(nodes, parent, counts, state, resolution, fb, ib, clearance, max_step, iterations):  # pragma: no cover - compiled
+    """Up to ``iterations`` iterations of RRT-Connect (Kuffner and LaValle 2000, as OMPL's
+    RRTConnect: sample uniformly in the bounds, EXTEND the current tree toward the sample,
+    CONNECT the other tree to the new node by repeated EXTEND, swap the trees) on trees held
+    in ``nodes`` (2, N, dof), ``parent`` (2, N) and ``counts`` (2,) (tree 0 rooted at the
+    start, tree 1 at the goal), every motion checked by fused_check at ``resolution``.
+
+    ``state`` (int64, 6): the tree to extend next, the two meeting nodes when solved (tree
+    0's, tree 1's), motions checked, states evaluated, iterations done. Numba's random
+    stream is seeded by the caller (rrt_connect_seed) so a plan is reproducible. Returns 1
+    when the trees met, 2 when a tree is full, 0 otherwise (call again to go on).
+    """
+    lo = _f1(fb, ib, S_LOWER)
+    hi = _f1(fb, ib, S_UPPER)
+    dof = lo.shape[0]
+    x = np.empty(dof)
+    target = np.empty(dof)
+    work = np.empty(dof)
+    tallies = np.zeros(2, dtype=np.int64)
+    result = 0
+    for _ in range(iterations):
+        a = state[0]
+        b = 1 - a
+        for k in range(dof):
+            x[k] = lo[k] + np.random.random() * (hi[k] - lo[k])
+        state[5] += 1
+        status, ia = _rrtc_extend(nodes, parent, counts, a, x, max_step, resolution, fb, ib, clearance, work, tallies)
+        if status != 0:
+            for k in range(dof):
+                target[k] = nodes[a, ia, k]
+            while True:
+                sb, ib_ = _rrtc_extend(nodes, parent, counts, b, target, max_step, resolution, fb, ib, clearance, work,
+                                       tallies)
+                if sb != 1:
+                    break
+            if sb == 2:
+                state[1 + a] = ia
+                state[1 + b] = ib_
+                result = 1
+        state[0] = b
+        if result == 1:
+            break
+        if counts[0] >= nodes.shape[1] or counts[1] >= nodes.shape[1]:
+            result = 2
+            break
+    state[3] += tallies[0]
+    state[4] += tallies[1]
+    return result
+
+
+@njit(cache=True)
+def rrt_connect_seed(seed):  # pragma: no cover - compiled
+    """Seed numba's random stream (the compiled planner's samples)."""
+    np.random.seed(seed)

@@ -71,6 +71,9 @@ SIMPLIFY_FRACTION = 0.2
 
 
 MOTION_CHECKS = ("auto", "certified", "dense")
+#: Who runs the planner: OMPL, or the compiled RRT-Connect (planning.rrtc; RRTConnect on the
+#: compiled checker, real-vector robots).
+ENGINES = ("ompl", "compiled")
 SIMPLIFIERS = ("auto", "compiled", "ompl")
 # Compiled shortcutting: random shortcut draws, and draws in a row without gain before it stops.
 SHORTCUT_ATTEMPTS = 60
@@ -314,7 +317,7 @@ def _configuration(robot: RobotLike, q: Sequence[float], what: str) -> np.ndarra
 def plan(robot: RobotLike, checker: Checker, start: Sequence[float], goal: Sequence[float], planner: str = DEFAULT_PLANNER,
          time_limit: float = DEFAULT_TIME_LIMIT, seed: int = 0, simplify: bool = True, clearance: float = 0.0,
          resolution: float | None = None, intrusion: float = DEFAULT_INTRUSION, motion_check: str = "auto",
-         simplifier: str = "auto") -> PlanResult:
+         simplifier: str = "auto", engine: str = "ompl") -> PlanResult:
     """Plan a collision-free motion with OMPL.
 
     Parameters
@@ -349,6 +352,11 @@ def plan(robot: RobotLike, checker: Checker, start: Sequence[float], goal: Seque
     simplifier : {"auto", "compiled", "ompl"}
         ``auto``: compiled shortcutting where the checker offers it, else OMPL's
         ``simplifySolution``.
+    engine : {"ompl", "compiled"}
+        ``compiled``: :func:`planning.rrtc.rrt_connect`, RRT-Connect in one compiled loop
+        (planner ``RRTConnect``, a :class:`~planning.collision.fast.FastChecker`, a
+        real-vector robot, dense motion checks), then the compiled shortcutting; no Python
+        call per state. Same guarantee; its own random stream, seeded from OMPL's.
 
     Returns
     -------
@@ -392,6 +400,8 @@ def plan(robot: RobotLike, checker: Checker, start: Sequence[float], goal: Seque
         raise InputError(f"unknown motion check {motion_check!r} (one of {', '.join(MOTION_CHECKS)})")
     if simplifier not in SIMPLIFIERS:
         raise InputError(f"unknown simplifier {simplifier!r} (one of {', '.join(SIMPLIFIERS)})")
+    if engine not in ENGINES:
+        raise InputError(f"unknown engine {engine!r} (one of {', '.join(ENGINES)})")
 
     seed_ompl(seed)
     space = state_space(robot)
@@ -424,6 +434,9 @@ def plan(robot: RobotLike, checker: Checker, start: Sequence[float], goal: Seque
         return PlanResult(solved=False, exact=False, states=[], seconds=0.0, validity_checks=2 if start_ok else 1,
                           planner=planner, path_length=0.0,
                           status="Invalid start" if not start_ok else "Invalid goal", resolution=res)
+    if engine == "compiled":
+        return _plan_compiled(robot, checker, q_start, q_goal, planner, time_limit, simplify, clearance, res,
+                              motion_check, simplifier, shortcut)
     counts = {"states": 0, "motions": 0}
 
     def is_valid(state) -> bool:
@@ -487,3 +500,37 @@ def plan(robot: RobotLike, checker: Checker, start: Sequence[float], goal: Seque
     # release OMPL objects (and the Python validator they hold) before returning
     del ss, validator, path, si
     return result
+
+
+def _plan_compiled(robot: RobotLike, checker: Checker, q_start: np.ndarray, q_goal: np.ndarray, planner: str,
+                   time_limit: float, simplify: bool, clearance: float, res: float, motion_check: str,
+                   simplifier: str, shortcut: Any) -> PlanResult:
+    """plan(..., engine="compiled"): the compiled RRT-Connect, then compiled shortcutting."""
+    from . import rrtc
+
+    name = getattr(checker, "name", checker)
+    if planner != "RRTConnect":
+        raise InputError(f"the compiled engine plans with RRTConnect only, not {planner!r}")
+    if motion_check == "certified" or simplifier == "ompl":
+        raise InputError("the compiled engine uses dense motion checks and the compiled simplifier")
+    if not rrtc.available(robot, checker) or shortcut is None:
+        raise InputError(f"checker {name!r} has no compiled planner for robot {robot.name}")
+    t0 = time.perf_counter()
+    out = rrtc.rrt_connect(robot, checker, q_start, q_goal, float(time_limit), res, clearance)
+    t1 = time.perf_counter()
+    states = out["states"]
+    motions, checked = out["motions"], out["checked"]
+    if out["solved"] and simplify and len(states) > 2:
+        states, n_motions, n_states = shortcut(robot, states, res, clearance, seed=ou.RNG().uniformInt(0, 2**30),
+                                               attempts=SHORTCUT_ATTEMPTS, max_failures=SHORTCUT_MAX_FAILURES,
+                                               certified=False)
+        motions += n_motions
+        checked += n_states
+    t2 = time.perf_counter()
+    solved = bool(out["solved"])
+    return PlanResult(solved=solved, exact=solved, states=[list(map(float, q)) for q in states], seconds=t2 - t0,
+                      validity_checks=int(checked), planner=planner,
+                      path_length=rrtc.path_length(np.asarray(states)) if solved else 0.0,
+                      status="Exact solution" if solved else "Timeout", motion_checks=int(motions), resolution=res,
+                      plan_seconds=t1 - t0, simplify_seconds=t2 - t1,
+                      extra={"engine": "compiled", "iterations": out["iterations"], "nodes": out["nodes"]})
