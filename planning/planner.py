@@ -78,6 +78,11 @@ SIMPLIFIERS = ("auto", "compiled", "ompl")
 # Compiled shortcutting: random shortcut draws, and draws in a row without gain before it stops.
 SHORTCUT_ATTEMPTS = 60
 SHORTCUT_MAX_FAILURES = 12
+# The compiled engine's (planning.rrtc): fewer draws. On the corner sphere problems its
+# simplification then takes a third of the time for paths 0.1 % longer (README, "Arm planning
+# speed"); the OMPL engine keeps the draws above (paths of the Panda about 4 % shorter).
+COMPILED_SHORTCUT_ATTEMPTS = 30
+COMPILED_SHORTCUT_MAX_FAILURES = 8
 
 #: Planner name -> ``ompl.geometric`` class, for the planners these bindings offer.
 PLANNERS: dict[str, Any] = {name: getattr(og, name) for name in _CANDIDATES if hasattr(og, name)}
@@ -522,8 +527,8 @@ def _plan_compiled(robot: RobotLike, checker: Checker, q_start: np.ndarray, q_go
     motions, checked = out["motions"], out["checked"]
     if out["solved"] and simplify and len(states) > 2:
         states, n_motions, n_states = shortcut(robot, states, res, clearance, seed=ou.RNG().uniformInt(0, 2**30),
-                                               attempts=SHORTCUT_ATTEMPTS, max_failures=SHORTCUT_MAX_FAILURES,
-                                               certified=False)
+                                               attempts=COMPILED_SHORTCUT_ATTEMPTS,
+                                               max_failures=COMPILED_SHORTCUT_MAX_FAILURES, certified=False)
         motions += n_motions
         checked += n_states
     t2 = time.perf_counter()

@@ -130,6 +130,8 @@ def _plan(robots: list[Robot]) -> None:
     checker = FastChecker(_model())
     sphere = robots[0]
     plan(sphere, checker, [-0.8, -0.8, 0.5], [0.8, 0.8, 0.5], time_limit=0.5, seed=0)
+    # the compiled RRT-Connect (planning.rrtc)
+    plan(sphere, checker, [-0.8, -0.8, 0.5], [0.8, 0.8, 0.5], time_limit=0.5, seed=0, engine="compiled")
 
 
 def _stages(robots: list[Robot]) -> list[tuple[str, Callable[[], None]]]:
