@@ -2067,7 +2067,8 @@ def spheres_min_each(centres, radii, caps, best, lk_c, lk_r, lk_start, order, ki
 # ---- compiled RRT-Connect (planning.rrtc) ------------------------------------------------------
 
 @njit(cache=True, error_model="numpy")
-def _rrtc_extend(nodes, parent, counts, t, x, max_step, resolution, fb, ib, clearance, work, tallies):  # pragma: no cover - compiled
+def _rrtc_extend(nodes, parent, counts, t, x, max_step, resolution, fb, ib, clearance, work,
+                 tallies):  # pragma: no cover - compiled
     """Extend tree t toward x (RRT-Connect's EXTEND): from its nearest node, a step of at
     most ``max_step`` toward x, kept if the motion passes fused_check. Returns (status,
     index): 0 trapped (or the tree is full), 1 advanced, 2 reached x."""
@@ -2108,7 +2109,8 @@ def _rrtc_extend(nodes, parent, counts, t, x, max_step, resolution, fb, ib, clea
 
 
 @njit(cache=True, error_model="numpy")
-def rrt_connect_kernel(nodes, parent, counts, state, resolution, fb, ib, clearance, max_step, iterations):  # pragma: no cover - compiled
+def rrt_connect_kernel(nodes, parent, counts, state, resolution, fb, ib, clearance, max_step,
+                       iterations):  # pragma: no cover - compiled
     """Up to ``iterations`` iterations of RRT-Connect (Kuffner and LaValle 2000, as OMPL's
     RRTConnect: sample uniformly in the bounds, EXTEND the current tree toward the sample,
     CONNECT the other tree to the new node by repeated EXTEND, swap the trees) on trees held
