@@ -18,6 +18,7 @@ from ..kernels import (
     S_ARM_ORIGIN,
     S_ARM_PARENT,
     S_D_ANCESTORS,
+    S_D_CAP,
     S_D_CENTRES,
     S_D_DV,
     S_D_JOINTS,
@@ -25,9 +26,12 @@ from ..kernels import (
     S_D_LOCAL,
     S_D_RADII,
     S_D_REACH,
+    S_D_SEG,
+    S_D_TWIST,
     ProgramBuilder,
     arm_displacement_kernel,
     arm_fk_kernel,
+    arm_segment_displacement_kernel,
 )
 from .base import Robot, capsule_pair_distances
 from .covers import COVER_EXCESS, MESH_VOXELS
@@ -39,6 +43,11 @@ from .urdf import parse_urdf
 SELF_COLLISION_SAMPLES = 10000
 ALWAYS_FRACTION = 0.95
 SELF_COLLISION_SEED = 0
+# Proof that a link pair never collides within the joint limits (branch and bound over the
+# joints between the two links): configurations evaluated per pair before giving up, and the
+# most joints between the two links it tries.
+PROOF_BUDGET = 100000
+PROOF_MAX_JOINTS = 4
 
 
 class ArmRobot(Robot):
@@ -55,8 +64,11 @@ class ArmRobot(Robot):
     collision at the ready configuration ("default"), and not in collision in at least
     ``ALWAYS_FRACTION`` of ``samples`` random configurations ("always") -- the filters of
     MoveIt's setup assistant, computed on the capsule cover. Pairs that never collided in
-    the samples are still checked (MoveIt would also drop them; it is cheap to keep them
-    and it is the safe choice). ``self_collision_report`` counts the link pairs per reason.
+    the samples are dropped only when :meth:`link_pair_never_collides` proves it ("proven":
+    a branch and bound over the joints between the two links; on the Panda 14 of the 41
+    candidate pairs, 56 capsule pairs becoming 41); the others are still checked ("never":
+    MoveIt would drop them on the samples' word, which is no proof).
+    ``self_collision_report`` counts the link pairs per reason.
 
     Parameters
     ----------
@@ -98,6 +110,7 @@ class ArmRobot(Robot):
                 i = self._parent[i]
         self._sphere_ancestors = readonly(anc[self.sphere_links][:, self._joint_links])
         self._ancestors = readonly(anc)
+        self._lever_cap = readonly(self._sphere_lever_caps())
         self.moving_links = readonly(np.any(anc[:, self._joint_links], axis=1))
         if ready is None:
             r = np.clip(np.zeros(self.dof), self.lower, self.upper)
@@ -137,25 +150,66 @@ class ArmRobot(Robot):
             reach[p] = max(reach[p], step[i] + reach[i])
         return reach
 
+    def _sphere_lever_caps(self) -> np.ndarray:
+        """(K, J): per cover sphere k and moving joint j above it, an upper bound on the
+        distance from joint j's origin (on its axis) to any point of ball k, for every
+        configuration: the chain from link j down to the ball's link stretched out (each
+        joint offset plus its prismatic travel), plus the centre's offset in its link, plus
+        the radius (the triangle inequality; 0 where j does not move the ball)."""
+        caps = np.zeros((len(self.sphere_radii), len(self._joint_links)))
+        step = np.linalg.norm(self._origin[:, :3, 3], axis=1) + self._travel
+        for k, (link, local, radius) in enumerate(zip(self.sphere_links, self.sphere_centres_local,
+                                                      self.sphere_radii)):
+            for j, li in enumerate(self._joint_links):
+                if not self._sphere_ancestors[k, j]:
+                    continue
+                d, m = float(np.linalg.norm(local)) + float(radius), int(link)
+                while m != li:
+                    d += step[m]
+                    m = int(self._parent[m])
+                caps[k, j] = d
+        return caps
+
     def max_displacement(self, q1: np.ndarray, q2: np.ndarray) -> float:
         """Upper bound on the path length of any robot point from q1 to q2 (straight line
-        in joint space), metres.
+        in joint space), metres: the smaller of two rigorous bounds, each evaluated on the
+        sphere cover (every point of every ball). Both bound the points' speed per unit of
+        the motion's parameter t at every t, so n equal steps of t move no point more than
+        the bound / n (what the motion checks' equal steps rely on).
 
-        A point p moves at most ``sum_j |dv_j| * l_j`` where dv_j is joint j's change and
-        l_j bounds p's distance from joint j's axis along the motion (1 for prismatic
-        joints). Seen from link j, p moves only through the joints below j, so
+        *Lever bound.* A point p moves at most ``sum_j |dv_j| * l_j`` where dv_j is joint
+        j's change and l_j bounds p's distance from joint j's axis along the motion (1 for
+        prismatic joints). Seen from link j, p moves only through the joints below j, so
         ``l_j <= dist(p, axis_j) at q1 + (that motion's own bound)``: a backward recursion
         over p's joints, evaluated on the sphere cover (distance of the centre plus the
         radius) and capped by ``reach_j`` (the arm stretched out). Done from q1 and from
         q2 (the reversed motion), keeping the smaller bound per sphere.
+
+        *Segment bound* (:func:`~planning.kernels.arm_segment_displacement_kernel`). The
+        motion cut into up to 32 segments of at most 0.1 rad of joint motion; within each,
+        a ball's points move no faster than ``(s_a + s_b + A h) / 2``, with s_a, s_b their
+        exact speed bounds at the segment's ends (the centre's velocity from the joints'
+        twists, plus the link's angular speed times the radius) and A a bound on their
+        acceleration along the motion. The lever bound sums joint contributions by the
+        triangle inequality and grows with the square of the motion: on random Panda
+        motions it is about 3x the true top speed, the segment bound 1.1-1.25x.
         """
         a = np.asarray(q1, dtype=np.float64)
         b = np.asarray(q2, dtype=np.float64)
         dv = np.abs((b - a) @ self._A.T)[self._joint_links]
         links = self.link_transforms_batch(np.stack([a, b]))
         centres = self._apply(links, self.sphere_links, self.sphere_centres_local)
-        return arm_displacement_kernel(links, centres, self.sphere_radii, self._joint_links, self._jtype,
-                                        self._axis, self._reach, self._sphere_ancestors, dv)
+        coarse = arm_displacement_kernel(links, centres, self.sphere_radii, self._joint_links, self._jtype,
+                                         self._axis, self._reach, self._sphere_ancestors, dv)
+        # scratch per call (the fused kernels use the program's; this path may run in threads)
+        fine = arm_segment_displacement_kernel(a, b, links, np.empty((1, len(self.link_names), 4, 4)),
+                                               np.empty((1, self.dof)), self._A, self._c,
+                                               self._parent, self._origin, self._jtype, self._axis, self.base,
+                                               self.sphere_links, self.sphere_centres_local, self.sphere_radii,
+                                               self._joint_links, self._sphere_ancestors, self._lever_cap,
+                                               np.empty((4, len(self.sphere_radii))),
+                                               np.empty((len(self.link_names), 7)))
+        return min(coarse, fine)
 
     def joint_ancestors(self, links: np.ndarray) -> np.ndarray:
         """(K, J) int 0/1: whether moving joint j (of the joints that move) moves link
@@ -183,6 +237,9 @@ class ArmRobot(Robot):
         p.ints(S_D_JOINTS, self._joint_links)
         p.floats(S_D_REACH, self._reach)
         p.ints(S_D_ANCESTORS, self._sphere_ancestors)
+        p.floats(S_D_CAP, self._lever_cap)
+        p.scratch(S_D_SEG, (4, len(self.sphere_radii)))
+        p.scratch(S_D_TWIST, (len(self.link_names), 7))
         p.scratch(S_D_CENTRES, (2, len(self.sphere_radii), 3))
         p.scratch(S_D_DV, (len(self._joint_links),))
         return p
@@ -205,7 +262,7 @@ class ArmRobot(Robot):
         for i in range(1, L):
             if not self._moving[i]:
                 body[i] = body[self._parent[i]]
-        report = {"adjacent": 0, "rigid": 0, "default": 0, "always": 0, "never": 0, "checked": 0}
+        report = {"adjacent": 0, "rigid": 0, "default": 0, "always": 0, "proven": 0, "never": 0, "checked": 0}
         self.self_collision_fraction: dict[tuple[str, str], float] = {}
         cand = []
         for i in range(L):
@@ -232,13 +289,91 @@ class ArmRobot(Robot):
         frac /= max(samples, 1)
         always = ~default & (frac >= ALWAYS_FRACTION) if samples else np.zeros(len(cand_arr), dtype=bool)
         keep = ~default & ~always
+        # pairs that never collided in the samples: try to prove it (no sample is a proof)
+        proven = np.zeros(len(cand_arr), dtype=bool)
+        if samples:
+            for k in np.flatnonzero(keep & (frac == 0)):
+                proven[k] = self.link_pair_never_collides(int(cand_arr[k, 0]), int(cand_arr[k, 1]))
+        keep &= ~proven
         report["default"] = int(default.sum())
         report["always"] = int(always.sum())
+        report["proven"] = int(proven.sum())
         report["never"] = int(np.sum(keep & (frac == 0)))
         report["checked"] = int(keep.sum())
         self.self_collision_fraction = {(self.link_names[i], self.link_names[j]): float(f)
                                         for (i, j), f in zip(cand_arr, frac)}
         return cand_arr[keep], report
+
+
+    def link_pair_never_collides(self, i: int, j: int, budget: int = PROOF_BUDGET) -> bool:
+        """True if links i and j's capsules provably never touch within the joint limits.
+
+        Branch and bound over the configuration coordinates that move link j relative to
+        link i (the joints on the path from i down to j; i must be an ancestor of j, and at
+        most ``PROOF_MAX_JOINTS`` of them): a box of those coordinates is free when the
+        capsules' signed distance at its centre exceeds the most the distance can change in
+        it, ``sum_k half_width_k * lever_k``, where ``lever_k`` bounds how fast any point of
+        j's capsule axes moves (in link i's frame) per unit of coordinate k: for every joint
+        it drives, |A| times the chain from that joint down to the capsule's end stretched
+        out (1 for a prismatic joint). (The segments' distance changes at most as fast as
+        their ends move.) Boxes that are neither free nor in collision at their centre are
+        halved along their widest bound. False when a centre collides, when the budget of
+        evaluated boxes runs out, or when the pair does not fit the scheme: a proof or
+        nothing, never a sampled guess.
+        """
+        if not self._ancestors[j, i] or i == j:
+            return False
+        on_path = [jj for jj, li in enumerate(self._joint_links) if self._ancestors[j, li] and not self._ancestors[i, li]]
+        if not on_path:
+            return False
+        links = self._joint_links[on_path]
+        coords = np.flatnonzero(np.any(self._A[links] != 0, axis=0))
+        if len(coords) == 0 or len(coords) > PROOF_MAX_JOINTS:
+            return False
+        ci, cj = np.flatnonzero(self.capsule_links == i), np.flatnonzero(self.capsule_links == j)
+        if len(ci) == 0 or len(cj) == 0:
+            return False
+        pairs = np.array([(a, b) for a in ci for b in cj], dtype=np.int64)
+        # lever per coordinate: sum over its joints of |A| x (stretched chain to j's capsule ends)
+        step = np.linalg.norm(self._origin[:, :3, 3], axis=1) + self._travel
+        ends = max(float(np.max(np.linalg.norm(np.vstack([self.capsule_a_local[cj], self.capsule_b_local[cj]]),
+                                               axis=1))), 0.0)
+        lever = np.zeros(len(coords))
+        for li in links:
+            d, m = ends, int(j)
+            while m != li:
+                d += step[m]
+                m = int(self._parent[m])
+            arm = 1.0 if self._jtype[li] == 2 else d
+            lever += np.abs(self._A[li, coords]) * arm
+        base_q = np.asarray(self.ready_configuration, dtype=np.float64)
+        lo = np.asarray(self.lower, dtype=np.float64)[coords][None]
+        hi = np.asarray(self.upper, dtype=np.float64)[coords][None]
+        used = 0
+        while len(lo):
+            used += len(lo)
+            if used > budget:
+                return False
+            mid = 0.5 * (lo + hi)
+            qs = np.repeat(base_q[None], len(mid), axis=0)
+            qs[:, coords] = mid
+            d = np.min(capsule_pair_distances(self, pairs, qs), axis=1)
+            if np.any(d <= 0):
+                return False
+            half = 0.5 * (hi - lo) * lever
+            open_ = d <= np.sum(half, axis=1) * (1 + 1e-9)
+            lo, hi, half = lo[open_], hi[open_], half[open_]
+            if not len(lo):
+                return True
+            # halve each open box along its widest term
+            axis = np.argmax(half, axis=1)
+            rows = np.arange(len(lo))
+            cut = 0.5 * (lo[rows, axis] + hi[rows, axis])
+            lo2, hi2 = lo.copy(), hi.copy()
+            hi[rows, axis] = cut
+            lo2[rows, axis] = cut
+            lo, hi = np.vstack([lo, lo2]), np.vstack([hi, hi2])
+        return True
 
 
 
