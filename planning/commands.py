@@ -23,7 +23,7 @@ from worldmodel.cliargs import SCAN_FORMATS, add_units, floats
 from worldmodel.commands import add_cluster_arguments
 from worldmodel.errors import InputError
 
-from .defaults import DEFAULT_OCTREE_RESOLUTION, DEFAULT_PLANNER, DEFAULT_TIME_LIMIT
+from .defaults import DEFAULT_ENGINE, DEFAULT_OCTREE_RESOLUTION, DEFAULT_PLANNER, DEFAULT_TIME_LIMIT, ENGINES
 from .workspace import workspace_bounds
 
 ROBOTS = ("sphere:R (a ball of radius R m in R^3, q = x,y,z) | box:X,Y,Z (a box of full edges X,Y,Z m "
@@ -151,7 +151,7 @@ def _plan(args: argparse.Namespace) -> int:
     checker_kind = args.checker
     checker = _checker(against, model, margin, checker_kind, scan, args.octree_resolution)
     result = plan(robot, checker, start, goal, planner=args.planner, time_limit=args.time, seed=args.seed,
-                  clearance=args.clearance)
+                  clearance=args.clearance, engine=args.engine)
 
     raw_check = None
     if scan is not None and result.solved and result.states:
@@ -235,6 +235,9 @@ def _register_plan(sub) -> None:
     s.add_argument("--bounds", type=floats, default=None, metavar="MINX,MINY,MINZ,MAXX,MAXY,MAXZ",
                    help="position bounds of sphere/box/mesh robots, m; default: the box around the model, the "
                         "scan, start and goal, grown by 0.1 m")
+    s.add_argument("--engine", choices=ENGINES, default=DEFAULT_ENGINE,
+                   help="the planning loop: OMPL's, or 'compiled', the compiled RRT-Connect and shortcutting "
+                        "(RRTConnect on --checker fast; real-vector robots)")
     s.add_argument("--clearance", type=float, default=0.0, help="distance every checked state keeps, m")
     s.add_argument("--verbose", action="store_true", help="show OMPL's own log (quiet otherwise)")
     add_units(s, "--scan")
@@ -293,6 +296,9 @@ def _register_bench(sub) -> None:
                    help="simulated scenes: scan with about this many rays (default: the scene's own grid)")
     s.add_argument("--base", type=floats, default=DEFAULTS["base"], metavar="X,Y,Z[,ROLL,PITCH,YAW]",
                    help="robot base pose, metres and radians (default: arms stand on the scene's robot base)")
+    s.add_argument("--engine", choices=ENGINES, default=DEFAULTS["engine"],
+                   help="who plans on the compiled-checker representations: OMPL, or the compiled "
+                        "RRT-Connect and shortcutting (the FCL representations always plan with OMPL)")
     s.add_argument("--model-source", choices=MODEL_SOURCES, default=DEFAULTS["model_source"],
                    help="the model benchmarked: auto segments the scan (a failure is an error); ground_truth "
                         "fits a simulated scene's ground-truth labels")

@@ -7,3 +7,7 @@ DEFAULT_PLANNER = "RRTConnect"
 DEFAULT_TIME_LIMIT = 5.0
 #: Voxel size of an octree of the scan, metres (``--against octree``).
 DEFAULT_OCTREE_RESOLUTION = 0.02
+#: Who runs the planner: OMPL (the default), or the compiled RRT-Connect (planning.rrtc;
+#: RRTConnect on the compiled checker, real-vector robots).
+ENGINES = ("ompl", "compiled")
+DEFAULT_ENGINE = "ompl"

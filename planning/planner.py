@@ -60,7 +60,7 @@ from ompl import util as ou
 from worldmodel.errors import InputError
 
 from .collision.protocol import Checker, RobotLike
-from .defaults import DEFAULT_PLANNER, DEFAULT_TIME_LIMIT
+from .defaults import DEFAULT_ENGINE, DEFAULT_PLANNER, DEFAULT_TIME_LIMIT, ENGINES
 
 _CANDIDATES = ("RRTConnect", "RRT", "RRTstar", "PRM", "PRMstar", "BITstar", "KPIECE1", "BKPIECE1",
                "LBKPIECE1", "EST", "BiEST", "SBL", "LazyPRM", "LazyPRMstar", "InformedRRTstar",
@@ -71,9 +71,6 @@ SIMPLIFY_FRACTION = 0.2
 
 
 MOTION_CHECKS = ("auto", "certified", "dense")
-#: Who runs the planner: OMPL, or the compiled RRT-Connect (planning.rrtc; RRTConnect on the
-#: compiled checker, real-vector robots).
-ENGINES = ("ompl", "compiled")
 SIMPLIFIERS = ("auto", "compiled", "ompl")
 # Compiled shortcutting: random shortcut draws, and draws in a row without gain before it stops.
 SHORTCUT_ATTEMPTS = 60
@@ -322,7 +319,7 @@ def _configuration(robot: RobotLike, q: Sequence[float], what: str) -> np.ndarra
 def plan(robot: RobotLike, checker: Checker, start: Sequence[float], goal: Sequence[float], planner: str = DEFAULT_PLANNER,
          time_limit: float = DEFAULT_TIME_LIMIT, seed: int = 0, simplify: bool = True, clearance: float = 0.0,
          resolution: float | None = None, intrusion: float = DEFAULT_INTRUSION, motion_check: str = "auto",
-         simplifier: str = "auto", engine: str = "ompl") -> PlanResult:
+         simplifier: str = "auto", engine: str = DEFAULT_ENGINE) -> PlanResult:
     """Plan a collision-free motion with OMPL.
 
     Parameters

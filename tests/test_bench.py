@@ -17,6 +17,7 @@ from seeding import sweep
 
 from planning import bench
 from planning.bench.plots import PLOTS
+from planning.bench.run import run_planning
 from planning.bench.timing import MOTION_FRACTION
 from planning.collision.screened import ScreenedMesh, TruthScene, triangle_samples
 from planning.validate import VALIDATION_STEP, check_path
@@ -368,3 +369,25 @@ def test_a_scan_file_in_millimetres_benchmarks_as_the_same_scene_in_metres(tmp_p
             == [(p.type, p.source) for p in metres.model.primitives])
     with pytest.raises(InputError, match="--units applies to scan files only"):
         bench.load_bench_scene("corner", rays=3000, units="mm")
+
+
+def test_compiled_engine_plans_on_the_compiled_checkers_only(result):
+    """`--engine compiled` reaches the config; in run_planning it plans on the compiled
+    checkers, the FCL representations keep OMPL, and every solved path is re-checked as before."""
+    from worldmodel.cli import build_parser
+
+    res, _ = result
+    args = build_parser().parse_args(["bench", "corner", "-o", "x", "--engine", "compiled"])
+    assert bench.config_from_args(args).engine == "compiled"
+    assert bench.config_from_args(build_parser().parse_args(["bench", "corner", "-o", "x"])).engine == "ompl"
+    with pytest.raises(InputError, match="RRTConnect only"):
+        bench.BenchConfig(engine="compiled", planners=["RRT"]).check()
+    checkers = {k: res.checkers[k] for k in ("model", "model_fast")}
+    records = run_planning(checkers, res.robot, res.problems, ["RRTConnect"], 1, 2.0, 3, res.checkers["raw_mesh"],
+                           engine="compiled")
+    assert {r["representation"]: r["engine"] for r in records} == {"model": "ompl", "model_fast": "compiled"}
+    for r in records:
+        assert r["exact"], r["representation"]
+        assert r["raw_checked_states"] > 0, r["representation"]
+    # the compiled engine's paths on the conservative compiled model are clear of the raw scan
+    assert all(r["valid_against_raw"] for r in records if r["representation"] == "model_fast")

@@ -100,7 +100,7 @@ def plan_chunk(chunk: PlanChunk) -> dict[str, Any]:
     s0, p0 = screen.screened, screen.passed
     with silenced():
         records = run_planning(checkers, robot, list(chunk.problems), cfg.planners, cfg.runs, cfg.time_limit,
-                               cfg.seed, screen, truth, first_problem=chunk.first_problem)
+                               cfg.seed, screen, truth, first_problem=chunk.first_problem, engine=cfg.engine)
     return {"records": records, "screened": screen.screened - s0, "passed": screen.passed - p0,
             "worker": worker_name()}
 

@@ -32,7 +32,8 @@ def config_from_args(args: argparse.Namespace) -> BenchConfig:
         queries=int(pick("queries", args.queries)), motions=int(pick("motions", args.motions)),
         margin_k=float(pick("margin_k", args.margin_k)), octree_resolution=args.octree_resolution,
         clearance=float(pick("clearance", args.clearance)), rays=args.rays, base=args.base,
-        model_source=str(pick("model_source", args.model_source)), units=args.units)
+        model_source=str(pick("model_source", args.model_source)), units=args.units,
+        engine=str(pick("engine", args.engine)))
 
 
 def _check_output(out: Path) -> None:

@@ -13,7 +13,7 @@ from typing import Any
 
 from worldmodel.errors import InputError
 
-from ..defaults import DEFAULT_PLANNER
+from ..defaults import DEFAULT_ENGINE, DEFAULT_PLANNER, ENGINES
 
 #: A collision checker of one representation (``prepare``, ``collide_prepared``,
 #: ``collide_batch``, ``distance``, ``validity_checker``, ``motion_valid``, ``size_stats``):
@@ -42,6 +42,7 @@ DEFAULTS: dict[str, Any] = {
     "base": None,
     "model_source": "auto",
     "units": "auto",
+    "engine": DEFAULT_ENGINE,
 }
 #: ``--quick`` (about a minute): these options' defaults instead; explicit options still win.
 QUICK: dict[str, Any] = {"problems": 2, "runs": 1, "time": 2.0, "queries": 200, "motions": 30}
@@ -114,6 +115,10 @@ class BenchConfig:
         arm the largest part of the collision timing).
     model_source : str
         One of :data:`MODEL_SOURCES`.
+    engine : str
+        Who plans on the compiled checkers (``model_fast``, ``model_margin``, ``model_bare``):
+        ``ompl`` or ``compiled`` (:func:`planning.planner.plan`); the FCL representations
+        always plan with OMPL.
     units : str
         Length unit of a scan-file scene (``auto``, ``m``, ``cm``, ``mm``; see
         :func:`worldmodel.units.load_scan_in_metres`); fixture scenes are in metres.
@@ -142,6 +147,7 @@ class BenchConfig:
     motions: int = DEFAULTS["motions"]
     model_source: str = DEFAULTS["model_source"]
     units: str = DEFAULTS["units"]
+    engine: str = DEFAULTS["engine"]
 
     def check(self) -> None:
         """Raise :class:`~worldmodel.errors.InputError` naming the first bad option."""
@@ -152,6 +158,10 @@ class BenchConfig:
                 raise InputError(f"unknown planner {p!r} (available: {', '.join(sorted(PLANNERS))})")
         if not self.planners:
             raise InputError("--planners: give at least one planner")
+        if self.engine not in ENGINES:
+            raise InputError(f"unknown engine {self.engine!r} (one of {', '.join(ENGINES)})")
+        if self.engine == "compiled" and any(p != "RRTConnect" for p in self.planners):
+            raise InputError("--engine compiled plans with RRTConnect only")
         for name in ("problems", "runs", "queries", "motions"):
             if int(getattr(self, name)) < 1:
                 raise InputError(f"--{name} must be at least 1, got {getattr(self, name)}")

@@ -94,7 +94,8 @@ def ompl_logs(result: BenchResult) -> dict[str, tuple[str, list[PlannerRuns]]]:
 def summary_markdown(results: dict[str, Any]) -> str:
     """The two tables (representations; data reduction) as Markdown."""
     m = results["machine"]
-    lines = [(f"Scene `{results['scene']}`, robot `{results['robot']}`, planners {', '.join(results['planners'])}, "
+    lines = [(f"Scene `{results['scene']}`, robot `{results['robot']}`, planners {', '.join(results['planners'])}"
+             f"{' (compiled engine on the compiled checkers)' if results.get('engine') == 'compiled' else ''}, "
              f"{results['problems']} problems x {results['runs']} runs, {results['time_limit']:g} s limit, "
              f"seed {results['seed']}; model source `{results['model_source']}` ({results['model_note']})."),
              (f"Machine: {m['cpu']}, {m['nproc']} cores, load average at start "

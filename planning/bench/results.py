@@ -201,6 +201,7 @@ def results_document(config: BenchConfig, scene: BenchScene, robot: Robot, check
         "robot_dof": int(robot.dof),
         "robot_bounds": {"lower": np.asarray(robot.lower).tolist(), "upper": np.asarray(robot.upper).tolist()},
         "planners": list(config.planners),
+        "engine": config.engine,
         "time_limit": float(config.time_limit),
         "seed": int(config.seed),
         "ompl_seeded": bool(seeded),

@@ -47,6 +47,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from planning.collision.screened import ScreenedMesh, TruthScene
+from planning.defaults import DEFAULT_ENGINE
 from planning.validate import VALIDATION_STEP
 
 from .config import BASELINE, VALIDITY_QUERIES, BenchConfig, Checker
@@ -78,7 +79,7 @@ PlanningRunner = Callable[..., list[dict]]
 def run_planning(checkers: dict[str, Checker], robot: Robot, problems: Sequence[Problem], planners: Sequence[str],
                  runs: int, time_limit: float, seed: int, raw: ScreenedMesh | Checker, truth: TruthScene | None = None,
                  progress_desc: str = "plan", say: Callable[[str], None] | None = None,
-                 first_problem: int = 0) -> list[dict]:
+                 first_problem: int = 0, engine: str = DEFAULT_ENGINE) -> list[dict]:
     """Plan every problem ``runs`` times with every planner on every checker.
 
     The loops interleave the representations (problem, run, representation, planner), so
@@ -97,6 +98,7 @@ def run_planning(checkers: dict[str, Checker], robot: Robot, problems: Sequence[
     list of dict
         One record per run (the ``states`` of the path included).
     """
+    from planning.collision import FastChecker
     from planning.planner import plan, restart_ompl_stream
     from planning.validate import check_path
     from worldmodel.progress import progress
@@ -110,9 +112,11 @@ def run_planning(checkers: dict[str, Checker], robot: Robot, problems: Sequence[
                 for name, checker in checkers.items():
                     for planner in planners:
                         restart_ompl_stream(seed, run)
+                        eng = engine if isinstance(checker, FastChecker) else DEFAULT_ENGINE
                         r = plan(robot, checker, prob.start, prob.goal, planner=planner, time_limit=time_limit,
-                                 seed=seed)
+                                 seed=seed, engine=eng)
                         rec = {"problem": first_problem + p_i, "run": run, "representation": name, "planner": planner,
+                               "engine": eng,
                                "solved": r.solved, "exact": r.exact, "status": r.status,
                                "plan_seconds": r.plan_seconds, "simplify_seconds": r.simplify_seconds,
                                "seconds": r.seconds, "validity_checks": r.validity_checks,
@@ -222,7 +226,7 @@ def run_benchmark(config: BenchConfig, planning_runner: PlanningRunner | None = 
         seeded = seed_ompl(config.seed)
         if planning_runner is None:
             records = run_planning(checkers, robot, problems, config.planners, config.runs, config.time_limit,
-                                   config.seed, screen, truth, say=say)
+                                   config.seed, screen, truth, say=say, engine=config.engine)
         else:
             records = planning_runner(checkers, robot, problems, config.planners, config.runs,
                                       config.time_limit, config.seed, screen, truth)
