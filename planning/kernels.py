@@ -909,8 +909,10 @@ def capsules_query_batch(a, b, radii, order, gi, gf, cap, stop_below, first_only
     return out
 
 
-@njit(cache=True, fastmath=False)
+@njit(cache=True, fastmath=False, error_model="numpy")
 def points_sdf(points, kinds, starts, margins, data):
+    # the numpy error model, as in the queries: a degenerate triangle's 0/0 is a NaN that
+    # never wins the minimum, not a ZeroDivisionError
     out = np.empty(points.shape[0])
     for i in range(points.shape[0]):
         best = BIG
