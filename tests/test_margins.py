@@ -167,3 +167,35 @@ def test_off_surface_points_of_a_mixed_plane_segment(seed):
     # more than MAX_OFF_SURFACE_SHARE off: not a surface with a tail, left as it is
     mixed[:4000, 2] = 0.05
     assert not off_surface(plane, mixed).any()
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_build_hands_a_mixed_segments_off_surface_points_to_the_residual_obstacles(seed):
+    """A table plane (1 m, 1 cm grid, 2 mm noise, 1 m below the sensor) whose inliers also
+    hold a 20 x 20 cm box top 5 cm above it (a mixed segment, as a detector hands it over):
+    the build's stage takes the box top off the plane, the plane's margin bounds the table's
+    noise (not 5 cm), and after the coverage stage every point is in the obstacle set."""
+    from planning.collision import FastChecker
+    from worldmodel.build import with_margins, without_off_surface
+    from worldmodel.cover import cover_points
+    from worldmodel.model import WorldModel
+    from worldmodel.primitives import Plane
+
+    rng = np.random.default_rng(seed)
+    g = np.stack(np.meshgrid(np.arange(100), np.arange(100)), -1).reshape(-1, 2) * 0.01 - 0.5
+    table = np.column_stack([g, -1.0 + rng.normal(0, 0.002, len(g))])
+    t = np.stack(np.meshgrid(np.arange(20), np.arange(20)), -1).reshape(-1, 2) * 0.01
+    top = np.column_stack([t + 0.1, -0.95 + rng.normal(0, 0.002, len(t))])
+    pts = np.vstack([table, top])
+    corners = [[-0.5, -0.5, -1], [0.49, -0.5, -1], [0.49, 0.49, -1], [-0.5, 0.49, -1]]
+    plane = Plane(id=0, inliers=len(pts), rms=float(np.sqrt(np.mean((pts[:, 2] + 1) ** 2))),
+                  normal=[0, 0, 1.0], offset=-1.0, polygon=corners)
+    prims, ids, n = without_off_surface([plane], pts, np.zeros(len(pts), np.int64))
+    assert n == len(top) and (ids[len(table):] == -1).all() and (ids[: len(table)] == 0).all()
+    assert prims[0].inliers == len(table) and prims[0].rms < 0.0025
+    [plane] = with_margins(prims, pts, ids)
+    # one-sided 3.09 sigma = 6.2 mm (worst over 30 seeds 7.3 mm: 1 cm leaves 2.7); with the box top > 5 cm
+    assert plane.margin < 0.01 < solid_margin(plane, pts)
+    cov = cover_points(pts, [plane], first_id=1, viewpoint=np.zeros(3))
+    model = WorldModel(primitives=[plane] + cov.obstacles)
+    assert not (FastChecker(model).point_distance(pts) > 1e-9).any()
