@@ -98,12 +98,25 @@ def _checkers(robots: list[Robot]) -> None:
                 valid(qs[0])
                 checker.validity_checker(robot, 0.02)(qs[0])
                 checker.motion_valid(robot, qs[0], qs[1], 0.01)
-                checker.certified_motion_valid(robot, qs[0], qs[1], 0.01)
-                checker.shortcut(robot, qs[:3], 0.01, attempts=2)
                 checker.collide_batch(robot, qs)
                 checker.min_distance_batch(robot, qs)
                 checker.collide_prepared(robot, checker.prepare(robot, qs), 0)
                 checker.distance(robot, qs[0])
+
+
+def _whole_motions(robots: list[Robot]) -> None:
+    """The compiled checker's kernels over whole paths (shortcutting, certified motions): the
+    largest compiled units, so the second process takes them."""
+    from .collision import FastChecker
+
+    model = _model()
+    rng = np.random.default_rng(3)
+    for cover in ("spheres", "capsules"):
+        checker = FastChecker(model, cover=cover)
+        for robot in robots:
+            qs = robot.random_configurations(rng, 3)
+            checker.certified_motion_valid(robot, qs[0], qs[1], 0.01)
+            checker.shortcut(robot, qs, 0.01, attempts=2)
 
 
 def _scenes(robots: list[Robot]) -> None:
@@ -148,15 +161,20 @@ def _stages(robots: list[Robot]) -> list[tuple[str, Callable[[], None]]]:
         ("robots: sphere, rigid box and the Panda arm", make_robots),
         ("the compiled closed-form checker", lambda: _checkers(robots)),
         ("FCL scenes and the raw-scan grid", lambda: _scenes(robots)),
+        ("the compiled checker's shortcutting and certified motions", lambda: _whole_motions(robots)),
         ("OMPL planning", lambda: _plan(robots)),
     ]
 
 
-#: Stages a second process compiles beside the others (numba compiles in one thread, so two
-#: processes on two cores take about half the time): the convex kernels and the FCL scenes.
-#: The scenes need the robots, so that process builds them too, unreported (their kinematics
-#: kernels are then compiled by both at once: numba writes its cache files by atomic rename).
-SIDE_STAGES = (0, 3)
+#: Stages a second process compiles beside the others, in this order (numba compiles in one
+#: thread, so two processes on two cores take about half the time): the convex kernels, the
+#: compiled checker's whole-path kernels and then planning, which needs them (by then the
+#: first process has compiled the checker's state and motion kernels). Cold, on 2 idle cores:
+#: 71 s; 79 s with the FCL scenes here too, 120 s with planning and the whole-path kernels
+#: in the first process. Those stages need the robots, so that process builds them too,
+#: unreported (their kinematics kernels are then compiled by both at once: numba writes its
+#: cache files by atomic rename).
+SIDE_STAGES = (0, 4, 5)
 ROBOTS_STAGE = 1
 
 
