@@ -36,7 +36,7 @@ RANGE_FRACTION = 0.2
 def available(robot: Any, checker: Any) -> bool:
     """Whether :func:`rrt_connect` can plan ``robot`` on ``checker`` (a compiled checker's
     program for a real-vector robot)."""
-    program = getattr(checker, "_program", None)
+    program = getattr(checker, "program", None)
     return robot.space != "se3" and program is not None and program(robot) is not None
 
 
@@ -62,7 +62,7 @@ def rrt_connect(robot: Any, checker: Any, q_start: np.ndarray, q_goal: np.ndarra
     >>> out["solved"], out["states"][0].tolist(), out["states"][-1].tolist()
     (True, [-0.5, 0.0, 0.5], [0.5, 0.0, 0.5])
     """
-    fb, ib = checker._program(robot)  # the compiled checker's program (planning.collision.fast)
+    fb, ib = checker.program(robot)
     lo = np.asarray(robot.lower, dtype=np.float64)
     hi = np.asarray(robot.upper, dtype=np.float64)
     max_step = RANGE_FRACTION * float(np.linalg.norm(hi - lo))

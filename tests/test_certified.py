@@ -158,7 +158,7 @@ def test_link_culled_sphere_queries_are_exactly_the_plain_ones(rng):
 
     robot = _robot("panda")
     fast = FastChecker(_model())
-    fb, ib = fast._program(robot)
+    fb, ib = fast.program(robot)
 
     def ints(slot):
         o, *dims = (int(v) for v in ib[5 * slot:5 * slot + 5])

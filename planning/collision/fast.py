@@ -508,7 +508,7 @@ class FastChecker:
         return max(self.min_distance(robot, q), 0.0)
 
     # ---- the planner's checks ----------------------------------------------------------
-    def _program(self, robot: RobotLike) -> tuple[np.ndarray, np.ndarray] | None:
+    def program(self, robot: RobotLike) -> tuple[np.ndarray, np.ndarray] | None:
         """The fused-kernel program of ``robot`` with this checker's cover and model
         (:mod:`planning.kernels`), built once per robot; None for a robot type the fused
         kernels do not know."""
@@ -551,7 +551,7 @@ class FastChecker:
         One compiled call per state (:func:`planning.kernels.fused_check`: bounds,
         kinematics, cover, self-collision, distances); a (dof,) float64 array goes in
         without conversion."""
-        program = self._program(robot)
+        program = self.program(robot)
         if program is None:
             return self._validity_unfused(robot, clearance)
         fb, ib = program
@@ -597,7 +597,7 @@ class FastChecker:
             (1 when the last state is out of bounds), as
             :meth:`CollisionScene.motion_valid <planning.collision.scene.CollisionScene.motion_valid>` counts.
         """
-        program = self._program(robot)
+        program = self.program(robot)
         if program is None:
             return self._motion_valid_unfused(robot, q1, q2, resolution, clearance)
         check_resolution(resolution)
@@ -660,7 +660,7 @@ class FastChecker:
         >>> ok, evaluated < fc.motion_valid(ball, [-0.5, 0.8, 0.5], [0.5, 0.8, 0.5], 0.01)[1]
         (True, True)
         """
-        program = self._program(robot)
+        program = self.program(robot)
         if program is None:
             return None
         check_resolution(resolution)
@@ -695,7 +695,7 @@ class FastChecker:
         >>> len(out)  # the straight motion at y = 0.8 clears the wall
         2
         """
-        program = self._program(robot)
+        program = self.program(robot)
         if program is None:
             return None
         check_resolution(resolution)
