@@ -402,8 +402,7 @@ def plan(robot: RobotLike, checker: Checker, start: Sequence[float], goal: Seque
         raise InputError(f"unknown motion check {motion_check!r} (one of {', '.join(MOTION_CHECKS)})")
     if simplifier not in SIMPLIFIERS:
         raise InputError(f"unknown simplifier {simplifier!r} (one of {', '.join(SIMPLIFIERS)})")
-    if engine not in ENGINES:
-        raise InputError(f"unknown engine {engine!r} (one of {', '.join(ENGINES)})")
+    check_engine(engine, planner)
 
     seed_ompl(seed)
     space = state_space(robot)
@@ -504,6 +503,24 @@ def plan(robot: RobotLike, checker: Checker, start: Sequence[float], goal: Seque
     return result
 
 
+def check_engine(engine: str, planner: str) -> None:
+    """Raise :class:`~worldmodel.errors.InputError` unless ``planner`` can run on ``engine``
+    (the compiled engine is RRT-Connect only).
+
+    Examples
+    --------
+    >>> check_engine("compiled", "RRTConnect")
+    >>> check_engine("compiled", "PRM")
+    Traceback (most recent call last):
+    ...
+    worldmodel.errors.InputError: the compiled engine plans with RRTConnect only, not 'PRM'
+    """
+    if engine not in ENGINES:
+        raise InputError(f"unknown engine {engine!r} (one of {', '.join(ENGINES)})")
+    if engine == "compiled" and planner != "RRTConnect":
+        raise InputError(f"the compiled engine plans with RRTConnect only, not {planner!r}")
+
+
 def _plan_compiled(robot: RobotLike, checker: Checker, q_start: np.ndarray, q_goal: np.ndarray, planner: str,
                    time_limit: float, simplify: bool, clearance: float, res: float, motion_check: str,
                    simplifier: str, shortcut: Any) -> PlanResult:
@@ -511,8 +528,6 @@ def _plan_compiled(robot: RobotLike, checker: Checker, q_start: np.ndarray, q_go
     from . import rrtc
 
     name = getattr(checker, "name", checker)
-    if planner != "RRTConnect":
-        raise InputError(f"the compiled engine plans with RRTConnect only, not {planner!r}")
     if motion_check == "certified" or simplifier == "ompl":
         raise InputError("the compiled engine uses dense motion checks and the compiled simplifier")
     if not rrtc.available(robot, checker) or shortcut is None:

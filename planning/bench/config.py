@@ -13,7 +13,7 @@ from typing import Any
 
 from worldmodel.errors import InputError
 
-from ..defaults import DEFAULT_ENGINE, DEFAULT_PLANNER, ENGINES
+from ..defaults import DEFAULT_ENGINE, DEFAULT_PLANNER
 
 #: A collision checker of one representation (``prepare``, ``collide_prepared``,
 #: ``collide_batch``, ``distance``, ``validity_checker``, ``motion_valid``, ``size_stats``):
@@ -151,17 +151,15 @@ class BenchConfig:
 
     def check(self) -> None:
         """Raise :class:`~worldmodel.errors.InputError` naming the first bad option."""
-        from planning.planner import PLANNERS
+        from planning.planner import PLANNERS, check_engine
 
         for p in self.planners:
             if p not in PLANNERS:
                 raise InputError(f"unknown planner {p!r} (available: {', '.join(sorted(PLANNERS))})")
         if not self.planners:
             raise InputError("--planners: give at least one planner")
-        if self.engine not in ENGINES:
-            raise InputError(f"unknown engine {self.engine!r} (one of {', '.join(ENGINES)})")
-        if self.engine == "compiled" and any(p != "RRTConnect" for p in self.planners):
-            raise InputError("--engine compiled plans with RRTConnect only")
+        for p in self.planners:
+            check_engine(self.engine, p)
         for name in ("problems", "runs", "queries", "motions"):
             if int(getattr(self, name)) < 1:
                 raise InputError(f"--{name} must be at least 1, got {getattr(self, name)}")
