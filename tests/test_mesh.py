@@ -17,7 +17,8 @@ from seeding import sweep
 import fixtures
 from worldmodel.errors import InputError
 from worldmodel.io import load_scan
-from worldmodel.mesh import DEFAULT_MAX_EDGE_FACTOR, RAY_ARC_CAP, raw_triangle_count, save_mesh, triangulate_scan
+from worldmodel.mesh import (DEFAULT_MAX_EDGE_FACTOR, RAY_ARC_CAP, VEIL_ANGLE_DEG, raw_triangle_count, save_mesh,
+                             triangulate_scan)
 from worldmodel.scan import Scan
 
 
@@ -68,8 +69,14 @@ def brute_force_faces(grid: np.ndarray, factor: float) -> set[tuple[int, int, in
             s_h = statistics.median(length(p, q) for p, q in horiz)
             s_v = statistics.median(length(p, q) for p, q in vert)
 
+            def along_ray(p, q):  # the veil test: the edge within VEIL_ANGLE_DEG of the nearer end's ray
+                u, v = np.asarray(grid[p[0], p[1]]), np.asarray(grid[q[0], q[1]])
+                near = u if math.dist(u, (0, 0, 0)) <= math.dist(v, (0, 0, 0)) else v
+                cos = abs(float(np.dot(near, v - u))) / (math.dist(near, (0, 0, 0)) * math.dist(u, v))
+                return math.degrees(math.acos(min(cos, 1.0))) < VEIL_ANGLE_DEG
+
             def short(edge, s):
-                return length(*edge) <= factor * min(s, RAY_ARC_CAP * ray_arc(*edge))
+                return length(*edge) <= factor * min(s, RAY_ARC_CAP * ray_arc(*edge)) and not along_ray(*edge)
             # each triangle: (its horizontal edge, its vertical edge, its diagonal)
             if length(a, d) < length(b, cc):
                 tris = [((cc, d), (a, cc), (a, d)), ((a, b), (b, d), (a, d))]
@@ -179,17 +186,53 @@ def test_silhouette_corner_keeps_the_triangle_on_one_surface():
     assert not any(d in t and (a in t or b in t or c in t) for t in got)
 
 
-def test_grazing_plane_is_kept_whole():
-    # A plane seen at ~80 degrees incidence: every edge is long, but so is the local spacing.
-    h, w, f = 30, 30, 0.003
+def grazing_plane(incidence_deg: float, h: int = 30, w: int = 30, f: float = 0.003) -> np.ndarray:
+    """A range image of the plane n . x = 1 whose normal is ``incidence_deg`` off the central ray."""
     v, u = np.mgrid[0:h, 0:w].astype(float)
     rays = np.stack([(u - w / 2) * f, (v - h / 2) * f, np.ones_like(u)], axis=2)
-    n = np.array([0.0, math.sin(math.radians(80)), math.cos(math.radians(80))])
-    t = 1.0 / (rays @ n)  # plane n . x = 1
-    grid = rays * t[..., None]
+    n = np.array([0.0, math.sin(math.radians(incidence_deg)), math.cos(math.radians(incidence_deg))])
+    t = 1.0 / (rays @ n)
     assert np.all(t > 0)
-    _, faces = triangulate_scan(organized_scan(grid))
+    return rays * t[..., None]
+
+
+def test_grazing_plane_is_kept_whole():
+    # A plane seen at ~75 degrees incidence: every edge is long, but so is the local spacing,
+    # and its vertical edges lie 15 degrees (+- the grid's 2.6-degree half field) off the rays.
+    h, w = 30, 30
+    assert 90 - 75 - 2.6 > VEIL_ANGLE_DEG
+    _, faces = triangulate_scan(organized_scan(grazing_plane(75, h, w)))
     assert len(faces) == 2 * (h - 1) * (w - 1)
+
+
+def test_veil_along_the_rays_is_dropped():
+    # Seen 86 degrees off its normal, the plane's vertical edges lie 4 (+- 2.6) degrees off the
+    # rays, inside the veil tolerance: every triangle has such an edge, so none survives, while
+    # the length rule alone (math.inf disables both) would keep many.
+    grid = grazing_plane(86)
+    assert VEIL_ANGLE_DEG > 4 + 2.6
+    assert len(triangulate_scan(organized_scan(grid))[1]) == 0
+    assert len(triangulate_scan(organized_scan(grid), max_edge_factor=1e6)[1]) == 0
+    assert len(triangulate_scan(organized_scan(grid), max_edge_factor=math.inf)[1]) == 2 * 29 * 29
+    # the same plane as an unorganized cloud: the Delaunay triangles all have a steep edge too
+    points = organized_scan(grid).points
+    assert len(triangulate_scan(Scan(points=points))[1]) == 0
+
+
+def test_mixed_pixel_veil_between_box_and_wall_is_dropped():
+    # A box face 1 m in front of a wall, with a run of mixed pixels interpolating the depth
+    # across four columns at its edge (a sensor's "veil"). Every mixed-pixel triangle has an
+    # edge close to the rays; the box and the wall keep all of theirs.
+    h, w, f = 20, 40, 0.002
+    v, u = np.mgrid[0:h, 0:w].astype(float)
+    z = np.where(u < 18, 2.0, 3.0)
+    z[:, 18:22] = 2.0 + (u[:, 18:22] - 17) / 5.0  # 2.2 ... 2.8 m
+    grid = np.stack([(u - w / 2) * f * z, (v - h / 2) * f * z, z], axis=2)
+    scan = organized_scan(grid)
+    _, faces = triangulate_scan(scan)
+    depth = scan.points[:, 2][faces]
+    assert np.all(depth.max(axis=1) - depth.min(axis=1) < 1e-9)  # every triangle on one surface
+    assert len(faces) == 2 * (h - 1) * ((18 - 1) + (w - 22 - 1))
 
 
 def test_height_field_delaunay_covers_the_surface(rng):
