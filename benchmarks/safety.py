@@ -7,6 +7,10 @@ For each scan (a file, or a fixture scene name): build the model (timed), then
 
 - coverage: finite points outside the obstacle set (the compiled checker's distance to the
   model, margins applied, above 0), and the isolated outliers the build dropped;
+- raw triangles outside: the share of the raw mesh's triangles (a seeded sample of 100 000)
+  whose centroid or an edge's midpoint lies outside the obstacle set
+  (:func:`raw_triangles_outside`), and the plane inliers the build took off their surface
+  to the residual obstacles (``stats["off_surface_points"]``);
 - support: the largest support ratio of any primitive (solid extent / inliers' extent along
   their principal axes, ``stats["support"]``) and what the post-fit stage changed;
 - sphere queries (radius ``--radius``), half whose sphere comes within 5 cm of the scan
@@ -83,6 +87,7 @@ def measure(name: str, radius: float, n: int, seed: int) -> dict:
     sup = model.stats.get("support", {})
     v, f = triangulate_scan(scan)
     raw = raw_mesh_scene(v, f)
+    tri_out = raw_triangles_outside(model, v, f, seed=seed)
     robot = make_robot(f"sphere:{radius}")
     out = {"scan": name, "finite_points": int(len(scan)), "build_seconds": build_s,
            "fits": sum(p.source == "fit" for p in model.primitives),
@@ -90,7 +95,8 @@ def measure(name: str, radius: float, n: int, seed: int) -> dict:
            "points_outside": int(outside.sum()),
            "points_outside_not_dropped": int(outside.sum()) - int(cov.get("isolated_outliers", 0)),
            "max_support_ratio": sup.get("max_ratio"), "support_changes": sup.get("changed"),
-           "boxes": model.stats.get("boxes", {}), "raw_triangles": int(len(f))}
+           "boxes": model.stats.get("boxes", {}), "raw_triangles": int(len(f)),
+           "raw_triangles_outside": tri_out, "off_surface_points": model.stats.get("off_surface_points")}
     stages = breakdown_stages(model)
     from scipy.spatial import cKDTree
 
@@ -113,6 +119,24 @@ def measure(name: str, radius: float, n: int, seed: int) -> dict:
         out[f"{set_name}_over_holds_point"] = float(np.mean(over & holds_point))
         out[f"{set_name}_over_by_stage"] = attribute(stages, robot, qs, over)
     return out
+
+
+def raw_triangles_outside(model, vertices: np.ndarray, faces: np.ndarray, sample: int = 100_000,
+                          seed: int = 0) -> float:
+    """Share of the raw mesh's triangles (a seeded sample of ``sample``) with a point outside
+    the conservative model's obstacle set: their centroid or an edge's midpoint (the
+    vertices are scan points, which the coverage column counts)."""
+    from worldmodel.pieces import model_pieces
+    from worldmodel.solids import covered
+
+    if len(faces) == 0:
+        return 0.0
+    rng = np.random.default_rng(seed)
+    f = faces if len(faces) <= sample else faces[rng.choice(len(faces), sample, replace=False)]
+    t = vertices[f]  # (F, 3, 3)
+    probes = np.concatenate([t.mean(axis=1)[:, None], (t + np.roll(t, -1, axis=1)) / 2], axis=1)  # (F, 4, 3)
+    inside = covered(model_pieces(model), probes.reshape(-1, 3)).reshape(len(f), 4)
+    return float(np.mean(~inside.all(axis=1)))
 
 
 #: Stages of the conservative model, in build order; a query's over-conservatism is charged
@@ -188,12 +212,15 @@ def main(argv=None) -> int:
     from worldmodel.atomic import write_text
 
     write_text(os.path.join(args.output, "safety.json"), json.dumps({"radius": args.radius, "rows": rows}, indent=1))
-    print("| scan | points | fits + residual | outside (dropped outliers) | max support ratio "
+    print("| scan | points | fits + residual | outside (dropped outliers) | off-surface points "
+          "| raw triangles outside | max support ratio "
           "| missed near / away: model (bare) | over-conservative near / away: model (bare) |")
-    print("| --- | ---: | ---: | ---: | ---: | --- | --- |")
+    print("| --- | ---: | ---: | ---: | ---: | ---: | ---: | --- | --- |")
     for r in rows:
+        off = r.get("off_surface_points")
         print(f"| {os.path.basename(r['scan'])} | {r['finite_points']:,} | {r['fits']} + {r['residual_obstacles']} "
-              f"| {r['points_outside']} ({r['isolated_outliers']}) | {r['max_support_ratio']:.2f} "
+              f"| {r['points_outside']} ({r['isolated_outliers']}) | {'-' if off is None else f'{off:,}'} "
+              f"| {r['raw_triangles_outside']:.2%} | {r['max_support_ratio']:.2f} "
               f"| {r['near_model_missed']:.1%} / {r['away_model_missed']:.1%} "
               f"({r['near_bare_missed']:.1%} / {r['away_bare_missed']:.1%}) "
               f"| {r['near_model_over']:.1%} / {r['away_model_over']:.1%} "

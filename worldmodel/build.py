@@ -133,8 +133,8 @@ def with_support(prims: list[Primitive], points: np.ndarray, ids: np.ndarray,
 
 
 def with_margins(prims: list[Primitive], points: np.ndarray, ids: np.ndarray) -> list[Primitive]:
-    """Each primitive with its certified ``margin`` (:func:`worldmodel.fit.margins.certified_margin`
-    of its inliers' orthogonal distances from its surface, at least the round-off tolerance
+    """Each primitive with its certified ``margin`` (:func:`worldmodel.fit.margins.solid_margin`
+    of its inliers' distances from its bare solid, at least the round-off tolerance
     of the points' magnitude, :data:`worldmodel.tolerances.DEGENERACY_RTOL`).
 
     Parameters
@@ -144,7 +144,7 @@ def with_margins(prims: list[Primitive], points: np.ndarray, ids: np.ndarray) ->
     ids : (N,) int64
         Per point: the id of the primitive it is an inlier of, -1 none.
     """
-    from .fit.margins import certified_margin
+    from .fit.margins import solid_margin
     from .tolerances import DEGENERACY_RTOL
 
     # No margin below the round-off of the data's coordinates (micrometres at metres, far
@@ -155,8 +155,7 @@ def with_margins(prims: list[Primitive], points: np.ndarray, ids: np.ndarray) ->
     out = []
     for p in prims:
         idx = of(p.id)
-        d = p.distance(points[idx]) if len(idx) else np.zeros(0)
-        out.append(p.with_fit(margin=max(certified_margin(d), floor)))
+        out.append(p.with_fit(margin=max(solid_margin(p, points[idx]), floor)))
     return out
 
 
@@ -205,6 +204,7 @@ def build_model_with_labels(scan: Scan, labels: np.ndarray | None = None, seed: 
 
         prims, snaps = _regularize(prims, scan.points, ids)
         extra["regularization"] = snap_stats(snaps)
+    prims, ids, extra["off_surface_points"] = without_off_surface(prims, scan.points, ids)
     prims = with_margins(prims, scan.points, ids)
     if boxes:
         from .fit.boxes import assemble_boxes
@@ -298,3 +298,25 @@ def build_model(scan: Scan, labels: np.ndarray | None = None, seed: int = 0, *,
     """
     return build_model_with_labels(scan, labels, seed, raw_triangles=raw_triangles, cover=cover, boxes=boxes,
                                    regularize=regularize)[0]
+
+
+def without_off_surface(prims: list[Primitive], points: np.ndarray,
+                        ids: np.ndarray) -> tuple[list[Primitive], np.ndarray, int]:
+    """The primitives and per-point ids without the inliers that lie off their plane's
+    surface (:func:`worldmodel.fit.margins.off_surface`; their ids set to -1, the planes'
+    ``inliers``, ``rms`` and ``max_residual`` those of the rest), so the certified margins
+    bound the surface and the residual obstacles (:mod:`worldmodel.cover`) hold those
+    points; and how many there were (the model's ``stats["off_surface_points"]``)."""
+    from .fit.margins import off_surface
+
+    of = _inlier_groups(ids)
+    ids, n, out = ids.copy(), 0, []
+    for p in prims:
+        idx = of(p.id)
+        off = off_surface(p, points[idx]) if len(idx) else np.zeros(0, bool)
+        if off.any():
+            ids[idx[off]], n = -1, n + int(off.sum())
+            d = p.distance(points[idx[~off]])
+            p = p.with_fit(inliers=int(len(d)), rms=float(np.sqrt(np.mean(d**2))), max_residual=float(d.max()))
+        out.append(p)
+    return out, ids, n

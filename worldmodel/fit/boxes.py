@@ -183,10 +183,10 @@ def assemble_boxes(prims: list[Primitive], points_of, scan_points: np.ndarray, s
         box = box_from_faces([planes[i] for i in g], [pts[i] for i in g], id=first_id + len(boxes))
         if sensor is not None and seen_through(box, scan_points, sensor, SHRINK_SPACINGS * spacing) >= SEE_THROUGH_RAYS:
             continue
-        from .margins import certified_margin
+        from .margins import solid_margin
 
         allp = np.vstack([pts[i] for i in g])
-        boxes.append(box.with_fit(margin=certified_margin(box.distance(allp))))
+        boxes.append(box.with_fit(margin=solid_margin(box, allp)))  # faces' points inside need none
         faces.append([planes[i].id for i in g])
         used |= set(g)
     return boxes, faces
