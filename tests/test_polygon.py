@@ -6,7 +6,7 @@ from hypothesis import strategies as st
 from matplotlib.path import Path
 from seeding import sweep
 
-from worldmodel.polygon import convex_polygon_pieces, polygon_area2, triangulate_polygon
+from worldmodel.polygon import convex_polygon_pieces, fill_notches, polygon_area2, triangulate_polygon
 from worldmodel.primitives import Plane
 
 L_SHAPE = np.array([[0, 0], [2, 0], [2, 1], [1, 1], [1, 2], [0, 2]], float)
@@ -67,3 +67,55 @@ def test_plane_mesh_of_a_concave_extent_has_its_area():
     m = Plane(normal=[0, 0, 1], offset=0.5, polygon=poly3).to_mesh()
     assert abs(m.area - 3.0) < 1e-12
     np.testing.assert_allclose(m.face_normals, np.tile([0, 0, 1.0], (len(m.faces), 1)), atol=1e-12)
+
+
+def _ragged(seed: int, k: int, jitter: float) -> np.ndarray:
+    """A star polygon whose outline is ragged at the scale ``jitter`` (like a scanned plane's)."""
+    rng = np.random.default_rng(sweep(seed))
+    ang = (np.arange(k) + rng.uniform(0, 0.8, k)) * 2 * np.pi / k
+    r = 1.0 + 0.3 * np.sin(3 * ang) + rng.uniform(-jitter, jitter, k)
+    return np.column_stack([r * np.cos(ang), r * np.sin(ang)])
+
+
+def _outline_distance(q: np.ndarray, poly: np.ndarray) -> np.ndarray:
+    a, b = poly, np.roll(poly, -1, axis=0)
+    ab = b - a
+    t = np.clip(np.einsum("qkd,kd->qk", q[:, None] - a[None], ab) / np.einsum("kd,kd->k", ab, ab), 0, 1)
+    return np.linalg.norm(q[:, None] - (a[None] + t[..., None] * ab[None]), axis=2).min(axis=1)
+
+
+def _reflex(poly: np.ndarray) -> int:
+    e = np.roll(poly, -1, axis=0) - poly
+    return int(np.sum(e[:, 0] * np.roll(e[:, 1], -1) - e[:, 1] * np.roll(e[:, 0], -1) < -1e-12))
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(0, 10_000), st.integers(8, 80), st.floats(0.0, 0.1), st.floats(0.0, 0.08))
+def test_filled_notches_contain_the_polygon_and_stay_within_depth(seed, k, jitter, depth):
+    poly = _ragged(seed, k, jitter)
+    filled = fill_notches(poly, depth)
+    assert len(filled) >= 3
+    assert _reflex(filled) <= _reflex(poly[::-1] if polygon_area2(poly) < 0 else poly)
+    # the filled polygon is simple: its convex pieces tile its area (an independent check of
+    # simplicity would need a segment-intersection test; ear clipping of a self-intersecting
+    # polygon does not tile it)
+    pieces = convex_polygon_pieces(filled)
+    np.testing.assert_allclose(sum(polygon_area2(p) for p in pieces) / 2, polygon_area2(filled) / 2, rtol=1e-9)
+    g = np.linspace(-1.5, 1.5, 121)
+    q = np.column_stack([c.ravel() for c in np.meshgrid(g, g)])
+    inside_old, inside_new = Path(poly).contains_points(q), Path(filled).contains_points(q)
+    near_old = _outline_distance(q, poly) <= 1e-9
+    assert np.all(inside_new[inside_old & ~near_old] | (_outline_distance(q[inside_old & ~near_old], filled) < 1e-9))
+    added = inside_new & ~inside_old
+    if added.any():
+        assert _outline_distance(q[added], poly).max() <= depth + 1e-9
+
+
+def test_notches_within_the_depth_are_filled_and_deeper_ones_kept():
+    sq = np.array([[0, 0], [1, 0], [1, 1], [0.6, 1], [0.5, 0.99], [0.4, 1], [0, 1],
+                   [0, 0.7], [0.2, 0.6], [0, 0.5]], float)  # a 1 cm notch on top, a 20 cm one on the left
+    filled = fill_notches(sq, 0.02)
+    assert len(filled) == 7 and not np.any(np.all(np.isclose(filled, [0.5, 0.99]), axis=1))
+    assert np.any(np.all(np.isclose(filled, [0.2, 0.6]), axis=1))
+    assert len(fill_notches(sq, 0.25)) == 4
+    np.testing.assert_array_equal(fill_notches(sq, 0.0), sq)

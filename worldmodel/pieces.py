@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from .errors import InputError
-from .polygon import convex_polygon_pieces
+from .polygon import convex_polygon_pieces, fill_notches
 from .primitives import Box, Cone, Convex, Cylinder, Ellipsoid, Plane, Primitive, Quadric, Sphere, Torus, orthonormal_frame
 
 __all__ = ["CONE_SECTIONS", "TORUS_SECTIONS", "TORUS_SECTOR", "Piece", "cached_model_pieces", "clipped_solid",
@@ -169,9 +169,11 @@ def _primitive_pieces(prim: Primitive, m: float, thickness: float, sections: int
             # no extent: the plane is unbounded; its solid is the half-space behind it
             return [Piece("halfspace", pid, m, {"normal": prim.normal.copy(), "offset": prim.offset})]
         local = (prim.polygon - origin) @ rot[:, :2]
+        # Notches no deeper than the margin lie inside the inflated prism already: filling
+        # them splits a scan's ragged outline into far fewer convex prisms (cheaper checks).
         return [Piece("prism", pid, m, {"origin": origin, "rotation": rot, "polygon": poly,
                                          "thickness": float(thickness)})
-                for poly in convex_polygon_pieces(local)]
+                for poly in convex_polygon_pieces(fill_notches(local, m))]
     if isinstance(prim, Box):
         return [Piece("box", pid, m, {"center": prim.center.copy(), "rotation": prim.rotation.copy(),
                                        "half": prim.size / 2})]

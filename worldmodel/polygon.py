@@ -152,6 +152,84 @@ def convex_polygon_pieces(polygon2d: np.ndarray) -> list[np.ndarray]:
     return [p[poly] for poly in merge_convex(p, ear_clip(p), area_tol) if abs(polygon_area2(p[poly])) > area_tol]
 
 
+def _segment_distance(q: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Distances (M,) of points ``q`` (M, 2) from the segment ``a``-``b``."""
+    ab = b - a
+    t = np.clip((q - a) @ ab / max(float(ab @ ab), 1e-300), 0.0, 1.0)
+    return np.linalg.norm(q - (a + t[:, None] * ab), axis=1)
+
+
+def fill_notches(polygon2d: np.ndarray, depth: float) -> np.ndarray:
+    """Fill the polygon's notches no deeper than ``depth``: a superset whose outline stays
+    within ``depth`` of the original one, with fewer reflex vertices.
+
+    A reflex vertex is cut off (its two edges replaced by the chord between its
+    neighbours) when every original vertex the chord replaces lies within ``depth`` of
+    the chord, and no remaining vertex lies in the triangle the cut adds (so the polygon
+    stays simple). Every added point then lies within ``depth`` of the original outline,
+    and the polygon only grows. Collision scenes split plane extents into convex prisms;
+    a ragged outline of a scan's plane splits into many, and filling the notches that a
+    primitive's own margin already covers (the margin inflates the prism by ``depth``
+    everywhere) makes fewer, larger pieces.
+
+    Parameters
+    ----------
+    polygon2d : (K, 2) float64
+        A simple polygon, vertices in order (either orientation).
+    depth : float
+        The largest distance (same unit) from the original outline that a filled point may have.
+
+    Returns
+    -------
+    (L, 2) float64
+        A subsequence of the cleaned, counter-clockwise vertices (all of them when
+        ``depth <= 0`` or nothing qualifies); the input itself if degenerate.
+
+    Examples
+    --------
+    A 1 x 1 square with a 1 cm deep, 0.2 wide notch in its top edge:
+
+    >>> sq = np.array([[0, 0], [1, 0], [1, 1], [0.6, 1], [0.5, 0.99], [0.4, 1], [0, 1.0]])
+    >>> len(fill_notches(sq, 0.02)), len(fill_notches(sq, 0.005))
+    (4, 7)
+    """
+    prep = _prepared(polygon2d)
+    if prep is None:
+        return np.asarray(polygon2d, dtype=np.float64)
+    p, area_tol = prep
+    if not depth > 0:
+        return p
+    n = len(p)
+    idx = list(range(n))  # the remaining vertices, as indices into p (in order)
+    changed = True
+    while changed and len(idx) > 3:
+        changed = False
+        for k in range(len(idx)):
+            m = len(idx)
+            i0, i1, i2 = idx[k - 1], idx[k], idx[(k + 1) % m]
+            a, b, c = p[i0], p[i1], p[i2]
+            cross = (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0])
+            if cross >= -area_tol:
+                continue  # convex (or straight): not a notch
+            replaced = p[np.arange(i0 + 1, i0 + 1 + (i2 - i0 - 1) % n) % n]  # every original vertex between i0 and i2
+            if np.any(_segment_distance(replaced, a, c) > depth):
+                continue
+            others = p[[j for j in idx if j not in (i0, i1, i2)]]
+            if len(others):
+                # the added triangle (a, c, b), counter-clockwise: no remaining vertex in
+                # it or on its boundary
+                def side(o, u, q):
+                    return (u[0] - o[0]) * (q[:, 1] - o[1]) - (u[1] - o[1]) * (q[:, 0] - o[0])
+                inside = (side(a, c, others) >= -area_tol) & (side(c, b, others) >= -area_tol) & \
+                         (side(b, a, others) >= -area_tol)
+                if np.any(inside):
+                    continue
+            idx.pop(k)
+            changed = True
+            break
+    return clean_polygon(p[idx], POLY_TOL * float(np.ptp(p, axis=0).max()))
+
+
 def triangulate_polygon(polygon2d: np.ndarray) -> np.ndarray:
     """Triangles (T, 3) of a simple polygon (K, 2): indices into the input, each
     counter-clockwise in the plane (whatever the input's orientation); empty for a
