@@ -101,6 +101,41 @@ def inexact_truth_ratios(model_before, model_after, truth, points, ids) -> dict:
     return out
 
 
+def growth_over_noise(before_prims, after_prims, scan, ids, snaps: dict) -> dict:
+    """Per snapped primitive, its rms after over the larger of its own fit's and the rms its
+    points have about the true shape under the scan's noise
+    (:func:`worldmodel.fit.regularize.expected_rms`, the noise estimated from the large
+    planes as the noise guard does), minus 1: the growth a snap costs beyond what the noise
+    itself costs a fit of that few points. The largest, its primitive, and that primitive's
+    points; and the largest growth over its own rms among primitives of at least 100 points."""
+    from worldmodel.fit.regularize import _NoiseModel, expected_rms
+
+    vp = scan.viewpoint[:3]
+    bef = {p.id: p for p in before_prims if p.source == "fit"}
+    own = {}
+    for pid, p in bef.items():
+        pts = scan.points[ids == pid]
+        if p.max_residual and len(pts):
+            pts = pts[p.distance(pts) <= p.max_residual * (1 + 1e-9) + 1e-12]
+        own[pid] = pts
+    noise = _NoiseModel.estimate([(p, own[i]) for i, p in bef.items() if len(own[i])], vp)
+    worst, worst_big = (0.0, None, 0), 0.0
+    for p in after_prims:
+        b = bef.get(p.id)
+        if b is None or str(p.id) not in snaps or not b.rms or p.type == "box":
+            continue
+        pts = own[p.id]
+        ref = max(b.rms, expected_rms(p, pts, noise.sigma, vp) if noise is not None else 0.0)
+        g = p.rms / ref - 1
+        if g > worst[0]:
+            worst = (g, p.id, len(pts))
+        if len(pts) >= 100:
+            worst_big = max(worst_big, p.rms / b.rms - 1)
+    return {"noise_sigma_m": noise.sigma if noise is not None else None, "max_rms_growth_over_noise": worst[0],
+            "max_rms_growth_over_noise_id": worst[1], "max_rms_growth_over_noise_points": worst[2],
+            "max_rms_growth_100_points": worst_big}
+
+
 def gap_summary(before_prims, after_prims, points, ids_before, ids_after) -> dict:
     """Plane-to-plane edges (:func:`worldmodel.fit.regularize.edge_gaps`) found on the model
     before regularisation, and the same pairs after: how many, and the largest and median
@@ -198,7 +233,21 @@ def run_auto(name: str, seed: int, guard: str = "rms") -> dict:
             "rejected": sum(not s.kept for s in snaps), "relations": rel}
 
 
-def run_mosd(path: Path, seed: int = 0) -> dict:
+def square_cost(a, b, pts) -> float:
+    """The rms growth of plane ``a`` over its own points (offset refitted) when its normal
+    turns, the least way, to exactly parallel or orthogonal to plane ``b``'s (held)."""
+    n, m = a.normal, b.normal
+    c = float(n @ m)
+    if abs(c) >= math.cos(math.pi / 4):  # nearest parallel
+        t = m if c >= 0 else -m
+    else:  # nearest orthogonal: n without its component along m
+        t = n - c * m
+        t = t / np.linalg.norm(t)
+    r = pts @ t
+    return float(np.sqrt(np.mean((r - r.mean()) ** 2))) / a.rms - 1
+
+
+def run_mosd(path: Path, seed: int = 0, guard: str = "rms") -> dict:
     """An mOSD scan: angles between the planes of each labelled object and the table."""
     from worldmodel.io import load_scan
 
@@ -206,7 +255,8 @@ def run_mosd(path: Path, seed: int = 0) -> dict:
     label = scan.attributes["label"].astype(np.int64)  # per finite point
     model, ids = build_model_with_labels(scan, seed=seed, regularize=False, cover=False, boxes=False)
     fits = [p for p in model.primitives if p.source == "fit"]
-    after, snaps = regularize(fits, scan.points, ids)
+    after, snaps = regularize(fits, scan.points, ids, guard=guard,
+                              viewpoint=scan.viewpoint[:3] if guard == "noise" else None)
     by_snap = {s.id: s for s in snaps}
     obj = {}
     for p in fits:
@@ -234,6 +284,16 @@ def run_mosd(path: Path, seed: int = 0) -> dict:
                               "kept": [by_snap[i].kept for i in (a, b)],
                               "relations": [by_snap[i].relation for i in (a, b)]})
     growth = max((aft[i].rms / bef[i].rms - 1 for i in bef if bef[i].rms > 0), default=0.0)
+    own = {}
+    for i, p in bef.items():
+        q = scan.points[ids == i]
+        own[i] = q[p.distance(q) <= p.max_residual * (1 + 1e-9) + 1e-12] if p.max_residual else q
+    for pr in pairs:  # what squaring a pair left inexact would cost: the cheaper face turned
+        if pr["after_deg"] >= 1e-4:
+            a, b = pr["planes"]
+            pr["rms_growth_to_square"] = round(min(square_cost(bef[a], bef[b], own[a]),
+                                                   square_cost(bef[b], bef[a], own[b])), 4)
+    left_cost = [pr["rms_growth_to_square"] for pr in pairs if "rms_growth_to_square" in pr]
     return {"scene": path.stem, "segmentation": "automatic", "planes": sum(isinstance(p, Plane) for p in fits),
             "object_planes": {str(k): v for k, v in obj.items()}, "pairs": pairs,
             "max_pair_deviation_before_deg": max((p["before_deg"] for p in pairs), default=0.0),
@@ -243,6 +303,9 @@ def run_mosd(path: Path, seed: int = 0) -> dict:
             "max_before_of_exact_deg": max((p["before_deg"] for p in pairs if p["after_deg"] < 1e-4), default=0.0),
             "left_pairs_deg": sorted(p["after_deg"] for p in pairs if p["after_deg"] >= 1e-4),
             "max_rms_growth": growth, "rejected": sum(not s.kept for s in snaps),
+            # of the pairs left inexact, how many one face could square within the 10 % guard
+            "left_squarable_within_guard": sum(c <= 0.10 for c in left_cost),
+            "min_left_rms_growth_to_square": min(left_cost, default=None),
             "snaps": {str(s.id): {"relation": s.relation, "moved_deg": round(s.moved_deg, 4), "kept": s.kept,
                                   "sigma_deg": round(s.sigma_deg, 4), "tolerance_deg": round(s.tolerance_deg, 3)}
                       for s in snaps}}
@@ -270,7 +333,7 @@ def main(argv=None) -> int:
         args.scenes = ""
     if args.mosd:
         for stem in args.mosd_scans.split(","):
-            row = run_mosd(Path(args.mosd) / f"{stem}.pcd")
+            row = run_mosd(Path(args.mosd) / f"{stem}.pcd", guard=args.guard)
             rows.append(row)
             print(json.dumps({k: v for k, v in row.items() if k not in ("pairs", "snaps")}))
     for name in ([] if args.mosd or not args.scenes else args.scenes.split(",")):
@@ -283,26 +346,16 @@ def main(argv=None) -> int:
             sim = load_scene(name, seed)
             truth = {s.id: s for s in sim.surfaces}
             before, before_ids = build_model_with_labels(sim.scan, sim.labels, seed=seed, regularize=False)
-            if args.guard == "rms":  # as `worldmodel fit` builds it (boxes from the snapped faces)
-                after, after_ids = build_model_with_labels(sim.scan, sim.labels, seed=seed)
-                snaps = after.stats.get("regularization", {})
-            else:  # the noise guard: regularise the unregularised model's fits
-                fits = [p for p in before.primitives if p.source == "fit"]
-                prims, snap_list = regularize(fits, sim.scan.points, before_ids, guard=args.guard,
-                                              viewpoint=sim.scan.viewpoint[:3])
-
-                class after:  # noqa: N801 (the model's primitives, as pair_errors reads them)
-                    primitives = prims
-                after_ids = before_ids
-                from worldmodel.fit.regularize import snap_stats
-
-                snaps = snap_stats(snap_list)
+            # as `worldmodel fit [--regularize-guard noise]` builds it (boxes from the snapped faces)
+            after, after_ids = build_model_with_labels(sim.scan, sim.labels, seed=seed, regularize_guard=args.guard)
+            snaps = after.stats.get("regularization", {})
             eb, ea = pair_errors(before, truth), pair_errors(after, truth)
             rb = {p.id: p.rms for p in before.primitives}
             growth = max((p.rms / rb[p.id] - 1 for p in after.primitives if rb.get(p.id) and str(p.id) in snaps),
                          default=0.0)
             box_growth = max((p.rms / rb[p.id] - 1 for p in after.primitives if rb.get(p.id) and p.type == "box"
-                              and args.guard == "rms" and str(p.id) in after.stats.get("boxes", {})), default=0.0)
+                              and str(p.id) in after.stats.get("boxes", {})), default=0.0)
+            over_noise = growth_over_noise(before.primitives, after.primitives, sim.scan, before_ids, snaps)
             rel = {}
             for s in snaps.values():
                 rel[s["relation"]] = rel.get(s["relation"], 0) + 1
@@ -311,7 +364,7 @@ def main(argv=None) -> int:
             row = {"scene": name, "seed": seed, "pairs": len(eb), "max_pair_error_before_deg": max(eb, default=0.0),
                    "max_pair_error_after_deg": max(ea, default=0.0), "snapped_pairs": len(es),
                    "max_pair_error_after_snapped_deg": max(es, default=0.0), "max_rms_growth": growth,
-                   "max_box_rms_growth": box_growth,
+                   "max_box_rms_growth": box_growth, **over_noise,
                    "rejected": sum(not s["kept"] for s in snaps.values()), "relations": rel,
                    "inexact_rms_ratio_at_truth": inexact_truth_ratios(before.primitives, after, truth,
                                                                       sim.scan.points, before_ids),

@@ -162,7 +162,8 @@ def with_margins(prims: list[Primitive], points: np.ndarray, ids: np.ndarray) ->
 
 def build_model_with_labels(scan: Scan, labels: np.ndarray | None = None, seed: int = 0, *,
                             raw_triangles: int | None = None, cover: bool = True,
-                            boxes: bool = True, regularize: bool = True) -> tuple[WorldModel, np.ndarray]:
+                            boxes: bool = True, regularize: bool = True,
+                            regularize_guard: str = "rms") -> tuple[WorldModel, np.ndarray]:
     """:func:`build_model` that also returns the per-finite-point primitive ids (-1 none:
     residual obstacles do not label points)."""
     t0 = time.perf_counter()
@@ -203,7 +204,8 @@ def build_model_with_labels(scan: Scan, labels: np.ndarray | None = None, seed: 
         from .fit.regularize import regularize as _regularize
         from .fit.regularize import snap_stats
 
-        prims, snaps = _regularize(prims, scan.points, ids)
+        prims, snaps = _regularize(prims, scan.points, ids, guard=regularize_guard,
+                                   viewpoint=scan.viewpoint[:3] if regularize_guard == "noise" else None)
         extra["regularization"] = snap_stats(snaps)
     prims = with_margins(prims, scan.points, ids)
     if boxes:
@@ -244,7 +246,7 @@ def build_model_with_labels(scan: Scan, labels: np.ndarray | None = None, seed: 
 
 def build_model(scan: Scan, labels: np.ndarray | None = None, seed: int = 0, *,
                 raw_triangles: int | None = None, cover: bool = True, boxes: bool = True,
-                regularize: bool = True) -> WorldModel:
+                regularize: bool = True, regularize_guard: str = "rms") -> WorldModel:
     """Build a world model from a scan.
 
     Parameters
@@ -269,6 +271,10 @@ def build_model(scan: Scan, labels: np.ndarray | None = None, seed: int = 0, *,
     regularize : bool
         Snap near-parallel/orthogonal planes and cylinder/torus axes to one frame and refit
         (:func:`worldmodel.fit.regularize.regularize`; reported in ``stats["regularization"]``).
+    regularize_guard : {"rms", "noise"}
+        The snaps' guard (``guard`` of :func:`~worldmodel.fit.regularize.regularize`): a
+        primitive's rms may grow by 10 % at most, or (``"noise"``) also more where its
+        snapped residuals are what the scan's range noise gives.
 
     Returns
     -------
@@ -297,4 +303,4 @@ def build_model(scan: Scan, labels: np.ndarray | None = None, seed: int = 0, *,
     True
     """
     return build_model_with_labels(scan, labels, seed, raw_triangles=raw_triangles, cover=cover, boxes=boxes,
-                                   regularize=regularize)[0]
+                                   regularize=regularize, regularize_guard=regularize_guard)[0]

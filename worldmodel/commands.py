@@ -145,6 +145,9 @@ def _register_fit(sub) -> None:
                    help="skip counting the raw mesh's triangles (the reduction statistics then lack them)")
     s.add_argument("--no-regularize", action="store_true",
                    help="keep every fit as it is (default: snap near-parallel/orthogonal planes and axes to one frame)")
+    s.add_argument("--regularize-guard", choices=("rms", "noise"), default=d.regularize_guard,
+                   help="a snap may grow a primitive's rms by 10 %% at most (rms, the default), or also more "
+                        "where its residuals are what the scan's noise gives (noise: small faces join the frame)")
     add_units(s)
     g = s.add_argument_group("batch (several scans, a directory or a glob, -o DIR/)")
     add_cluster_arguments(g, "fit")

@@ -25,6 +25,7 @@ class FitOptions:
     units: str = "auto"
     no_raw_mesh: bool = False
     no_regularize: bool = False
+    regularize_guard: str = "rms"
 
 
 def fit_file(scan_path: str | os.PathLike, output: str | os.PathLike, options: FitOptions = FitOptions(), *,
@@ -78,7 +79,8 @@ def fit_file(scan_path: str | os.PathLike, output: str | os.PathLike, options: F
         pool = ThreadPoolExecutor(max_workers=1)
         raw = pool.submit(raw_triangle_count, scan)
         pool.shutdown(wait=False)
-    model, ids = build_model_with_labels(scan, labels, seed=options.seed, regularize=not options.no_regularize)
+    model, ids = build_model_with_labels(scan, labels, seed=options.seed, regularize=not options.no_regularize,
+                                         regularize_guard=options.regularize_guard)
     if raw is not None:
         model = dataclasses.replace(model, raw_triangles=int(raw.result()))
     outputs = [output] + ([point_labels] if point_labels else [])

@@ -54,8 +54,8 @@ import numpy as np
 
 from ..primitives import Cylinder, Plane, Primitive, Torus, orthonormal_frame
 
-__all__ = ["Edge", "Snap", "close_corners", "direction_covariance", "edge_gaps", "guard_boxes", "noise_consistent",
-           "regularize"]
+__all__ = ["Edge", "Snap", "close_corners", "direction_covariance", "edge_gaps", "expected_rms", "guard_boxes",
+           "noise_consistent", "regularize"]
 
 #: Largest angle (degrees) a direction is moved to join a relation, however uncertain its fit:
 #: beyond this two directions are not "nearly" parallel or orthogonal.
@@ -88,7 +88,9 @@ class Snap:
         ``"coplanar"`` may be appended for planes sharing one offset, ``"elbow"`` for a torus
     moved onto its pipes (into their axes' plane, tangent to both); ``"none"``.
         ``"coaxial"`` for a cylinder sharing one exact axis line and radius with others (one
-        pipe seen as several runs), ``"none"``.
+        pipe seen as several runs), ``"local-pair"`` (two directions outside the frame made
+        exactly orthogonal to each other: a box standing off square to its support),
+        ``"none"``.
     moved_deg : float
         Angle the direction turned.
     moved_m : float
@@ -245,7 +247,8 @@ def _block_jackknife(pts: np.ndarray, jac: np.ndarray, r: np.ndarray, jtj: np.nd
     return (m - 1) / m * (d.T @ d)
 
 
-def direction_covariance(p: Primitive, pts: np.ndarray, *, max_angle: float = MAX_ANGLE) -> np.ndarray:
+def direction_covariance(p: Primitive, pts: np.ndarray, *, max_angle: float = MAX_ANGLE,
+                         noise_var: float | None = None) -> np.ndarray:
     """Covariance (radians squared, 3 x 3, in the plane orthogonal to the direction) of a
     fitted plane normal or cylinder/torus axis.
 
@@ -256,6 +259,10 @@ def direction_covariance(p: Primitive, pts: np.ndarray, *, max_angle: float = MA
     A plane's normal is closed form: ``s^2 (Q^T Q)^-1`` with ``Q`` the centred points in the
     plane's own coordinates, so a long narrow face is uncertain across its short side. An
     undetermined direction (too few points, a degenerate spread) gets ``max_angle`` squared.
+    ``noise_var`` (metres squared), where given, is a floor for ``s^2``: the scan's noise
+    variance along the surface's normals (:func:`expected_rms` squared, before its degrees of
+    freedom), since a fit of a few dozen points overfits its noise (its own ``s^2`` can be a
+    tenth of the noise's on a 9-point face) and would claim a direction it does not know.
 
     Examples
     --------
@@ -294,6 +301,8 @@ def direction_covariance(p: Primitive, pts: np.ndarray, *, max_angle: float = MA
     if not np.all(np.isfinite(w)) or w[0] <= 1e-12 * max(w[-1], 1e-300):
         return big
     s2 = float(r @ r) / (len(pts) - k)
+    if noise_var is not None:
+        s2 = max(s2, float(noise_var))
     c2 = s2 * np.linalg.inv(jtj)[:2, :2]
     jk = _block_jackknife(pts, jac, r, jtj)
     if jk is not None and np.linalg.eigvalsh(jk)[-1] > np.linalg.eigvalsh(c2)[-1]:
@@ -425,6 +434,62 @@ def _frame_rotation(first: _Cluster, second: _Cluster | None, third: _Cluster | 
     return rot
 
 
+#: Two point sets *adjoin* where they come within this fraction of the smaller one's rms
+#: radius (about its centroid) of each other: two faces of one box meet along an edge.
+ADJOIN_FRACTION = 0.25
+
+
+def _adjoin(a: np.ndarray, b: np.ndarray) -> bool:
+    """Whether two primitives' points come near each other (:data:`ADJOIN_FRACTION`)."""
+    from scipy.spatial import cKDTree
+
+    if not len(a) or not len(b):
+        return False
+    radius = min(float(np.sqrt(np.mean(np.sum((q - q.mean(axis=0)) ** 2, axis=1)))) for q in (a, b))
+    small, big = (a, b) if len(a) <= len(b) else (b, a)
+    d, _ = cKDTree(big).query(small, k=1, distance_upper_bound=ADJOIN_FRACTION * radius)
+    return bool(np.any(np.isfinite(d)))
+
+
+def _local_pairs(free: list[_Cluster], orthogonal_tol, adjoin) -> None:
+    """Pair clusters outside the frame that are orthogonal to each other (within the pair's
+    tolerance, ``orthogonal_tol(c, e) -> (angle from orthogonal, tolerance)``) and whose
+    members adjoin (``adjoin(c, e)``: faces of one box, not two unrelated objects), the heaviest
+    first and each with its nearest partner in units of the tolerance, and turn each pair to
+    exactly orthogonal in the plane of their two directions: each turns by the share of the
+    discrepancy its own variance along that plane bears (information weighting, as the
+    frame's rotation), so a well-determined face barely moves. Relation ``"local-pair"``."""
+    done: set[int] = set()
+    for c in sorted(free, key=lambda c: -c.weight):
+        if id(c) in done:
+            continue
+        best, best_z = None, math.inf
+        for e in free:
+            if e is c or id(e) in done:
+                continue
+            ang, t = orthogonal_tol(c, e)
+            if ang <= t and ang / t < best_z and adjoin(c, e):
+                best, best_z = e, ang / t
+        if best is None:
+            continue
+        e = best
+        done.update((id(c), id(e)))
+        d1 = c.dir
+        d2 = e.dir if e.dir @ d1 >= 0 else -e.dir
+        u1, u2 = _unit_or_none(d2 - (d2 @ d1) * d1), _unit_or_none(d1 - (d1 @ d2) * d2)
+        if u1 is None or u2 is None:  # parallel, not a pair (cannot be within tolerance)
+            continue
+        v1, v2 = _sd(c.cov, u1) ** 2, _sd(e.cov, u2) ** 2
+        delta = math.asin(min(1.0, float(d1 @ d2)))  # how far from orthogonal (towards each other)
+        share = v1 / (v1 + v2) if v1 + v2 > 0 else 0.5
+        # rotate d1 away from d2 by share * delta and d2 away from d1 by the rest, in their plane
+        n1 = math.cos(share * delta) * d1 - math.sin(share * delta) * u1
+        n2 = math.cos((1 - share) * delta) * d2 - math.sin((1 - share) * delta) * u2
+        n2 = n2 - (n2 @ n1) * n1  # exact to round-off
+        c.dir, e.dir = n1, n2 / np.linalg.norm(n2)
+        c.relation = e.relation = "local-pair"
+
+
 def regularize(primitives: list[Primitive], points: np.ndarray, ids: np.ndarray, *,
                max_angle: float = MAX_ANGLE, min_angle: float = MIN_ANGLE, confidence: float = CONFIDENCE,
                max_rms_growth: float = MAX_RMS_GROWTH, close_gaps: bool = True, guard: str = "rms",
@@ -479,7 +544,9 @@ def regularize(primitives: list[Primitive], points: np.ndarray, ids: np.ndarray,
     0.0
     """
     ids = np.asarray(ids)
-    items = []
+    if guard not in ("rms", "noise"):
+        raise ValueError(f"guard must be 'rms' or 'noise', got {guard!r}")
+    own = []
     for k, p in enumerate(primitives):
         d = _direction(p)
         if d is None or p.source != "fit":
@@ -491,14 +558,18 @@ def regularize(primitives: list[Primitive], points: np.ndarray, ids: np.ndarray,
             pts = pts[p.distance(pts) <= p.max_residual * (1 + 1e-9) + 1e-12]
         if len(pts) < 3:
             continue
-        items.append(_Item(k, d, max(p.inliers, 1), direction_covariance(p, pts, max_angle=max_angle), pts,
-                           isinstance(p, Plane)))
-    if not items:
+        own.append((k, p, d, pts))
+    if not own:
         return list(primitives), []
-    if guard not in ("rms", "noise"):
-        raise ValueError(f"guard must be 'rms' or 'noise', got {guard!r}")
-    noise = _NoiseModel.estimate([(primitives[it.index], it.pts) for it in items], viewpoint) \
-        if guard == "noise" else None
+    noise = _NoiseModel.estimate([(p, pts) for _, p, _, pts in own], viewpoint) if guard == "noise" else None
+    items = []
+    for k, p, d, pts in own:
+        # under the noise guard a small face's direction is as uncertain as the scan's noise
+        # makes it, not as its own (overfitted) residuals claim: its tolerance widens to match
+        var = None if noise is None else noise.variance(p, pts)
+        items.append(_Item(k, d, max(p.inliers, 1),
+                           direction_covariance(p, pts, max_angle=max_angle, noise_var=var), pts,
+                           isinstance(p, Plane)))
 
     def accept(old: Primitive, new: Primitive, pts: np.ndarray) -> bool:
         """The guard: rms growth within the bound, or (``guard="noise"``) residuals
@@ -631,6 +702,11 @@ def regularize(primitives: list[Primitive], points: np.ndarray, ids: np.ndarray,
                 if e is not None:
                     t = np.cross(first.dir, c.dir)
                     e.dir = t if e.dir @ t >= 0 else -t
+        # 2b. local pairs: clusters the frame left out (a box standing a degree or two off
+        # square to its support, beyond the frame's tolerance) that are orthogonal to each
+        # other within their pair tolerance are made exactly orthogonal to each other
+        _local_pairs([c for c in clusters if c.relation in ("none", "parallel")], orthogonal_tol,
+                     lambda c, e: any(_adjoin(items[i].pts, items[j].pts) for i in c.members for j in e.members))
         # 3. snap, refit, guard
         out = list(primitives)
         snaps: dict[int, Snap] = {}
@@ -1396,6 +1472,39 @@ class _NoiseModel:
 
     def consistent(self, p: Primitive, pts: np.ndarray) -> bool:
         return noise_consistent(p, pts, self.sigma, self.viewpoint)
+
+    def variance(self, p: Primitive, pts: np.ndarray) -> float:
+        """The points' mean noise variance along the surface's normals (metres squared)."""
+        return self.sigma**2 * float(np.mean(_cos2(pts, _normals(p, pts), self.viewpoint)))
+
+
+def expected_rms(p: Primitive, pts: np.ndarray, sigma: float, viewpoint: np.ndarray | None = None) -> float:
+    """The rms a primitive's points have about the *true* surface's shape, its direction held
+    and its other parameters refitted, under a scanner's range noise ``sigma`` (metres):
+    ``sigma`` times the root mean squared incidence cosine (:func:`noise_consistent`'s noise
+    model), times ``sqrt((n - k) / n)`` for the ``k`` parameters refitted with the direction
+    held (a plane's offset; a cylinder's axis position and radius; a torus's centre and radii).
+
+    A least-squares fit of ``n`` points overfits its noise: its own rms is expected to be
+    ``sqrt((n - k - 2) / (n - k))`` of this (0.87 on a 9-point face), and scatters about it
+    by about ``1 / sqrt(2 n)``. So the rms growth a snap to the true direction costs a small
+    face is measured against this, not against the face's own rms (the benchmark's
+    "growth over the noise").
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from worldmodel.primitives import Plane
+    >>> pts = np.zeros((10, 3))
+    >>> round(expected_rms(Plane(id=0, normal=[0, 0, 1.0], offset=0.0), pts, sigma=0.002) * 1e3, 4)
+    1.8974
+    """
+    n = len(pts)
+    k = _FREE.get(p.type, 3)
+    if n <= k or sigma <= 0:
+        return 0.0
+    c2 = float(np.mean(_cos2(pts, _normals(p, pts), viewpoint)))
+    return float(sigma * math.sqrt(c2 * (n - k) / n))
 
 
 def noise_consistent(p: Primitive, pts: np.ndarray, sigma: float, viewpoint: np.ndarray | None = None,
