@@ -3,6 +3,7 @@
 import math
 
 import numpy as np
+import pytest
 from seeding import sweep
 
 from fixtures.scenes import load_scene
@@ -434,3 +435,149 @@ def test_the_noise_guard_snaps_a_tiny_post_face_exactly_and_keeps_a_true_tilt():
         sigma = _NoiseModel.estimate(list(zip(prims, pts)), None).sigma
         assert not noise_consistent(prims[4], post, sigma)
     assert abs(_angle(out[3].normal, out[0].normal) - 2.5) < 0.05
+
+
+def _leaning_box_scene(rng):
+    """A floor and a wall (the frame), a box leaning 4 degrees on a wedge (its two visible
+    faces truly orthogonal to each other, each 2.8 degrees off orthogonal to the floor: beyond
+    the frame's 1-degree tolerance), and, 4 m away, a larger plane truly orthogonal to the
+    box's first face (45 degrees to the floor) that touches neither face."""
+    from scipy.spatial.transform import Rotation
+
+    def patch(n, center, u, v, hu, hv, normal, noise):
+        return (center + np.outer(rng.uniform(-hu, hu, n), u) + np.outer(rng.uniform(-hv, hv, n), v)
+                + np.outer(rng.normal(0, noise, n), normal))
+
+    x, y, z = np.eye(3)
+    rot = (Rotation.from_rotvec(math.radians(20) * z)
+           * Rotation.from_rotvec(math.radians(4.0) * np.array([1, -1, 0]) / math.sqrt(2))).as_matrix()
+    bx, by, bz = rot.T
+    c = np.array([0.2, 0.1, 0.15])
+    nd = (by + bz) / np.linalg.norm(by + bz)
+    pts = [patch(3000, np.zeros(3), x, y, 1.5, 1.5, z, 0.002),  # floor
+           patch(300, c - 0.1 * bx, by, bz, 0.1, 0.1, bx, 0.001),  # the box's faces
+           patch(300, c - 0.1 * by, bx, bz, 0.1, 0.1, by, 0.001),
+           patch(900, np.array([-3.0, 3.0, 1.0]), bx, np.cross(nd, bx), 0.3, 0.3, nd, 0.001),  # far
+           patch(1500, np.array([0, 1.5, 0.75]), x, z, 1.5, 0.75, y, 0.002)]  # wall
+    return pts, [z, bx, by, nd, y]
+
+
+def test_a_box_leaning_off_square_has_its_faces_made_exactly_orthogonal_to_each_other():
+    # seeds 0-9 (and sweeps 1-4): the box's faces are 0.013-0.13 deg off orthogonal to each
+    # other before, < 1e-15 after ("local-pair"); neither turns towards the floor (they are
+    # 2.8 deg off its frame). Each face's error from the truth after is at most 0.006 deg
+    # above the worse of the two before (the information-weighted split; bound 0.02), its rms
+    # grows <= 0.2 % (bound 1 %). The far plane, orthogonal to the first face within 0.14 deg
+    # but touching neither face, is no partner: it stays as fitted.
+    rng = np.random.default_rng(sweep(31))
+    pts, truth = _leaning_box_scene(rng)
+    prims = [_ls_plane(k, p) for k, p in enumerate(pts)]
+    ids = np.repeat(np.arange(len(pts)), [len(p) for p in pts])
+    out, snaps = regularize(prims, np.vstack(pts), ids)
+    by_id = {s.id: s for s in snaps}
+    assert by_id[1].relation == by_id[2].relation == "local-pair"
+    assert by_id[1].tolerance_deg >= 1.0
+    assert abs(float(out[1].normal @ out[2].normal)) < 1e-12
+    before = max(_angle(prims[k].normal, truth[k]) for k in (1, 2))
+    assert max(_angle(out[k].normal, truth[k]) for k in (1, 2)) <= before + 0.02
+    for k in (1, 2):
+        assert abs(_angle(out[k].normal, truth[0]) - 90) > 2.0  # still leaning
+        assert out[k].rms <= 1.01 * prims[k].rms
+    assert by_id[3].relation == "none" and _angle(out[3].normal, prims[3].normal) < 1e-5
+
+
+def test_the_noise_floor_makes_a_small_faces_tolerance_cover_its_true_normal():
+    # 400 patches of 9 points (10 cm square, 2 mm noise): the fit's own residuals underrate
+    # its noise (6 degrees of freedom, and overfitted), so its true normal lies within 3 of
+    # its own standard deviations on only 92-94 % of them (seeds 0-4; bound 96 %); with the
+    # scan's noise variance as the floor (guard="noise" passes it) on 99-100 % (bound 98 %),
+    # and the floor never shrinks the covariance.
+    from worldmodel.fit.regularize import direction_covariance
+
+    rng = np.random.default_rng(sweep(37))
+    sigma, z, trials = 0.002, np.array([0, 0, 1.0]), 400
+    covered = {None: 0, sigma**2: 0}
+    for _ in range(trials):
+        p = _patch(rng, 9, 0.05, sigma)
+        fit = _ls_plane(0, p)
+        n = fit.normal if fit.normal @ z > 0 else -fit.normal
+        u = (z - n) - ((z - n) @ n) * n
+        u = u / np.linalg.norm(u)
+        sd = {}
+        for var in covered:
+            c = direction_covariance(fit, p, noise_var=var, max_angle=90)
+            sd[var] = math.sqrt(float(u @ c @ u))
+            covered[var] += math.acos(min(1.0, float(n @ z))) <= 3 * sd[var]
+        assert sd[sigma**2] >= sd[None] * (1 - 1e-12)
+    assert covered[None] <= 0.96 * trials and covered[sigma**2] >= 0.98 * trials, covered
+
+
+@pytest.mark.slow
+def test_the_noise_guard_from_build_model_makes_the_rack_with_elbows_exact():
+    # build_model(..., regularize_guard="noise") (worldmodel fit --regularize-guard noise) on
+    # pipe_rack_elbows, labels, scanner seed 0 (benchmarks/regularize.py --guard noise, seeds
+    # 0-2): every plane/axis pair the truth makes parallel or orthogonal is within 2e-6 deg
+    # after (1.2-3.5 deg before; criterion 0.05 deg), where the default rms guard leaves
+    # 1.38 deg on seed 0. A primitive of >= 100 points grows its rms by <= 3.5 % (bound 10 %);
+    # a smaller one by <= 7.1 % over the larger of its own rms and the noise's expected rms
+    # (bound 15 %).
+    from worldmodel.build import build_model_with_labels
+    from worldmodel.fit.regularize import _NoiseModel, expected_rms
+
+    sim = load_scene("pipe_rack_elbows", 0)
+    truth = {s.id: s for s in sim.surfaces}
+    after, ids = build_model_with_labels(sim.scan, sim.labels, cover=False, boxes=False, regularize_guard="noise")
+    snaps = after.stats["regularization"]
+    dirs = {p.id: p.normal if isinstance(p, Plane) else p.axis for p in after.primitives
+            if p.type in ("plane", "cylinder") and p.id in truth and truth[p.id].type == p.type}
+    tdir = {k: truth[k].normal if truth[k].type == "plane" else truth[k].axis for k in dirs}
+    worst, pairs = 0.0, 0
+    keys = sorted(dirs)
+    for i, a in enumerate(keys):
+        for b in keys[i + 1:]:
+            ct = abs(float(tdir[a] @ tdir[b]))
+            if ct > 1 - 1e-12 or ct < 1e-12:
+                pairs += 1
+                worst = max(worst, abs(_angle(dirs[a], dirs[b]) - (0.0 if ct > 0.5 else 90.0)))
+    assert pairs > 100 and worst < 1e-4, (pairs, worst)
+    own = {}
+    for p in after.primitives:
+        q = sim.scan.points[ids == p.id]
+        own[p.id] = q[p.distance(q) <= p.max_residual * (1 + 1e-9) + 1e-12] if p.max_residual else q
+    vp = sim.scan.viewpoint[:3]
+    planes = [(p, own[p.id]) for p in after.primitives if p.type == "plane"]
+    sigma = _NoiseModel.estimate(planes, vp).sigma
+    for p in after.primitives:
+        s = snaps.get(str(p.id))
+        if s is None or not s["rms_before"]:
+            continue
+        if len(own[p.id]) >= 100:
+            assert p.rms <= 1.10 * s["rms_before"], p.id
+        else:
+            assert p.rms <= 1.15 * max(s["rms_before"], expected_rms(p, own[p.id], sigma, vp)), p.id
+
+
+def test_worldmodel_fit_takes_the_regularize_guard(tmp_path):
+    # the CLI reaches the guard: a floor and a wall fitted under --regularize-guard noise come
+    # out exactly orthogonal (as under the default guard: both are large), and a guard that
+    # does not exist is a usage error (exit 2)
+    import json
+
+    from worldmodel.cli import main
+
+    u, v = np.meshgrid(np.linspace(0, 1, 40), np.linspace(0, 1, 40))
+    rng = np.random.default_rng(sweep(41))
+    floor = np.dstack([u, v, 0.002 * rng.standard_normal(u.shape)]).reshape(-1, 3)
+    wall = np.dstack([0.002 * rng.standard_normal(u.shape) - 0.01, u, v + 0.01]).reshape(-1, 3)
+    np.save(tmp_path / "room.npy", np.vstack([floor, wall]) + [2.0, 2.0, 0.5])
+    labels = np.repeat([0, 1], len(floor))
+    np.save(tmp_path / "labels.npy", labels)
+    out = tmp_path / "room.json"
+    assert main(["--quiet", "fit", str(tmp_path / "room.npy"), "-o", str(out), "--labels",
+                 str(tmp_path / "labels.npy"), "--no-raw-mesh", "--regularize-guard", "noise"]) == 0
+    model = json.loads(out.read_text())
+    planes = [p for p in model["primitives"] if p["type"] == "plane"]
+    assert len(planes) == 2 and abs(float(np.dot(planes[0]["normal"], planes[1]["normal"]))) < 1e-12
+    with pytest.raises(SystemExit) as e:
+        main(["--quiet", "fit", str(tmp_path / "room.npy"), "-o", str(out), "--regularize-guard", "loose"])
+    assert e.value.code == 2

@@ -463,13 +463,13 @@ def _local_pairs(free: list[_Cluster], orthogonal_tol, adjoin) -> None:
     for c in sorted(free, key=lambda c: -c.weight):
         if id(c) in done:
             continue
-        best, best_z = None, math.inf
+        best, best_z, best_t = None, math.inf, 0.0
         for e in free:
             if e is c or id(e) in done:
                 continue
             ang, t = orthogonal_tol(c, e)
             if ang <= t and ang / t < best_z and adjoin(c, e):
-                best, best_z = e, ang / t
+                best, best_z, best_t = e, ang / t, t
         if best is None:
             continue
         e = best
@@ -488,6 +488,7 @@ def _local_pairs(free: list[_Cluster], orthogonal_tol, adjoin) -> None:
         n2 = n2 - (n2 @ n1) * n1  # exact to round-off
         c.dir, e.dir = n1, n2 / np.linalg.norm(n2)
         c.relation = e.relation = "local-pair"
+        c.frame_tol = e.frame_tol = best_t  # the tolerance the pair joined at
 
 
 def regularize(primitives: list[Primitive], points: np.ndarray, ids: np.ndarray, *,
