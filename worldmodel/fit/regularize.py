@@ -19,7 +19,10 @@ Shape_regularization does the plane half of this; here axes join the same frame)
    it within their pair tolerance are made exactly orthogonal; the heaviest pair of those
    orthogonal to each other are the second and third axes, and the frame's rotation is
    fitted to all three axes' mean directions in their covariances; the remaining
-   orthogonal clusters pair up the same way (a box turned on the floor).
+   orthogonal clusters pair up the same way (a box turned on the floor). Clusters left
+   outside the frame (a box standing a degree or two off square to the table, beyond the
+   frame's tolerance) whose faces adjoin and are orthogonal to each other within their pair
+   tolerance are made exactly orthogonal to each other (``"local-pair"``).
 4. **Snap and refit**: every member takes its cluster's direction; a plane refits its offset
    (the mean of its inliers along the normal), planes of one direction whose offsets agree
    within 3 rms share one (coplanar); a cylinder refits its axis position and radius with
@@ -31,7 +34,9 @@ Shape_regularization does the plane half of this; here axes join the same frame)
    without it: first it stands alone (it may still join the frame as an axis of its own),
    and if refused again it keeps its own fit. ``guard="noise"`` also accepts a snap whose
    residuals the scan's range noise explains (:func:`noise_consistent`, a chi-square test:
-   a fit of a few points overfits its noise by more than 10 %).
+   a fit of a few points overfits its noise by more than 10 %); under it the directions'
+   covariances take the scan's noise variance as the floor of their residual variance (a
+   small face's own residuals underrate its noise, and its tolerance with them).
 6. **Coaxial**: parallel cylinders that are one pipe (radii and axis lines within
    ``CONFIDENCE`` standard deviations of their circle fits, bounded by
    :data:`MIN_COAXIAL`/:data:`MAX_COAXIAL` of the radius) share one exact axis line and
