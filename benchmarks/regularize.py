@@ -13,7 +13,10 @@ room corner's gap (the distance of the three fitted walls' and floor's common po
 the true corner). Box primitives (assembled from the regularised faces afterwards) are
 reported apart. Per plane in a pair left inexact, the rms it would have at its *true*
 direction (offset refitted) over its own fit's: above 1.1, no snap honouring the 10 % guard
-can make its pairs exact.
+can make its pairs exact. ``--guard noise`` builds as ``worldmodel fit --regularize-guard
+noise``; every row also gives the growth over the noise (:func:`growth_over_noise`: a
+snapped primitive's rms over the larger of its own fit's and the noise's expected rms) and
+the largest growth of a primitive of at least 100 points.
 
 ``--auto``: the same scenes segmented automatically (no labels; one segmentation,
 regularised after): each fitted primitive stands for the true surface holding most of its
@@ -23,7 +26,8 @@ inliers (at least half, same type; the larger of two claiming one surface).
 segmented automatically; without ground-truth directions, per object (mOSD label // 10,
 the table being object 0) the planes holding mostly its points, and the angles of every
 pair of those planes and of each with the table, before and after, as their deviation from
-the nearest of 0 and 90 degrees; and the rms growth.
+the nearest of 0 and 90 degrees; and the rms growth. Per pair left inexact, what squaring it
+would cost (:func:`square_cost`: the cheaper face turned the least way, its rms growth).
 """
 
 from __future__ import annotations
