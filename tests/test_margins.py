@@ -9,7 +9,7 @@ from worldmodel.errors import InputError
 from worldmodel.fit import fit_segment_with_inliers
 from worldmodel.fit.margins import CONFIDENCE, SHARE, beyond_solid, certified_margin, off_surface, solid_margin, tolerance_rank
 from worldmodel.pieces import model_pieces
-from worldmodel.primitives import Box, Sphere
+from worldmodel.primitives import PLANE_DEPTH, Box, Sphere
 
 
 def _surface(kind: str, n: int, rng: np.random.Generator) -> np.ndarray:
@@ -129,7 +129,7 @@ def test_one_sided_margin_holds_on_held_back_points_and_is_tighter(kind, seed):
     # the same by hand: the slab 1 cm deep behind the plane, the cylinder's solid, inflated
     if kind == "plane":
         s = held @ prim.normal - prim.offset
-        inside = (s <= m) & (s >= -0.01 - m)
+        inside = (s <= m) & (s >= -PLANE_DEPTH - m)
     else:
         rel = held - prim.center
         inside = np.linalg.norm(rel - np.outer(rel @ prim.axis, prim.axis), axis=1) <= prim.radius + m
@@ -140,9 +140,10 @@ def test_plane_behind_margin_counts_only_beyond_the_prism():
     from worldmodel.primitives import Plane
 
     plane = Plane(id=0, normal=[0, 0, 1], offset=0.0)
-    z = np.array([0.003, -0.004, -0.0099, -0.016])
+    z = np.array([0.003, -0.002, -PLANE_DEPTH + 1e-4, -PLANE_DEPTH - 0.006])
     d = beyond_solid(plane, np.column_stack([np.zeros(4), np.zeros(4), z]))
-    assert d == pytest.approx([0.003, 0.0, 0.0, 0.006])  # the prism is 1 cm deep behind
+    assert d == pytest.approx([0.003, 0.0, 0.0, 0.006])  # the prism is PLANE_DEPTH deep behind
+    assert beyond_solid(plane, np.array([[0, 0, -0.016]]), plane_thickness=0.01) == pytest.approx([0.006])
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])

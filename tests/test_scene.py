@@ -18,6 +18,7 @@ from worldmodel.errors import InputError
 from worldmodel.pieces import model_pieces
 from worldmodel.polygon import convex_polygon_pieces
 from worldmodel.primitives import (
+    PLANE_DEPTH,
     Box,
     Cone,
     Convex,
@@ -65,7 +66,7 @@ def _cases():
     frame = orthonormal_frame(nrm)
     square = np.array([[-0.3, -0.3], [0.3, -0.3], [0.3, 0.3], [-0.3, 0.3]])
     plane = Plane(normal=nrm, offset=0.05, polygon=nrm * 0.05 + square @ frame[:, :2].T)
-    t = 0.01
+    t = PLANE_DEPTH
 
     def plane_sd(p):
         h = p @ nrm - 0.05
@@ -173,8 +174,8 @@ def test_nonconvex_polygon_is_split_into_convex_pieces():
     plane = Plane(normal=[0, 0, 1], offset=0.0, polygon=poly3)
     scene = model_scene([plane])
     robot = _probe()
-    assert scene.collide(robot, [0.5, 1.5, -0.005])
-    assert not scene.collide(robot, [1.5, 1.5, -0.005])  # the notch of the L
+    assert scene.collide(robot, [0.5, 1.5, -PLANE_DEPTH / 2])
+    assert not scene.collide(robot, [1.5, 1.5, -PLANE_DEPTH / 2])  # the notch of the L
     assert convex_polygon_pieces(np.array([[0, 0], [1, 1], [2, 2.0]])) == []
 
 

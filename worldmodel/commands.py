@@ -19,6 +19,7 @@ from pathlib import Path
 
 from .cliargs import SCAN_FORMATS, add_units, vec3
 from .errors import FitError, InputError
+from .primitives import PLANE_DEPTH
 from .fitfile import FitOptions
 
 # ---- fit ------------------------------------------------------------------------------
@@ -244,8 +245,9 @@ def _register_export(sub) -> None:
     g.add_argument("--margin", type=float, default=None, metavar="K",
                    help="inflate each primitive by K x its rms (default: the collision checks' default)")
     g.add_argument("--no-margin", action="store_true", help="the bare fitted surfaces, no inflation")
-    s.add_argument("--plane-thickness", type=float, default=0.01, metavar="M",
-                   help="thickness of the slab behind each bounded plane, m (default 0.01)")
+    s.add_argument("--plane-thickness", type=float, default=PLANE_DEPTH, metavar="M",
+                   help=f"thickness of the slab behind each bounded plane, m (default {PLANE_DEPTH:g}, the "
+                        "collision checks' and the certified margins')")
     s.add_argument("--up", type=vec3, default=[0.0, 0.0, 1.0], metavar="X,Y,Z",
                    help="the scan frame's up direction; glTF's root turns it onto +Y (default 0,0,1)")
     s.add_argument("--check", action="store_true", help="read MODEL as a MoveIt .scene file strictly and summarise it")

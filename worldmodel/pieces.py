@@ -16,7 +16,8 @@ import numpy as np
 
 from .errors import InputError
 from .polygon import convex_polygon_pieces, fill_notches
-from .primitives import Box, Cone, Convex, Cylinder, Ellipsoid, Plane, Primitive, Quadric, Sphere, Torus, orthonormal_frame
+from .primitives import (PLANE_DEPTH, Box, Cone, Convex, Cylinder, Ellipsoid, Plane, Primitive, Quadric, Sphere, Torus,
+                         orthonormal_frame)
 
 __all__ = ["CONE_SECTIONS", "TORUS_SECTIONS", "TORUS_SECTOR", "Piece", "cached_model_pieces", "clipped_solid",
            "hull_mesh", "icosahedron_vertices", "model_pieces", "piece_solid_vertices", "pieces_from_arrays",
@@ -85,7 +86,7 @@ def plane_frame(plane: Plane) -> tuple[np.ndarray, np.ndarray]:
     return plane.normal * plane.offset, r
 
 
-def model_pieces(model_or_primitives: Any, margin: float | None = None, plane_thickness: float = 0.01,
+def model_pieces(model_or_primitives: Any, margin: float | None = None, plane_thickness: float = PLANE_DEPTH,
                  quadric_sections: int | None = None, *, margin_metres: float | None = None,
                  residual: bool = True) -> list[Piece]:
     """Decompose a world model into :class:`Piece` solids.
@@ -435,7 +436,7 @@ _PIECE_CODE = ("worldmodel.pieces", "worldmodel.primitives", "worldmodel.polygon
 _PIECE_LIBRARIES = ("numpy", "scipy", "trimesh")
 
 
-def cached_model_pieces(model_or_primitives: Any, margin: float | None = None, plane_thickness: float = 0.01,
+def cached_model_pieces(model_or_primitives: Any, margin: float | None = None, plane_thickness: float = PLANE_DEPTH,
                         quadric_sections: int | None = None, *, margin_metres: float | None = None,
                         residual: bool = True) -> list[Piece]:
     """:func:`model_pieces`, through the on-disk cache (:mod:`worldmodel.cache`).

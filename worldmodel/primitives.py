@@ -29,6 +29,15 @@ SOURCES: tuple[str, ...] = ("fit", "residual")
 
 # Display resolution: the seed paper shows its cylinder with a few tens of faces.
 DEFAULT_SECTIONS = 32
+#: Depth (metres) of a plane's solid behind its surface, on the side the sensor did not see:
+#: every consumer (collision scenes, the compiled checker, exports, the certified margins)
+#: models a bounded plane as its extent polygon times this slab, inflated by the margin. It
+#: only has to be a volume: motion checks move no robot point by more than the robot's
+#: smallest radius between checked states, so no robot crosses even a thin slab unseen;
+#: inliers deeper behind the surface count in the plane's certified margin. Space behind a
+#: seen surface is unknown, and 4 mm instead of 1 cm left 2-3 points fewer of the near
+#: queries over-conservative on the mug and learn0 (README, "Safety of the model").
+PLANE_DEPTH = 0.004
 #: Faces of the display mesh of a sphere or an ellipsoid (an icosphere subdivided twice).
 ICOSPHERE_TRIANGLES = 320
 

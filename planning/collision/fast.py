@@ -62,6 +62,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from worldmodel.pieces import Piece, cached_model_pieces, model_pieces, piece_solid_vertices
+from worldmodel.primitives import PLANE_DEPTH
 
 from ..kernels import (
     BIG,
@@ -328,7 +329,7 @@ class FastChecker:
         Size of the representation, as for :class:`~planning.collision.scene.CollisionScene`.
     """
 
-    def __init__(self, model: WorldModel | Sequence[Primitive], margin: float | None = None, plane_thickness: float = 0.01,
+    def __init__(self, model: WorldModel | Sequence[Primitive], margin: float | None = None, plane_thickness: float = PLANE_DEPTH,
                  cover: str = "spheres", quadric_sections: int | None = None, *,
                  margin_metres: float | None = None, residual: bool = True, cache: bool = False) -> None:
         if cover not in _COVERS:

@@ -31,6 +31,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from worldmodel.pieces import cached_model_pieces, model_pieces
+from worldmodel.primitives import PLANE_DEPTH
 
 from ..kernels import (
     S_P_LINKS,
@@ -478,7 +479,7 @@ class CollisionScene:
         return True, len(states)
 
 
-def model_scene(model: WorldModel | Sequence[Primitive], margin: float | None = None, plane_thickness: float = 0.01,
+def model_scene(model: WorldModel | Sequence[Primitive], margin: float | None = None, plane_thickness: float = PLANE_DEPTH,
                 quadric_sections: int | None = None, *, margin_metres: float | None = None,
                 residual: bool = True, cache: bool = False) -> CollisionScene:
     """The world model as FCL geometry, one object per convex piece, in one manager.

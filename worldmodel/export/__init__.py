@@ -35,6 +35,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
+from ..primitives import PLANE_DEPTH
 
 __all__ = ["FORMATS", "SUFFIXES", "ExportResult", "export", "format_for_path"]
 
@@ -161,7 +162,7 @@ def output_folder(path: str | os.PathLike) -> Iterator[OutputFolder]:
 
 
 def export(model: Any, path: str | os.PathLike, format: str | None = None, *, margin: float | None = None,
-           plane_thickness: float = 0.01, up: Any = (0.0, 0.0, 1.0)) -> ExportResult:
+           plane_thickness: float = PLANE_DEPTH, up: Any = (0.0, 0.0, 1.0)) -> ExportResult:
     """Write a world model as a file another tool loads.
 
     Parameters

@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
+from ..primitives import PLANE_DEPTH
 from ..pieces import Piece, hull_mesh, icosahedron_vertices, model_pieces, piece_solid_vertices, vertex_normals
 
 __all__ = ["PRIMITIVE_COLORS", "RESIDUAL_COLOR", "Solid", "export_solids", "fmt", "halfspace_box",
@@ -112,7 +113,7 @@ class Solid:
         return t
 
 
-def export_solids(model: Any, margin: float | None = None, plane_thickness: float = 0.01) -> list[Solid]:
+def export_solids(model: Any, margin: float | None = None, plane_thickness: float = PLANE_DEPTH) -> list[Solid]:
     """The solids of a world model, as every exporter writes them.
 
     Parameters

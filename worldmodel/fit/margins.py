@@ -28,6 +28,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..primitives import PLANE_DEPTH
+
 __all__ = ["CONFIDENCE", "MAX_OFF_SURFACE_SHARE", "OFF_SURFACE_SIGMAS", "SHARE", "beyond_solid", "certified_margin",
            "off_surface", "solid_margin", "tolerance_rank"]
 
@@ -92,7 +94,7 @@ def certified_margin(distances: np.ndarray, share: float = SHARE, confidence: fl
     return float(np.partition(d, r - 1)[r - 1])
 
 
-def beyond_solid(prim, points: np.ndarray, plane_thickness: float = 0.01) -> np.ndarray:
+def beyond_solid(prim, points: np.ndarray, plane_thickness: float = PLANE_DEPTH) -> np.ndarray:
     """(N,) distance (metres, >= 0) of each point beyond the primitive's unbounded solid
     along its surface normal: 0 inside it.
 
@@ -107,9 +109,9 @@ def beyond_solid(prim, points: np.ndarray, plane_thickness: float = 0.01) -> np.
     Examples
     --------
     >>> from worldmodel.primitives import Plane
-    >>> beyond_solid(Plane(id=0, normal=[0, 0, 1], offset=0.0), np.array([[0, 0, 0.002], [0, 0, -0.005],
+    >>> beyond_solid(Plane(id=0, normal=[0, 0, 1], offset=0.0), np.array([[0, 0, 0.002], [0, 0, -0.003],
     ...              [0, 0, -0.013]])).round(4).tolist()
-    [0.002, 0.0, 0.003]
+    [0.002, 0.0, 0.009]
     """
     from ..primitives import Box, Cylinder, Ellipsoid, Plane, Sphere, Torus, ellipsoid_signed_distance
 
@@ -129,7 +131,7 @@ def beyond_solid(prim, points: np.ndarray, plane_thickness: float = 0.01) -> np.
 
 
 def solid_margin(prim, points: np.ndarray, share: float = SHARE, confidence: float = CONFIDENCE,
-                 plane_thickness: float = 0.01) -> float:
+                 plane_thickness: float = PLANE_DEPTH) -> float:
     """Margin (metres) that puts ``share`` of a primitive's points in its inflated solid.
 
     The certified order statistic (:func:`certified_margin`) of the points' distances
