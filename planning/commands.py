@@ -113,6 +113,9 @@ def _cmd_plan(args: argparse.Namespace) -> int:
 
 
 def _plan(args: argparse.Namespace) -> int:
+    from worldmodel.lightblas import preload_cython_blas
+
+    preload_cython_blas()  # before numba's first kernel: it need not import all of scipy.linalg
     from planning.pathio import path_dict, write_path
     from planning.planner import plan, set_ompl_log
     from planning.robots import make_robot
