@@ -113,8 +113,9 @@ def _cmd_plan(args: argparse.Namespace) -> int:
 
 
 def _plan(args: argparse.Namespace) -> int:
-    from worldmodel.lightblas import preload_cython_blas
+    from worldmodel.lightimports import defer_numpy_extras, preload_cython_blas
 
+    defer_numpy_extras()
     preload_cython_blas()  # before numba's first kernel: it need not import all of scipy.linalg
     from planning.pathio import path_dict, write_path
     from planning.planner import plan, set_ompl_log

@@ -61,6 +61,9 @@ def fit_file(scan_path: str | os.PathLike, output: str | os.PathLike, options: F
     >>> [p.type for p in model.primitives], (d / "floor.json").exists()
     (['plane'], True)
     """
+    from .lightimports import defer_numpy_extras
+
+    defer_numpy_extras()  # scipy's namespace clone would import numpy.f2py, numpy.testing ... (0.1-0.15 s)
     from .build import build_model_with_labels
     from .io import load_labels
     from .units import load_scan_in_metres

@@ -1,0 +1,199 @@
+"""Imports that a short command pays for and never uses, avoided without changing a result.
+
+Two of them, each a fifth or so of a warm command's CPU time:
+
+- **numba's BLAS check.** Numba's CPU target, when it initialises (the first compiled
+  kernel a process loads), imports ``numba.np.arraymath``, which checks that BLAS is
+  available by importing ``scipy.linalg.cython_blas``. Python imports a module's parent
+  packages first, so that one line imports all of ``scipy.linalg``, with it scipy's
+  array-API layer, and through that layer's clone of the numpy namespace ``numpy.f2py``,
+  ``numpy.testing`` and ``numpy.ma``: about 0.15-0.2 s of CPU, a fifth of a warm
+  ``worldmodel plan``, for a table of function pointers that the plan's kernels never call
+  (they use no BLAS or LAPACK). :func:`preload_cython_blas` loads the extension module
+  ``scipy.linalg.cython_blas`` (a Cython module of C function pointers that imports
+  nothing) straight from its file under its own name, so numba's check finds it in
+  :data:`sys.modules` and only the small top-level ``scipy`` package is imported. Numba
+  gets the very module object it would have imported, and a later ``import scipy.linalg``
+  (for example by ``scipy.spatial``) imports the real package as usual; a one-shot import
+  hook then attaches the preloaded module to it as the ``cython_blas`` attribute, as a
+  normal submodule import would have.
+- **numpy's tool subpackages.** Any of ``scipy.linalg``, ``scipy.spatial`` or
+  ``scipy.ndimage`` imports scipy's array-API layer, which clones the numpy namespace with
+  ``hasattr(numpy, name)`` for every name numpy lists, and so imports numpy's lazily loaded
+  ``numpy.f2py`` (the Fortran wrapper generator), ``numpy.testing``, ``numpy.ma`` and
+  ``numpy.polynomial``: 0.1-0.15 s of CPU (0.2-0.3 s of wall time) of every ``worldmodel
+  fit``, for modules a fit never calls. :func:`defer_numpy_extras` puts a placeholder
+  module for each of them in :data:`sys.modules` (and as numpy's attribute); the first
+  attribute anyone reads from a placeholder imports the real module (under a lock, so two
+  threads import it once) and the placeholder forwards to it from then on.
+
+When anything is unusual (the module already imported, SciPy's or numpy's layout not the
+expected one, a loading error) the functions do nothing and the imports happen as before.
+"""
+
+from __future__ import annotations
+
+import importlib.abc
+import importlib.machinery
+import importlib.util
+import sys
+import threading
+import types
+from pathlib import Path
+
+__all__ = ["defer_numpy_extras", "preload_cython_blas"]
+
+#: numpy's lazily imported subpackages that scipy's namespace clone imports and nothing of
+#: ours uses (``numpy.random``, ``linalg``, ``fft`` are needed anyway).
+NUMPY_EXTRAS = ("numpy.f2py", "numpy.testing", "numpy.ma", "numpy.polynomial")
+
+_PACKAGE = "scipy.linalg"
+_NAME = "cython_blas"
+
+
+class _AttachOnImport(importlib.abc.MetaPathFinder):
+    """Finder that, when ``scipy.linalg`` is imported for real, sets the preloaded
+    submodule as its attribute once the package has run, then removes itself."""
+
+    def __init__(self, child: str, module) -> None:
+        self.child, self.module = child, module
+
+    def find_spec(self, name, path=None, target=None):
+        if name != _PACKAGE:
+            return None
+        sys.meta_path.remove(self)  # one shot; the real finders locate the package
+        spec = importlib.machinery.PathFinder.find_spec(name, path)
+        if spec is None or spec.loader is None or not hasattr(spec.loader, "exec_module"):
+            return spec
+        spec.loader = _AttachingLoader(spec.loader, self.child, self.module)
+        return spec
+
+
+class _AttachingLoader(importlib.abc.Loader):
+    """The package's own loader, plus setting the preloaded child after it ran."""
+
+    def __init__(self, loader, child: str, module) -> None:
+        self.loader, self.child, self.module = loader, child, module
+
+    def create_module(self, spec):
+        return self.loader.create_module(spec)
+
+    def exec_module(self, module) -> None:
+        self.loader.exec_module(module)
+        if not hasattr(module, self.child):
+            setattr(module, self.child, self.module)
+
+    def __getattr__(self, name):  # get_code, get_source, is_package ... of the real loader
+        return getattr(self.loader, name)
+
+
+def preload_cython_blas() -> bool:
+    """Load ``scipy.linalg.cython_blas`` without importing the ``scipy.linalg`` package.
+
+    Call it before the first numba kernel of the process is loaded. Returns True if the
+    module was preloaded, False if nothing was done (already imported, or SciPy's layout
+    not the expected one: numba then imports the package itself, as without this call).
+
+    Examples
+    --------
+    >>> import sys
+    >>> preload_cython_blas() or "scipy.linalg.cython_blas" in sys.modules
+    True
+    """
+    full = f"{_PACKAGE}.{_NAME}"
+    if full in sys.modules or _PACKAGE in sys.modules:
+        return False
+    try:
+        import scipy  # the top-level package: small (its subpackages load lazily)
+
+        folder = Path(scipy.__file__).parent / "linalg"
+        finder = importlib.machinery.FileFinder(
+            str(folder), (importlib.machinery.ExtensionFileLoader, importlib.machinery.EXTENSION_SUFFIXES))
+        spec = finder.find_spec(full)
+        if spec is None or not isinstance(spec.loader, importlib.machinery.ExtensionFileLoader):
+            return False
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[full] = module
+        try:
+            spec.loader.exec_module(module)
+        except BaseException:
+            del sys.modules[full]
+            raise
+    except Exception:  # noqa: BLE001 - any surprise: leave the import to numba, as before
+        return False
+    sys.meta_path.insert(0, _AttachOnImport(_NAME, module))
+    return True
+
+
+_load_lock = threading.RLock()
+
+
+class _Deferred(types.ModuleType):
+    """Placeholder of a module not imported yet: reading any attribute that the
+    placeholder does not carry itself (its name, spec) imports the real module, which from
+    then on is in :data:`sys.modules` and the parent's attribute, and forwards to it."""
+
+    def __getattr__(self, attr: str):
+        return getattr(_real(self), attr)
+
+    def __dir__(self):
+        return dir(_real(self))
+
+
+def _real(placeholder: _Deferred) -> types.ModuleType:
+    d = placeholder.__dict__
+    with _load_lock:
+        if "_deferred_real" not in d:
+            name = d["__name__"]
+            parent, _, child = name.rpartition(".")
+            if sys.modules.get(name) is placeholder:
+                del sys.modules[name]
+            if getattr(sys.modules.get(parent), child, None) is placeholder:
+                delattr(sys.modules[parent], child)
+            try:
+                d["_deferred_real"] = importlib.import_module(name)
+            except BaseException:
+                sys.modules.setdefault(name, placeholder)  # as it was: the next access retries
+                raise
+    return d["_deferred_real"]
+
+
+def defer_numpy_extras(names: tuple[str, ...] = NUMPY_EXTRAS) -> list[str]:
+    """Let ``names`` (numpy subpackages) be imported when first used, not when listed.
+
+    Call it before scipy's subpackages are imported. Returns the names deferred (those not
+    imported yet and found). A deferred module behaves as the module itself for every
+    attribute, ``from ... import`` and submodule import; only ``sys.modules[name]`` (and
+    ``numpy.<name>``) is the placeholder until the first use.
+
+    Examples
+    --------
+    >>> import sys
+    >>> deferred = defer_numpy_extras(("numpy.polynomial",))
+    >>> import numpy
+    >>> numpy.polynomial.Polynomial([1, 2])(3.0)  # the first use imports it
+    np.float64(7.0)
+    >>> "numpy.polynomial.polynomial" in sys.modules
+    True
+    """
+    import numpy
+
+    done = []
+    for name in names:
+        parent, _, child = name.rpartition(".")
+        if parent != "numpy" or name in sys.modules or child in numpy.__dict__:
+            continue
+        try:
+            spec = importlib.util.find_spec(name)
+        except (ImportError, ValueError):
+            continue
+        if spec is None:
+            continue
+        placeholder = _Deferred(name)
+        placeholder.__spec__ = spec
+        placeholder.__file__ = spec.origin
+        placeholder.__package__ = name if spec.submodule_search_locations is not None else parent
+        sys.modules[name] = placeholder
+        setattr(numpy, child, placeholder)
+        done.append(name)
+    return done
