@@ -5,7 +5,7 @@ refused."""
 import numpy as np
 import pytest
 
-from worldmodel.fit.boxes import assemble_boxes, seen_through
+from worldmodel.fit.boxes import SEE_THROUGH_RAYS, assemble_boxes, seen_through
 from worldmodel.fit.margins import certified_margin
 from worldmodel.fit.plane import fit_plane
 from worldmodel.primitives import Box
@@ -107,3 +107,23 @@ def test_the_corner_scene_box_is_assembled():
     got = boxes[0]
     assert np.allclose(got.center, truth.center, atol=0.02)
     assert np.allclose(np.sort(np.abs(got.rotation.T @ truth.rotation) @ truth.size), np.sort(got.size), atol=0.03)
+
+
+def test_points_in_the_boundary_band_do_not_refuse_a_box(rng):
+    # test56 (mOSD): a box's span, set by its faces' extreme points, reaches a few mm into
+    # the neighbouring box it stands against; rays through the shrunk interior then end on
+    # the neighbour's edge points inside that band, and the box was refused. Points within
+    # the box (outside the shrunk interior) are not beyond it; points behind it still are.
+    sensor = np.array([-1.5, -1.5, 1.5])
+    pts = [_face(rng, 0, -1), _face(rng, 1, -1), _face(rng, 2, 1)]
+    # the neighbour's edge, 2-6 mm inside the box's unseen back face (+y), below its top
+    x = rng.uniform(CENTRE[0] - 0.25, CENTRE[0] + 0.25, 40)
+    seam = np.column_stack([x, CENTRE[1] + SIZE[1] / 2 - rng.uniform(0.002, 0.006, 40),
+                            rng.uniform(0.35, 0.5, 40)])
+    box = Box(center=CENTRE, size=SIZE)
+    assert seen_through(box, seam, sensor, 0.03) == 0
+    # the same points 5 cm behind the box are seen through it (enough to refuse it)
+    assert seen_through(box, seam + [0.0, 0.05, 0.0], sensor, 0.03) >= SEE_THROUGH_RAYS
+    scan = np.vstack(pts + [seam])
+    boxes, used = assemble_boxes(_fitted(pts, sensor), lambda i: pts[i], scan, sensor, first_id=3)
+    assert len(boxes) == 1 and sorted(used[0]) == [0, 1, 2]

@@ -119,22 +119,46 @@ def box_from_faces(faces: list[Plane], points: list[np.ndarray], id: int = 0) ->
                center=centre, rotation=rot, size=size)
 
 
+def _slab_exit(half: np.ndarray, o: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Entry and exit parameters of the segments ``o + t d`` through the box ``|x| <= half``."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t1 = (-half - o) / d
+        t2 = (half - o) / d
+    tmin = np.max(np.where(np.isnan(t1), -np.inf, np.minimum(t1, t2)), axis=1)
+    tmax = np.min(np.where(np.isnan(t1), np.inf, np.maximum(t1, t2)), axis=1)
+    return tmin, tmax
+
+
 def seen_through(box: Box, scan_points: np.ndarray, sensor: np.ndarray, shrink: float) -> int:
     """How many scan points lie beyond the box on a ray from the sensor that crosses its
-    interior (the box shrunk by ``shrink`` metres on every side)."""
+    interior (the box shrunk by ``shrink`` metres on every side).
+
+    A point inside the box's boundary band (within the full box, outside the shrunk one)
+    is not beyond it: the edge of a neighbouring object that the box's span, set by its
+    faces' extreme points, reaches by a few millimetres says nothing about its interior.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> box = Box(center=np.zeros(3), rotation=np.eye(3), size=np.ones(3))
+    >>> pts = np.array([[0.0, 0.0, 2.0], [0.0, 0.0, 0.45], [2.0, 0.0, 0.0]])
+    >>> seen_through(box, pts, np.array([0.0, 0.0, -3.0]), 0.1)  # only the point behind it
+    1
+    """
     half = box.size / 2 - shrink
     if np.any(half <= 0):
         return 0
     o = (np.asarray(sensor, dtype=np.float64) - box.center) @ box.rotation
     p = (np.asarray(scan_points, dtype=np.float64) - box.center) @ box.rotation
     d = p - o
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t1 = (-half - o) / d
-        t2 = (half - o) / d
-    tmin = np.max(np.where(np.isnan(t1), -np.inf, np.minimum(t1, t2)), axis=1)
-    tmax = np.min(np.where(np.isnan(t1), np.inf, np.maximum(t1, t2)), axis=1)
+    tmin, tmax = _slab_exit(half, o, d)
     # the segment sensor -> point enters the interior and leaves it before the point
-    return int(np.sum((tmin < tmax) & (tmax > 0) & (tmin < 1.0) & (tmax < 1.0)))
+    through = (tmin < tmax) & (tmax > 0) & (tmin < 1.0) & (tmax < 1.0)
+    if np.any(through):
+        # ... and leaves the full box before the point: the point lies beyond the box
+        _, t_out = _slab_exit(box.size / 2, o, d[through])
+        through[np.flatnonzero(through)[t_out >= 1.0]] = False
+    return int(np.count_nonzero(through))
 
 
 def assemble_boxes(prims: list[Primitive], points_of, scan_points: np.ndarray, sensor: np.ndarray | None,
