@@ -5,7 +5,7 @@ refused."""
 import numpy as np
 import pytest
 
-from worldmodel.fit.boxes import SEE_THROUGH_RAYS, assemble_boxes, seen_through
+from worldmodel.fit.boxes import SEE_THROUGH_RAYS, assemble_boxes, box_from_faces, holds_faces, seen_through
 from worldmodel.fit.margins import certified_margin
 from worldmodel.fit.plane import fit_plane
 from worldmodel.primitives import Box
@@ -127,3 +127,80 @@ def test_points_in_the_boundary_band_do_not_refuse_a_box(rng):
     scan = np.vstack(pts + [seam])
     boxes, used = assemble_boxes(_fitted(pts, sensor), lambda i: pts[i], scan, sensor, first_id=3)
     assert len(boxes) == 1 and sorted(used[0]) == [0, 1, 2]
+
+
+def _tilted_faces(rng, centre, tilt_deg):
+    """The front (-x) and side (-y) faces of the box SIZE at ``centre``, the side turned by
+    ``tilt_deg`` about z (a fit's few degrees off orthogonal), 1 cm grid, 1 mm noise."""
+    front = _face(rng, 0, -1) - CENTRE + centre
+    side = _face(rng, 1, -1) - CENTRE
+    t = np.radians(tilt_deg)
+    rz = np.array([[np.cos(t), -np.sin(t), 0.0], [np.sin(t), np.cos(t), 0.0], [0.0, 0.0, 1.0]])
+    return [front, side @ rz.T + centre]
+
+
+@pytest.mark.parametrize("distance", [1.0, 4.0])
+def test_a_box_far_from_the_origin_lies_on_its_faces(rng, distance):
+    # The box's boundary along a face's axis was the plane's offset over the cosine between
+    # the axis and the normal: off by the distance from the origin times the angle (7 cm
+    # for faces 2 degrees off orthogonal 4 m away; mOSD's boxes 1 m away: 7-28 mm rms).
+    centre = np.array([distance, distance, 0.3])
+    sensor = centre + np.array([-1.5, -1.5, 0.0])
+    pts = _tilted_faces(rng, centre, 2.0)
+    boxes, _ = assemble_boxes(_fitted(pts, sensor), lambda i: pts[i], np.vstack(pts), sensor, first_id=0)
+    assert len(boxes) == 1
+    d = boxes[0].distance(np.vstack(pts))
+    # squaring the normals tilts each face by 1 degree: 0.3 m * sin(1 deg) = 5 mm at the far
+    # edge: rms 2.81-2.86 mm over seed offsets 0-7 at 1 m and at 4 m (before the fix 17 mm
+    # at 1 m, no box at 4 m), so 4 mm leaves 1.1 mm
+    assert np.sqrt(np.mean(d ** 2)) < 0.004
+    assert np.allclose(boxes[0].center, centre, atol=0.01)
+
+
+@pytest.mark.parametrize("rough_wall", [False, True])
+def test_faces_the_box_does_not_hold_make_no_box(rng, rough_wall):
+    # kinect_room_capture0001: a cabinet's front rises 25 cm above the plane of the top
+    # beside it, so no box has both as faces. A rough wall elsewhere in the model (a margin
+    # of 30 cm) loosened the convex-corner test for every pair, and the box made of them held
+    # the front's points up to 28 cm off its surface (rms 33 mm against 6 mm on the plane).
+    sensor = np.array([-1.5, 0.5, 1.8])
+    g = np.stack(np.meshgrid(np.arange(0.25, 1.2, 0.01), np.arange(0.0, 1.0, 0.01)), -1).reshape(-1, 2)
+    top = np.column_stack([g, np.full(len(g), 0.75)])
+    h = np.stack(np.meshgrid(np.arange(0.0, 1.0, 0.01), np.arange(0.35, 1.0, 0.01)), -1).reshape(-1, 2)
+    front = np.column_stack([np.full(len(h), 0.25), h[:, 0], h[:, 1]])
+    pts = [p + rng.normal(0, 0.001, p.shape) for p in (top, front)]
+    planes = _fitted(pts, sensor)
+    if rough_wall:
+        k = np.stack(np.meshgrid(np.arange(0.0, 2.0, 0.02), np.arange(0.0, 2.0, 0.02)), -1).reshape(-1, 2)
+        wall = np.column_stack([np.full(len(k), 3.0), k]) + rng.normal(0, 0.1, (len(k), 3))
+        pts.append(wall)
+        planes.append(fit_plane(wall, viewpoint=sensor, id=2).with_fit(inliers=len(wall), margin=0.3))
+    boxes, _ = assemble_boxes(planes, lambda i: pts[i], np.vstack(pts), sensor, first_id=3)
+    assert boxes == []
+    # and the box of the two, built anyway, does not hold the front
+    oriented = [p if (sensor - q.mean(axis=0)) @ p.normal >= 0 else p.with_fit(normal=-p.normal, offset=-p.offset)
+                for p, q in zip(planes[:2], pts[:2])]
+    assert not holds_faces(box_from_faces(oriented, pts[:2]), oriented, pts[:2], 0.01)
+
+
+def test_a_box_deepened_by_mixed_pixels_is_trimmed_not_refused(rng):
+    # learn30 (mOSD): points trailing past a box's silhouette deepen the box by 6 mm; rays
+    # past its true back edge then cross the deepened box's interior to the table behind,
+    # and the box was refused. Tried once more without the outermost 0.5 % of its faces'
+    # points, it is held, not seen through, and of the true size.
+    sensor = np.array([-1.5, -1.5, 1.5])
+    pts = [_face(rng, 0, -1, 0.005), _face(rng, 1, -1, 0.005), _face(rng, 2, 1, 0.005)]
+    # the trail: 3 cm of the front face (x = 0.7) beyond its far edge y = 0.7, 10 cm high
+    g = np.stack(np.meshgrid(np.arange(0.705, 0.731, 0.005), np.arange(0.2, 0.301, 0.005)), -1).reshape(-1, 2)
+    trail = np.column_stack([np.full(len(g), CENTRE[0] - SIZE[0] / 2), g])
+    pts[0] = np.vstack([pts[0], trail + rng.normal(0, 0.001, trail.shape)])
+    # a wall far behind, seen past the true back edge (rays through x = 0.715, y = 0.705)
+    target = np.column_stack([np.full(20, 0.715), np.full(20, 0.705), np.linspace(0.05, 0.55, 20)])
+    wall = sensor + 1.5 * (target - sensor)
+    scan = np.vstack(pts + [wall])
+    full = box_from_faces(_fitted(pts, sensor), pts)
+    assert seen_through(full, wall, sensor, 0.015) >= SEE_THROUGH_RAYS  # the deepened box
+    boxes, _ = assemble_boxes(_fitted(pts, sensor), lambda i: pts[i], scan, sensor, first_id=0)
+    assert len(boxes) == 1
+    local_size = np.abs(boxes[0].rotation.T) @ boxes[0].size
+    assert np.allclose(local_size, SIZE, atol=0.01)

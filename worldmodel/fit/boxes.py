@@ -13,11 +13,14 @@ with nothing between them, and paths cross the box's unseen back. Here faces pai
 
 Three faces that pair with each other, or else two, give the box's axes (their normals,
 made exactly orthogonal) and its extent: the box spans its faces' points, each face on the
-box's boundary. Along a face's normal the box reaches back as far as the other faces'
+box's boundary, and must hold each face about as well as the face's plane does
+(:func:`holds_faces`). Along a face's normal the box reaches back as far as the other faces'
 points do; that is also as far as the sensor can vouch for, so the box never extends past
 what was seen. It is then checked against the sensor's lines of sight: when rays to scan
 points beyond the box pass through its interior (the scanner saw through it), the box is
-refused and the faces stay as they are. The faces are kept as fitted surfaces (their
+tried once more without the outermost :data:`SPAN_TRIM` of its faces' points at each end of
+each axis (a depth camera's mixed pixels trail back from a silhouette toward the background
+and deepen the box), and refused if seen through again: the faces stay as they are. The faces are kept as fitted surfaces (their
 points keep their labels); the box is added beside them.
 """
 
@@ -30,7 +33,7 @@ import numpy as np
 
 from ..primitives import Box, Plane, Primitive
 
-__all__ = ["ORTHOGONAL_DEGREES", "assemble_boxes", "box_from_faces", "seen_through"]
+__all__ = ["ORTHOGONAL_DEGREES", "assemble_boxes", "box_from_faces", "holds_faces", "seen_through"]
 
 ORTHOGONAL_DEGREES = 5.0
 EDGE_GAP_SPACINGS = 5.0
@@ -39,6 +42,12 @@ FRONT_SHARE = 0.02
 #: Rays through the box's interior (shrunk by this many spacings) that refuse it.
 SEE_THROUGH_RAYS = 5
 SHRINK_SPACINGS = 3.0
+#: Share of the faces' points left out of a seen-through box's span at each end of each
+#: axis, for its second try (learn30: 6 mm of mixed pixels behind a 5 cm box).
+SPAN_TRIM = 0.005
+#: A face's rms distance to its box may be this many times its rms to its own plane (plus a
+#: spacing): on the mOSD boxes 0.96-2.2x, on a room's desk (overhanging top, front) 5.6x.
+HOLD_RMS_FACTOR = 2.0
 
 
 def _spacing(points: np.ndarray) -> float:
@@ -63,11 +72,13 @@ def _pairs(planes: list[Plane], pts: list[np.ndarray], spacing: float) -> set[tu
     sin_tol = math.sin(math.radians(ORTHOGONAL_DEGREES))
     trees = [cKDTree(p) for p in pts]
     gap = EDGE_GAP_SPACINGS * spacing
-    tol = 2.0 * spacing + max(max((p.margin or 0.0) for p in planes), 0.0)
     ok = set()
     for i, j in combinations(range(len(planes)), 2):
         if abs(float(planes[i].normal @ planes[j].normal)) > sin_tol:
             continue
+        # the pair's own margins: a room's rough wall (a margin of decimetres) must not
+        # loosen the test for every other pair
+        tol = 2.0 * spacing + max(planes[i].margin or 0.0, planes[j].margin or 0.0, 0.0)
         d, _ = trees[j].query(pts[i], k=1, distance_upper_bound=gap)
         if not np.any(np.isfinite(d)):
             continue
@@ -76,9 +87,10 @@ def _pairs(planes: list[Plane], pts: list[np.ndarray], spacing: float) -> set[tu
     return ok
 
 
-def box_from_faces(faces: list[Plane], points: list[np.ndarray], id: int = 0) -> Box:
+def box_from_faces(faces: list[Plane], points: list[np.ndarray], id: int = 0, trim: float = 0.0) -> Box:
     """The box whose faces are ``faces`` (2 or 3 mutually orthogonal planes, normals toward
-    the sensor) and which spans their points.
+    the sensor) and which spans their points (but the outermost share ``trim`` of them at
+    each end of each axis).
 
     Examples
     --------
@@ -103,15 +115,23 @@ def box_from_faces(faces: list[Plane], points: list[np.ndarray], id: int = 0) ->
         rot[:, 2] *= -1
     allp = np.vstack(points)
     proj = allp @ rot
-    lo, hi = proj.min(axis=0), proj.max(axis=0)
-    # each visible face is the box's boundary along its normal: the plane's offset, not the
-    # noisy extreme point
-    for k, f in enumerate(faces):
+    # a trimmed span leaves out stragglers (the certified margin still covers every point)
+    lo, hi = np.quantile(proj, trim, axis=0), np.quantile(proj, 1.0 - trim, axis=0)
+    # each visible face is the box's boundary along its normal: where its plane lies at its
+    # points, not the noisy extreme point. The box axis is the nearest rotation's, a degree
+    # or two off the face's normal, so the level is the face's points projected onto their
+    # plane, then onto the axis: ``offset / cos`` would be off by the distance from the
+    # origin times the angle (centimetres for a box a metre away).
+    for k, (f, q) in enumerate(zip(faces, points)):
         c = float(rot[:, k] @ f.normal)
+        if abs(c) <= 0.99:
+            continue
+        on = q - np.outer(q @ f.normal - f.offset, f.normal)
+        level = float(np.median(on @ rot[:, k]))
         if c > 0:
-            hi[k] = f.offset / c if abs(c) > 0.99 else hi[k]
+            hi[k] = level
         else:
-            lo[k] = f.offset / c if abs(c) > 0.99 else lo[k]
+            lo[k] = level
     size = np.maximum(hi - lo, 1e-3)
     centre = rot @ ((lo + hi) / 2)
     d = Box(center=centre, rotation=rot, size=size).distance(allp)
@@ -127,6 +147,40 @@ def _slab_exit(half: np.ndarray, o: np.ndarray, d: np.ndarray) -> tuple[np.ndarr
     tmin = np.max(np.where(np.isnan(t1), -np.inf, np.minimum(t1, t2)), axis=1)
     tmax = np.min(np.where(np.isnan(t1), np.inf, np.maximum(t1, t2)), axis=1)
     return tmin, tmax
+
+
+def holds_faces(box: Box, faces: list[Plane], points: list[np.ndarray], spacing: float) -> bool:
+    """Does the box explain each face's points about as well as the face's plane does?
+
+    Squaring two or three nearly orthogonal normals tilts each face by a few degrees at
+    most, which adds little to its residuals; a face whose points lie deep inside the box
+    or beyond it (a desk's top overhanging a narrower front, two faces of different
+    objects) has a box rms many times its plane's. Allowed: :data:`HOLD_RMS_FACTOR` times
+    the plane's rms, plus one point spacing.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from worldmodel.fit.plane import fit_plane
+    >>> g = np.stack(np.meshgrid(np.linspace(0, 1, 20), np.linspace(0, 0.5, 10)), -1).reshape(-1, 2)
+    >>> front = np.column_stack([g[:, 0], np.zeros(len(g)), g[:, 1]])        # y = 0, seen from -y
+    >>> side = np.column_stack([np.zeros(len(g)), g[:, 0] * 0.6, g[:, 1]])   # x = 0, seen from -x
+    >>> f1 = fit_plane(front, viewpoint=np.array([0.5, -3, 0.2]))
+    >>> f2 = fit_plane(side, viewpoint=np.array([-3, 0.3, 0.2]))
+    >>> box = box_from_faces([f1, f2], [front, side])
+    >>> holds_faces(box, [f1, f2], [front, side], 0.05)
+    True
+    >>> deep = side + [0.4, 0.0, 0.0]   # a "side" 40 cm inside the front's span
+    >>> f3 = fit_plane(deep, viewpoint=np.array([-3, 0.3, 0.2]))
+    >>> holds_faces(box_from_faces([f1, f3], [front, deep]), [f1, f3], [front, deep], 0.05)
+    False
+    """
+    for f, q in zip(faces, points):
+        own = float(np.sqrt(np.mean((q @ f.normal - f.offset) ** 2)))
+        on_box = float(np.sqrt(np.mean(box.distance(q) ** 2)))
+        if on_box > HOLD_RMS_FACTOR * own + spacing:
+            return False
+    return True
 
 
 def seen_through(box: Box, scan_points: np.ndarray, sensor: np.ndarray, shrink: float) -> int:
@@ -204,8 +258,18 @@ def assemble_boxes(prims: list[Primitive], points_of, scan_points: np.ndarray, s
     for g in groups + pairs:
         if used & set(g):
             continue
-        box = box_from_faces([planes[i] for i in g], [pts[i] for i in g], id=first_id + len(boxes))
-        if sensor is not None and seen_through(box, scan_points, sensor, SHRINK_SPACINGS * spacing) >= SEE_THROUGH_RAYS:
+        fg, pg = [planes[i] for i in g], [pts[i] for i in g]
+        box = None
+        # the full span first; one the sensor saw through once more without the outermost
+        # SPAN_TRIM of the faces' points (mixed pixels at the silhouette deepened it)
+        for trim in (0.0, SPAN_TRIM):
+            b = box_from_faces(fg, pg, id=first_id + len(boxes), trim=trim)
+            if not holds_faces(b, fg, pg, spacing):
+                break
+            if sensor is None or seen_through(b, scan_points, sensor, SHRINK_SPACINGS * spacing) < SEE_THROUGH_RAYS:
+                box = b
+                break
+        if box is None:
             continue
         from .margins import certified_margin
 
