@@ -17,8 +17,7 @@ from seeding import sweep
 import fixtures
 from worldmodel.errors import InputError
 from worldmodel.io import load_scan
-from worldmodel.mesh import (DEFAULT_MAX_EDGE_FACTOR, RAY_ARC_CAP, VEIL_ANGLE_DEG, raw_triangle_count, save_mesh,
-                             triangulate_scan)
+from worldmodel.mesh import DEFAULT_MAX_EDGE_FACTOR, RAY_ARC_CAP, VEIL_ANGLE_DEG, raw_triangle_count, save_mesh, triangulate_scan
 from worldmodel.scan import Scan
 
 

@@ -19,8 +19,8 @@ from pathlib import Path
 
 from .cliargs import SCAN_FORMATS, add_units, vec3
 from .errors import FitError, InputError
-from .primitives import PLANE_DEPTH
 from .fitfile import FitOptions
+from .primitives import PLANE_DEPTH
 
 # ---- fit ------------------------------------------------------------------------------
 

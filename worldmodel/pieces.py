@@ -16,8 +16,20 @@ import numpy as np
 
 from .errors import InputError
 from .polygon import convex_polygon_pieces, fill_notches
-from .primitives import (PLANE_DEPTH, Box, Cone, Convex, Cylinder, Ellipsoid, Plane, Primitive, Quadric, Sphere, Torus,
-                         orthonormal_frame)
+from .primitives import (
+    PLANE_DEPTH,
+    Box,
+    Cone,
+    Convex,
+    Cylinder,
+    Ellipsoid,
+    Plane,
+    Primitive,
+    Quadric,
+    Sphere,
+    Torus,
+    orthonormal_frame,
+)
 
 __all__ = ["CONE_SECTIONS", "TORUS_SECTIONS", "TORUS_SECTOR", "Piece", "cached_model_pieces", "clipped_solid",
            "hull_mesh", "icosahedron_vertices", "model_pieces", "piece_solid_vertices", "pieces_from_arrays",

@@ -31,8 +31,8 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
-from ..primitives import PLANE_DEPTH
 from ..pieces import Piece, hull_mesh, icosahedron_vertices, model_pieces, piece_solid_vertices, vertex_normals
+from ..primitives import PLANE_DEPTH
 
 __all__ = ["PRIMITIVE_COLORS", "RESIDUAL_COLOR", "Solid", "export_solids", "fmt", "halfspace_box",
            "patch_convex_pieces", "patch_slab_mesh", "quat_wxyz_from_matrix", "rpy_from_matrix", "scene_bounds",
