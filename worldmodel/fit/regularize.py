@@ -1174,13 +1174,21 @@ def _is_edge(p: Plane, side: _Side, runs, support: float) -> bool:
     return bool(np.all(np.isnan(g) | (g >= -support)))
 
 
-def _planes_and_points(primitives: list[Primitive], points: np.ndarray, ids: np.ndarray):
+def _planes_and_points(primitives: list[Primitive], points: np.ndarray, ids: np.ndarray,
+                       cache: dict | None = None):
+    """Per bounded fitted plane: its index, itself, its points and its support. ``cache``
+    (per plane id: its points and their spacing) carries those over calls on the same
+    points and ids: the outlines and rms change between the calls, the points do not."""
     out = []
+    cache = {} if cache is None else cache
     for k, p in enumerate(primitives):
         if isinstance(p, Plane) and p.source == "fit" and len(p.polygon) >= 3:
-            pts = points[ids == p.id]
+            if p.id not in cache:
+                pts = points[ids == p.id]
+                cache[p.id] = (pts, _spacing(pts) if len(pts) >= 10 else 0.0)
+            pts, spacing = cache[p.id]
             if len(pts) >= 10:
-                out.append((k, p, pts, EDGE_SUPPORT_SPACINGS * _spacing(pts) + 3 * p.rms))
+                out.append((k, p, pts, EDGE_SUPPORT_SPACINGS * spacing + 3 * p.rms))
     return out
 
 
@@ -1216,7 +1224,7 @@ def _gap(p: Plane, side: _Side, runs, step: float) -> float | None:
 
 
 def edge_gaps(primitives: list[Primitive], points: np.ndarray, ids: np.ndarray,
-              pairs: list[tuple[int, int]] | None = None) -> list[Edge]:
+              pairs: list[tuple[int, int]] | None = None, cache: dict | None = None) -> list[Edge]:
     """The plane-to-plane edges of a model and the gaps of their outlines.
 
     Two fitted planes (at least :data:`EDGE_MIN_ANGLE` apart) meet where both planes' inlier
@@ -1236,6 +1244,9 @@ def edge_gaps(primitives: list[Primitive], points: np.ndarray, ids: np.ndarray,
         Per point, the primitive id it is an inlier of.
     pairs : list of (int, int), optional
         Only these pairs of plane ids (to measure one model's edges on another).
+    cache : dict, optional
+        Filled with each plane's points and point spacing, and read on later calls with the
+        same ``points`` and ``ids`` (:func:`close_corners` measures before and after).
 
     Returns
     -------
@@ -1255,7 +1266,7 @@ def edge_gaps(primitives: list[Primitive], points: np.ndarray, ids: np.ndarray,
     [0.05, 0.05]
     """
     ids = np.asarray(ids)
-    planes = _planes_and_points(primitives, points, ids)
+    planes = _planes_and_points(primitives, points, ids, cache)
     want = None if pairs is None else {tuple(sorted(p)) for p in pairs}
     out = []
     for i, j in _candidate_pairs(planes):
@@ -1398,9 +1409,10 @@ def close_corners(primitives: list[Primitive], points: np.ndarray, ids: np.ndarr
     """
     ids = np.asarray(ids)
     out = list(primitives)
-    planes = _planes_and_points(primitives, points, ids)
+    cache: dict = {}
+    planes = _planes_and_points(primitives, points, ids, cache)
     where = {p.id: (k, pts, r) for k, p, pts, r in planes}
-    before = edge_gaps(primitives, points, ids)
+    before = edge_gaps(primitives, points, ids, cache=cache)
     for e in before:
         (ka, pa, ra), (kb, pb, rb) = where[e.a], where[e.b]
         m = _meeting(out[ka], out[kb], pa, pb, ra, rb)
@@ -1412,7 +1424,7 @@ def close_corners(primitives: list[Primitive], points: np.ndarray, ids: np.ndarr
                 new = _close_side(out[k], side, runs, r)
                 if new is not None:
                     out[k] = new
-    after = {(e.a, e.b): e for e in edge_gaps(out, points, ids, [(e.a, e.b) for e in before])}
+    after = {(e.a, e.b): e for e in edge_gaps(out, points, ids, [(e.a, e.b) for e in before], cache)}
     return out, [(e, after.get((e.a, e.b), Edge(e.a, e.b, None, None, 0.0))) for e in before]
 
 
