@@ -453,46 +453,61 @@ def _local(data, off, x):
 
 
 @njit(cache=True, fastmath=False)
-def _seg2(px, py, ax, ay, bx, by):
-    ex = bx - ax
-    ey = by - ay
-    ll = ex * ex + ey * ey
-    t = 0.0
-    if ll > 0.0:
-        t = ((px - ax) * ex + (py - ay) * ey) / ll
-        t = min(1.0, max(0.0, t))
-    dx = px - (ax + t * ex)
-    dy = py - (ay + t * ey)
-    return math.sqrt(dx * dx + dy * dy)
-
-
-@njit(cache=True, fastmath=False)
 def _poly2_sdf(data, off, k, px, py):
-    """Signed distance to a convex CCW polygon of k vertices at data[off:off+2k]."""
-    worst = -BIG
+    """Signed distance to a convex CCW polygon of k vertices at data[off:off+2k].
+
+    Inside (no edge sees the point on its outer side): the largest signed edge distance.
+    Outside: the nearest edge's distance. The sign of an edge's cross product decides
+    inside or outside without its length, so an outside point costs one pass of squared
+    edge distances and one square root (the prism of a bounded plane, the pieces a robot
+    meets most often: README, "Arm planning speed"); the values are those of the per-edge
+    formulas (the square root is monotone, so the root of the smallest square is the
+    smallest root)."""
+    outside = False
     for i in range(k):
-        j = (i + 1) % k
+        j = i + 1 if i + 1 < k else 0
         ax = data[off + 2 * i]
         ay = data[off + 2 * i + 1]
-        bx = data[off + 2 * j]
-        by = data[off + 2 * j + 1]
-        ex = bx - ax
-        ey = by - ay
-        ln = math.sqrt(ex * ex + ey * ey)
-        if ln == 0.0:
+        ex = data[off + 2 * j] - ax
+        ey = data[off + 2 * j + 1] - ay
+        if ex * ex + ey * ey == 0.0:
             continue
-        s = ((px - ax) * ey - (py - ay) * ex) / ln
-        if s > worst:
-            worst = s
-    if worst <= 0.0:
+        if (px - ax) * ey - (py - ay) * ex > 0.0:
+            outside = True
+            break
+    if not outside:
+        worst = -BIG
+        for i in range(k):
+            j = i + 1 if i + 1 < k else 0
+            ax = data[off + 2 * i]
+            ay = data[off + 2 * i + 1]
+            ex = data[off + 2 * j] - ax
+            ey = data[off + 2 * j + 1] - ay
+            ln = math.sqrt(ex * ex + ey * ey)
+            if ln == 0.0:
+                continue
+            s = ((px - ax) * ey - (py - ay) * ex) / ln
+            if s > worst:
+                worst = s
         return worst
     best = BIG
     for i in range(k):
-        j = (i + 1) % k
-        d = _seg2(px, py, data[off + 2 * i], data[off + 2 * i + 1], data[off + 2 * j], data[off + 2 * j + 1])
+        j = i + 1 if i + 1 < k else 0
+        ax = data[off + 2 * i]
+        ay = data[off + 2 * i + 1]
+        ex = data[off + 2 * j] - ax
+        ey = data[off + 2 * j + 1] - ay
+        ll = ex * ex + ey * ey
+        t = 0.0
+        if ll > 0.0:
+            t = ((px - ax) * ex + (py - ay) * ey) / ll
+            t = min(1.0, max(0.0, t))
+        dx = px - (ax + t * ex)
+        dy = py - (ay + t * ey)
+        d = dx * dx + dy * dy
         if d < best:
             best = d
-    return best
+    return math.sqrt(best)
 
 
 @njit(cache=True, fastmath=False)
@@ -685,15 +700,19 @@ def _sdf(kind, data, off, x):
                               data[off + 6], data[off + 7], data[off + 8])
 
 
-@njit(cache=True, fastmath=False)
-def _aabb_point(x, lo, hi):
+@njit(cache=True, fastmath=False, inline="always")
+def _aabb_far(x, lo, hi, reach):
+    """Whether point x is at least ``reach`` from the box lo..hi, compared squared (no square
+    root: the broad phase's test, about 200 per arm state)."""
+    if reach <= 0.0:
+        return True
     d = 0.0
     for a in range(3):
         if x[a] < lo[a]:
             d += (lo[a] - x[a]) ** 2
         elif x[a] > hi[a]:
             d += (x[a] - hi[a]) ** 2
-    return math.sqrt(d)
+    return d >= reach * reach
 
 
 @njit(cache=True, fastmath=False)
@@ -710,13 +729,13 @@ def _aabb_segment(a, b, lo, hi):
     return math.sqrt(d)
 
 
-@njit(cache=True, fastmath=False)
+@njit(cache=True, fastmath=False, inline="always")
 def _group_min(c, r, p0, p1, kinds, starts, margins, data, lo, hi, best):
     """min(best, min over pieces p0..p1-1 of (signed distance from c - radius - margin)),
     skipping pieces whose box is at least ``best`` away (the inner loop of every sphere
     query below)."""
     for p in range(p0, p1):
-        if _aabb_point(c, lo[p], hi[p]) - r >= best:
+        if _aabb_far(c, lo[p], hi[p], r + best):
             continue
         v = _sdf(kinds[p], data, starts[p], c) - margins[p] - r
         if v < best:
@@ -736,7 +755,7 @@ def spheres_min(centres, radii, kinds, starts, margins, data, lo, hi, glo, ghi, 
         c = centres[s]
         r = radii[s]
         for g in range(gstart.shape[0]):
-            if _aabb_point(c, glo[g], ghi[g]) - r >= best:
+            if _aabb_far(c, glo[g], ghi[g], r + best):
                 continue
             best = _group_min(c, r, gstart[g], gend[g], kinds, starts, margins, data, lo, hi, best)
             if best < stop_below:
@@ -1173,13 +1192,35 @@ def _self_collides(links, fb, ib):  # pragma: no cover - compiled
     b = _f3(fb, ib, S_SC_OUTB)
     r = _f1(fb, ib, S_SC_R)
     pairs = _i2(ib, S_SC_PAIRS)
-    points_kernel(links, sl, _f2(fb, ib, S_SC_A), a)
-    points_kernel(links, sl, _f2(fb, ib, S_SC_B), b)
+    la = _f2(fb, ib, S_SC_A)
+    lb = _f2(fb, ib, S_SC_B)
+    points_kernel(links, sl, la, a)
+    points_kernel(links, sl, lb, b)
     for p in range(pairs.shape[0]):
         i, j = pairs[p, 0], pairs[p, 1]
+        # the segments lie in the balls around their midpoints of half their (rigid) lengths:
+        # two capsules whose balls stay apart by more than both radii cannot touch, which
+        # settles most pairs without the segment distance (a relative slack of 1e-9 keeps
+        # the verdict at rounding-level contact to the exact test)
+        reach = (_half_length(la, lb, i) + _half_length(la, lb, j) + r[i] + r[j]) * (1.0 + 1e-9) + 1e-12
+        mx = 0.5 * (a[0, i, 0] + b[0, i, 0] - a[0, j, 0] - b[0, j, 0])
+        my = 0.5 * (a[0, i, 1] + b[0, i, 1] - a[0, j, 1] - b[0, j, 1])
+        mz = 0.5 * (a[0, i, 2] + b[0, i, 2] - a[0, j, 2] - b[0, j, 2])
+        if mx * mx + my * my + mz * mz > reach * reach:
+            continue
         if _capsule_distance(a, b, 0, i, j) < r[i] + r[j]:
             return True
     return False
+
+
+@njit(cache=True, inline="always")
+def _half_length(la, lb, i):  # pragma: no cover - compiled
+    """Half the length of capsule i's segment (link frame ends la, lb: rigid, so the same in
+    every configuration)."""
+    dx = lb[i, 0] - la[i, 0]
+    dy = lb[i, 1] - la[i, 1]
+    dz = lb[i, 2] - la[i, 2]
+    return 0.5 * math.sqrt(dx * dx + dy * dy + dz * dz)
 
 
 @njit(cache=True, error_model="numpy")
@@ -2020,17 +2061,36 @@ def spheres_min_linked(centres, radii, lk_c, lk_r, lk_start, order, kinds, start
     """:func:`spheres_min` with link culling: a model group at least ``best`` from a link's
     bounding sphere (``lk_c``, ``lk_r``; it holds the spheres ``order[lk_start[l]:lk_start[l + 1]]``)
     is skipped for all of them (a sphere inside it is at least as far). The same answer: the
-    minimum over every sphere and piece, or ``cap``."""
+    minimum over every sphere and piece, or ``cap``.
+
+    Before the links, each group is tested once against the box around all the link spheres
+    (the whole robot): its largest axis gap to the group's box is a lower bound of every
+    sphere's box distance, so a group it puts at least ``best`` away is skipped with six
+    comparisons instead of one square root per link. On the Panda corner problems about 8
+    of the 95 groups pass it per state (README, "Arm planning speed")."""
     best = cap
+    rlo0, rlo1, rlo2 = BIG, BIG, BIG
+    rhi0, rhi1, rhi2 = -BIG, -BIG, -BIG
+    for L in range(lk_r.shape[0]):
+        rlo0 = min(rlo0, lk_c[L, 0] - lk_r[L])
+        rlo1 = min(rlo1, lk_c[L, 1] - lk_r[L])
+        rlo2 = min(rlo2, lk_c[L, 2] - lk_r[L])
+        rhi0 = max(rhi0, lk_c[L, 0] + lk_r[L])
+        rhi1 = max(rhi1, lk_c[L, 1] + lk_r[L])
+        rhi2 = max(rhi2, lk_c[L, 2] + lk_r[L])
     for g in range(gstart.shape[0]):
+        gap = max(glo[g, 0] - rhi0, rlo0 - ghi[g, 0], glo[g, 1] - rhi1, rlo1 - ghi[g, 1], glo[g, 2] - rhi2,
+                  rlo2 - ghi[g, 2])
+        if gap >= best:
+            continue
         for L in range(lk_r.shape[0]):
-            if _aabb_point(lk_c[L], glo[g], ghi[g]) - lk_r[L] >= best:
+            if _aabb_far(lk_c[L], glo[g], ghi[g], lk_r[L] + best):
                 continue
             for idx in range(lk_start[L], lk_start[L + 1]):
                 s = order[idx]
                 c = centres[s]
                 r = radii[s]
-                if _aabb_point(c, glo[g], ghi[g]) - r >= best:
+                if _aabb_far(c, glo[g], ghi[g], r + best):
                     continue
                 best = _group_min(c, r, gstart[g], gend[g], kinds, starts, margins, data, lo, hi, best)
                 if best < stop_below:
@@ -2052,13 +2112,13 @@ def spheres_min_each(centres, radii, caps, best, lk_c, lk_r, lk_start, order, ki
             worst = -BIG
             for idx in range(lk_start[L], lk_start[L + 1]):
                 worst = max(worst, best[order[idx]])
-            if _aabb_point(lk_c[L], glo[g], ghi[g]) - lk_r[L] >= worst:
+            if _aabb_far(lk_c[L], glo[g], ghi[g], lk_r[L] + worst):
                 continue
             for idx in range(lk_start[L], lk_start[L + 1]):
                 s = order[idx]
                 c = centres[s]
                 r = radii[s]
-                if _aabb_point(c, glo[g], ghi[g]) - r >= best[s]:
+                if _aabb_far(c, glo[g], ghi[g], r + best[s]):
                     continue
                 best[s] = _group_min(c, r, gstart[g], gend[g], kinds, starts, margins, data, lo, hi, best[s])
                 if best[s] < stop_below:
