@@ -1938,9 +1938,10 @@ def _motion_ok(q1, q2, resolution, fb, ib, clearance, certified):  # pragma: no 
 
 
 @njit(cache=True, error_model="numpy")
-def _reduce_vertices(buf, count, resolution, fb, ib, clearance, counts, certified):  # pragma: no cover - compiled
+def _reduce_vertices(buf, count, resolution, fb, ib, clearance, counts, certified, unverified):  # pragma: no cover - compiled
     """Greedy vertex reduction: from each kept waypoint, jump to the farthest later one the
-    straight motion reaches (certified). Returns the new count."""
+    straight motion reaches (checked: the jump's segment is verified). ``unverified[k]``
+    marks segment k (buf[k] -> buf[k + 1]) as not checked as it is. Returns the new count."""
     i = 0
     while i < count - 2:
         j = count - 1
@@ -1955,36 +1956,27 @@ def _reduce_vertices(buf, count, resolution, fb, ib, clearance, counts, certifie
             gap = j - i - 1
             for k in range(j, count):
                 buf[k - gap] = buf[k]
+                unverified[k - gap] = unverified[k]
+            unverified[i] = False
             count -= gap
         i += 1
     return count
 
 
 @njit(cache=True, error_model="numpy")
-def shortcut_path(path, resolution, fb, ib, clearance, seed, attempts, max_failures, certified):  # pragma: no cover - compiled
-    """Shorten a valid path (m, dof) in one compiled call: greedy vertex reduction, then
-    random shortcuts between two points drawn uniformly along the path's length (OMPL's
-    shortcutPath: the points may lie inside segments, so corners are cut), kept when their
-    straight motion passes :func:`certified_check` (``certified``; else the dense
-    fused_check) and is shorter, and so do the kept pieces of the two cut segments, then vertex reduction
-    again. Stops after ``attempts`` draws or ``max_failures`` draws in a row without gain.
-    Deterministic under ``seed``.
-
-    Returns (path (m', dof), motions checked, states evaluated).
-    """
-    np.random.seed(seed)
-    m, dof = path.shape
+def _shortcut_pass(buf, count, resolution, fb, ib, clearance, attempts, max_failures, certified, lazy, counts,
+                   unverified):  # pragma: no cover - compiled
+    """shortcut_path's vertex reduction, random shortcuts and vertex reduction on buf[:count]
+    (room for two more waypoints per attempt). ``lazy``: the kept pieces of the two segments
+    a shortcut cuts are marked unverified instead of checked. Returns the new count."""
+    dof = buf.shape[1]
     se3 = _i1(ib, S_META)[M_ROBOT] == ROBOT_SE3
-    buf = np.empty((m + 2 * attempts + 2, dof))
-    for i in range(m):
-        buf[i] = path[i]
-    count = m
-    counts = np.zeros(2, dtype=np.int64)
-    count = _reduce_vertices(buf, count, resolution, fb, ib, clearance, counts, certified)
+    count = _reduce_vertices(buf, count, resolution, fb, ib, clearance, counts, certified, unverified)
     cum = np.empty(buf.shape[0])
     pa = np.empty(dof)
     pb = np.empty(dof)
     tmp = np.empty((buf.shape[0], dof))
+    tmpu = np.zeros(buf.shape[0], dtype=np.bool_)
     fails = 0
     for _ in range(attempts):
         if count < 3 or fails >= max_failures:
@@ -2021,37 +2013,89 @@ def shortcut_path(path, resolution, fb, ib, clearance, seed, attempts, max_failu
         ok, ev = _motion_ok(pa, pb, resolution, fb, ib, clearance, certified)
         counts[0] += 1
         counts[1] += ev
-        if ok:
+        if ok and not lazy:
             # the pieces kept of the two cut segments are checked again at their own states
             # (between the states checked on a segment, a point may touch within the
             # intrusion tolerance): every segment of the result passes the check
             ok, ev = _motion_ok(buf[ia], pa, resolution, fb, ib, clearance, certified)
             counts[0] += 1
             counts[1] += ev
-        if ok:
-            ok, ev = _motion_ok(pb, buf[ib_ + 1], resolution, fb, ib, clearance, certified)
-            counts[0] += 1
-            counts[1] += ev
+            if ok:
+                ok, ev = _motion_ok(pb, buf[ib_ + 1], resolution, fb, ib, clearance, certified)
+                counts[0] += 1
+                counts[1] += ev
         if not ok:
             fails += 1
             continue
         fails = 0
-        # new path: buf[0..ia], pa, pb, buf[ib_+1..]
+        # new path: buf[0..ia], pa, pb, buf[ib_+1..]; buf[ia] -> pa and pb -> buf[ib_+1] are
+        # the kept pieces, pa -> pb was checked
         nt = 0
         for k in range(ia + 1):
             tmp[nt] = buf[k]
+            tmpu[nt] = unverified[k]
             nt += 1
+        tmpu[ia] = lazy
         tmp[nt] = pa
+        tmpu[nt] = False
         nt += 1
         tmp[nt] = pb
+        tmpu[nt] = lazy
         nt += 1
         for k in range(ib_ + 1, count):
             tmp[nt] = buf[k]
+            tmpu[nt] = unverified[k]
             nt += 1
         for k in range(nt):
             buf[k] = tmp[k]
+            unverified[k] = tmpu[k]
         count = nt
-    count = _reduce_vertices(buf, count, resolution, fb, ib, clearance, counts, certified)
+    return _reduce_vertices(buf, count, resolution, fb, ib, clearance, counts, certified, unverified)
+
+
+@njit(cache=True, error_model="numpy")
+def shortcut_path(path, resolution, fb, ib, clearance, seed, attempts, max_failures, certified):  # pragma: no cover - compiled
+    """Shorten a valid path (m, dof) in one compiled call: greedy vertex reduction, then
+    random shortcuts between two points drawn uniformly along the path's length (OMPL's
+    shortcutPath: the points may lie inside segments, so corners are cut), kept when their
+    straight motion passes :func:`certified_check` (``certified``; else the dense
+    fused_check, start state included) and is shorter, then vertex reduction again. Stops
+    after ``attempts`` draws or ``max_failures`` draws in a row without gain. Deterministic
+    under ``seed``.
+
+    Every segment of the result passes that check as it is. A shortcut leaves two kept
+    pieces of the segments it cuts (buf[ia] -> pa, pb -> buf[ib + 1]); most are cut again
+    by later shortcuts or jumped over by the vertex reduction, so they are checked only if
+    they are still in the result, at the end (on the Panda corner problems that saves about
+    a third of the simplification's states: README, "Arm planning speed"). A kept piece lies
+    on its checked segment, so it fails its own check only where that segment grazes the
+    model within the intrusion tolerance between two of its checked states; then the whole
+    shortening is done again from the same seed checking every kept piece when it is made
+    (each shortcut kept only if its pieces pass), and that result is returned.
+
+    Returns (path (m', dof), motions checked, states evaluated), the counts over all passes.
+    """
+    m, dof = path.shape
+    buf = np.empty((m + 2 * attempts + 2, dof))
+    unverified = np.zeros(buf.shape[0], dtype=np.bool_)
+    counts = np.zeros(2, dtype=np.int64)
+    for lazy in (True, False):
+        np.random.seed(seed)
+        for i in range(m):
+            buf[i] = path[i]
+        unverified[:] = False
+        count = _shortcut_pass(buf, m, resolution, fb, ib, clearance, attempts, max_failures, certified, lazy, counts,
+                               unverified)
+        ok = True
+        for k in range(count - 1):
+            if unverified[k]:
+                ok, ev = _motion_ok(buf[k], buf[k + 1], resolution, fb, ib, clearance, certified)
+                counts[0] += 1
+                counts[1] += ev
+                if not ok:
+                    break
+        if ok:
+            break
     return buf[:count].copy(), counts[0], counts[1]
 
 
