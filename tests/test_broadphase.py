@@ -139,3 +139,43 @@ def test_polygon_distance_inside_and_outside(rng):
             checked["in" if want <= 0 else "out"] += 1
     # both sides occur (observed 244-302 of the 4000 points inside over seeds 0-5)
     assert checked["in"] > 100 and checked["out"] > 100
+
+
+@pytest.mark.parametrize("spec", ["sphere:0.1", "panda"])
+def test_compiled_shortcuts_pass_the_dense_check_segment_by_segment(rng, spec):
+    """Property: on random problems whose start lies within 6 cm of obstacles (a model of
+    every kind and 60 small boxes), at fine and coarse resolutions (coarse ones make kept
+    pieces graze the model between checked states, the case the final check and the
+    re-run exist for), every segment of the compiled simplifier's path passes the dense
+    motion check at that resolution, start state included; the ends are kept, the path is
+    no longer, and the same seed gives the same path."""
+    from planning.planner import plan
+
+    robot = make_robot("panda", base=[0.0, 0.0, 0.05]) if spec == "panda" else \
+        make_robot(spec).with_bounds([-1.0, -1.0, 0.0], [1.0, 1.0, 1.2])
+    fast = FastChecker(_model(rng))
+    valid = fast.validity_checker(robot)
+    solved = 0
+    while solved < 4:
+        a, b = robot.random_configurations(rng, 2)
+        if not (valid(a) and valid(b)) or fast.min_distance(robot, a) > 0.06 or fast.motion_valid(robot, a, b, 0.01)[0]:
+            continue
+        r = plan(robot, fast, a, b, time_limit=5.0, seed=int(rng.integers(1 << 20)), simplify=False)
+        if not r.exact or len(r.states) < 3:
+            continue
+        solved += 1
+        states = np.array(r.states)
+        # at 5 and 20 cm a kept piece of the ball's path fails its own check (the re-run) in
+        # 1-3 of the 12 shortenings per seed (seeds 0-5): without the final check this test
+        # fails on every seed
+        for res in (r.resolution, 0.05, 0.2):
+            seed = int(rng.integers(1 << 30))
+            out, motions, evaluated = fast.shortcut(robot, states, res, seed=seed, attempts=60, max_failures=12,
+                                                    certified=False)
+            np.testing.assert_array_equal(out, fast.shortcut(robot, states, res, seed=seed, attempts=60,
+                                                             max_failures=12, certified=False)[0])
+            np.testing.assert_array_equal(out[[0, -1]], states[[0, -1]])
+            assert np.sum(np.linalg.norm(np.diff(out, axis=0), axis=1)) <= \
+                np.sum(np.linalg.norm(np.diff(states, axis=0), axis=1)) + 1e-12
+            for p, q in zip(out[:-1], out[1:]):
+                assert valid(p) and fast.motion_valid(robot, p, q, res)[0], (spec, res)
