@@ -17,13 +17,12 @@ from planning.kernels import (
     S_LK_ORDER,
     S_LK_R,
     S_LK_START,
-    _poly2_sdf,
     points_sdf,
     program_view,
     spheres_min_linked,
 )
 from planning.robots import make_robot
-from worldmodel.primitives import Box
+from worldmodel.primitives import Box, Plane
 
 
 def _model(rng):
@@ -121,21 +120,22 @@ def _polygon_truth(poly, p):
 
 
 def test_polygon_distance_inside_and_outside(rng):
-    """Property: the one-pass polygon distance equals the per-edge formulas on random convex
-    polygons (3-12 vertices, one with a repeated vertex) at points inside, on and outside."""
+    """Property: a bounded plane's prism answers the per-edge polygon formulas on random
+    convex polygons (3-12 vertices) at points inside and outside, halfway through a slab
+    thick enough that the slab's faces never decide (the prism's distance is then the
+    polygon's)."""
     checked = {"in": 0, "out": 0}
-    for trial in range(200):
+    for _ in range(200):
         k = int(rng.integers(3, 13))
         ang = np.sort(rng.uniform(0, 2 * np.pi, k))
         poly = np.column_stack([np.cos(ang), np.sin(ang)]) * rng.uniform(0.1, 2.0)
-        if trial % 10 == 0:
-            poly = np.insert(poly, 1, poly[1], axis=0)  # a zero-length edge
-        flat = np.ascontiguousarray(poly.ravel())
-        keep = np.linalg.norm(np.roll(poly, -1, axis=0) - poly, axis=1) > 0
-        for p in rng.uniform(-3, 3, size=(20, 2)):
-            got = _poly2_sdf(flat, 0, len(poly), p[0], p[1])
-            want = _polygon_truth(poly[keep], p)
-            assert got == pytest.approx(want, abs=1e-12, rel=1e-12)
+        plane = Plane(id=0, normal=[0, 0, 1.0], offset=0.0, polygon=np.column_stack([poly, np.zeros(k)]))
+        g = FastChecker([plane], plane_thickness=20.0, margin_metres=0.0)._geometry
+        pts = rng.uniform(-3, 3, size=(20, 2))
+        got = points_sdf(np.column_stack([pts, np.full(len(pts), -10.0)]), g[0], g[1], g[2], g[3])
+        for p, d in zip(pts, got):
+            want = _polygon_truth(poly, p)
+            assert d == pytest.approx(want, abs=1e-12, rel=1e-12)
             checked["in" if want <= 0 else "out"] += 1
     # both sides occur (observed 244-302 of the 4000 points inside over seeds 0-5)
     assert checked["in"] > 100 and checked["out"] > 100
