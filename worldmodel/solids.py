@@ -40,11 +40,15 @@ def polygon_signed_distance(q: np.ndarray, poly: np.ndarray) -> np.ndarray:
     length = np.maximum(np.linalg.norm(e, axis=1), 1e-300)
     n = np.column_stack([e[:, 1], -e[:, 0]]) / length[:, None]  # outward for CCW
     rel = q[:, None, :] - v[None, :, :]  # (N, K, 2)
-    s = np.einsum("nkj,kj->nk", rel, n)
-    inside = s.max(axis=1)
-    t = np.clip(np.einsum("nkj,kj->nk", rel, e) / (length**2)[None, :], 0.0, 1.0)
-    seg = np.linalg.norm(rel - t[..., None] * e[None, :, :], axis=2).min(axis=1)
-    return np.where(inside <= 0, inside, seg)
+    out = np.einsum("nkj,kj->nk", rel, n).max(axis=1)
+    # Outside points only: their distance is to the nearest edge segment (most points a
+    # coverage test asks about lie inside some prism, and need nothing more).
+    far = np.flatnonzero(out > 0)
+    if len(far):
+        rel = rel[far]
+        t = np.clip(np.einsum("nkj,kj->nk", rel, e) / (length**2)[None, :], 0.0, 1.0)
+        out[far] = np.linalg.norm(rel - t[..., None] * e[None, :, :], axis=2).min(axis=1)
+    return out
 
 
 def _local(points: np.ndarray, origin: np.ndarray, rotation: np.ndarray) -> np.ndarray:
