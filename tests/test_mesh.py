@@ -216,6 +216,16 @@ def test_veil_along_the_rays_is_dropped():
     # the same plane as an unorganized cloud: the Delaunay triangles all have a steep edge too
     points = organized_scan(grid).points
     assert len(triangulate_scan(Scan(points=points))[1]) == 0
+    # veil_angle=0 turns the test off alone: the length rule then keeps what it keeps above
+    assert len(triangulate_scan(organized_scan(grid), max_edge_factor=1e6, veil_angle=0)[1]) == 2 * 29 * 29
+    assert raw_triangle_count(organized_scan(grid), veil_angle=0) == len(
+        triangulate_scan(organized_scan(grid), veil_angle=0)[1]) > 0
+
+
+@pytest.mark.parametrize("angle", [-1.0, 90.0, float("nan")])
+def test_bad_veil_angle(angle):
+    with pytest.raises(InputError, match="veil_angle"):
+        triangulate_scan(organized_scan(grazing_plane(60, 4, 4)), veil_angle=angle)
 
 
 def test_mixed_pixel_veil_between_box_and_wall_is_dropped():
@@ -358,8 +368,8 @@ def test_banded_count_is_the_whole_grids(band):
     # Counting in bands of cell rows (for memory) gives exactly the triangles of the mesh,
     # whatever the band: each band reads the rows its cells' rule depends on.
     from fixtures.scenes import load_scene
-    from worldmodel.mesh import _organized_triangle_count
+    from worldmodel.mesh import _organized_triangle_count, _veil_cos
 
     scan = load_scene("bowl", seed=1).scan
     _, faces = triangulate_scan(scan)
-    assert _organized_triangle_count(scan, DEFAULT_MAX_EDGE_FACTOR, band=band) == len(faces)
+    assert _organized_triangle_count(scan, DEFAULT_MAX_EDGE_FACTOR, _veil_cos(None), band=band) == len(faces)

@@ -33,10 +33,10 @@ A triangle is dropped when one of its edges is longer than ``max_edge_factor`` t
   stretched (up to 20 ray arcs); a veil is no surface the sensor saw, and a benchmark that
   takes it for an obstacle charges the world model for missing a phantom. This is PCL's
   ``OrganizedFastMesh`` shadow test (its default tolerance is 12.5 degrees). On the
-  simulated bench scenes (seed 0) it drops 226 (corner), 69 (pipe rack) and 172 (quadric
-  zoo) triangles whose centroid is more than 4 noise sigmas off every true surface, and 24,
-  68 and 49 within that distance (of 92 k, 71 k and 39 k triangles); every triangle with an
-  edge longer than 12 cm on the corner and the bowl was such a veil.
+  simulated bench scenes (seed 0, ``benchmarks/veils.py``) it drops 226 (corner), 69 (pipe
+  rack) and 172 (quadric zoo) triangles whose centroid is more than 4 noise sigmas off every
+  true surface, and 24, 68 and 49 within that distance (of 92 k, 71 k and 39 k triangles),
+  and 244 of the corner's 245 triangles with an edge longer than 12 cm.
 - **Unorganized scans**: 2.5-D Delaunay triangulation of the points' directions seen
   from the sensor (azimuth and elevation about the viewpoint, measured from the mean
   viewing direction). ``s`` for a triangle is the median, over its three corners, of each
@@ -67,11 +67,19 @@ from .tolerances import spread
 DEFAULT_MAX_EDGE_FACTOR = 5.0
 #: A triangle with an edge within this angle of its nearer end's viewing ray is a veil.
 VEIL_ANGLE_DEG = 10.0
-_VEIL_COS = math.cos(math.radians(VEIL_ANGLE_DEG))
 #: On range images the local spacing is capped at this many ray arcs (see the module doc).
 RAY_ARC_CAP = 4.0
 _KNN = 8
 _MESH_SUFFIXES = (".ply", ".stl", ".obj")
+
+
+def _veil_cos(veil_angle: float | None) -> float:
+    """The cosine an edge's angle to the ray must exceed to make its triangle a veil
+    (2.0, which none exceeds, for 0 degrees: no veil test)."""
+    a = VEIL_ANGLE_DEG if veil_angle is None else float(veil_angle)
+    if not 0 <= a < 90:  # also rejects NaN
+        raise InputError(f"veil_angle must be in [0, 90) degrees (0 disables the veil test), got {veil_angle}")
+    return math.cos(math.radians(a)) if a > 0 else 2.0
 
 
 def _factor(max_edge_factor: float | None) -> float:
@@ -107,24 +115,24 @@ def _ray_arc(up: np.ndarray, rp: np.ndarray, uq: np.ndarray, rq: np.ndarray) -> 
 
 
 def _along_ray(up: np.ndarray, rp: np.ndarray, uq: np.ndarray, rq: np.ndarray, edge: np.ndarray,
-               length: np.ndarray) -> np.ndarray:
+               length: np.ndarray, veil_cos: float) -> np.ndarray:
     """Whether edges (vectors ``edge`` of length ``length`` between points with unit rays
-    ``u`` and ranges ``r``) point within :data:`VEIL_ANGLE_DEG` of the nearer end's ray;
-    False where anything is NaN or the edge has no length."""
+    ``u`` and ranges ``r``) point closer to the nearer end's ray than the angle whose
+    cosine is ``veil_cos``; False where anything is NaN or the edge has no length."""
     near = np.where((rp <= rq)[..., None], up, uq)
     with np.errstate(invalid="ignore", divide="ignore"):
         cos = np.abs(np.einsum("...i,...i->...", near, edge)) / length
-    return cos > _VEIL_COS
+    return cos > veil_cos
 
 
-def _organized_cells(scan: Scan, factor: float):
+def _organized_cells(scan: Scan, factor: float, veil_cos: float):
     """The valid cells of a range image and which of their two triangles survive
     (:func:`_grid_cells` on the whole grid)."""
     h, w = scan.grid_shape
-    return _grid_cells(h, w, scan.grid_index, scan.points, scan.sensor_origin, factor)
+    return _grid_cells(h, w, scan.grid_index, scan.points, scan.sensor_origin, factor, veil_cos)
 
 
-def _organized_triangle_count(scan: Scan, factor: float, band: int = 256) -> int:
+def _organized_triangle_count(scan: Scan, factor: float, veil_cos: float, band: int = 256) -> int:
     """How many triangles survive, counted in bands of ``band`` cell rows: a cell's rule
     reads the edges of the 3 x 3 cells around it, so a band with one row of points above
     and two below gives its cells exactly the whole grid's answer, in a fraction of the
@@ -137,7 +145,8 @@ def _organized_triangle_count(scan: Scan, factor: float, band: int = 256) -> int
         r1 = min(r0 + band, h - 1)
         s0, s1 = max(r0 - 1, 0), min(r1 + 2, h)
         sel = (rows >= s0) & (rows < s1)
-        corners, _, keep = _grid_cells(s1 - s0, w, scan.grid_index[sel] - s0 * w, scan.points[sel], origin, factor)
+        corners, _, keep = _grid_cells(s1 - s0, w, scan.grid_index[sel] - s0 * w, scan.points[sel], origin, factor,
+                                     veil_cos)
         if len(corners):
             top = rows[sel][corners[:, 0]]  # grid row of each cell's top-left corner
             mine = (top >= r0) & (top < r1)
@@ -146,7 +155,7 @@ def _organized_triangle_count(scan: Scan, factor: float, band: int = 256) -> int
 
 
 def _grid_cells(h: int, w: int, grid_index: np.ndarray, points: np.ndarray, origin: np.ndarray,
-                factor: float):
+                factor: float, veil_cos: float):
     """The valid cells of a range image (``h`` x ``w``, ``points`` at the flat cells
     ``grid_index``) and which of their two triangles survive.
 
@@ -220,16 +229,16 @@ def _grid_cells(h: int, w: int, grid_index: np.ndarray, points: np.ndarray, orig
         # The veil test (module doc), on the same edges in the same padded layout.
         veil_h = np.zeros_like(horiz, dtype=bool)
         veil_h[1:-1, 1:-1] = _along_ray(unit_grid[:, :-1], range_grid[:, :-1], unit_grid[:, 1:], range_grid[:, 1:],
-                                        grid[:, 1:] - grid[:, :-1], horiz[1:-1, 1:-1])
+                                        grid[:, 1:] - grid[:, :-1], horiz[1:-1, 1:-1], veil_cos)
         veil_v = np.zeros_like(vert, dtype=bool)
         veil_v[1:-1, 1:-1] = _along_ray(unit_grid[:-1], range_grid[:-1], unit_grid[1:], range_grid[1:],
-                                        grid[1:] - grid[:-1], vert[1:-1, 1:-1])
+                                        grid[1:] - grid[:-1], vert[1:-1, 1:-1], veil_cos)
         top_ok &= ~veil_h[rows + 1, cols + 1]
         bottom_ok &= ~veil_h[rows + 2, cols + 1]
         left_ok &= ~veil_v[rows + 1, cols + 1]
         right_ok &= ~veil_v[rows + 1, cols + 2]
         diag_ok &= ~_along_ray(unit[diag_p], ranges[diag_p], unit[diag_q], ranges[diag_q],
-                               p[diag_q] - p[diag_p], np.where(split_ad, diag_ad, diag_bc))
+                               p[diag_q] - p[diag_p], np.where(split_ad, diag_ad, diag_bc), veil_cos)
     # a-d split: (a, c, d) uses left + bottom, (a, d, b) uses top + right;
     # b-c split: (a, c, b) uses left + top, (b, c, d) uses right + bottom.
     first = np.where(split_ad, left_ok & bottom_ok, left_ok & top_ok)
@@ -238,8 +247,8 @@ def _grid_cells(h: int, w: int, grid_index: np.ndarray, points: np.ndarray, orig
     return np.column_stack([a, b, c, d]), split_ad, keep
 
 
-def _organized_faces(scan: Scan, factor: float) -> np.ndarray:
-    corners, split_ad, keep = _organized_cells(scan, factor)
+def _organized_faces(scan: Scan, factor: float, veil_cos: float) -> np.ndarray:
+    corners, split_ad, keep = _organized_cells(scan, factor, veil_cos)
     a, b, c, d = corners.T
     # The same winding in every cell; _face_sensor then turns the whole mesh to the sensor.
     first = np.where(split_ad[:, None], np.column_stack([a, c, d]), np.column_stack([a, c, b]))
@@ -316,7 +325,7 @@ def _delaunay(scan: Scan) -> np.ndarray:
     return use[simplices].astype(np.int64)
 
 
-def _unorganized_faces(scan: Scan, factor: float) -> np.ndarray:
+def _unorganized_faces(scan: Scan, factor: float, veil_cos: float) -> np.ndarray:
     from scipy.spatial import cKDTree
 
     faces = _face_sensor(scan, _delaunay(scan))
@@ -337,11 +346,12 @@ def _unorganized_faces(scan: Scan, factor: float) -> np.ndarray:
         unit = ray / ranges[:, None]
     for (i, j), e in zip(((0, 1), (1, 2), (2, 0)), (e0, e1, e2)):
         a, b = faces[:, i], faces[:, j]
-        keep &= ~_along_ray(unit[a], ranges[a], unit[b], ranges[b], p[b] - p[a], e)
+        keep &= ~_along_ray(unit[a], ranges[a], unit[b], ranges[b], p[b] - p[a], e, veil_cos)
     return faces[keep]
 
 
-def triangulate_scan(scan: Scan, max_edge_factor: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+def triangulate_scan(scan: Scan, max_edge_factor: float | None = None,
+                     veil_angle: float | None = None) -> tuple[np.ndarray, np.ndarray]:
     """The raw triangulated scan: every finite point a vertex, no decimation.
 
     Parameters
@@ -351,6 +361,10 @@ def triangulate_scan(scan: Scan, max_edge_factor: float | None = None) -> tuple[
         Drop triangles with an edge longer than this many local point spacings (see the
         module docstring for the rule); default :data:`DEFAULT_MAX_EDGE_FACTOR` (5);
         ``math.inf`` keeps every triangle (veils too).
+    veil_angle : float, optional
+        Drop triangles with an edge within this many degrees of its nearer end's viewing
+        ray (the veil test, module docstring); default :data:`VEIL_ANGLE_DEG` (10); 0
+        disables it.
 
     Returns
     -------
@@ -365,36 +379,36 @@ def triangulate_scan(scan: Scan, max_edge_factor: float | None = None) -> tuple[
     Raises
     ------
     InputError
-        ``max_edge_factor`` not a positive number.
+        ``max_edge_factor`` not a positive number, ``veil_angle`` outside [0, 90).
     """
-    factor = _factor(max_edge_factor)
+    factor, veil_cos = _factor(max_edge_factor), _veil_cos(veil_angle)
     vertices = np.array(scan.points, dtype=np.float64)
     if scan.faces is not None and len(scan.faces):
         return vertices, np.array(scan.faces, dtype=np.int64)
     if scan.is_organized:
-        return vertices, _organized_faces(scan, factor)
-    return vertices, _unorganized_faces(scan, factor)
+        return vertices, _organized_faces(scan, factor, veil_cos)
+    return vertices, _unorganized_faces(scan, factor, veil_cos)
 
 
-def raw_triangle_count(scan: Scan, max_edge_factor: float | None = None) -> int:
+def raw_triangle_count(scan: Scan, max_edge_factor: float | None = None, veil_angle: float | None = None) -> int:
     """How many triangles :func:`triangulate_scan` makes, without building them where possible.
 
     Parameters
     ----------
     scan : Scan
-    max_edge_factor : float, optional
+    max_edge_factor, veil_angle : float, optional
         As for :func:`triangulate_scan`.
 
     Returns
     -------
     int
     """
-    factor = _factor(max_edge_factor)
+    factor, veil_cos = _factor(max_edge_factor), _veil_cos(veil_angle)
     if scan.faces is not None and len(scan.faces):
         return len(scan.faces)
     if scan.is_organized:
-        return _organized_triangle_count(scan, factor)
-    return len(_unorganized_faces(scan, factor))
+        return _organized_triangle_count(scan, factor, veil_cos)
+    return len(_unorganized_faces(scan, factor, veil_cos))
 
 
 def check_mesh_path(path: str | os.PathLike, *inputs: str | os.PathLike) -> None:
