@@ -159,6 +159,11 @@ def _segment_distance(q: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray
     return np.linalg.norm(q - (a + t[:, None] * ab), axis=1)
 
 
+def _left(o: np.ndarray, u: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """(M,) twice the signed area of (o, u, q) per point q: positive left of o -> u."""
+    return (u[0] - o[0]) * (q[:, 1] - o[1]) - (u[1] - o[1]) * (q[:, 0] - o[0])
+
+
 def fill_notches(polygon2d: np.ndarray, depth: float) -> np.ndarray:
     """Fill the polygon's notches no deeper than ``depth``: a superset whose outline stays
     within ``depth`` of the original one, with fewer reflex vertices.
@@ -215,15 +220,11 @@ def fill_notches(polygon2d: np.ndarray, depth: float) -> np.ndarray:
             if np.any(_segment_distance(replaced, a, c) > depth):
                 continue
             others = p[[j for j in idx if j not in (i0, i1, i2)]]
-            if len(others):
-                # the added triangle (a, c, b), counter-clockwise: no remaining vertex in
-                # it or on its boundary
-                def side(o, u, q):
-                    return (u[0] - o[0]) * (q[:, 1] - o[1]) - (u[1] - o[1]) * (q[:, 0] - o[0])
-                inside = (side(a, c, others) >= -area_tol) & (side(c, b, others) >= -area_tol) & \
-                         (side(b, a, others) >= -area_tol)
-                if np.any(inside):
-                    continue
+            # the added triangle (a, c, b), counter-clockwise: no remaining vertex in it or
+            # on its boundary
+            if len(others) and np.any((_left(a, c, others) >= -area_tol) & (_left(c, b, others) >= -area_tol)
+                                      & (_left(b, a, others) >= -area_tol)):
+                continue
             idx.pop(k)
             changed = True
             break
