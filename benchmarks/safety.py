@@ -18,6 +18,8 @@ For each scan (a file, or a fixture scene name): build the model (timed), then
   ``worldmodel bench`` samples its near and free sets): the share where
   the raw mesh collides and the model is free (missed), and where the model collides and the
   raw mesh is free (over-conservative), for the default conservative model and the bare fits;
+- how near the measured points the over-conservative spheres near the surfaces are (their
+  clearance to the nearest scan point, percentiles);
 - where the over-conservatism comes from: each such query is charged to the first of the
   build's stages (:data:`STAGES`, cumulative obstacle sets: the bare fitted solids, their
   certified margins, the boxes from faces, the residual boxes, their inflation) that blocks
@@ -115,8 +117,12 @@ def measure(name: str, radius: float, n: int, seed: int) -> dict:
         # the judgement-call measure beside the issue's: over-conservative only where the
         # sensor saw the sphere's centre (its line of sight reached it through free space)
         out[f"{set_name}_model_over_seen"] = float(np.mean(over & seen))
-        holds_point = tree.query(qs[:, :3], k=1)[0] < radius
-        out[f"{set_name}_over_holds_point"] = float(np.mean(over & holds_point))
+        gap = tree.query(qs[:, :3], k=1)[0] - radius  # the sphere's clearance to the scan points
+        out[f"{set_name}_over_holds_point"] = float(np.mean(over & (gap < 0)))
+        # how near the measured points the over-conservative spheres are: within a few mm
+        # the raw mesh's "free" is one noisy sample of the surface, not knowledge
+        out[f"{set_name}_over_clearance_mm"] = (np.round(np.quantile(gap[over], [0.1, 0.5, 0.9]) * 1e3, 1).tolist()
+                                                if over.any() else None)
         out[f"{set_name}_over_by_stage"] = attribute(stages, robot, qs, over)
     return out
 
@@ -236,6 +242,13 @@ def main(argv=None) -> int:
         print(f"| {os.path.basename(r['scan'])} | " + " | ".join(cells)
               + f" | {r['near_model_over']:.1%} / {r['away_model_over']:.1%}"
               f" | {r['near_model_over_seen']:.1%} / {r['away_model_over_seen']:.1%} |")
+    print()
+    print("Clearance (mm) from the over-conservative spheres near the surfaces to the nearest scan "
+          "point, 10th / 50th / 90th percentile:")
+    print()
+    for r in rows:
+        c = r["near_over_clearance_mm"]
+        print(f"- {os.path.basename(r['scan'])}: " + ("-" if c is None else " / ".join(f"{v:.1f}" for v in c)))
     return 0
 
 
