@@ -2,6 +2,7 @@
 
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -41,6 +42,20 @@ def test_build_model_without_labels_models_the_corner(corner):
     assert abs(drum.radius - truth.radius) < 0.05 * truth.radius
     assert abs(drum.axis @ truth.axis) > math.cos(math.radians(3))
     assert abs(drum.height - 0.9) < 0.1
+
+    # every field the build writes is documented in the README's "File formats" section
+    # (the interfaces allow additive fields; undocumented ones are of no use to a reader)
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    formats = readme[readme.index("## File formats"):readme.index("### Exports")]
+    doc = model.to_dict()
+    base = {"input_points", "raw_triangles", "model_triangles", "parameters", "seconds", "primitives",
+            "triangle_reduction", "point_to_parameter_reduction"}
+    undocumented = [k for k in doc["stats"] if k not in base and f"`{k}`" not in formats]
+    fields = {k for q in doc["primitives"] for k in q} - {"id", "type", "inliers", "rms", "max_residual",
+                                                          "quadric_class"}
+    geometry = {"normal", "offset", "polygon", "center", "rotation", "size", "axis", "radius", "height"}
+    undocumented += [k for k in fields - geometry if f"`{k}`" not in formats]
+    assert not undocumented, undocumented
 
 
 def test_fit_command_point_labels_agree_with_ground_truth(corner, tmp_path):
