@@ -113,10 +113,12 @@ def _cmd_plan(args: argparse.Namespace) -> int:
 
 
 def _plan(args: argparse.Namespace) -> int:
-    from worldmodel.lightimports import defer_numpy_extras, preload_cython_blas
+    from worldmodel.lightimports import defer_imports, defer_numpy_extras, light_kernel_loads, preload_cython_blas
 
     defer_numpy_extras()
+    defer_imports()  # yaml (numba's config file), ompl.tools: before numba and OMPL are imported
     preload_cython_blas()  # before numba's first kernel: it need not import all of scipy.linalg
+    light_kernel_loads()  # cached kernels load without importing numba's whole CPU target
     from planning.pathio import path_dict, write_path
     from planning.planner import plan, set_ompl_log
     from planning.robots import make_robot

@@ -77,25 +77,44 @@ print(json.dumps({"pre": preload_cython_blas(), "hooks": len(sys.meta_path)}))
     assert out == {"pre": False, "hooks": base["hooks"]}
 
 
-def test_plan_process_does_not_import_scipy_linalg(tmp_path):
+def test_plan_process_skips_unused_imports_and_writes_the_same_path(tmp_path):
     # The README's mug plan (no --scan) in a fresh process: numba's kernels load without the
-    # scipy.linalg package (0.15-0.2 s of a warm plan's CPU), and the path is written.
+    # scipy.linalg package (0.15-0.2 s of a warm plan's CPU) and without numba's registry
+    # modules (numba.np.linalg is one), yaml and ompl.tools (sqlite3) are not imported, and
+    # the path is the one a process without any of that (every import as numba and OMPL make
+    # them) writes.
     from worldmodel.model import WorldModel
     from worldmodel.primitives import Box
 
     scene = tmp_path / "m.json"  # a box between start and goal: the plan goes round it
     WorldModel(primitives=[Box(id=0, rms=0.001, margin=0.002, center=[0.05, 0.07, 0.77], size=[0.05, 0.05, 0.05])]
                ).save(scene)
-    out = _run(f"""
+    code = """
 import json, sys
+{pre}
 from worldmodel.cli import main
-code = main(["--quiet", "plan", {str(scene)!r}, "--robot", "sphere:0.02", "--start=-0.08,0.07,0.77",
-             "--goal", "0.19,0.07,0.77", "-o", {str(tmp_path / 'p.json')!r}])
-print(json.dumps({{"code": code, "linalg": "scipy.linalg" in sys.modules,
+code = main(["--quiet", "plan", {scene!r}, "--robot", "sphere:0.02", "--start=-0.08,0.07,0.77",
+             "--goal", "0.19,0.07,0.77", "-o", {out!r}])
+print(json.dumps({{"code": code, "skipped": [m for m in ("scipy.linalg", "numba.np.linalg", "yaml.reader", "sqlite3")
+                                               if m not in sys.modules],
                    "blas": "scipy.linalg.cython_blas" in sys.modules}}))
-""")
-    assert out == {"code": 0, "linalg": False, "blas": True}
-    assert json.loads((tmp_path / "p.json").read_text())["states"]
+"""
+    # every light import off: what the plan imported before worldmodel.lightimports
+    off = """
+import worldmodel.lightimports as li
+li.defer_numpy_extras = li.defer_imports = lambda *a, **k: []
+li.preload_cython_blas = li.light_kernel_loads = lambda: False
+"""
+    light = _run(code.format(pre="", scene=str(scene), out=str(tmp_path / "p.json")))
+    full = _run(code.format(pre=off, scene=str(scene), out=str(tmp_path / "q.json")))
+    assert light == {"code": 0, "skipped": ["scipy.linalg", "numba.np.linalg", "yaml.reader", "sqlite3"],
+                     "blas": True}
+    assert full == {"code": 0, "skipped": [], "blas": True}
+    paths = [json.loads((tmp_path / name).read_text()) for name in ("p.json", "q.json")]
+    assert paths[0]["states"] and len(paths[0]["states"]) > 2  # round the box, not straight
+    for d in paths:
+        d.pop("seconds")
+    assert paths[0] == paths[1]
 
 
 def test_numpy_extras_deferred_until_used():
@@ -181,3 +200,118 @@ print(json.dumps({{"f2py": "numpy.f2py.crackfortran" in sys.modules,
         return timeless(json.loads((tmp_path / name).read_text()))
 
     assert model("a.json") == model("b.json")
+
+
+_KERNELS = '''
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True)
+def _square(x):
+    return x * x
+
+
+@njit(cache=True)
+def allocate(n):  # arrays: numba's runtime (NRT) allocates and frees
+    a = np.empty(n)
+    for i in range(n):
+        a[i] = _square(float(n - i))
+    return np.sort(a)
+
+
+@njit(cache=True)
+def hashes(values):  # a set and tuple hashes: the hash secret's symbols
+    seen = set()
+    for v in values:
+        seen.add(v % 7)
+    return len(seen), hash((1, 2, 3)) == hash((1, 2, 3)), hash(3.5)
+
+
+@njit(cache=True)
+def randoms(seed):  # numba's random state (a C helper)
+    np.random.seed(seed)
+    return np.random.random(3)
+'''
+
+_LOAD = '''
+import json, sys
+sys.path.insert(0, {folder!r})
+{pre}
+import numpy as np
+import kernels as k
+out = {{"allocate": k.allocate(5).tolist(), "hashes": list(k.hashes(np.arange(20))),
+        "randoms": k.randoms(3).tolist()}}
+out["hits"] = sum(sum(d.stats.cache_hits.values()) for d in (k.allocate, k.hashes, k.randoms))
+out["registries"] = "numba.np.linalg" in sys.modules
+{post}
+print(json.dumps(out))
+'''
+
+
+def test_light_kernel_loads_give_the_cached_kernels_and_compiling_still_works(tmp_path):
+    # Kernels compiled and cached by one process load in another without numba's registry
+    # imports (numba.np.linalg is one), give the same values, bit for bit (NRT arrays, set
+    # and tuple hashes, numba's random state), and a kernel compiled afterwards (a miss: the
+    # compiler refreshes the target itself) works, typed containers and np.linalg included.
+    import math
+    import os
+
+    (tmp_path / "kernels.py").write_text(_KERNELS)
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"))
+
+    def run(pre: str, post: str = "") -> dict:
+        code = _LOAD.format(folder=str(tmp_path), pre=pre, post=post)
+        done = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True, text=True,
+                              timeout=300)
+        assert done.returncode == 0, done.stderr
+        return json.loads(done.stdout.strip().splitlines()[-1])
+
+    compiled = run("")
+    assert compiled["hits"] == 0
+    full = run("")  # numba's own cache load
+    light = run("from worldmodel.lightimports import light_kernel_loads\nassert light_kernel_loads()", post='''
+from numba import njit, typed
+@njit(cache=False)
+def later(a):
+    lst = typed.List()
+    for v in np.cumsum(a):
+        lst.append(v)
+    return lst[-1], np.linalg.norm(a)
+s, n = later(np.arange(4.0))
+out["later"] = [float(s), float(n)]
+out["registries_after"] = "numba.np.linalg" in sys.modules
+''')
+    assert full["hits"] == light["hits"] == 3
+    assert full["registries"] and not light["registries"]
+    for key in ("allocate", "hashes", "randoms"):
+        assert light[key] == full[key] == compiled[key]
+    assert light["later"] == [6.0, math.sqrt(14.0)] and light["registries_after"]
+
+
+def test_deferred_plan_extras_work_when_used(tmp_path):
+    # yaml and ompl.tools deferred: numba and OMPL import without them, numba still reads a
+    # .numba_config.yaml through the placeholder (which imports yaml then), and ompl.tools
+    # works on first use and becomes the real module.
+    (tmp_path / ".numba_config.yaml").write_text("developer_mode: 1\n")
+    code = f"""
+import json, sys
+sys.path.insert(0, {str(ROOT)!r})
+from worldmodel.lightimports import defer_imports
+deferred = defer_imports()
+import numba, ompl
+from ompl import base, geometric
+before = {{m: type(sys.modules[m]).__name__ for m in ("yaml", "ompl.tools")}}
+sqlite = "sqlite3" in sys.modules
+from ompl import tools
+bench = tools.Benchmark
+print(json.dumps({{"deferred": deferred, "before": before, "sqlite": sqlite, "mode": int(numba.core.config.DEVELOPER_MODE),
+                   "real": type(sys.modules["ompl.tools"]).__name__, "same": ompl.tools is sys.modules["ompl.tools"],
+                   "yaml": hasattr(sys.modules["yaml"], "safe_load"), "again": defer_imports()}}))
+"""
+    done = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    out = json.loads(done.stdout.strip().splitlines()[-1])
+    # numba read the file (DEVELOPER_MODE 1, not its default 0) through the placeholder: yaml is real
+    assert out == {"deferred": ["yaml", "ompl.tools"], "before": {"yaml": "module", "ompl.tools": "_Deferred"},
+                   "sqlite": False, "mode": 1, "real": "module", "same": True, "yaml": True, "again": []}

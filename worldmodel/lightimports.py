@@ -27,8 +27,25 @@ Two of them, each a fifth or so of a warm command's CPU time:
   attribute anyone reads from a placeholder imports the real module (under a lock, so two
   threads import it once) and the placeholder forwards to it from then on.
 
-When anything is unusual (the module already imported, SciPy's or numpy's layout not the
-expected one, a loading error) the functions do nothing and the imports happen as before.
+And two that a warm ``worldmodel plan`` pays:
+
+- **numba's registries on a cached kernel's load.** Before it loads a kernel from its disk
+  cache, numba refreshes its CPU target: it imports every module that registers a typing
+  or lowering implementation (about 60 of them: ``numba.np.arraymath``, ``linalg``,
+  ``npdatetime``, the typed containers, the random generators ...) and installs their
+  registries, 0.1-0.2 s of CPU, a sixth of a warm plan. A cached kernel needs none of it:
+  its machine code is linked already, and only numba's runtime (NRT) and the hash secret's
+  symbols must be known to LLVM before the code is loaded. :func:`light_kernel_loads`
+  makes a cache load initialise just those; anything that compiles (a cache miss) still
+  refreshes the whole target first, as numba's compiler always does.
+- **modules imported for an option nobody uses.** numba's configuration imports ``yaml``
+  (for a ``.numba_config.yaml`` file, rarely there) and the ``ompl`` package imports its
+  benchmark tools (``ompl.tools``, with ``sqlite3``): :func:`defer_imports` leaves the same
+  kind of placeholder for them as for numpy's extras.
+
+When anything is unusual (the module already imported, SciPy's, numpy's or numba's layout
+not the expected one, a loading error) the functions do nothing and the imports happen as
+before.
 """
 
 from __future__ import annotations
@@ -41,11 +58,15 @@ import threading
 import types
 from pathlib import Path
 
-__all__ = ["defer_numpy_extras", "preload_cython_blas"]
+__all__ = ["defer_imports", "defer_numpy_extras", "light_kernel_loads", "preload_cython_blas"]
 
 #: numpy's lazily imported subpackages that scipy's namespace clone imports and nothing of
 #: ours uses (``numpy.random``, ``linalg``, ``fft`` are needed anyway).
 NUMPY_EXTRAS = ("numpy.f2py", "numpy.testing", "numpy.ma", "numpy.polynomial")
+#: Modules a plan's imports pull in and it never uses: numba's configuration imports
+#: ``yaml`` for a config file (read only if ``.numba_config.yaml`` exists: the placeholder
+#: then imports the real module), ``ompl/__init__`` imports ``ompl.tools`` (benchmark logs).
+PLAN_EXTRAS = ("yaml", "ompl.tools")
 
 _PACKAGE = "scipy.linalg"
 _NAME = "cython_blas"
@@ -197,3 +218,104 @@ def defer_numpy_extras(names: tuple[str, ...] = NUMPY_EXTRAS) -> list[str]:
         setattr(numpy, child, placeholder)
         done.append(name)
     return done
+
+
+def defer_imports(names: tuple[str, ...] = PLAN_EXTRAS) -> list[str]:
+    """Let ``names`` (any modules, top-level or submodules) be imported when first used.
+
+    As :func:`defer_numpy_extras` for modules of any package: a placeholder goes into
+    :data:`sys.modules` (and becomes the parent's attribute if the parent is imported), and
+    the first attribute read from it imports the real module. A submodule whose parent
+    package is not imported yet (``ompl.tools``) is found without running the parent's
+    ``__init__``; when the parent then does ``from . import tools`` it gets the placeholder.
+    Returns the names deferred (those not imported yet and found).
+
+    Examples
+    --------
+    >>> import sys
+    >>> deferred = defer_imports(("colorsys",))  # [] when something imported it already
+    >>> import colorsys
+    >>> colorsys.rgb_to_hsv(1.0, 0.0, 0.0)  # the first use imports the real module
+    (0.0, 1.0, 1.0)
+    >>> type(sys.modules["colorsys"]).__name__  # the real module from then on
+    'module'
+    """
+    done = []
+    for name in names:
+        if name in sys.modules:
+            continue
+        parent, _, child = name.rpartition(".")
+        try:
+            if parent and parent not in sys.modules:
+                # the parent's own finder, without importing (running) the parent package
+                spec = None
+                top = importlib.util.find_spec(parent)
+                if top is not None and top.submodule_search_locations:
+                    spec = importlib.machinery.PathFinder.find_spec(name, list(top.submodule_search_locations))
+            else:
+                spec = importlib.util.find_spec(name)
+        except (ImportError, ValueError):
+            continue
+        if spec is None:
+            continue
+        placeholder = _Deferred(name)
+        placeholder.__spec__ = spec
+        placeholder.__file__ = spec.origin
+        placeholder.__package__ = name if spec.submodule_search_locations is not None else parent
+        sys.modules[name] = placeholder
+        if parent and parent in sys.modules:
+            setattr(sys.modules[parent], child, placeholder)
+        done.append(name)
+    return done
+
+
+_light_loads: list[bool] = []
+
+
+def light_kernel_loads() -> bool:
+    """Load numba's cached kernels without refreshing (importing) all of numba's CPU target.
+
+    numba's ``Cache.load_overload`` refreshes the target context before every cache load
+    (the first one imports about 60 implementation modules); this replaces it, for the rest
+    of the process, by what a cached kernel's machine code needs before LLVM links it: the
+    runtime's (NRT) symbols and the hash secret's (``numba.cpython.hashing``). The loaded
+    kernels are the same machine code; a cache miss compiles as before, and numba's
+    compiler refreshes the whole target itself before compiling. Returns True once
+    installed (also when it already was), False if numba's caching is not the expected
+    one (nothing is changed then).
+
+    Examples
+    --------
+    >>> light_kernel_loads()
+    True
+    >>> import numba, numpy as np
+    >>> numba.njit(lambda a: a.sum() * 2.0)(np.arange(4.0))  # compiling still works
+    12.0
+    """
+    if _light_loads:
+        return True
+    try:
+        from numba.core import caching
+        from numba.core.runtime import rtsys
+    except ImportError:
+        return False
+    cache = getattr(caching, "Cache", None)
+    if cache is None or not all(hasattr(cache, a) for a in
+                                ("load_overload", "_load_overload", "_guard_against_spurious_io_errors")) \
+            or not hasattr(rtsys, "initialize"):
+        return False
+
+    def load_overload(self, sig, target_context):
+        # what numba's refresh gives a cached kernel: NRT's symbols (and its atomic
+        # functions), and the symbols numba.cpython.hashing adds to LLVM when imported
+        rtsys.initialize(target_context)
+        import numba.cpython.hashing  # noqa: F401
+
+        with self._guard_against_spurious_io_errors():
+            return self._load_overload(sig, target_context)
+        # None when the guard swallowed an I/O error: the kernel is compiled instead
+
+    load_overload.__doc__ = cache.load_overload.__doc__
+    cache.load_overload = load_overload
+    _light_loads.append(True)
+    return True
