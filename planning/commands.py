@@ -117,8 +117,11 @@ def _plan(args: argparse.Namespace) -> int:
 
     defer_numpy_extras()
     defer_imports()  # yaml (numba's config file), ompl.tools: before numba and OMPL are imported
-    preload_cython_blas()  # before numba's first kernel: it need not import all of scipy.linalg
-    light_kernel_loads()  # cached kernels load without importing numba's whole CPU target
+    # cached kernels load without numba's registry modules; numba.np.arraymath, whose BLAS
+    # check imports scipy.linalg, is one of them: only a kernel that is compiled (a cache
+    # miss, seconds anyway) imports it, and then the whole of scipy.linalg
+    if not light_kernel_loads():
+        preload_cython_blas()  # before numba's first kernel: it need not import all of scipy.linalg
     from planning.pathio import path_dict, write_path
     from planning.planner import plan, set_ompl_log
     from planning.robots import make_robot

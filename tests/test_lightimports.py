@@ -78,9 +78,10 @@ print(json.dumps({"pre": preload_cython_blas(), "hooks": len(sys.meta_path)}))
 
 
 def test_plan_process_skips_unused_imports_and_writes_the_same_path(tmp_path):
-    # The README's mug plan (no --scan) in a fresh process: numba's kernels load without the
-    # scipy.linalg package (0.15-0.2 s of a warm plan's CPU) and without numba's registry
-    # modules (numba.np.linalg is one), yaml and ompl.tools (sqlite3) are not imported, and
+    # The README's mug plan (no --scan) in a fresh process: numba's kernels load without its
+    # registry modules (numba.np.linalg is one), and so without the BLAS check that imports
+    # scipy.linalg (0.15-0.2 s of a warm plan's CPU), yaml and ompl.tools
+    # (sqlite3) are not imported, and
     # the path is the one a process without any of that (every import as numba and OMPL make
     # them) writes.
     from worldmodel.model import WorldModel
@@ -108,7 +109,7 @@ li.preload_cython_blas = li.light_kernel_loads = lambda: False
     light = _run(code.format(pre="", scene=str(scene), out=str(tmp_path / "p.json")))
     full = _run(code.format(pre=off, scene=str(scene), out=str(tmp_path / "q.json")))
     assert light == {"code": 0, "skipped": ["scipy.linalg", "numba.np.linalg", "yaml.reader", "sqlite3"],
-                     "blas": True}
+                     "blas": False}
     assert full == {"code": 0, "skipped": [], "blas": True}
     paths = [json.loads((tmp_path / name).read_text()) for name in ("p.json", "q.json")]
     assert paths[0]["states"] and len(paths[0]["states"]) > 2  # round the box, not straight
