@@ -332,9 +332,15 @@ def _cmd_preview(args: argparse.Namespace) -> int:
     return run_preview(args)
 
 
-def _register_preview(sub) -> None:
-    from .preview.style import COLOR_MODES, DEFAULT_MAX_POINTS
+#: ``planning.preview.style``'s ``COLOR_MODES`` and ``DEFAULT_MAX_POINTS``, stated here for the
+#: parser: importing ``planning.preview`` (its package loads the HTML layers and the convex
+#: hierarchy) would cost every command 10-25 ms of start-up. tests/test_cli_help.py checks
+#: that they are the preview's own.
+PREVIEW_COLOR_MODES = ("auto", "segment", "residual", "rgb")
+PREVIEW_MAX_POINTS = 100_000
 
+
+def _register_preview(sub) -> None:
     s = sub.add_parser("preview", help="self-contained meshcat scene (HTML) or a live viewer",
                        description="A meshcat scene of the model (and scan, path): a self-contained HTML file or a "
                                    "live viewer.")
@@ -346,12 +352,12 @@ def _register_preview(sub) -> None:
     s.add_argument("--robot", help="robot spec for the path (default: the path's own 'robot')")
     s.add_argument("-o", "--output", metavar="SCENE.html", help="the HTML file to write (default: none, with --serve)")
     s.add_argument("--serve", action="store_true", help="live viewer on 127.0.0.1 until Ctrl-C")
-    s.add_argument("--color", default=COLOR_MODES[0], choices=COLOR_MODES,
+    s.add_argument("--color", default=PREVIEW_COLOR_MODES[0], choices=PREVIEW_COLOR_MODES,
                    help="scan point colours (auto: the scan's rgb where it has colour, else segment)")
     s.add_argument("--labels", metavar="LABELS",
                    help="point labels (primitive ids, -1 unmodeled, -2 non-finite; NPY or text, e.g. from "
                         "fit --point-labels); default: the nearest primitive within its tolerance")
-    s.add_argument("--max-points", type=int, default=DEFAULT_MAX_POINTS, help="show at most this many scan points")
+    s.add_argument("--max-points", type=int, default=PREVIEW_MAX_POINTS, help="show at most this many scan points")
     s.add_argument("--raw-mesh", action="store_true", help="add the raw triangulated scan as a layer")
     s.add_argument("--no-lod", action="store_true", help="skip the convex hierarchy levels of detail")
     s.add_argument("--seed", type=int, default=0, help="seed of the displayed point sample")

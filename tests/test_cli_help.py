@@ -71,3 +71,30 @@ def test_bench_help_states_the_presets_it_uses():
     assert (quick.problems, quick.runs, quick.time_limit, quick.queries, quick.motions) == (2, 1, 2.0, 200, 30)
     mixed = bench.config_from_args(build_parser().parse_args(["bench", "-o", "x", "--quick", "--runs", "3"]))
     assert (mixed.problems, mixed.runs) == (2, 3)  # an explicit option wins over the preset
+
+
+def test_parser_states_the_preview_constants_without_importing_it():
+    # The parser's copy of the preview's colour modes and point budget is the preview's own,
+    # and building the parser (every command does) imports neither planning.preview nor
+    # anything heavy a command may not need (numba, OMPL, scipy, the bench's modules).
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from planning import commands
+    from planning.preview import style
+
+    assert commands.PREVIEW_COLOR_MODES == style.COLOR_MODES
+    assert commands.PREVIEW_MAX_POINTS == style.DEFAULT_MAX_POINTS
+    code = """
+import json, sys
+from worldmodel.cli import build_parser
+build_parser().parse_args(["plan", "m.json", "--robot", "sphere:0.1", "--start", "0,0,0", "--goal", "1,1,1", "-o", "p"])
+print(json.dumps(sorted(m for m in ("planning.preview", "planning.bench.command", "numba", "ompl", "scipy")
+                        if m in sys.modules)))
+"""
+    done = subprocess.run([sys.executable, "-c", code], cwd=Path(__file__).resolve().parents[1],
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert json.loads(done.stdout) == []
