@@ -92,13 +92,19 @@ def _collector_paused() -> Iterator[None]:
     A plan is a short process whose work is mostly importing and initialising numba (about a
     million long-lived objects): the collector's full passes over them cost about a tenth of
     a warm plan's CPU time and free nothing (peak memory is the same without them; reference
-    counting still frees everything that is not in a cycle)."""
+    counting still frees everything that is not in a cycle). On the way out the block's
+    objects move to the oldest generation unexamined (``gc.freeze`` then ``unfreeze``):
+    otherwise the first allocation after re-enabling starts a young-generation pass over all
+    of them (0.05-0.1 s, as the process is about to end); a later full collection still
+    frees any cycle among them."""
     was = gc.isenabled()
     gc.disable()
     try:
         yield
     finally:
         if was:
+            gc.freeze()
+            gc.unfreeze()
             gc.enable()
 
 
