@@ -80,10 +80,10 @@ print(json.dumps({"pre": preload_cython_blas(), "hooks": len(sys.meta_path)}))
 def test_plan_process_skips_unused_imports_and_writes_the_same_path(tmp_path):
     # The README's mug plan (no --scan) in a fresh process: numba's kernels load without its
     # registry modules (numba.np.linalg is one), and so without the BLAS check that imports
-    # scipy.linalg (0.15-0.2 s of a warm plan's CPU), yaml and ompl.tools
-    # (sqlite3) are not imported, and
-    # the path is the one a process without any of that (every import as numba and OMPL make
-    # them) writes.
+    # scipy.linalg (0.15-0.2 s of a warm plan's CPU), and without parsing their bitcode (the
+    # names their object code defines are the bitcode's); yaml and ompl.tools (sqlite3) are
+    # not imported; and the path is the one a process without any of that (every import
+    # and load as numba and OMPL make them) writes.
     from worldmodel.model import WorldModel
     from worldmodel.primitives import Box
 
@@ -96,9 +96,11 @@ import json, sys
 from worldmodel.cli import main
 code = main(["--quiet", "plan", {scene!r}, "--robot", "sphere:0.02", "--start=-0.08,0.07,0.77",
              "--goal", "0.19,0.07,0.77", "-o", {out!r}])
-print(json.dumps({{"code": code, "skipped": [m for m in ("scipy.linalg", "numba.np.linalg", "yaml.reader", "sqlite3")
-                                               if m not in sys.modules],
-                   "blas": "scipy.linalg.cython_blas" in sys.modules}}))
+out = {{"code": code, "skipped": [m for m in ("scipy.linalg", "numba.np.linalg", "yaml.reader", "sqlite3")
+                                  if m not in sys.modules],
+        "blas": "scipy.linalg.cython_blas" in sys.modules}}
+{post}
+print(json.dumps(out))
 """
     # every light import off: what the plan imported before worldmodel.lightimports
     off = """
@@ -106,10 +108,17 @@ import worldmodel.lightimports as li
 li.defer_numpy_extras = li.defer_imports = lambda *a, **k: []
 li.preload_cython_blas = li.light_kernel_loads = lambda: False
 """
-    light = _run(code.format(pre="", scene=str(scene), out=str(tmp_path / "p.json")))
-    full = _run(code.format(pre=off, scene=str(scene), out=str(tmp_path / "q.json")))
+    # the plan's own kernels: their object code defines what numba reads from their bitcode
+    symbols = """
+agree = symbols_agree()
+out["kernels"] = len(agree)
+out["symbols"] = all(agree)
+"""
+    light = _run(code.format(pre=_SYMBOLS, scene=str(scene), out=str(tmp_path / "p.json"), post=symbols))
+    full = _run(code.format(pre=off, scene=str(scene), out=str(tmp_path / "q.json"), post=""))
     assert light == {"code": 0, "skipped": ["scipy.linalg", "numba.np.linalg", "yaml.reader", "sqlite3"],
-                     "blas": False}
+                     "blas": False, "kernels": light["kernels"], "symbols": True}
+    assert light["kernels"] >= 2  # the plan's kernels (the validity check and the shortcut at least)
     assert full == {"code": 0, "skipped": [], "blas": True}
     paths = [json.loads((tmp_path / name).read_text()) for name in ("p.json", "q.json")]
     assert paths[0]["states"] and len(paths[0]["states"]) > 2  # round the box, not straight
@@ -235,6 +244,33 @@ def randoms(seed):  # numba's random state (a C helper)
     return np.random.random(3)
 '''
 
+# Light kernel loads (worldmodel.lightimports), recording every cached library loaded:
+# symbols_agree() says for each whether the names its object code defines
+# (elf_defined_symbols) are exactly those numba's own load reads from its bitcode (every
+# defined function and global variable of the module).
+_SYMBOLS = '''
+from worldmodel.lightimports import defer_imports
+defer_imports()  # as a plan does, before numba is imported
+import llvmlite.binding as ll
+from numba.core import codegen as _codegen
+from worldmodel.lightimports import elf_defined_symbols, light_kernel_loads
+assert light_kernel_loads()
+_loaded = []
+_light = _codegen.CPUCodeLibrary.__dict__["_unserialize"].__func__
+def _capture(cls, codegen, state):
+    _loaded.append(state)
+    return _light(cls, codegen, state)
+_codegen.CPUCodeLibrary._unserialize = classmethod(_capture)
+def symbols_agree():
+    agree = []
+    for name, kind, (obj, bitcode) in _loaded:
+        module = ll.parse_bitcode(bitcode)
+        names = {g.name for group in (module.functions, module.global_variables) for g in group
+                 if not g.is_declaration}
+        agree.append(bool(names) and elf_defined_symbols(obj) == names)
+    return agree
+'''
+
 _LOAD = '''
 import json, sys
 sys.path.insert(0, {folder!r})
@@ -271,7 +307,7 @@ def test_light_kernel_loads_give_the_cached_kernels_and_compiling_still_works(tm
     compiled = run("")
     assert compiled["hits"] == 0
     full = run("")  # numba's own cache load
-    light = run("from worldmodel.lightimports import light_kernel_loads\nassert light_kernel_loads()", post='''
+    light = run(_SYMBOLS, post='''
 from numba import njit, typed
 @njit(cache=False)
 def later(a):
@@ -282,12 +318,20 @@ def later(a):
 s, n = later(np.arange(4.0))
 out["later"] = [float(s), float(n)]
 out["registries_after"] = "numba.np.linalg" in sys.modules
+out["symbols"] = symbols_agree()
+@njit(cache=False)
+def linked(n):  # links the cached library of allocate: its bitcode is parsed now
+    return k.allocate(n)[-1] + 1.0
+out["linked"] = float(linked(5))
 ''')
     assert full["hits"] == light["hits"] == 3
     assert full["registries"] and not light["registries"]
     for key in ("allocate", "hashes", "randoms"):
         assert light[key] == full[key] == compiled[key]
     assert light["later"] == [6.0, math.sqrt(14.0)] and light["registries_after"]
+    # every loaded library's object code defines exactly the names numba reads from its bitcode
+    assert light["symbols"] == [True, True, True]
+    assert light["linked"] == 26.0
 
 
 def test_deferred_plan_extras_work_when_used(tmp_path):

@@ -38,6 +38,12 @@ And two that a warm ``worldmodel plan`` pays:
   symbols must be known to LLVM before the code is loaded. :func:`light_kernel_loads`
   makes a cache load initialise just those; anything that compiles (a cache miss) still
   refreshes the whole target first, as numba's compiler always does.
+- **a cached kernel's LLVM bitcode.** numba's cache keeps a kernel's machine code and,
+  beside it, the kernel's LLVM module as bitcode, for linking it into kernels compiled
+  later; loading parses that module (0.1-1 MB for a plan's kernels, 70-100 ms) only to list
+  the symbols it defines. :func:`light_kernel_loads` reads that list from the machine
+  code's own ELF symbol table instead (a millisecond; the same names: checked in the
+  tests) and parses the bitcode only when something links against the kernel.
 - **modules imported for an option nobody uses.** numba's configuration imports ``yaml``
   (for a ``.numba_config.yaml`` file, rarely there) and the ``ompl`` package imports its
   benchmark tools (``ompl.tools``, with ``sqlite3``): :func:`defer_imports` leaves the same
@@ -58,7 +64,7 @@ import threading
 import types
 from pathlib import Path
 
-__all__ = ["defer_imports", "defer_numpy_extras", "light_kernel_loads", "preload_cython_blas"]
+__all__ = ["defer_imports", "defer_numpy_extras", "elf_defined_symbols", "light_kernel_loads", "preload_cython_blas"]
 
 #: numpy's lazily imported subpackages that scipy's namespace clone imports and nothing of
 #: ours uses (``numpy.random``, ``linalg``, ``fft`` are needed anyway).
@@ -278,7 +284,9 @@ def light_kernel_loads() -> bool:
     numba's ``Cache.load_overload`` refreshes the target context before every cache load
     (the first one imports about 60 implementation modules); this replaces it, for the rest
     of the process, by what a cached kernel's machine code needs before LLVM links it: the
-    runtime's (NRT) symbols and the hash secret's (``numba.cpython.hashing``). The loaded
+    runtime's (NRT) symbols and the hash secret's (``numba.cpython.hashing``). And a cached
+    library's bitcode is parsed only when a kernel compiled later links against it (the
+    names it defines come from its object code, :func:`elf_defined_symbols`). The loaded
     kernels are the same machine code; a cache miss compiles as before, and numba's
     compiler refreshes the whole target itself before compiling. Returns True once
     installed (also when it already was), False if numba's caching is not the expected
@@ -317,5 +325,100 @@ def light_kernel_loads() -> bool:
 
     load_overload.__doc__ = cache.load_overload.__doc__
     cache.load_overload = load_overload
+    _lazy_bitcode()
     _light_loads.append(True)
     return True
+
+
+# ELF64 little-endian layouts (the System V ABI): section headers and symbol table entries.
+_ELF_SECTION = [("name", "<u4"), ("type", "<u4"), ("flags", "<u8"), ("addr", "<u8"), ("offset", "<u8"),
+                ("size", "<u8"), ("link", "<u4"), ("info", "<u4"), ("addralign", "<u8"), ("entsize", "<u8")]
+_ELF_SYMBOL = [("name", "<u4"), ("info", "u1"), ("other", "u1"), ("shndx", "<u2"), ("value", "<u8"),
+               ("size", "<u8")]
+_SHT_SYMTAB = 2
+# STT_OBJECT, STT_FUNC, STT_COMMON, STT_TLS: the definitions an LLVM module's global
+# variables and functions become (sections, files and untyped labels are not symbols of it)
+_SYMBOL_TYPES = (1, 2, 5, 6)
+
+
+def elf_defined_symbols(obj: bytes) -> set[str] | None:
+    """Names of the functions and data an ELF64 little-endian object file defines, or None
+    if ``obj`` is not one (or is malformed).
+
+    For object code LLVM emitted from a module these are the module's defined functions and
+    global variables: what numba's JIT engine records from the module's bitcode.
+
+    Examples
+    --------
+    >>> elf_defined_symbols(b"not an object file") is None
+    True
+    """
+    import numpy as np
+
+    try:
+        b = memoryview(obj)
+        if bytes(b[:4]) != b"\x7fELF" or b[4] != 2 or b[5] != 1:  # ELF, 64-bit, little-endian
+            return None
+        shoff = int.from_bytes(b[0x28:0x30], "little")
+        shentsize = int.from_bytes(b[0x3A:0x3C], "little")
+        shnum = int.from_bytes(b[0x3C:0x3E], "little")
+        section, symbol = np.dtype(_ELF_SECTION), np.dtype(_ELF_SYMBOL)
+        if shentsize != section.itemsize or shnum == 0:
+            return None
+        sections = np.frombuffer(obj, section, shnum, shoff)
+        names: set[str] = set()
+        for table in sections[sections["type"] == _SHT_SYMTAB]:
+            if int(table["entsize"]) != symbol.itemsize or int(table["link"]) >= shnum:
+                return None
+            entries = np.frombuffer(obj, symbol, int(table["size"]) // symbol.itemsize, int(table["offset"]))
+            strings = sections[int(table["link"])]
+            text = bytes(b[int(strings["offset"]): int(strings["offset"]) + int(strings["size"])])
+            keep = (entries["shndx"] != 0) & np.isin(entries["info"] & 0xF, _SYMBOL_TYPES)
+            for start in entries["name"][keep].tolist():
+                name = text[start: text.index(b"\0", start)].decode()
+                if name:
+                    names.add(name)
+        return names
+    except (ValueError, IndexError, TypeError, UnicodeDecodeError):
+        return None
+
+
+def _lazy_bitcode() -> None:
+    """Cached libraries load without parsing their bitcode until something links them."""
+    try:
+        import llvmlite.binding as ll
+        from numba.core import codegen
+    except ImportError:
+        return
+    library = getattr(codegen, "CPUCodeLibrary", None)
+    original = getattr(library, "__dict__", {}).get("_unserialize")
+    linking = getattr(library, "_get_module_for_linking", None)
+    if not isinstance(original, classmethod) or linking is None:
+        return
+    unserialize = original.__func__
+
+    def _unserialize(cls, codegen_, state):
+        name, kind, data = state
+        engine = getattr(codegen_, "_engine", None)
+        symbols = elf_defined_symbols(data[0]) if kind == "object" else None
+        if symbols is None or not isinstance(getattr(engine, "_defined_symbols", None), set):
+            return unserialize(cls, codegen_, state)
+        object_code, shared_bitcode = data
+        # numba's own steps (CPUCodeLibrary._unserialize), the bitcode kept unparsed
+        self = codegen_.create_library(name)
+        assert isinstance(self, cls)
+        self.enable_object_caching()
+        self._set_compiled_object(object_code)
+        self._pending_bitcode = shared_bitcode
+        self._finalize_final_module()
+        engine._defined_symbols |= symbols  # what numba reads from the parsed module
+        return self
+
+    def _get_module_for_linking(self):
+        pending = self.__dict__.pop("_pending_bitcode", None)
+        if pending is not None and self._shared_module is None:
+            self._shared_module = ll.parse_bitcode(pending)
+        return linking(self)
+
+    library._unserialize = classmethod(_unserialize)
+    library._get_module_for_linking = _get_module_for_linking
