@@ -92,13 +92,19 @@ def _collector_paused() -> Iterator[None]:
     A plan is a short process whose work is mostly importing and initialising numba (about a
     million long-lived objects): the collector's full passes over them cost about a tenth of
     a warm plan's CPU time and free nothing (peak memory is the same without them; reference
-    counting still frees everything that is not in a cycle)."""
+    counting still frees everything that is not in a cycle). On the way out the block's
+    objects move to the oldest generation unexamined (``gc.freeze`` then ``unfreeze``):
+    otherwise the first allocation after re-enabling starts a young-generation pass over all
+    of them (0.05-0.1 s, as the process is about to end); a later full collection still
+    frees any cycle among them."""
     was = gc.isenabled()
     gc.disable()
     try:
         yield
     finally:
         if was:
+            gc.freeze()
+            gc.unfreeze()
             gc.enable()
 
 
@@ -113,10 +119,15 @@ def _cmd_plan(args: argparse.Namespace) -> int:
 
 
 def _plan(args: argparse.Namespace) -> int:
-    from worldmodel.lightimports import defer_numpy_extras, preload_cython_blas
+    from worldmodel.lightimports import defer_imports, defer_numpy_extras, light_kernel_loads, preload_cython_blas
 
     defer_numpy_extras()
-    preload_cython_blas()  # before numba's first kernel: it need not import all of scipy.linalg
+    defer_imports()  # yaml (numba's config file), ompl.tools: before numba and OMPL are imported
+    # cached kernels load without numba's registry modules; numba.np.arraymath, whose BLAS
+    # check imports scipy.linalg, is one of them: only a kernel that is compiled (a cache
+    # miss, seconds anyway) imports it, and then the whole of scipy.linalg
+    if not light_kernel_loads():
+        preload_cython_blas()  # before numba's first kernel: it need not import all of scipy.linalg
     from planning.pathio import path_dict, write_path
     from planning.planner import plan, set_ompl_log
     from planning.robots import make_robot
@@ -327,9 +338,15 @@ def _cmd_preview(args: argparse.Namespace) -> int:
     return run_preview(args)
 
 
-def _register_preview(sub) -> None:
-    from .preview.style import COLOR_MODES, DEFAULT_MAX_POINTS
+#: ``planning.preview.style``'s ``COLOR_MODES`` and ``DEFAULT_MAX_POINTS``, stated here for the
+#: parser: importing ``planning.preview`` (its package loads the HTML layers and the convex
+#: hierarchy) would cost every command 10-25 ms of start-up. tests/test_cli_help.py checks
+#: that they are the preview's own.
+PREVIEW_COLOR_MODES = ("auto", "segment", "residual", "rgb")
+PREVIEW_MAX_POINTS = 100_000
 
+
+def _register_preview(sub) -> None:
     s = sub.add_parser("preview", help="self-contained meshcat scene (HTML) or a live viewer",
                        description="A meshcat scene of the model (and scan, path): a self-contained HTML file or a "
                                    "live viewer.")
@@ -341,12 +358,12 @@ def _register_preview(sub) -> None:
     s.add_argument("--robot", help="robot spec for the path (default: the path's own 'robot')")
     s.add_argument("-o", "--output", metavar="SCENE.html", help="the HTML file to write (default: none, with --serve)")
     s.add_argument("--serve", action="store_true", help="live viewer on 127.0.0.1 until Ctrl-C")
-    s.add_argument("--color", default=COLOR_MODES[0], choices=COLOR_MODES,
+    s.add_argument("--color", default=PREVIEW_COLOR_MODES[0], choices=PREVIEW_COLOR_MODES,
                    help="scan point colours (auto: the scan's rgb where it has colour, else segment)")
     s.add_argument("--labels", metavar="LABELS",
                    help="point labels (primitive ids, -1 unmodeled, -2 non-finite; NPY or text, e.g. from "
                         "fit --point-labels); default: the nearest primitive within its tolerance")
-    s.add_argument("--max-points", type=int, default=DEFAULT_MAX_POINTS, help="show at most this many scan points")
+    s.add_argument("--max-points", type=int, default=PREVIEW_MAX_POINTS, help="show at most this many scan points")
     s.add_argument("--raw-mesh", action="store_true", help="add the raw triangulated scan as a layer")
     s.add_argument("--no-lod", action="store_true", help="skip the convex hierarchy levels of detail")
     s.add_argument("--seed", type=int, default=0, help="seed of the displayed point sample")
