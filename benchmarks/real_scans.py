@@ -13,9 +13,10 @@ and the IoU of every labelled object part with the primitive covering most of it
 more with every assembled box holding its faces' points: mOSD labels a box's visible faces
 as one part).
 
-Usage: ``python benchmarks/real_scans.py [SCANS_DIR] [-o OUT_DIR]`` (default
-``out/benchmarks/real_scans/``); writes ``real_scans.json`` and ``real_scans.md`` there and
-prints the Markdown table.
+Usage: ``python benchmarks/real_scans.py [SCANS_DIR] [-o OUT_DIR] [--only NAMES] [--parts]``
+(default ``out/benchmarks/real_scans/``); writes ``real_scans.json`` and ``real_scans.md``
+there and prints the Markdown table; ``--parts`` prints per labelled part the primitives
+holding its points and what else they hold (also in the JSON, ``parts_detail``).
 """
 
 from __future__ import annotations
@@ -24,13 +25,14 @@ import argparse
 import json
 import os
 import platform
+import sys
 import time
 from collections import Counter
 from pathlib import Path
 
 import numpy as np
 
-from fixtures.mosd import mosd_scores
+from fixtures.mosd import mosd_scores, part_breakdown
 from worldmodel.atomic import write_text
 from worldmodel.build import build_model_with_labels
 from worldmodel.io import load_scan
@@ -84,8 +86,22 @@ def run_one(name: str, scan: Scan, seed: int = 0) -> dict:
         row["mosd"] = {"table_share": round(share, 3), "part_ious": [round(v, 3) for v in ious],
                        "parts_at_iou_0_5": int(sum(v >= 0.5 for v in ious)), "parts": len(ious),
                        "part_ious_with_boxes": [round(v, 3) for v in box_ious],
-                       "parts_at_iou_0_5_with_boxes": int(sum(v >= 0.5 for v in box_ious))}
+                       "parts_at_iou_0_5_with_boxes": int(sum(v >= 0.5 for v in box_ious)),
+                       # per part: what holds its points and what else those hold
+                       "parts_detail": part_breakdown(truth, ids, boxes, {p.id: p.type for p in model.primitives})}
     return row
+
+
+def parts_text(row: dict) -> str:
+    """One line per labelled part of a row (``--parts``): label, points, unmodelled share,
+    IoU by primitive [with boxes], and the primitives holding most of it as
+    ``id:type:on-part/all``."""
+    lines = []
+    for d in row.get("mosd", {}).get("parts_detail", []):
+        held = ", ".join(f"{h['id']}:{h['type']}:{h['on_part']}/{h['points']}" for h in d["holders"])
+        lines.append(f"{row['scan']} part {d['label']}: {d['points']} points, {d['unmodelled']:.0%} unmodelled, "
+                     f"IoU {d['iou']:.3f} [{d['iou_with_boxes']:.3f}]; held by {held or 'none'}")
+    return "\n".join(lines)
 
 
 def markdown(rows: list[dict]) -> str:
@@ -114,11 +130,16 @@ def main(argv=None) -> int:
     ap.add_argument("scans", nargs="?", default=str(Path(__file__).resolve().parents[1] / ".." / "shared" / "scans"))
     ap.add_argument("-o", "--output", default="out/benchmarks/real_scans")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--parts", action="store_true",
+                    help="print per labelled part what holds its points (stderr)")
+    ap.add_argument("--only", default=None, help="comma-separated scan names to run (e.g. test56_unorganized.pcd)")
     args = ap.parse_args(argv)
     set_quiet(True)
     root = Path(args.scans)
     files = sorted(root.glob("*.pcd")) + sorted(root.glob("mosd/*.pcd"))
     rows = []
+    if args.only:
+        files = [f for f in files if f.name in set(args.only.split(","))]
     for f in files:
         scan = load_scan(f)
         cases = [(f.name, scan)]
@@ -127,6 +148,8 @@ def main(argv=None) -> int:
         for name, s in cases:
             rows.append(run_one(name, s, args.seed))
             print(json.dumps(rows[-1]), flush=True)
+            if args.parts and "mosd" in rows[-1]:
+                print(parts_text(rows[-1]), file=sys.stderr, flush=True)
     out = Path(args.output)
     out.mkdir(parents=True, exist_ok=True)
     doc = {"machine": {"python": platform.python_version(), "cpus": os.cpu_count(),
