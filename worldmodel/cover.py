@@ -94,9 +94,17 @@ def _ranges(points: np.ndarray, origin: np.ndarray) -> np.ndarray:
 
 
 def _distinct(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(distinct rows, index of each point's row): np.unique(axis=0) by one lexsort."""
+    """(distinct rows, index of each point's row): np.unique(axis=0) by one lexsort, or,
+    when no two rows are equal (a sort of one 64-bit key per row shows it, a quarter of a
+    lexsort's time), the rows as they are with the identity index. Only the set of rows
+    matters to the callers (a k-d tree over them), not their order."""
     if len(points) == 0:
         return points.reshape(0, 3), np.zeros(0, dtype=np.int64)
+    from .preprocess import _row_keys
+
+    key = np.sort(_row_keys(points))  # equal rows have equal keys (-0.0 and 0.0 too)
+    if not np.any(key[1:] == key[:-1]):
+        return points, np.arange(len(points), dtype=np.int64)
     order = np.lexsort(points.T[::-1])
     s = points[order]
     new = np.empty(len(s), dtype=bool)
@@ -129,14 +137,12 @@ def second_neighbour_distance(points: np.ndarray, tree=None, at: np.ndarray | No
     >>> second_neighbour_distance(pts).tolist()
     [3.0, 3.0, 2.0, 3.0]
     """
-    from scipy.spatial import cKDTree
-
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     if isinstance(tree, tuple):  # (distinct rows, inverse, their k-d tree) from a previous call
         uniq, inverse, kd = tree
     else:
         uniq, inverse = _distinct(pts)
-        kd = cKDTree(uniq) if len(uniq) >= 3 else None
+        kd = _tree(uniq) if len(uniq) >= 3 else None
     rows = inverse if at is None else inverse[np.asarray(at, dtype=np.int64)]
     if kd is None:
         return np.full(len(rows), np.inf)
@@ -148,10 +154,18 @@ def second_neighbour_distance(points: np.ndarray, tree=None, at: np.ndarray | No
 def neighbour_index(points: np.ndarray) -> tuple:
     """What :func:`second_neighbour_distance` builds (distinct rows, inverse, k-d tree), to
     pass as its ``tree`` when asking the same points twice."""
+    uniq, inverse = _distinct(np.asarray(points, dtype=np.float64).reshape(-1, 3))
+    return uniq, inverse, (_tree(uniq) if len(uniq) >= 3 else None)
+
+
+def _tree(points: np.ndarray):
+    """A k-d tree for exact nearest-neighbour distances. Split at the sliding midpoint and
+    with its nodes' boxes left as the splits make them (no median splits, no shrinking of
+    boxes): 1.5x faster to build and to query on a scan of 200 k points, and the
+    distances, which the tree's shape does not enter, the same."""
     from scipy.spatial import cKDTree
 
-    uniq, inverse = _distinct(np.asarray(points, dtype=np.float64).reshape(-1, 3))
-    return uniq, inverse, (cKDTree(uniq) if len(uniq) >= 3 else None)
+    return cKDTree(points, balanced_tree=False, compact_nodes=False)
 
 
 def median_angular_spacing(points: np.ndarray, viewpoint: np.ndarray | None = None, sample: int = 20_000,
@@ -239,6 +253,13 @@ def _cells(points: np.ndarray, spacing: np.ndarray) -> list[np.ndarray]:
     :data:`MIN_EXTENT_SPACINGS` must hold at least one point per ``(FILL_SPACINGS s)^2`` of
     its two largest extents, so a sparse streak of points (mixed pixels along a ray) ends up
     as small boxes around its points, not as one box along it."""
+    return [c[0] for c in _cells_and_frames(points, spacing)]
+
+
+def _cells_and_frames(points: np.ndarray, spacing: np.ndarray) -> list[tuple]:
+    """:func:`_cells` with each cell's median spacing, centroid, principal axes (rows;
+    None below 3 points) and projection on them, as the split test computed them (the
+    boxes are built from the same numbers, not a second SVD per cell)."""
     stack = [np.arange(len(points))]
     cells = []
     while stack:
@@ -246,6 +267,7 @@ def _cells(points: np.ndarray, spacing: np.ndarray) -> list[np.ndarray]:
         p = points[idx]
         s = float(np.median(spacing[idx]))
         c = p.mean(axis=0)
+        vt = None
         if len(idx) >= 3:
             _, _, vt = np.linalg.svd(p - c, full_matrices=False)
             proj = (p - c) @ vt.T
@@ -257,13 +279,13 @@ def _cells(points: np.ndarray, spacing: np.ndarray) -> list[np.ndarray]:
         filled = len(idx) >= (max(order[0], s) * max(order[1], s)) / (FILL_SPACINGS * s) ** 2
         if longest <= MIN_EXTENT_SPACINGS * s or (filled and longest <= MAX_EXTENT_SPACINGS * s
                                                    and float(order[2]) <= MAX_THICKNESS_SPACINGS * s):
-            cells.append(idx)
+            cells.append((idx, s, c, vt, proj))
             continue
         axis = int(np.argmax(ext))
         mid = 0.5 * (proj[:, axis].min() + proj[:, axis].max())
         left = proj[:, axis] <= mid
         if left.all() or not left.any():  # coincident along the axis: cannot split further
-            cells.append(idx)
+            cells.append((idx, s, c, vt, proj))
             continue
         stack.extend([idx[~left], idx[left]])
     return cells
@@ -307,18 +329,15 @@ def residual_boxes(points: np.ndarray, spacing: np.ndarray, first_id: int = 0,
     sp = np.where(finite, sp, fill)
     rc = sp if reach is None else np.where(np.isfinite(reach), np.asarray(reach, dtype=np.float64), sp)
     boxes = []
-    for idx in _cells(pts, sp):
-        p = pts[idx]
-        s = float(np.median(sp[idx]))
-        c = p.mean(axis=0)
-        if len(p) >= 3:
-            _, _, vt = np.linalg.svd(p - c, full_matrices=False)
+    for idx, s, c, vt, proj in _cells_and_frames(pts, sp):
+        if vt is not None:
             rot = vt.T
             if np.linalg.det(rot) < 0:
                 rot[:, 2] *= -1
+                proj = proj * np.array([1.0, 1.0, -1.0])  # the same numbers as (p - c) @ rot
         else:
             rot = np.eye(3)
-        proj = (p - c) @ rot
+            proj = (pts[idx] - c) @ rot
         lo, hi = proj.min(axis=0), proj.max(axis=0)
         centre = c + rot @ ((lo + hi) / 2)
         size = np.maximum(hi - lo, 0.5 * s)  # a flat or single-point cell still has a volume

@@ -65,6 +65,9 @@ def fit_file(scan_path: str | os.PathLike, output: str | os.PathLike, options: F
     from .lightimports import defer_numpy_extras
 
     defer_numpy_extras()  # scipy's namespace clone would import numpy.f2py, numpy.testing ... (0.1-0.15 s)
+    from .scipydocs import quick_scipy_docstrings
+
+    quick_scipy_docstrings()  # scipy's import-time docstring rewriting (0.3 s of parsing)
     from .build import build_model_with_labels
     from .io import load_labels
     from .units import load_scan_in_metres
