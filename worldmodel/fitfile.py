@@ -68,27 +68,29 @@ def fit_file(scan_path: str | os.PathLike, output: str | os.PathLike, options: F
     from .scipydocs import quick_scipy_docstrings
 
     quick_scipy_docstrings()  # scipy's import-time docstring rewriting (0.3 s of parsing)
+    from .blasthreads import blas_threads
     from .build import build_model_with_labels
     from .io import load_labels
     from .units import load_scan_in_metres
 
     scan = load_scan_in_metres(scan_path, options.units, "worldmodel fit")
     labels = load_labels(labels_path, scan.input_points) if labels_path else None
-    raw = None
-    if not options.no_raw_mesh:
-        from concurrent.futures import ThreadPoolExecutor
+    with blas_threads(1):  # the same model; spinning BLAS threads cost 0.5-0.8 s of CPU
+        raw = None
+        if not options.no_raw_mesh:
+            from concurrent.futures import ThreadPoolExecutor
 
-        from .mesh import raw_triangle_count
+            from .mesh import raw_triangle_count
 
-        # the raw mesh's count is independent of the model: numpy releases the GIL for
-        # most of it, so it runs beside the segmentation on a second core
-        pool = ThreadPoolExecutor(max_workers=1)
-        raw = pool.submit(raw_triangle_count, scan)
-        pool.shutdown(wait=False)
-    model, ids = build_model_with_labels(scan, labels, seed=options.seed, regularize=not options.no_regularize,
-                                         regularize_guard=options.regularize_guard)
-    if raw is not None:
-        model = dataclasses.replace(model, raw_triangles=int(raw.result()))
+            # the raw mesh's count is independent of the model: numpy releases the GIL for
+            # most of it, so it runs beside the segmentation on a second core
+            pool = ThreadPoolExecutor(max_workers=1)
+            raw = pool.submit(raw_triangle_count, scan)
+            pool.shutdown(wait=False)
+        model, ids = build_model_with_labels(scan, labels, seed=options.seed, regularize=not options.no_regularize,
+                                             regularize_guard=options.regularize_guard)
+        if raw is not None:
+            model = dataclasses.replace(model, raw_triangles=int(raw.result()))
     outputs = [output] + ([point_labels] if point_labels else [])
     with atomic_paths(*outputs, suffixes=[".json", ".npy"][:len(outputs)]) as tmps:
         model.save(tmps[0])
