@@ -56,8 +56,19 @@ def _candidate_paths() -> list[str]:
     return list(dict.fromkeys(os.path.realpath(p) for p in paths))
 
 
+_found: list | None = None
+
+
 def openblas_libraries() -> list[tuple[ctypes.CDLL, str, str]]:
-    """``(library, setter name, getter name)`` of every OpenBLAS found (module doc)."""
+    """``(library, setter name, getter name)`` of every OpenBLAS found (module doc); looked
+    up once per process (numpy's and SciPy's are found before they are used)."""
+    global _found
+    if _found is None:
+        _found = _find_libraries()
+    return _found
+
+
+def _find_libraries() -> list[tuple[ctypes.CDLL, str, str]]:
     out = []
     for path in _candidate_paths():
         try:
@@ -93,8 +104,7 @@ def blas_threads(n: int = 1):
         libs = openblas_libraries()
         before = []
         for lib, setter, getter in libs:
-            getattr(lib, getter).restype = ctypes.c_int
-            before.append(int(getattr(lib, getter)()))
+            before.append(int(getattr(lib, getter)()))  # an int (ctypes' default restype)
             getattr(lib, setter)(ctypes.c_int(int(n)))
     try:
         yield

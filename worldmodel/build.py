@@ -164,7 +164,18 @@ def build_model_with_labels(scan: Scan, labels: np.ndarray | None = None, seed: 
                             boxes: bool = True, regularize: bool = True,
                             regularize_guard: str = "rms") -> tuple[WorldModel, np.ndarray]:
     """:func:`build_model` that also returns the per-finite-point primitive ids (-1 none:
-    residual obstacles do not label points)."""
+    residual obstacles do not label points). Runs with one OpenBLAS thread
+    (:func:`worldmodel.blasthreads.blas_threads`: the same model, less CPU)."""
+    from .blasthreads import blas_threads
+
+    with blas_threads(1):
+        return _build_model_with_labels(scan, labels, seed, raw_triangles=raw_triangles, cover=cover,
+                                        boxes=boxes, regularize=regularize, regularize_guard=regularize_guard)
+
+
+def _build_model_with_labels(scan: Scan, labels: np.ndarray | None, seed: int, *, raw_triangles: int | None,
+                             cover: bool, boxes: bool, regularize: bool,
+                             regularize_guard: str) -> tuple[WorldModel, np.ndarray]:
     t0 = time.perf_counter()
     kinds = None
     extra: dict = {}

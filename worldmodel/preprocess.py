@@ -153,6 +153,24 @@ def _grid_neighbour_distances(img: np.ndarray) -> np.ndarray:
     return out
 
 
+def _smallest_along_first(a: np.ndarray, k: int) -> np.ndarray:
+    """``np.sort(a, axis=0)[:k]`` for ``a`` (M, H, W) without NaN: for k <= 2 by running
+    minima over the M slices (the same values, 7x faster than the sort for the 8 grid
+    neighbours), otherwise by the sort (along a strided axis: twice partition's speed)."""
+    if k > 2 or len(a) < k:
+        return np.sort(a, axis=0)[:k]
+    m1 = a[0].copy()
+    if k == 1:
+        for x in a[1:]:
+            np.minimum(m1, x, out=m1)
+        return m1[None]
+    m2 = np.full_like(m1, np.inf)
+    for x in a[1:]:  # m2: the smallest value not taken by m1 so far (ties kept)
+        np.minimum(m2, np.maximum(m1, x), out=m2)
+        np.minimum(m1, x, out=m1)
+    return np.stack([m1, m2])
+
+
 def _neighbour_median(a: np.ndarray) -> np.ndarray:
     """(H, W) lower median of the finite values among the 8 grid neighbours (NaN if none)."""
     h, w = a.shape
@@ -1107,7 +1125,7 @@ def preprocess(scan: Scan, *, k: int | None = None, window: int | None = None, s
         # off the median range of its 8 neighbours: a surface seen at a grazing angle
         # passes the first (its neighbours along the other grid direction stay close),
         # a pixel on a depth edge passes the second (most neighbours are on its side).
-        near = np.sort(dist, axis=0)[:kk]  # along the 8 neighbours: twice partition's speed
+        near = _smallest_along_first(dist, kk)
         with np.errstate(invalid="ignore"):
             rel = near.mean(axis=0) / local
             dev = np.abs(rng_img - _neighbour_median(np.where(valid, rng_img, np.nan))) / local

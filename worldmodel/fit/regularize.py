@@ -216,6 +216,15 @@ def _residuals(p: Primitive, pts: np.ndarray):
     return r, 7, e
 
 
+def _ranks(x: np.ndarray) -> np.ndarray:
+    """``np.argsort(np.argsort(x))`` with one sort: the inverse of a permutation is its
+    argsort, so scattering the positions through the order gives the same ranks."""
+    order = np.argsort(x)
+    ranks = np.empty(len(x), dtype=np.int64)
+    ranks[order] = np.arange(len(x))
+    return ranks
+
+
 def _block_jackknife(pts: np.ndarray, jac: np.ndarray, r: np.ndarray, jtj: np.ndarray,
                      blocks: int = 4) -> np.ndarray | None:
     """Delete-a-block jackknife (2 x 2) of the two tilt parameters, linearised at the fit.
@@ -234,11 +243,11 @@ def _block_jackknife(pts: np.ndarray, jac: np.ndarray, r: np.ndarray, jtj: np.nd
     c = pts - pts.mean(axis=0)
     ax = np.linalg.eigh(c.T @ c)[1][:, ::-1]
     u, v = c @ ax[:, 0], c @ ax[:, 1]
-    iu = np.minimum((np.argsort(np.argsort(u)) * blocks) // n, blocks - 1)
+    iu = np.minimum((_ranks(u) * blocks) // n, blocks - 1)
     label = np.empty(n, dtype=np.int64)
     for a in range(blocks):  # equal-count bins along the second direction within each first bin
         sel = np.flatnonzero(iu == a)
-        label[sel] = a * blocks + np.minimum((np.argsort(np.argsort(v[sel])) * blocks) // max(len(sel), 1), blocks - 1)
+        label[sel] = a * blocks + np.minimum((_ranks(v[sel]) * blocks) // max(len(sel), 1), blocks - 1)
     deltas = []
     for b in range(m):
         s = label == b
@@ -452,7 +461,8 @@ def _adjoin(a: np.ndarray, b: np.ndarray) -> bool:
         return False
     radius = min(float(np.sqrt(np.mean(np.sum((q - q.mean(axis=0)) ** 2, axis=1)))) for q in (a, b))
     small, big = (a, b) if len(a) <= len(b) else (b, a)
-    d, _ = cKDTree(big).query(small, k=1, distance_upper_bound=ADJOIN_FRACTION * radius)
+    d, _ = cKDTree(big, balanced_tree=False, compact_nodes=False).query(  # distances only
+        small, k=1, distance_upper_bound=ADJOIN_FRACTION * radius)
     return bool(np.any(np.isfinite(d)))
 
 
@@ -1073,7 +1083,8 @@ def _spacing(pts: np.ndarray) -> float:
     if len(pts) < 2:
         return 0.0
     sample = pts[:: max(1, len(pts) // 1000)]
-    d, _ = cKDTree(pts).query(sample, k=2)
+    # distances only (the tree's shape does not enter them): the faster-built tree
+    d, _ = cKDTree(pts, balanced_tree=False, compact_nodes=False).query(sample, k=2)
     return float(np.median(d[:, 1]))
 
 

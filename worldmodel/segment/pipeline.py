@@ -254,6 +254,15 @@ def segment_scan(scan: Scan, seed: int = 0, params: SegmentParams | None = None,
     >>> seg.kinds, seg.duplicates, bool(np.all(seg.labels == 0))
     ({0: 'plane'}, 1600, True)
     """
+    from ..blasthreads import blas_threads
+
+    with blas_threads(1):  # tall, thin products: spinning BLAS threads only cost CPU
+        return _segment_scan_deduplicated(scan, seed, params, preprocessed)
+
+
+def _segment_scan_deduplicated(scan: Scan, seed: int, params: SegmentParams | None,
+                               preprocessed: Preprocessed | None) -> Segmentation:
+    """:func:`segment_scan` (duplicates merged first unless ``preprocessed`` is given)."""
     params = SegmentParams() if params is None else params
     if params.merge_duplicates and preprocessed is None and len(scan):
         t0 = time.perf_counter()
