@@ -312,3 +312,35 @@ def test_quick_scipy_docstrings_is_a_no_op_once_scipy_is_imported():
     from worldmodel.scipydocs import AppendedDoc, quick_scipy_docstrings
 
     assert quick_scipy_docstrings() is (_array_api.FunctionDoc is AppendedDoc)
+
+
+def _old_circle_extent(uv, sectors=16):
+    c = uv - uv.mean(axis=0)
+    r = np.hypot(c[:, 0], c[:, 1])
+    far = int(np.argmax(r))
+    if r[far] == 0:
+        return np.zeros(0, np.int64)
+    ex = c[far] / r[far]
+    ey = np.array([-ex[1], ex[0]])
+    theta = np.mod(np.arctan2(c @ ey, c @ ex), 2 * np.pi)
+    sector = np.minimum((theta * sectors / (2 * np.pi)).astype(np.int64), sectors - 1)
+    order = np.lexsort((-r, sector))
+    first = np.ones(len(order), bool)
+    first[1:] = sector[order][1:] != sector[order][:-1]
+    picked = order[first]
+    return picked[r[picked] > 0].astype(np.int64)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_circle_extent_is_that_of_the_old_code(seed):
+    from worldmodel.fit.extent import circle_extent
+
+    rng = np.random.default_rng(sweep(500 + seed))
+    cases = [rng.normal(size=(3000, 2)),
+             np.round(rng.normal(size=(2000, 2)) * 3),  # ties: equally far points in a sector
+             rng.normal(size=(3, 2)), np.zeros((5, 2)),  # few and coincident points
+             np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 0.0], [0.0, 1.0]]),
+             np.column_stack([np.linspace(0, 1, 50), np.zeros(50)])]  # collinear
+    for uv in cases:
+        for sectors in (3, 16, 64):
+            assert np.array_equal(circle_extent(uv, sectors), _old_circle_extent(uv, sectors))

@@ -41,11 +41,14 @@ def circle_extent(uv: np.ndarray, sectors: int = DEFAULT_SECTORS) -> np.ndarray:
     ey = np.array([-ex[1], ex[0]])  # z x x, so the frame stays right-handed
     theta = np.mod(np.arctan2(c @ ey, c @ ex), 2 * np.pi)
     sector = np.minimum((theta * sectors / (2 * np.pi)).astype(np.int64), sectors - 1)
-    # Farthest point per sector: sort by (sector, -r) and keep the first of each sector.
-    order = np.lexsort((-r, sector))
-    first = np.ones(len(order), bool)
-    first[1:] = sector[order][1:] != sector[order][:-1]
-    picked = order[first]
+    # Farthest point per sector, the lowest index among equally far ones (what the first of
+    # each sector after a stable sort by (sector, -r) is), in sector order: one pass for
+    # each sector's largest r, then the first point that reaches it (no sort of all points).
+    best = np.full(sectors, -np.inf)
+    np.maximum.at(best, sector, r)
+    hit = np.flatnonzero(r == best[sector])  # ascending: lowest index first
+    _, first = np.unique(sector[hit], return_index=True)
+    picked = hit[first]
     return picked[r[picked] > 0].astype(np.int64)
 
 

@@ -390,10 +390,13 @@ def _segment_scan(scan: Scan, seed: int, params: SegmentParams,
 
     # a last geometric refit of every primitive on (a sample of) all its points
     t0 = time.perf_counter()
+    # each shape's points in ascending order (what ``labels == k`` selects), by one sort
+    by_label = np.argsort(labels, kind="stable")
+    starts = np.searchsorted(labels[by_label], np.arange(len(shapes) + 1))
     for k, f in enumerate(shapes):
         if f.kind is None:
             continue
-        idx = np.nonzero(labels == k)[0]
+        idx = by_label[starts[k]:starts[k + 1]]
         if len(idx) >= 8:
             fit = idx if len(idx) <= 5000 else rng.choice(idx, 5000, replace=False)
             new = refit_shape(f.kind, f.params, work.points[fit] if kept is None else scan.points[fit])
@@ -407,14 +410,14 @@ def _segment_scan(scan: Scan, seed: int, params: SegmentParams,
     shape_map: dict[int, DetectedShape] = {}
     pts = scan.points
     for old, f in enumerate(shapes):
-        sel = labels == old
-        if not np.any(sel):
+        sel = by_label[starts[old]:starts[old + 1]]
+        if len(sel) == 0:
             continue
-        new = int(final[np.argmax(sel)])
+        new = int(final[sel[0]])
         kinds_map[new] = f.kind
         if f.kind is not None:
             res = signed_residual(f.kind, f.params, pts[sel])
-            shape_map[new] = DetectedShape(f.kind, f.params.copy(), int(sel.sum()),
+            shape_map[new] = DetectedShape(f.kind, f.params.copy(), len(sel),
                                            float(np.sqrt(np.mean(res ** 2))))
     times["total"] = time.perf_counter() - t_all
     normals, outliers = pre.normals, pre.outliers
