@@ -344,3 +344,20 @@ def test_circle_extent_is_that_of_the_old_code(seed):
     for uv in cases:
         for sectors in (3, 16, 64):
             assert np.array_equal(circle_extent(uv, sectors), _old_circle_extent(uv, sectors))
+
+
+def test_cover_with_the_index_computed_beside_is_the_same():
+    """The build computes the cover's neighbour index in a second thread while it segments:
+    the cover must not depend on who computed it."""
+    from worldmodel.cover import cover_points, spacing_index
+    from worldmodel.primitives import Sphere
+
+    rng = np.random.default_rng(sweep(600))
+    pts = np.vstack([rng.normal([0, 0, 1], 0.05, (500, 3)), rng.normal([0.3, 0, 1], 0.01, (200, 3))])
+    fitted = [Sphere(id=0, center=[0.0, 0.0, 1.0], radius=0.08, margin=0.002)]
+    view = np.zeros(3)
+    a = cover_points(pts, fitted, 1, view)
+    b = cover_points(pts, fitted, 1, view, precomputed=spacing_index(pts, view))
+    assert len(a.obstacles) == len(b.obstacles) > 0
+    assert all(_same_box(x, y) for x, y in zip(a.obstacles, b.obstacles))
+    assert np.array_equal(a.outliers, b.outliers) and np.array_equal(a.uncovered, b.uncovered)

@@ -177,6 +177,18 @@ def _build_model_with_labels(scan: Scan, labels: np.ndarray | None, seed: int, *
                              cover: bool, boxes: bool, regularize: bool,
                              regularize_guard: str) -> tuple[WorldModel, np.ndarray]:
     t0 = time.perf_counter()
+    spacing_job = None
+    if cover and len(scan) >= 3:
+        from concurrent.futures import ThreadPoolExecutor
+
+        from .cover import spacing_index
+
+        # the residual-obstacle cover's neighbour index depends on the points alone: it is
+        # built on a second core while the segmentation runs (numpy and the k-d tree
+        # release the GIL for most of it)
+        pool = ThreadPoolExecutor(max_workers=1)
+        spacing_job = pool.submit(spacing_index, scan.points, scan.viewpoint[:3])
+        pool.shutdown(wait=False)
     kinds = None
     extra: dict = {}
     detected: list[Primitive] = []
@@ -241,7 +253,8 @@ def _build_model_with_labels(scan: Scan, labels: np.ndarray | None, seed: int, *
         from .cover import cover_points
 
         first = max((p.id for p in prims), default=-1) + 1
-        cov = cover_points(scan.points, prims, first, viewpoint=scan.viewpoint[:3])
+        cov = cover_points(scan.points, prims, first, viewpoint=scan.viewpoint[:3],
+                           precomputed=spacing_job.result() if spacing_job is not None else None)
         prims = prims + cov.obstacles
         extra["coverage"] = cov.stats()
     model = WorldModel(

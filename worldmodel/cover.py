@@ -35,7 +35,7 @@ from .primitives import Box, Primitive
 
 __all__ = ["ISOLATION_FACTOR", "CoverResult", "cover_points", "isolated_outliers", "median_angular_spacing",
            "neighbour_index", "residual_boxes",
-           "second_neighbour_distance", "typical_spacing"]
+           "second_neighbour_distance", "spacing_index", "typical_spacing"]
 
 #: A point is isolated when its second-nearest neighbour is farther than this many times the
 #: scan's median angular spacing at the point's range. Points of real surfaces in the
@@ -347,8 +347,26 @@ def residual_boxes(points: np.ndarray, spacing: np.ndarray, first_id: int = 0,
     return boxes
 
 
+def spacing_index(points: np.ndarray, viewpoint: np.ndarray | None = None) -> tuple:
+    """What :func:`cover_points` needs of the points alone: their :func:`neighbour_index`
+    and :func:`median_angular_spacing` (about a third of its time on a 200 k-point scan).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> g = np.stack(np.meshgrid(np.arange(10), np.arange(10)), -1).reshape(-1, 2) * 0.01
+    >>> pts = np.column_stack([g, np.ones(len(g))])
+    >>> index, angular = spacing_index(pts)
+    >>> round(angular, 6)  # the second neighbour 1 cm away, 1 m or a little more from the origin
+    0.009974
+    """
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    index = neighbour_index(pts)
+    return index, median_angular_spacing(pts, viewpoint, tree=index)
+
+
 def cover_points(points: np.ndarray, fitted: list[Primitive], first_id: int,
-                 viewpoint: np.ndarray | None = None) -> CoverResult:
+                 viewpoint: np.ndarray | None = None, *, precomputed: tuple | None = None) -> CoverResult:
     """Residual obstacles for the points no fitted primitive's solid (with its margin) holds.
 
     Parameters
@@ -360,6 +378,9 @@ def cover_points(points: np.ndarray, fitted: list[Primitive], first_id: int,
         Id of the first residual obstacle (above every fitted primitive's id).
     viewpoint : (3,) float64, optional
         The sensor position.
+    precomputed : tuple, optional
+        :func:`spacing_index` of these points and viewpoint, when already computed (it
+        depends on the points alone: a caller can compute it beside other work).
 
     Returns
     -------
@@ -379,9 +400,9 @@ def cover_points(points: np.ndarray, fitted: list[Primitive], first_id: int,
     # neighbour distances only where they are needed: at the uncovered points, and on a
     # sample for the scan's median angular spacing
     at = np.flatnonzero(uncovered)
-    index = neighbour_index(pts)
+    index, angular = precomputed if precomputed is not None else spacing_index(pts, viewpoint)
     d2 = second_neighbour_distance(pts, tree=index, at=at)
-    spacing = typical_spacing(pts[at], viewpoint, None, angular=median_angular_spacing(pts, viewpoint, tree=index))
+    spacing = typical_spacing(pts[at], viewpoint, None, angular=angular)
     outliers = np.zeros(len(pts), dtype=bool)
     if np.isfinite(d2).any():
         outliers[at] = d2 > ISOLATION_FACTOR * spacing
