@@ -306,7 +306,6 @@ def test_quick_scipy_docstrings_keeps_the_text_and_the_functions():
 
 def test_quick_scipy_docstrings_is_a_no_op_once_scipy_is_imported():
     import scipy.linalg  # noqa: F401  (the suite imported it already)
-
     from scipy._lib import _array_api
 
     from worldmodel.scipydocs import AppendedDoc, quick_scipy_docstrings
