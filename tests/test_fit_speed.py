@@ -360,3 +360,49 @@ def test_cover_with_the_index_computed_beside_is_the_same():
     assert len(a.obstacles) == len(b.obstacles) > 0
     assert all(_same_box(x, y) for x, y in zip(a.obstacles, b.obstacles))
     assert np.array_equal(a.outliers, b.outliers) and np.array_equal(a.uncovered, b.uncovered)
+
+
+def test_blas_threads_interleaved_blocks_restore_the_count(monkeypatch):
+    """Two threads' blocks that overlap without nesting (a batch fitting two scans at once)
+    leave the count as it was before the first."""
+    import ctypes
+    import threading
+
+    from worldmodel import blasthreads
+
+    libs = blasthreads.openblas_libraries()
+    if not libs:
+        pytest.skip("no OpenBLAS found")
+    monkeypatch.delenv("OPENBLAS_NUM_THREADS", raising=False)
+    monkeypatch.delenv("OMP_NUM_THREADS", raising=False)
+
+    def counts():
+        out = []
+        for lib, _, getter in libs:
+            f = getattr(lib, getter)
+            f.restype = ctypes.c_int
+            out.append(int(f()))
+        return out
+
+    before = counts()
+    a_in, b_in, a_out = threading.Event(), threading.Event(), threading.Event()
+    seen = {}
+
+    def a():
+        with blasthreads.blas_threads(1):
+            a_in.set()
+            b_in.wait(5)
+        a_out.set()
+
+    def b():
+        a_in.wait(5)
+        with blasthreads.blas_threads(1):
+            b_in.set()
+            a_out.wait(5)
+            seen["after a left"] = counts()
+
+    ta, tb = threading.Thread(target=a), threading.Thread(target=b)
+    ta.start(), tb.start()
+    ta.join(10), tb.join(10)
+    assert seen["after a left"] == [1] * len(libs)  # b's block still runs with one thread
+    assert counts() == before

@@ -82,12 +82,19 @@ def _find_libraries() -> list[tuple[ctypes.CDLL, str, str]]:
     return out
 
 
+#: Blocks open (all threads): the first sets the count, the last restores what it found.
+_depth = 0
+_saved: list[int] = []
+
+
 @contextmanager
 def blas_threads(n: int = 1):
     """Run the block with ``n`` OpenBLAS threads, then restore each library's count.
 
     Nothing changes when ``OPENBLAS_NUM_THREADS`` or ``OMP_NUM_THREADS`` is set, or no
-    OpenBLAS is found. Nested and concurrent blocks are safe: each restores what it found.
+    OpenBLAS is found. Nested and concurrent blocks are safe: the outermost open block sets
+    the count (later ones leave it), and when the last one closes, the counts found before
+    the first are restored.
 
     Examples
     --------
@@ -97,18 +104,22 @@ def blas_threads(n: int = 1):
     ...     float((a @ a.T).trace())
     506.0
     """
+    global _depth, _saved
     if os.environ.get("OPENBLAS_NUM_THREADS") or os.environ.get("OMP_NUM_THREADS"):
         yield
         return
     with _lock:
         libs = openblas_libraries()
-        before = []
-        for lib, setter, getter in libs:
-            before.append(int(getattr(lib, getter)()))  # an int (ctypes' default restype)
-            getattr(lib, setter)(ctypes.c_int(int(n)))
+        if _depth == 0:
+            _saved = [int(getattr(lib, getter)()) for lib, _, getter in libs]  # ints: ctypes' default restype
+            for lib, setter, _ in libs:
+                getattr(lib, setter)(ctypes.c_int(int(n)))
+        _depth += 1
     try:
         yield
     finally:
         with _lock:
-            for (lib, setter, _), count in zip(libs, before):
-                getattr(lib, setter)(ctypes.c_int(count))
+            _depth -= 1
+            if _depth == 0:
+                for (lib, setter, _), count in zip(libs, _saved):
+                    getattr(lib, setter)(ctypes.c_int(count))
