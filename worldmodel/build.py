@@ -164,8 +164,31 @@ def build_model_with_labels(scan: Scan, labels: np.ndarray | None = None, seed: 
                             boxes: bool = True, regularize: bool = True,
                             regularize_guard: str = "rms") -> tuple[WorldModel, np.ndarray]:
     """:func:`build_model` that also returns the per-finite-point primitive ids (-1 none:
-    residual obstacles do not label points)."""
+    residual obstacles do not label points). Runs with one OpenBLAS thread
+    (:func:`worldmodel.blasthreads.blas_threads`: the same model, less CPU)."""
+    from .blasthreads import blas_threads
+
+    with blas_threads(1):
+        return _build_model_with_labels(scan, labels, seed, raw_triangles=raw_triangles, cover=cover,
+                                        boxes=boxes, regularize=regularize, regularize_guard=regularize_guard)
+
+
+def _build_model_with_labels(scan: Scan, labels: np.ndarray | None, seed: int, *, raw_triangles: int | None,
+                             cover: bool, boxes: bool, regularize: bool,
+                             regularize_guard: str) -> tuple[WorldModel, np.ndarray]:
     t0 = time.perf_counter()
+    spacing_job = None
+    if cover and len(scan) >= 3:
+        from concurrent.futures import ThreadPoolExecutor
+
+        from .cover import spacing_index
+
+        # the residual-obstacle cover's neighbour index depends on the points alone: it is
+        # built on a second core while the segmentation runs (numpy and the k-d tree
+        # release the GIL for most of it)
+        pool = ThreadPoolExecutor(max_workers=1)
+        spacing_job = pool.submit(spacing_index, scan.points, scan.viewpoint[:3])
+        pool.shutdown(wait=False)
     kinds = None
     extra: dict = {}
     detected: list[Primitive] = []
@@ -230,7 +253,8 @@ def build_model_with_labels(scan: Scan, labels: np.ndarray | None = None, seed: 
         from .cover import cover_points
 
         first = max((p.id for p in prims), default=-1) + 1
-        cov = cover_points(scan.points, prims, first, viewpoint=scan.viewpoint[:3])
+        cov = cover_points(scan.points, prims, first, viewpoint=scan.viewpoint[:3],
+                           precomputed=spacing_job.result() if spacing_job is not None else None)
         prims = prims + cov.obstacles
         extra["coverage"] = cov.stats()
     model = WorldModel(

@@ -41,11 +41,14 @@ def circle_extent(uv: np.ndarray, sectors: int = DEFAULT_SECTORS) -> np.ndarray:
     ey = np.array([-ex[1], ex[0]])  # z x x, so the frame stays right-handed
     theta = np.mod(np.arctan2(c @ ey, c @ ex), 2 * np.pi)
     sector = np.minimum((theta * sectors / (2 * np.pi)).astype(np.int64), sectors - 1)
-    # Farthest point per sector: sort by (sector, -r) and keep the first of each sector.
-    order = np.lexsort((-r, sector))
-    first = np.ones(len(order), bool)
-    first[1:] = sector[order][1:] != sector[order][:-1]
-    picked = order[first]
+    # Farthest point per sector, the lowest index among equally far ones (what the first of
+    # each sector after a stable sort by (sector, -r) is), in sector order: one pass for
+    # each sector's largest r, then the first point that reaches it (no sort of all points).
+    best = np.full(sectors, -np.inf)
+    np.maximum.at(best, sector, r)
+    hit = np.flatnonzero(r == best[sector])  # ascending: lowest index first
+    _, first = np.unique(sector[hit], return_index=True)
+    picked = hit[first]
     return picked[r[picked] > 0].astype(np.int64)
 
 
@@ -62,7 +65,7 @@ def hull_extent(uv: np.ndarray) -> np.ndarray:
 def _spacing(uv: np.ndarray) -> float:
     from scipy.spatial import cKDTree
 
-    d, _ = cKDTree(uv).query(uv, k=2)
+    d, _ = cKDTree(uv, balanced_tree=False, compact_nodes=False).query(uv, k=2)  # distances only
     return float(np.median(d[:, 1]))
 
 
@@ -197,7 +200,9 @@ def boundary_spacing(uv: np.ndarray, polygon: np.ndarray) -> float:
 
     if len(uv) < 2 or len(polygon) < 2:
         return 0.0
-    tree = cKDTree(uv)
+    # distances only: the tree's shape does not enter them, and sliding-midpoint splits
+    # without shrunk boxes are 1.5x faster to build and to query
+    tree = cKDTree(uv, balanced_tree=False, compact_nodes=False)
     # The patch-wide spacing from an evenly strided subsample: large patches (a 100k-point
     # table) need only a few thousand nearest-neighbour queries for a stable median.
     probe = uv[np.linspace(0, len(uv) - 1, min(len(uv), SPACING_PROBES)).astype(np.int64)]
