@@ -48,7 +48,12 @@ def fit_segment(points: np.ndarray, kind: str = "auto", seed: int = 0, *, robust
     """
     if kind not in SEGMENT_KINDS:
         raise ValueError(f"unknown kind {kind!r} (choose from {', '.join(SEGMENT_KINDS)})")
-    return fit_segment_with_inliers(points, kind, seed, robust_fit=robust_fit, id=id)[0]
+    from ..blasthreads import blas_threads
+
+    # one BLAS thread, as the whole fit's: the same result, and no spinning threads between
+    # the selection's small products (2.6x the wall time with two on this 2-core machine)
+    with blas_threads(1):
+        return fit_segment_with_inliers(points, kind, seed, robust_fit=robust_fit, id=id)[0]
 
 
 def fit_segment_with_inliers(points: np.ndarray, kind: str = "auto", seed: int = 0, *,
