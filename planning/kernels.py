@@ -59,6 +59,9 @@ __all__ = [
     "S_LK_LINKS", "S_LK_LOCAL", "S_LK_R", "S_LK_START", "S_LK_ORDER", "S_LK_OUT", "M_LINKED", "spheres_min_linked",
     "spheres_min_each", "certified_check",
     "shortcut_path",
+    # motion checks by per-element conservative advancement
+    "S_V_BALL", "S_V_LINKS", "S_V_LOCAL", "S_V_RADII", "S_V_ANC", "S_V_PROF", "S_V_OUT", "S_V_LEVER",
+    "S_V_PARAMS", "M_ADVANCE", "ADVANCE_REACH", "advance_check", "arm_segment_displacement_profile",
     # compiled RRT-Connect (planning.rrtc)
     "rrt_connect_kernel", "rrt_connect_seed",
     # the raw scan's triangle grid (planning.collision.rawscan)
@@ -950,7 +953,7 @@ def points_sdf(points, kinds, starts, margins, data):
 # with trailing 1s. Slots a program does not use are empty. Kernels read slots through the
 # accessors below (views, no copies); "scratch" slots are work space the kernels write.
 
-N_SLOTS = 72
+N_SLOTS = 80
 # robot (filled by the robot's kernel_program method, planning.robots)
 S_META = 0          # int: M_* entries (robot type, self-collision flag, cover, model not empty)
 S_LOWER = 1         # float (n,): bounds (position bounds for SE(3))
@@ -1925,11 +1928,14 @@ def _segment_point(p, q, t, se3, out):  # pragma: no cover - compiled
 
 @njit(cache=True, error_model="numpy")
 def _motion_ok(q1, q2, resolution, fb, ib, clearance, certified):  # pragma: no cover - compiled
-    """(valid, evaluated) of a shortcut motion: certified_check, or q1's state check and then
-    fused_check's dense motion check."""
-    if certified:
+    """(valid, evaluated) of a shortcut motion, q1 checked too: ``certified`` 1 certified_check;
+    2 advance_check (the dense check's verdict from fewer states); 0 q1's state check and
+    then fused_check's dense motion check."""
+    if certified == 1:
         ok, ev, _ = certified_check(q1, q2, resolution, fb, ib, clearance)
         return ok, ev
+    if certified == 2:
+        return advance_check(q1, q2, resolution, fb, ib, clearance, True)
     ok, _ = fused_check(q1, q1, resolution, fb, ib, clearance, False)
     if not ok:
         return False, 1
@@ -2058,8 +2064,9 @@ def shortcut_path(path, resolution, fb, ib, clearance, seed, attempts, max_failu
     """Shorten a valid path (m, dof) in one compiled call: greedy vertex reduction, then
     random shortcuts between two points drawn uniformly along the path's length (OMPL's
     shortcutPath: the points may lie inside segments, so corners are cut), kept when their
-    straight motion passes :func:`certified_check` (``certified``; else the dense
-    fused_check, start state included) and is shorter, then vertex reduction again. Stops
+    straight motion passes :func:`certified_check` (``certified`` 1), the dense check's
+    verdict by advance_check (2) or the dense fused_check (0), start state included, and is
+    shorter, then vertex reduction again. Stops
     after ``attempts`` draws or ``max_failures`` draws in a row without gain. Deterministic
     under ``seed``.
 
@@ -2176,7 +2183,8 @@ def spheres_min_each(centres, radii, caps, best, lk_c, lk_r, lk_start, order, ki
 def _rrtc_extend(nodes, parent, counts, t, x, max_step, resolution, fb, ib, clearance, work,
                  tallies):  # pragma: no cover - compiled
     """Extend tree t toward x (RRT-Connect's EXTEND): from its nearest node, a step of at
-    most ``max_step`` toward x, kept if the motion passes fused_check. Returns (status,
+    most ``max_step`` toward x, kept if the motion passes the dense check (advance_check's
+    answer, the same verdict as fused_check). Returns (status,
     index): 0 trapped (or the tree is full), 1 advanced, 2 reached x."""
     dof = x.shape[0]
     best = -1
@@ -2201,7 +2209,8 @@ def _rrtc_extend(nodes, parent, counts, t, x, max_step, resolution, fb, ib, clea
     else:
         for k in range(dof):
             work[k] = x[k]
-    ok, n = fused_check(nodes[t, best], work, resolution, fb, ib, clearance, True)
+    # the dense check's verdict (so the same tree), from fewer evaluated states
+    ok, n = advance_check(nodes[t, best], work, resolution, fb, ib, clearance, False)
     tallies[0] += 1
     tallies[1] += n
     if not ok:
@@ -2270,3 +2279,469 @@ def rrt_connect_kernel(nodes, parent, counts, state, resolution, fb, ib, clearan
 def rrt_connect_seed(seed):  # pragma: no cover - compiled
     """Seed numba's random stream (the compiled planner's samples)."""
     np.random.seed(seed)
+
+
+# ---- motion checks by per-element conservative advancement ---------------------------------------
+# advance_check answers the dense motion check (fused_check with motion=True: the same states,
+# the same verdict) from far fewer evaluated states. Each checked cover sphere and each
+# self-collision capsule pair keeps its own lower bound of its margin (distance minus
+# clearance; capsule distance minus both radii) along the motion: an evaluated state gives the
+# exact margin (up to a cap), and a bound of how far the element moves between two values of
+# the motion's parameter t carries it to the states around. A stretch of the motion is skipped
+# when, for every element, the margins at its two ends cover the element's motion in between;
+# otherwise its middle is evaluated, for the elements not yet covered only. On the Panda
+# corner problems 0.5 % of the (state, sphere) pairs of valid motions lie within 5 cm of the
+# model, so most spheres are covered over long stretches from few evaluated states.
+#
+# The spheres' motion bounds: their cumulative displacement profile, the segment bound that
+# gives the dense check its state count (arm_segment_displacement_profile: the same pass and
+# arithmetic, so the same n), integrated per ball. A pair's: the lever bound
+# (arm_displacement_kernel's recursion, per point) of each capsule's midpoint ball (radius
+# half its length) over the joints between the pair's deepest common link and the capsule:
+# the joints above that link move both capsules together and leave their distance alone.
+S_V_BALL = 67       # int (K,): each checked cover sphere's index in the whole sphere cover (S_D_*)
+S_V_LINKS = 68      # int (2P,): the pair points' links (capsules i, j of pair p at 2p, 2p + 1)
+S_V_LOCAL = 69      # float (2P, 3): their capsules' midpoints, link frame
+S_V_RADII = 70      # float (2P,): half the capsules' lengths
+S_V_ANC = 71        # int (2P, J): 0/1, joint j moves the point but not the pair's common link
+S_V_PROF = 72       # scratch float (DISPLACEMENT_SEGMENTS_MAX + 1, Ks): cumulative displacement bounds
+S_V_OUT = 73        # scratch float (2, 2P, 3): the pair points at q1 and q2
+S_V_LEVER = 74      # scratch float (2P,): the pair points' displacement bounds over the motion
+S_V_PARAMS = 75     # float (1,): the margin search's reach (metres)
+M_ADVANCE = 6       # meta: 1 when the program has the advance check's slots
+#: Margins are searched this far at most (metres; the program's S_V_PARAMS[0]): a state needs
+#: them only up to what covers the stretches beside it, and far pieces are no longer skipped
+#: by box tests.
+ADVANCE_REACH = 0.15
+_ADV_SLACK = 1e-9
+_ADV_TINY = 1e-12
+
+
+@numba.njit(cache=True, error_model="numpy")
+def arm_segment_displacement_profile(q1, q2, ends, links, qbuf, A, c, parent, origin, jtype, axis, base, s_links,
+                                     centres_local, radii, joint_links, ancestors, lever_cap, scratch, twist,
+                                     prof):  # pragma: no cover - compiled
+    """arm_segment_displacement_kernel (the same operations, so the same value) that also
+    writes each ball's integrated bound: ``prof[s, k]`` bounds the path length of every point
+    of ball k from t = 0 to t = s / m, s = 0..m. Returns (the bound, m)."""
+    nj = joint_links.shape[0]
+    nk = radii.shape[0]
+    dvl = twist[:, 6]
+    for i in range(A.shape[0]):
+        s = 0.0
+        if jtype[i] != 0:
+            for k in range(A.shape[1]):
+                s += (q2[k] - q1[k]) * A[i, k]
+        dvl[i] = s
+    total = 0.0
+    for j in range(nj):
+        total += abs(dvl[joint_links[j]])
+    m = min(DISPLACEMENT_SEGMENTS_MAX, max(1, int(math.ceil(total / DISPLACEMENT_SEGMENT))))
+    h = 1.0 / m
+    acc = scratch[0]
+    prev = scratch[1]
+    cur = scratch[2]
+    for k in range(nk):
+        w = 0.0
+        a = 0.0
+        for j in range(nj):
+            if not ancestors[k, j]:
+                continue
+            dj = abs(dvl[joint_links[j]])
+            if jtype[joint_links[j]] == 2:
+                a += dj * w
+                continue
+            below = 0.0
+            for i in range(j, nj):
+                if ancestors[k, i]:
+                    below += abs(dvl[joint_links[i]]) * (1.0 if jtype[joint_links[i]] == 2 else lever_cap[k, i])
+            a += dj * (2.0 * w * lever_cap[k, j] + below)
+            w += dj
+        acc[k] = a
+        prof[0, k] = 0.0
+    _arm_point_speeds(ends, 0, centres_local, s_links, radii, parent, jtype, axis, dvl, twist, prev)
+    worst = 0.0
+    for step in range(1, m + 1):
+        if step == m:
+            _arm_point_speeds(ends, 1, centres_local, s_links, radii, parent, jtype, axis, dvl, twist, cur)
+        else:
+            t = step * h
+            for k in range(q1.shape[0]):
+                qbuf[0, k] = q1[k] + t * (q2[k] - q1[k])
+            arm_fk_kernel(qbuf, A, c, parent, origin, jtype, axis, base, links)
+            _arm_point_speeds(links, 0, centres_local, s_links, radii, parent, jtype, axis, dvl, twist, cur)
+        for k in range(nk):
+            v = 0.5 * (prev[k] + cur[k] + acc[k] * h)
+            worst = max(worst, v)
+            prof[step, k] = prof[step - 1, k] + v * h
+            prev[k] = cur[k]
+    return worst, m
+
+
+@njit(cache=True, error_model="numpy")
+def _advance_count(q1, q2, resolution, fb, ib):  # pragma: no cover - compiled
+    """_motion_count's n (the same operations as _displacement, so the same n) and the
+    spheres' displacement profile in S_V_PROF (rows 0..m; returns (n, m)). The link
+    transforms at q1 and q2 are left in S_LINKS2 (arms)."""
+    meta = _i1(ib, S_META)
+    prof = _f2(fb, ib, S_V_PROF)
+    if meta[M_ROBOT] != ROBOT_ARM:
+        s = 0.0
+        for k in range(q1.shape[0]):
+            s += (q2[k] - q1[k]) * (q2[k] - q1[k])
+        d = math.sqrt(s)
+        prof[0, 0] = 0.0
+        prof[1, 0] = d
+        m = 1
+    else:
+        qs = _f2(fb, ib, S_Q2)
+        for k in range(qs.shape[1]):
+            qs[0, k] = q1[k]
+            qs[1, k] = q2[k]
+        links = _f4(fb, ib, S_LINKS2)
+        _link_transforms(qs, fb, ib, links)
+        centres = _f3(fb, ib, S_D_CENTRES)
+        points_kernel(links, _i1(ib, S_D_LINKS), _f2(fb, ib, S_D_LOCAL), centres)
+        A = _f2(fb, ib, S_ARM_A)
+        joints = _i1(ib, S_D_JOINTS)
+        dv = _f1(fb, ib, S_D_DV)
+        for j in range(joints.shape[0]):
+            s = 0.0
+            for k in range(A.shape[1]):
+                s += (q2[k] - q1[k]) * A[joints[j], k]
+            dv[j] = abs(s)
+        coarse = arm_displacement_kernel(links, centres, _f1(fb, ib, S_D_RADII), joints, _i1(ib, S_ARM_JTYPE),
+                                         _f2(fb, ib, S_ARM_AXIS), _f1(fb, ib, S_D_REACH), _i2(ib, S_D_ANCESTORS), dv)
+        fine, m = arm_segment_displacement_profile(q1, q2, links, _f4(fb, ib, S_LINKS1), _f2(fb, ib, S_Q1), A,
+                                                   _f1(fb, ib, S_ARM_C), _i1(ib, S_ARM_PARENT),
+                                                   _f3(fb, ib, S_ARM_ORIGIN), _i1(ib, S_ARM_JTYPE),
+                                                   _f2(fb, ib, S_ARM_AXIS), _f2(fb, ib, S_BASE), _i1(ib, S_D_LINKS),
+                                                   _f2(fb, ib, S_D_LOCAL), _f1(fb, ib, S_D_RADII), joints,
+                                                   _i2(ib, S_D_ANCESTORS), _f2(fb, ib, S_D_CAP), _f2(fb, ib, S_D_SEG),
+                                                   _f2(fb, ib, S_D_TWIST), prof)
+        d = min(coarse, fine)
+    n = 1
+    if math.isfinite(d):
+        n = max(1, int(math.ceil(d / resolution)))
+    return n, m
+
+
+@njit(cache=True, error_model="numpy")
+def _pair_levers(q1, q2, fb, ib):  # pragma: no cover - compiled
+    """S_V_LEVER: per pair point, the lever bound of its path length relative to the pair's
+    common link (arm_displacement_kernel's recursion over the joints of S_V_ANC, from both
+    ends, the smaller), from the link transforms at q1 and q2 in S_LINKS2."""
+    links = _f4(fb, ib, S_LINKS2)
+    out = _f3(fb, ib, S_V_OUT)
+    lever = _f1(fb, ib, S_V_LEVER)
+    points_kernel(links, _i1(ib, S_V_LINKS), _f2(fb, ib, S_V_LOCAL), out)
+    rad = _f1(fb, ib, S_V_RADII)
+    anc = _i2(ib, S_V_ANC)
+    joints = _i1(ib, S_D_JOINTS)
+    jtype = _i1(ib, S_ARM_JTYPE)
+    axis = _f2(fb, ib, S_ARM_AXIS)
+    reach = _f1(fb, ib, S_D_REACH)
+    A = _f2(fb, ib, S_ARM_A)
+    dv = _f1(fb, ib, S_D_DV)
+    for j in range(joints.shape[0]):
+        s = 0.0
+        for k in range(A.shape[1]):
+            s += (q2[k] - q1[k]) * A[joints[j], k]
+        dv[j] = abs(s)
+    for k in range(rad.shape[0]):
+        best = np.inf
+        for e in range(2):
+            below = 0.0
+            for j in range(joints.shape[0] - 1, -1, -1):
+                if not anc[k, j]:
+                    continue
+                li = joints[j]
+                if jtype[li] == 2:
+                    lev = 1.0
+                else:
+                    ux = links[e, li, 0, 0] * axis[li, 0] + links[e, li, 0, 1] * axis[li, 1] + links[e, li, 0, 2] * axis[li, 2]
+                    uy = links[e, li, 1, 0] * axis[li, 0] + links[e, li, 1, 1] * axis[li, 1] + links[e, li, 1, 2] * axis[li, 2]
+                    uz = links[e, li, 2, 0] * axis[li, 0] + links[e, li, 2, 1] * axis[li, 1] + links[e, li, 2, 2] * axis[li, 2]
+                    rx = out[e, k, 0] - links[e, li, 0, 3]
+                    ry = out[e, k, 1] - links[e, li, 1, 3]
+                    rz = out[e, k, 2] - links[e, li, 2, 3]
+                    t = rx * ux + ry * uy + rz * uz
+                    d = math.sqrt(max(rx * rx + ry * ry + rz * rz - t * t, 0.0)) + rad[k]
+                    lev = min(reach[li], d + below)
+                below += dv[j] * lev
+            best = min(best, below)
+        lever[k] = best
+
+
+@njit(cache=True, inline="always")
+def _prof_at(prof, m, k, t):  # pragma: no cover - compiled
+    """Ball k's displacement bound from t = 0 to t (S_V_PROF, piecewise linear in t)."""
+    u = t * m
+    s = int(u)
+    if s >= m:
+        return prof[m, k]
+    return prof[s, k] + (prof[s + 1, k] - prof[s, k]) * (u - s)
+
+
+@njit(cache=True, fastmath=False)
+def _spheres_margins(centres, radii, active, best, linked, lk_c, lk_r, lk_start, order, kinds, starts, margins, data,
+                     lo, hi, glo, ghi, gstart, gend, clearance):  # pragma: no cover - compiled
+    """Per active sphere s: ``best[s]`` (its cap on entry) lowered to the minimum over pieces of
+    (signed distance - radius - margin) where that is below it. Returns False as soon as one
+    drops below ``clearance`` (the dense check's contact verdict; ``best`` then incomplete).
+
+    A group is skipped when its box misses the box around every active sphere's search ball
+    (six comparisons), then per link (``linked``: the bounding sphere of its spheres, at the
+    largest search radius among its active ones), then per sphere, as spheres_min_linked."""
+    b0, b1, b2 = BIG, BIG, BIG
+    e0, e1, e2 = -BIG, -BIG, -BIG
+    found = False
+    for s in range(radii.shape[0]):
+        if not active[s]:
+            continue
+        found = True
+        e = radii[s] + best[s]
+        b0 = min(b0, centres[s, 0] - e)
+        b1 = min(b1, centres[s, 1] - e)
+        b2 = min(b2, centres[s, 2] - e)
+        e0 = max(e0, centres[s, 0] + e)
+        e1 = max(e1, centres[s, 1] + e)
+        e2 = max(e2, centres[s, 2] + e)
+    if not found:
+        return True
+    for g in range(gstart.shape[0]):
+        if glo[g, 0] > e0 or ghi[g, 0] < b0 or glo[g, 1] > e1 or ghi[g, 1] < b1 or glo[g, 2] > e2 or ghi[g, 2] < b2:
+            continue
+        if linked:
+            for L in range(lk_r.shape[0]):
+                worst = -BIG
+                for idx in range(lk_start[L], lk_start[L + 1]):
+                    s = order[idx]
+                    if active[s]:
+                        worst = max(worst, best[s])
+                if worst == -BIG or _aabb_far(lk_c[L], glo[g], ghi[g], lk_r[L] + worst):
+                    continue
+                for idx in range(lk_start[L], lk_start[L + 1]):
+                    s = order[idx]
+                    if not active[s] or _aabb_far(centres[s], glo[g], ghi[g], radii[s] + best[s]):
+                        continue
+                    best[s] = _group_min(centres[s], radii[s], gstart[g], gend[g], kinds, starts, margins, data, lo,
+                                         hi, best[s])
+                    if best[s] < clearance:
+                        return False
+        else:
+            for s in range(radii.shape[0]):
+                if not active[s] or _aabb_far(centres[s], glo[g], ghi[g], radii[s] + best[s]):
+                    continue
+                best[s] = _group_min(centres[s], radii[s], gstart[g], gend[g], kinds, starts, margins, data, lo, hi,
+                                     best[s])
+                if best[s] < clearance:
+                    return False
+    return True
+
+
+@njit(cache=True, inline="always")
+def _link_point(links, li, local, k, out):  # pragma: no cover - compiled
+    """out[0, k] = links[0, li] @ local[k] (points_kernel's arithmetic, one point)."""
+    for r in range(3):
+        out[0, k, r] = (links[0, li, r, 0] * local[k, 0] + links[0, li, r, 1] * local[k, 1]
+                        + links[0, li, r, 2] * local[k, 2] + links[0, li, r, 3])
+
+
+@njit(cache=True, error_model="numpy")
+def _advance_evaluate(x, row, caps, active, fb, ib, clearance):  # pragma: no cover - compiled
+    """Evaluate state x for advance_check: each active element e (the checked cover spheres,
+    then the self-collision capsule pairs) gets its margin in row[e], exact where it is below
+    caps[e] (else a lower bound of at least caps[e]). Returns False at the first element in
+    contact, with the dense check's tests (distance < clearance; capsule distance < r_i + r_j)."""
+    meta = _i1(ib, S_META)
+    k_obs = meta[M_X_OBSTACLE]
+    links = _f4(fb, ib, S_LINKS1)
+    if meta[M_ROBOT] == ROBOT_SPHERE:
+        a = _f3(fb, ib, S_CV_OUTA)
+        base = _f2(fb, ib, S_BASE)
+        for r in range(3):
+            a[0, 0, r] = x[0] * base[r, 0] + x[1] * base[r, 1] + x[2] * base[r, 2] + base[r, 3]
+    else:
+        qs = _f2(fb, ib, S_Q1)
+        for j in range(qs.shape[1]):
+            qs[0, j] = x[j]
+        _link_transforms(qs, fb, ib, links)
+    if meta[M_SELF]:
+        sl = _i1(ib, S_SC_LINKS)
+        sa = _f3(fb, ib, S_SC_OUTA)
+        sb = _f3(fb, ib, S_SC_OUTB)
+        sr = _f1(fb, ib, S_SC_R)
+        la = _f2(fb, ib, S_SC_A)
+        lb = _f2(fb, ib, S_SC_B)
+        pairs = _i2(ib, S_SC_PAIRS)
+        for p in range(pairs.shape[0]):
+            e = k_obs + p
+            if not active[e]:
+                continue
+            i, j = pairs[p, 0], pairs[p, 1]
+            # only the capsules of the pairs evaluated here (points_kernel's arithmetic)
+            _link_point(links, sl[i], la, i, sa)
+            _link_point(links, sl[i], lb, i, sb)
+            _link_point(links, sl[j], la, j, sa)
+            _link_point(links, sl[j], lb, j, sb)
+            # the balls around the segments' midpoints first: a lower bound of the margin
+            mx = 0.5 * (sa[0, i, 0] + sb[0, i, 0] - sa[0, j, 0] - sb[0, j, 0])
+            my = 0.5 * (sa[0, i, 1] + sb[0, i, 1] - sa[0, j, 1] - sb[0, j, 1])
+            mz = 0.5 * (sa[0, i, 2] + sb[0, i, 2] - sa[0, j, 2] - sb[0, j, 2])
+            v = (math.sqrt(mx * mx + my * my + mz * mz) - _half_length(la, lb, i) - _half_length(la, lb, j)
+                 - sr[i] - sr[j]) * (1.0 - _ADV_SLACK) - _ADV_TINY
+            if v >= caps[e]:
+                row[e] = v
+                continue
+            d = _capsule_distance(sa, sb, 0, i, j)
+            if d < sr[i] + sr[j]:
+                return False
+            row[e] = d - sr[i] - sr[j]
+    if not meta[M_GEOMETRY]:
+        for e in range(k_obs):
+            row[e] = BIG
+        return True
+    radii = _f1(fb, ib, S_CV_R)
+    a = _f3(fb, ib, S_CV_OUTA)
+    sphere = meta[M_ROBOT] == ROBOT_SPHERE
+    cvl = _i1(ib, S_CV_LINKS)
+    cva = _f2(fb, ib, S_CV_A)
+    for e in range(k_obs):
+        if active[e]:
+            row[e] = clearance + caps[e]
+            if not sphere:
+                _link_point(links, cvl[e], cva, e, a)
+    kinds, starts, margins, data, lo, hi, glo, ghi, gstart, gend = _program_geometry(fb, ib)
+    if meta[M_LINKED]:
+        lk = _f3(fb, ib, S_LK_OUT)
+        lkl = _i1(ib, S_LK_LINKS)
+        lkc = _f2(fb, ib, S_LK_LOCAL)
+        lks = _i1(ib, S_LK_START)
+        lko = _i1(ib, S_LK_ORDER)
+        for L in range(lkl.shape[0]):
+            for idx in range(lks[L], lks[L + 1]):
+                if active[lko[idx]]:
+                    _link_point(links, lkl[L], lkc, L, lk)
+                    break
+        ok = _spheres_margins(a[0], radii, active[:k_obs], row[:k_obs], True, lk[0], _f1(fb, ib, S_LK_R),
+                              _i1(ib, S_LK_START), _i1(ib, S_LK_ORDER), kinds, starts, margins, data, lo, hi, glo, ghi,
+                              gstart, gend, clearance)
+    else:
+        ok = _spheres_margins(a[0], radii, active[:k_obs], row[:k_obs], False, a[0], radii, gstart, gstart, kinds,
+                              starts, margins, data, lo, hi, glo, ghi, gstart, gend, clearance)
+    if not ok:
+        return False
+    for e in range(k_obs):
+        if active[e]:
+            row[e] -= clearance
+    return True
+
+
+@njit(cache=True, error_model="numpy")
+def advance_check(q1, q2, resolution, fb, ib, clearance, check_start):  # pragma: no cover - compiled
+    """The dense motion check's verdict (fused_check with motion=True: the states k / n,
+    k = 1..n, of the same n; valid iff every one of them is) by per-element conservative
+    advancement (the comment above S_V_BALL). Returns (valid, evaluated): the states whose
+    kinematics and (some) distances were computed, q1 included.
+
+    Every dense state is either evaluated, with the dense check's own contact tests for the
+    elements evaluated there, or certified for each element by a margin that exceeds the
+    element's displacement bound from an evaluated state, so a motion the dense check rejects
+    is rejected and one it accepts is accepted. q1 is evaluated for its margins after the
+    end (which comes first, as in bisection order); ``check_start`` also rejects the motion
+    when q1 itself is invalid (without it q1 is assumed valid, as by fused_check, and an
+    invalid q1 only certifies nothing). Then the middles of the stretches not yet certified,
+    breadth-first (as bisection order). Robots or covers without the advance slots
+    (M_ADVANCE 0: SE(3) bodies, capsule covers) get fused_check."""
+    meta = _i1(ib, S_META)
+    if not meta[M_ADVANCE]:
+        if check_start:
+            ok, _ = fused_check(q1, q1, resolution, fb, ib, clearance, False)
+            if not ok:
+                return False, 1
+            ok, ev = fused_check(q1, q2, resolution, fb, ib, clearance, True)
+            return ok, ev + 1
+        return fused_check(q1, q2, resolution, fb, ib, clearance, True)
+    n, m = _advance_count(q1, q2, resolution, fb, ib)
+    x = _f1(fb, ib, S_QX)
+    for k in range(q1.shape[0]):
+        x[k] = q1[k] + (n / n) * (q2[k] - q1[k])
+    if not _in_bounds(x, fb, ib):
+        return False, 1
+    k_obs = meta[M_X_OBSTACLE]
+    npairs = _i2(ib, S_SC_PAIRS).shape[0] if meta[M_SELF] else 0
+    width = k_obs + npairs
+    prof = _f2(fb, ib, S_V_PROF)
+    ball = _i1(ib, S_V_BALL)
+    reach = _f1(fb, ib, S_V_PARAMS)[0]
+    rows = np.empty((n + 1, width))
+    caps = np.empty(width)
+    active = np.ones(width, dtype=np.bool_)
+    # the ends' margins are worth searching up to the whole motion's displacement
+    for e in range(width):
+        caps[e] = reach
+    for e in range(k_obs):
+        caps[e] = min(reach, prof[m, ball[e]] * (1.0 + _ADV_SLACK) + _ADV_TINY)
+    if not _advance_evaluate(x, rows[n], caps, active, fb, ib, clearance):
+        return False, 1
+    evaluated = 1
+    if n == 1 and not check_start:
+        return True, 1
+    ok = _advance_evaluate(q1, rows[0], caps, active, fb, ib, clearance)
+    evaluated += 1
+    if not ok:
+        if check_start:
+            return False, evaluated
+        for e in range(width):
+            rows[0, e] = -BIG
+    if n == 1:
+        return True, evaluated
+    lever = _f1(fb, ib, S_V_LEVER)
+    if npairs:
+        _pair_levers(q1, q2, fb, ib)
+    qa = np.empty(2 * n + 2, dtype=np.int64)
+    qb = np.empty(2 * n + 2, dtype=np.int64)
+    head, tail = 0, 1
+    qa[0], qb[0] = 0, n
+    grow = 1.0 + _ADV_SLACK
+    while head < tail:
+        a, b = qa[head], qb[head]
+        head += 1
+        if b - a < 2:
+            continue
+        mid = (a + b) // 2
+        ta, tm, tb = a / n, mid / n, b / n
+        pending = False
+        for e in range(width):
+            if e < k_obs:
+                k = ball[e]
+                pm = _prof_at(prof, m, k, tm)
+                da = pm - _prof_at(prof, m, k, ta)
+                db = _prof_at(prof, m, k, tb) - pm
+            else:
+                speed = lever[2 * (e - k_obs)] + lever[2 * (e - k_obs) + 1]
+                da = speed * (tm - ta)
+                db = speed * (tb - tm)
+            da = da * grow + _ADV_TINY
+            db = db * grow + _ADV_TINY
+            ma, mb = rows[a, e], rows[b, e]
+            if ma + mb >= da + db:
+                # covered over the whole stretch: the margin carried to the middle
+                active[e] = False
+                rows[mid, e] = max(ma - da, mb - db)
+            else:
+                active[e] = True
+                pending = True
+                caps[e] = min(max(da - ma, db - mb), reach)
+        if not pending:
+            continue
+        for k in range(q1.shape[0]):
+            x[k] = q1[k] + tm * (q2[k] - q1[k])
+        evaluated += 1
+        if not _advance_evaluate(x, rows[mid], caps, active, fb, ib, clearance):
+            return False, evaluated
+        qa[tail], qb[tail] = a, mid
+        qa[tail + 1], qb[tail + 1] = mid, b
+        tail += 2
+    return True, evaluated

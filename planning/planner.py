@@ -70,7 +70,7 @@ DEFAULT_INTRUSION = 5e-4
 SIMPLIFY_FRACTION = 0.2
 
 
-MOTION_CHECKS = ("auto", "certified", "dense")
+MOTION_CHECKS = ("auto", "advance", "certified", "dense")
 SIMPLIFIERS = ("auto", "compiled", "ompl")
 # Compiled shortcutting: random shortcut draws, and draws in a row without gain before it stops.
 SHORTCUT_ATTEMPTS = 60
@@ -348,9 +348,10 @@ def plan(robot: RobotLike, checker: Checker, start: Sequence[float], goal: Seque
     intrusion : float, metres
         Tolerated cut into an obstacle edge between checked states (for the default
         resolution).
-    motion_check : {"auto", "certified", "dense"}
-        How motions are checked (module doc): ``auto`` is ``dense``; ``certified`` needs a
-        :class:`~planning.collision.fast.FastChecker`.
+    motion_check : {"auto", "advance", "certified", "dense"}
+        How motions are checked (module doc): ``auto`` is ``advance`` where the checker offers
+        it (the dense check's verdicts from fewer evaluated states), else ``dense``;
+        ``advance`` and ``certified`` need a :class:`~planning.collision.fast.FastChecker`.
     simplifier : {"auto", "compiled", "ompl"}
         ``auto``: compiled shortcutting where the checker offers it, else OMPL's
         ``simplifySolution``.
@@ -412,13 +413,19 @@ def plan(robot: RobotLike, checker: Checker, start: Sequence[float], goal: Seque
     motion_valid = checker.motion_valid
     certified = getattr(checker, "certified_motion_valid", None)
     shortcut = getattr(checker, "shortcut", None)
+    advance = getattr(checker, "advance_motion_valid", None)
     use_certified = motion_check == "certified" and certified is not None and \
         certified(robot, q_start, q_start, res, clearance) is not None
+    use_advance = motion_check in ("auto", "advance") and advance is not None and \
+        advance(robot, q_start, q_start, res, clearance) is not None
     if use_certified:
         def motion_valid(robot, a, b, r, c):  # noqa: F811 - the certified check replaces it
             return certified(robot, a, b, r, c)
-    elif motion_check == "certified":
-        raise InputError(f"checker {getattr(checker, 'name', checker)!r} has no certified motion check for robot "
+    elif use_advance:
+        def motion_valid(robot, a, b, r, c):  # noqa: F811 - the dense verdict, from fewer states
+            return advance(robot, a, b, r, c)
+    elif motion_check in ("certified", "advance"):
+        raise InputError(f"checker {getattr(checker, 'name', checker)!r} has no {motion_check} motion check for robot "
                          f"{robot.name}")
     compiled_simplify = simplifier != "ompl" and shortcut is not None and \
         shortcut(robot, np.stack([q_start, q_start]), res, clearance) is not None
@@ -480,7 +487,7 @@ def plan(robot: RobotLike, checker: Checker, start: Sequence[float], goal: Seque
                 # the shortcut's seed comes from OMPL's stream: reproducible with the plan
                 out, n_motions, n_states = shortcut(robot, raw, res, clearance, seed=ou.RNG().uniformInt(0, 2**30),
                                                     attempts=SHORTCUT_ATTEMPTS, max_failures=SHORTCUT_MAX_FAILURES,
-                                                    certified=use_certified)
+                                                    certified=use_certified, advance=use_advance)
                 counts["motions"] += n_motions
                 counts["states"] += n_states
                 path = og.PathGeometric(si)
@@ -529,7 +536,7 @@ def _plan_compiled(robot: RobotLike, checker: Checker, q_start: np.ndarray, q_go
 
     name = getattr(checker, "name", checker)
     if motion_check == "certified" or simplifier == "ompl":
-        raise InputError("the compiled engine uses dense motion checks and the compiled simplifier")
+        raise InputError("the compiled engine uses the dense check's verdicts and the compiled simplifier")
     if not rrtc.available(robot, checker) or shortcut is None:
         raise InputError(f"checker {name!r} has no compiled planner for robot {robot.name}")
     t0 = time.perf_counter()
@@ -540,7 +547,8 @@ def _plan_compiled(robot: RobotLike, checker: Checker, q_start: np.ndarray, q_go
     if out["solved"] and simplify and len(states) > 2:
         states, n_motions, n_states = shortcut(robot, states, res, clearance, seed=ou.RNG().uniformInt(0, 2**30),
                                                attempts=COMPILED_SHORTCUT_ATTEMPTS,
-                                               max_failures=COMPILED_SHORTCUT_MAX_FAILURES, certified=False)
+                                               max_failures=COMPILED_SHORTCUT_MAX_FAILURES, certified=False,
+                                               advance=True)
         motions += n_motions
         checked += n_states
     t2 = time.perf_counter()

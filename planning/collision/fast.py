@@ -65,9 +65,11 @@ from worldmodel.pieces import Piece, cached_model_pieces, model_pieces, piece_so
 from worldmodel.primitives import PLANE_DEPTH
 
 from ..kernels import (
+    ADVANCE_REACH,
     BIG,
     COVER_CAPSULES,
     COVER_SPHERES,
+    DISPLACEMENT_SEGMENTS_MAX,
     K_BOX,
     K_CONE,
     K_CYLINDER,
@@ -78,6 +80,7 @@ from ..kernels import (
     K_SPHERE,
     K_TORUS,
     K_TRIANGLE,
+    M_ADVANCE,
     M_COVER,
     M_GEOMETRY,
     M_LINKED,
@@ -85,6 +88,7 @@ from ..kernels import (
     M_SELF,
     M_X_OBSTACLE,
     ROBOT_ARM,
+    ROBOT_SPHERE,
     S_CV_A,
     S_CV_B,
     S_CV_LINKS,
@@ -107,6 +111,15 @@ from ..kernels import (
     S_LK_OUT,
     S_LK_R,
     S_LK_START,
+    S_V_ANC,
+    S_V_BALL,
+    S_V_LEVER,
+    S_V_LINKS,
+    S_V_LOCAL,
+    S_V_OUT,
+    S_V_PARAMS,
+    S_V_PROF,
+    S_V_RADII,
     S_X_ANC,
     S_X_BOUND,
     S_X_DIST,
@@ -115,6 +128,7 @@ from ..kernels import (
     S_X_OUT,
     S_X_PAIR,
     S_X_RADII,
+    advance_check,
     capsules_collide,
     capsules_query,
     capsules_query_batch,
@@ -541,6 +555,8 @@ class FastChecker:
                 _link_groups(p, np.asarray(links)[keep], np.asarray(a).reshape(-1, 3)[keep], np.asarray(r)[keep])
             _certification_points(p, robot, np.asarray(links)[keep], np.asarray(a).reshape(-1, 3)[keep],
                                   None if b is None else np.asarray(b).reshape(-1, 3)[keep])
+            if self.cover == "spheres":
+                _advance_slots(p, robot, keep)
             program = p.build()
         self._programs[key] = (robot, program)
         return program
@@ -669,14 +685,58 @@ class FastChecker:
                                    program[0], program[1], float(clearance))
         return bool(ok), int(n)
 
+    def advance_motion_valid(self, robot: RobotLike, q1: Sequence[float], q2: Sequence[float], resolution: float,
+                             clearance: float = 0.0, check_start: bool = False) -> tuple[bool, int] | None:
+        """:meth:`motion_valid`'s verdict (the same states, ``resolution`` apart, each valid)
+        from few evaluated states, by per-element conservative advancement
+        (:func:`planning.kernels.advance_check`): each cover sphere and self-collision capsule
+        pair carries its own margin from the states evaluated for it, along a bound of its own
+        motion, and a stretch of the motion is skipped once every element's margins at its
+        ends cover its motion in between. Sphere covers on arms and sphere robots; other
+        robots and covers get the dense check. ``check_start``: also reject the motion when
+        ``q1`` is invalid (else it is assumed valid, as by :meth:`motion_valid`). None for a
+        robot type the fused kernels do not know.
+
+        Returns
+        -------
+        (valid, evaluated) or None
+            ``evaluated``: the states whose kinematics and distances were computed (``q1``
+            included).
+
+        Examples
+        --------
+        >>> import numpy as np
+        >>> from worldmodel.model import WorldModel
+        >>> from worldmodel.primitives import Box
+        >>> from planning.robots import make_robot
+        >>> wall = Box(id=0, inliers=100, rms=0.001, center=np.array([0.0, 0.0, 0.5]),
+        ...            size=np.array([0.2, 1.0, 1.0]))
+        >>> ball = make_robot("sphere:0.1").with_bounds([-1, -1, 0], [1, 1, 1])
+        >>> fc = FastChecker(WorldModel([wall]))
+        >>> fc.advance_motion_valid(ball, [-0.5, 0, 0.5], [0.5, 0, 0.5], 0.01)[0]
+        False
+        >>> ok, evaluated = fc.advance_motion_valid(ball, [-0.5, 0.8, 0.5], [0.5, 0.8, 0.5], 0.01)
+        >>> ok, evaluated, fc.motion_valid(ball, [-0.5, 0.8, 0.5], [0.5, 0.8, 0.5], 0.01)[1]
+        (True, 2, 100)
+        """
+        program = self.program(robot)
+        if program is None:
+            return None
+        check_resolution(resolution)
+        ok, n = advance_check(state_array(robot, q1), state_array(robot, q2), float(resolution), program[0],
+                              program[1], float(clearance), bool(check_start))
+        return bool(ok), int(n)
+
     def shortcut(self, robot: RobotLike, states: np.ndarray, resolution: float, clearance: float = 0.0,
-                 seed: int = 0, attempts: int = 200, max_failures: int = 40, certified: bool = True
-                 ) -> tuple[np.ndarray, int, int] | None:
+                 seed: int = 0, attempts: int = 200, max_failures: int = 40, certified: bool = True,
+                 advance: bool = False) -> tuple[np.ndarray, int, int] | None:
         """Shorten a valid path in one compiled call (:func:`planning.kernels.shortcut_path`:
         vertex reduction, random shortcuts, vertex reduction), every new motion passing
         :meth:`certified_motion_valid` (``certified``; else the dense check of
-        :meth:`motion_valid` with its start state checked too). Deterministic under ``seed``. None for a robot type
-        the fused kernels do not know.
+        :meth:`motion_valid` with its start state checked too, answered by
+        :meth:`advance_motion_valid` when ``advance``: the same verdicts, so the same path, from
+        fewer evaluated states). Deterministic under ``seed``. None for a robot type the fused
+        kernels do not know.
 
         Returns
         -------
@@ -703,7 +763,7 @@ class FastChecker:
         path = np.ascontiguousarray(np.asarray(states, dtype=np.float64).reshape(len(states), int(robot.dof)))
         out, motions, evaluated = shortcut_path(path, float(resolution), program[0], program[1], float(clearance),
                                                 int(seed) & 0x7FFFFFFF, int(attempts), int(max_failures),
-                                                bool(certified))
+                                                1 if certified else (2 if advance else 0))
         return out, int(motions), int(evaluated)
 
 
@@ -764,3 +824,50 @@ def _certification_points(p: Any, robot: RobotLike, links: np.ndarray, a: np.nda
     p.scratch(S_X_BOUND, (len(all_links),))
     p.scratch(S_X_DIST, (len(all_links),))
     p.scratch(S_X_PAIR, (max(len(np.asarray(robot.self_collision_capsule_pairs).reshape(-1, 2)), 1),))
+
+
+def _advance_slots(p: Any, robot: RobotLike, keep: np.ndarray) -> None:
+    """The slots of :func:`planning.kernels.advance_check` (the comment above its ``S_V_BALL``)
+    for a sphere cover on an arm or a sphere robot (others keep the dense check: M_ADVANCE 0):
+    the checked spheres' indices ``keep`` in the whole sphere cover, whose displacement
+    profile the state count's bound computes, and both capsules of each self-collision pair
+    as balls around their midpoints, moved by the joints below the pair's common link."""
+    kind = p.meta[M_ROBOT]
+    if kind not in (ROBOT_ARM, ROBOT_SPHERE):
+        return
+    keep = np.asarray(keep, dtype=np.int64)
+    p.ints(S_V_BALL, keep)
+    p.scratch(S_V_PROF, (DISPLACEMENT_SEGMENTS_MAX + 1, max(len(np.asarray(robot.sphere_radii)), 1)))
+    p.floats(S_V_PARAMS, [ADVANCE_REACH])
+    pairs = np.asarray(robot.self_collision_capsule_pairs, dtype=np.int64).reshape(-1, 2)
+    if p.meta[M_SELF] and kind == ROBOT_ARM:
+        mids, halves = _mids(np.asarray(robot.capsule_a_local).reshape(-1, 3),
+                             np.asarray(robot.capsule_b_local).reshape(-1, 3))
+        cl = np.asarray(robot.capsule_links, dtype=np.int64)
+        parent = np.asarray(robot._parent)
+        idx = pairs.ravel()
+        refs = np.repeat([_common_link(parent, int(cl[i]), int(cl[j])) for i, j in pairs], 2)
+        links = cl[idx]
+        p.ints(S_V_LINKS, links)
+        p.floats(S_V_LOCAL, mids[idx])
+        p.floats(S_V_RADII, halves[idx])
+        # joints that move a point but not its pair's common link (those move both alike)
+        p.ints(S_V_ANC, robot.joint_ancestors(links) * (1 - robot.joint_ancestors(refs)))
+        p.scratch(S_V_OUT, (2, len(idx), 3))
+        p.scratch(S_V_LEVER, (len(idx),))
+    elif p.meta[M_SELF]:
+        return
+    else:
+        p.scratch(S_V_LEVER, (1,))
+    p.meta[M_ADVANCE] = 1
+
+
+def _common_link(parent: np.ndarray, i: int, j: int) -> int:
+    """The deepest link that is an ancestor of (or equal to) both links i and j."""
+    up = {i}
+    while i != 0:
+        i = int(parent[i])
+        up.add(i)
+    while j not in up:
+        j = int(parent[j])
+    return j
