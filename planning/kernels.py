@@ -2648,11 +2648,11 @@ def advance_check(q1, q2, resolution, fb, ib, clearance, check_start):  # pragma
     Every dense state is either evaluated, with the dense check's own contact tests for the
     elements evaluated there, or certified for each element by a margin that exceeds the
     element's displacement bound from an evaluated state, so a motion the dense check rejects
-    is rejected and one it accepts is accepted. q1 is evaluated for its margins after the
-    end (which comes first, as in bisection order); ``check_start`` also rejects the motion
-    when q1 itself is invalid (without it q1 is assumed valid, as by fused_check, and an
-    invalid q1 only certifies nothing). Then the middles of the stretches not yet certified,
-    breadth-first (as bisection order). Robots or covers without the advance slots
+    is rejected and one it accepts is accepted. Order: the end (before the state count's
+    bound, which a motion ending in contact then never needs), the middle, q1 (for its
+    margins; ``check_start`` also rejects the motion when q1 itself is invalid, else q1 is
+    assumed valid, as by fused_check, and an invalid q1 only certifies nothing), then the
+    middles of the stretches not yet certified, breadth-first (as bisection order). Robots or covers without the advance slots
     (M_ADVANCE 0: SE(3) bodies, capsule covers) get fused_check."""
     meta = _i1(ib, S_META)
     if not meta[M_ADVANCE]:
@@ -2663,31 +2663,48 @@ def advance_check(q1, q2, resolution, fb, ib, clearance, check_start):  # pragma
             ok, ev = fused_check(q1, q2, resolution, fb, ib, clearance, True)
             return ok, ev + 1
         return fused_check(q1, q2, resolution, fb, ib, clearance, True)
-    n, m = _advance_count(q1, q2, resolution, fb, ib)
+    # the end (t = n / n = 1, whatever n) comes first, before the state count's bound: a
+    # motion ending in contact costs one evaluation
     x = _f1(fb, ib, S_QX)
     for k in range(q1.shape[0]):
-        x[k] = q1[k] + (n / n) * (q2[k] - q1[k])
+        x[k] = q1[k] + 1.0 * (q2[k] - q1[k])
     if not _in_bounds(x, fb, ib):
         return False, 1
     k_obs = meta[M_X_OBSTACLE]
     npairs = _i2(ib, S_SC_PAIRS).shape[0] if meta[M_SELF] else 0
     width = k_obs + npairs
-    prof = _f2(fb, ib, S_V_PROF)
-    ball = _i1(ib, S_V_BALL)
     reach = _f1(fb, ib, S_V_PARAMS)[0]
-    rows = np.empty((n + 1, width))
     caps = np.empty(width)
     active = np.ones(width, dtype=np.bool_)
-    # the ends' margins are worth searching up to the whole motion's displacement
     for e in range(width):
         caps[e] = reach
-    for e in range(k_obs):
-        caps[e] = min(reach, prof[m, ball[e]] * (1.0 + _ADV_SLACK) + _ADV_TINY)
-    if not _advance_evaluate(x, rows[n], caps, active, fb, ib, clearance):
+    end = np.empty(width)
+    if not _advance_evaluate(x, end, caps, active, fb, ib, clearance):
         return False, 1
     evaluated = 1
+    n, m = _advance_count(q1, q2, resolution, fb, ib)
     if n == 1 and not check_start:
         return True, 1
+    prof = _f2(fb, ib, S_V_PROF)
+    ball = _i1(ib, S_V_BALL)
+    rows = np.empty((n + 1, width))
+    rows[n] = end
+    head, tail = 0, 1
+    qa = np.empty(2 * n + 2, dtype=np.int64)
+    qb = np.empty(2 * n + 2, dtype=np.int64)
+    qa[0], qb[0] = 0, n
+    if n > 1:
+        # then the middle (where bisection order looks next), every element, before q1: a
+        # motion blocked half way costs two evaluations
+        mid = n // 2
+        for k in range(q1.shape[0]):
+            x[k] = q1[k] + (mid / n) * (q2[k] - q1[k])
+        evaluated += 1
+        if not _advance_evaluate(x, rows[mid], caps, active, fb, ib, clearance):
+            return False, evaluated
+        qa[0], qb[0] = 0, mid
+        qa[1], qb[1] = mid, n
+        tail = 2
     ok = _advance_evaluate(q1, rows[0], caps, active, fb, ib, clearance)
     evaluated += 1
     if not ok:
@@ -2700,10 +2717,6 @@ def advance_check(q1, q2, resolution, fb, ib, clearance, check_start):  # pragma
     lever = _f1(fb, ib, S_V_LEVER)
     if npairs:
         _pair_levers(q1, q2, fb, ib)
-    qa = np.empty(2 * n + 2, dtype=np.int64)
-    qb = np.empty(2 * n + 2, dtype=np.int64)
-    head, tail = 0, 1
-    qa[0], qb[0] = 0, n
     grow = 1.0 + _ADV_SLACK
     while head < tail:
         a, b = qa[head], qb[head]
@@ -2733,7 +2746,9 @@ def advance_check(q1, q2, resolution, fb, ib, clearance, check_start):  # pragma
             else:
                 active[e] = True
                 pending = True
-                caps[e] = min(max(da - ma, db - mb), reach)
+                # what covers both halves, with headroom: a margin found at the cap is stored
+                # as the cap, and the halves' own tests add their rounding allowances again
+                caps[e] = min(max(da - ma, db - mb) * 1.001 + 1e-9, reach)
         if not pending:
             continue
         for k in range(q1.shape[0]):

@@ -717,7 +717,7 @@ class FastChecker:
         False
         >>> ok, evaluated = fc.advance_motion_valid(ball, [-0.5, 0.8, 0.5], [0.5, 0.8, 0.5], 0.01)
         >>> ok, evaluated, fc.motion_valid(ball, [-0.5, 0.8, 0.5], [0.5, 0.8, 0.5], 0.01)[1]
-        (True, 2, 100)
+        (True, 5, 100)
         """
         program = self.program(robot)
         if program is None:
