@@ -19,6 +19,17 @@ the clearance it must keep:
   cut into an obstacle edge by at most ``r - sqrt(r^2 - d^2 / 4)``; the resolution keeps
   that below ``intrusion`` (0.5 mm by default): ``d = 2 sqrt(2 r delta - delta^2)``.
 
+Advance motion checks (the compiled checker, :class:`~planning.collision.fast.FastChecker`,
+with a sphere cover on an arm or a ball: ``motion_check="auto"``). Each motion gets the dense
+check's verdict at the dense check's states (so the same plans, and the guarantee above), from
+few evaluated states
+(:meth:`~planning.collision.fast.FastChecker.advance_motion_valid`, per-element conservative
+advancement): every cover sphere and self-collision capsule pair carries a lower bound of its
+margin from the states evaluated for it along a bound of its own motion, and a stretch of the
+motion is skipped once every element's margins at its ends cover its motion in between. On the
+Panda corner problems it evaluates about 1 of 13 of the dense states of valid motions (README,
+"Arm planning speed"). ``motion_check="dense"`` evaluates every state.
+
 Certified motion checks and compiled simplification (the compiled checker,
 :class:`~planning.collision.fast.FastChecker`, only). ``motion_check="certified"`` answers
 each motion with :meth:`~planning.collision.fast.FastChecker.certified_motion_valid`: the same
@@ -26,13 +37,14 @@ states as the dense check above (so the same guarantee), each either evaluated o
 free by an evaluated state's clearance and a bound of how far the robot's cover moves in
 between (conservative advancement). It evaluates about a third fewer states on the Panda
 corner problems, but each evaluation needs distances (up to 5 cm) where the dense check only
-needs a contact test that box tests mostly settle, so it is slower there and ``auto`` keeps
-the dense check (README, "Arm planning speed"). ``simplifier="compiled"`` (``auto``'s choice
+needs a contact test that box tests mostly settle, so it is slower there (one margin per
+state for all elements: the advance check keeps one per element instead). ``simplifier="compiled"`` (``auto``'s choice
 on the fast checker) shortens the solution in one compiled call
 (:meth:`~planning.collision.fast.FastChecker.shortcut`: vertex reduction and random shortcuts,
 every new segment checked as the planner checks motions, seeded from OMPL's stream) instead
-of OMPL's ``simplifySolution``, which calls back into Python once per motion. Other checkers
-keep the dense check and OMPL's simplification.
+of OMPL's ``simplifySolution``, which calls back into Python once per motion (its motions
+checked as the planner's: by the advance check under ``auto``). Other checkers keep the dense
+check and OMPL's simplification.
 
 State conversion. OMPL hands the callbacks its states; they are copied into numpy buffers
 with one ``serialize`` call each (:func:`state_reader`) and passed to the checker as they are,

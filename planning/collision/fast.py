@@ -46,8 +46,10 @@ once per robot; they answer exactly as the chain of robot methods and queries th
 A sphere cover is queried with link culling (:func:`planning.kernels.spheres_min_linked`:
 one bounding sphere per link skips far model groups for all of the link's spheres).
 
-Beyond the protocol: :meth:`FastChecker.certified_motion_valid` (the dense check's verdict by
-conservative advancement, :func:`planning.kernels.certified_check`) and
+Beyond the protocol: :meth:`FastChecker.advance_motion_valid` (the dense check's verdict by
+per-element conservative advancement, :func:`planning.kernels.advance_check`: the planner's
+default on this checker), :meth:`FastChecker.certified_motion_valid` (the dense check's verdict
+by conservative advancement of whole states, :func:`planning.kernels.certified_check`) and
 :meth:`FastChecker.shortcut` (compiled path shortening, :func:`planning.kernels.shortcut_path`),
 which :func:`planning.planner.plan` uses on this checker.
 """
