@@ -110,12 +110,12 @@ def main() -> None:
                         "advance_evaluated": int(sum(x[1] for x in adv)), "dense_ms": 1e3 * td, "advance_ms": 1e3 * ta}
     ends = [b for _, b in motions]
     n_motions = max(len(motions), 1)
-    t_count = _best(lambda: [K._advance_count(a, b, res, fb, ib) for a, b in motions], args.repeats)
+    t_count = _best(lambda: [K.advance_count(a, b, res, fb, ib) for a, b in motions], args.repeats)
     t_state = _best(lambda: [K.fused_check(q, q, res, fb, ib, 0.0, False) for q in ends], args.repeats)
     n_elem = len(fast._moving(robot) if fast._moving(robot) is not None else robot.sphere_radii) + \
         len(np.asarray(robot.self_collision_capsule_pairs).reshape(-1, 2))
     row, caps, none = np.empty(n_elem), np.zeros(n_elem), np.zeros(n_elem, dtype=bool)
-    t_kin = _best(lambda: [K._advance_evaluate(q, row, caps, none, fb, ib, 0.0) for q in ends], args.repeats)
+    t_kin = _best(lambda: [K.advance_evaluate(q, row, caps, none, fb, ib, 0.0) for q in ends], args.repeats)
     stages = {"displacement_bound_us_per_motion": 1e6 * t_count / n_motions,
               "dense_state_check_us": 1e6 * t_state / max(len(ends), 1),
               "kinematics_only_evaluation_us": 1e6 * t_kin / max(len(ends), 1)}

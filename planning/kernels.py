@@ -61,7 +61,8 @@ __all__ = [
     "shortcut_path",
     # motion checks by per-element conservative advancement
     "S_V_BALL", "S_V_LINKS", "S_V_LOCAL", "S_V_RADII", "S_V_ANC", "S_V_PROF", "S_V_OUT", "S_V_LEVER",
-    "S_V_PARAMS", "M_ADVANCE", "ADVANCE_REACH", "advance_check", "arm_segment_displacement_profile",
+    "S_V_PARAMS", "M_ADVANCE", "ADVANCE_REACH", "advance_check", "advance_count", "advance_evaluate", "pair_levers",
+    "arm_segment_displacement_profile",
     # compiled RRT-Connect (planning.rrtc)
     "rrt_connect_kernel", "rrt_connect_seed",
     # the raw scan's triangle grid (planning.collision.rawscan)
@@ -2379,7 +2380,7 @@ def arm_segment_displacement_profile(q1, q2, ends, links, qbuf, A, c, parent, or
 
 
 @njit(cache=True, error_model="numpy")
-def _advance_count(q1, q2, resolution, fb, ib):  # pragma: no cover - compiled
+def advance_count(q1, q2, resolution, fb, ib):  # pragma: no cover - compiled
     """_motion_count's n (the same operations as _displacement, so the same n) and the
     spheres' displacement profile in S_V_PROF (rows 0..m; returns (n, m)). The link
     transforms at q1 and q2 are left in S_LINKS2 (arms)."""
@@ -2427,7 +2428,7 @@ def _advance_count(q1, q2, resolution, fb, ib):  # pragma: no cover - compiled
 
 
 @njit(cache=True, error_model="numpy")
-def _pair_levers(q1, q2, fb, ib):  # pragma: no cover - compiled
+def pair_levers(q1, q2, fb, ib):  # pragma: no cover - compiled
     """S_V_LEVER: per pair point, the lever bound of its path length relative to the pair's
     common link (arm_displacement_kernel's recursion over the joints of S_V_ANC, from both
     ends, the smaller), from the link transforms at q1 and q2 in S_LINKS2."""
@@ -2549,7 +2550,7 @@ def _link_point(links, li, local, k, out):  # pragma: no cover - compiled
 
 
 @njit(cache=True, error_model="numpy")
-def _advance_evaluate(x, row, caps, active, fb, ib, clearance):  # pragma: no cover - compiled
+def advance_evaluate(x, row, caps, active, fb, ib, clearance):  # pragma: no cover - compiled
     """Evaluate state x for advance_check: each active element e (the checked cover spheres,
     then the self-collision capsule pairs) gets its margin in row[e], exact where it is below
     caps[e] (else a lower bound of at least caps[e]). Returns False at the first element in
@@ -2679,10 +2680,10 @@ def advance_check(q1, q2, resolution, fb, ib, clearance, check_start):  # pragma
     for e in range(width):
         caps[e] = reach
     end = np.empty(width)
-    if not _advance_evaluate(x, end, caps, active, fb, ib, clearance):
+    if not advance_evaluate(x, end, caps, active, fb, ib, clearance):
         return False, 1
     evaluated = 1
-    n, m = _advance_count(q1, q2, resolution, fb, ib)
+    n, m = advance_count(q1, q2, resolution, fb, ib)
     if n == 1 and not check_start:
         return True, 1
     prof = _f2(fb, ib, S_V_PROF)
@@ -2700,12 +2701,12 @@ def advance_check(q1, q2, resolution, fb, ib, clearance, check_start):  # pragma
         for k in range(q1.shape[0]):
             x[k] = q1[k] + (mid / n) * (q2[k] - q1[k])
         evaluated += 1
-        if not _advance_evaluate(x, rows[mid], caps, active, fb, ib, clearance):
+        if not advance_evaluate(x, rows[mid], caps, active, fb, ib, clearance):
             return False, evaluated
         qa[0], qb[0] = 0, mid
         qa[1], qb[1] = mid, n
         tail = 2
-    ok = _advance_evaluate(q1, rows[0], caps, active, fb, ib, clearance)
+    ok = advance_evaluate(q1, rows[0], caps, active, fb, ib, clearance)
     evaluated += 1
     if not ok:
         if check_start:
@@ -2716,7 +2717,7 @@ def advance_check(q1, q2, resolution, fb, ib, clearance, check_start):  # pragma
         return True, evaluated
     lever = _f1(fb, ib, S_V_LEVER)
     if npairs:
-        _pair_levers(q1, q2, fb, ib)
+        pair_levers(q1, q2, fb, ib)
     grow = 1.0 + _ADV_SLACK
     while head < tail:
         a, b = qa[head], qb[head]
@@ -2754,7 +2755,7 @@ def advance_check(q1, q2, resolution, fb, ib, clearance, check_start):  # pragma
         for k in range(q1.shape[0]):
             x[k] = q1[k] + tm * (q2[k] - q1[k])
         evaluated += 1
-        if not _advance_evaluate(x, rows[mid], caps, active, fb, ib, clearance):
+        if not advance_evaluate(x, rows[mid], caps, active, fb, ib, clearance):
             return False, evaluated
         qa[tail], qb[tail] = a, mid
         qa[tail + 1], qb[tail + 1] = mid, b

@@ -2,14 +2,20 @@
 gives the dense check's verdict at the same states, from fewer evaluated states; its motion
 bounds hold against dense sampling; plans with it are the dense check's plans."""
 
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 from fixtures.kinds import every_kind
 from planning.collision import FastChecker
 from planning.collision.motion import motion_parameters
-from planning.kernels import S_V_LEVER, S_V_PROF, _advance_count, _pair_levers, program_view
-from planning.planner import default_resolution, plan, restart_ompl_stream
+from planning.kernels import S_V_LEVER, S_V_PROF, advance_count, pair_levers, program_view
+from planning.planner import default_resolution
 from planning.robots import make_robot
 from planning.robots.base import capsule_pair_distances
 
@@ -94,9 +100,9 @@ def test_motion_bounds_hold_against_dense_sampling(fast, rng):
     pairs = np.asarray(robot.self_collision_capsule_pairs).reshape(-1, 2)
     t = np.linspace(0.0, 1.0, 2001)
     for a, b in zip(robot.random_configurations(rng, 12), robot.random_configurations(rng, 12)):
-        _, m = _advance_count(a, b, 0.01, fb, ib)
+        _, m = advance_count(a, b, 0.01, fb, ib)
         prof = prof_view[: m + 1].copy()
-        _pair_levers(a, b, fb, ib)
+        pair_levers(a, b, fb, ib)
         lever = lever_view.copy()
         qs = a[None] + t[:, None] * (b - a)[None]
         centres = robot.spheres_batch(qs)[0][:, keep]
@@ -113,31 +119,51 @@ def test_motion_bounds_hold_against_dense_sampling(fast, rng):
         assert np.all(rate.max(axis=0) <= speed * (1 + 1e-9) + 1e-9), (rate.max(axis=0) / speed).max()
 
 
+_PLANS = """
+import json, sys
+import numpy as np
+sys.path.insert(0, "tests")
+from test_advance import _model, _robot
+from planning.collision import FastChecker
+from planning.planner import plan, restart_ompl_stream
+
+spec = sys.argv[1]
+robot, fast = _robot(spec), FastChecker(_model())
+rng = np.random.default_rng(int(sys.argv[2]))
+valid = fast.validity_checker(robot)
+while True:
+    a, b = robot.random_configurations(rng, 2)
+    if valid(a) and valid(b) and not fast.motion_valid(robot, a, b, 0.01)[0]:
+        break
+out = {}
+for mode in ("auto", "dense", "auto-again"):
+    restart_ompl_stream(0)
+    r = plan(robot, fast, a, b, time_limit=5.0, seed=0, motion_check=mode.split("-")[0])
+    out[mode] = {"exact": r.exact, "states": r.states, "checks": r.validity_checks, "resolution": r.resolution}
+out["segments_dense_valid"] = all(fast.motion_valid(robot, p, q, out["auto"]["resolution"])[0]
+                                  for p, q in zip(out["auto"]["states"][:-1], out["auto"]["states"][1:]))
+for k in ("compiled", "compiled-again"):
+    restart_ompl_stream(0)
+    r = plan(robot, fast, a, b, time_limit=5.0, seed=0, engine="compiled")
+    out[k] = {"exact": r.exact, "states": r.states}
+print(json.dumps(out))
+"""
+
+
 @pytest.mark.parametrize("spec", ["sphere:0.1", "panda"])
-def test_plans_with_the_advance_check_are_the_dense_plans(fast, rng, spec):
+def test_plans_with_the_advance_check_are_the_dense_plans(spec):
     """The planner's default (``auto``: the advance check and shortcuts on it) plans exactly
     the paths of ``motion_check="dense"`` (the same verdicts, so the same OMPL run and the same
     shortcuts) from fewer evaluated states, reproducibly under the seed; the compiled engine
-    likewise. Every segment passes the dense check."""
-    robot = _robot(spec)
-    valid = fast.validity_checker(robot)
-    while True:
-        a, b = robot.random_configurations(rng, 2)
-        if valid(a) and valid(b) and not fast.motion_valid(robot, a, b, 0.01)[0]:
-            break
-    runs = {}
-    for mode in ("auto", "dense", "auto-again"):
-        restart_ompl_stream(0)
-        r = plan(robot, fast, a, b, time_limit=5.0, seed=0, motion_check=mode.split("-")[0])
-        assert r.exact
-        runs[mode] = r
-    assert runs["auto"].states == runs["dense"].states == runs["auto-again"].states
-    assert runs["auto"].validity_checks == runs["auto-again"].validity_checks
-    assert runs["auto"].validity_checks < runs["dense"].validity_checks
-    for p, q in zip(runs["auto"].states[:-1], runs["auto"].states[1:]):
-        assert fast.motion_valid(robot, p, q, runs["auto"].resolution)[0]
-    restart_ompl_stream(0)
-    c1 = plan(robot, fast, a, b, time_limit=5.0, seed=0, engine="compiled")
-    restart_ompl_stream(0)
-    c2 = plan(robot, fast, a, b, time_limit=5.0, seed=0, engine="compiled")
-    assert c1.exact and c1.states == c2.states
+    likewise. Every segment passes the dense check. (In a fresh process: OMPL's seed can be
+    set once per process, and this suite's other planning tests rely on theirs.)"""
+    root = Path(__file__).resolve().parent.parent
+    done = subprocess.run([sys.executable, "-c", _PLANS, spec, "4"], cwd=root, capture_output=True, text=True,
+                          check=False, env={**os.environ, "PYTHONPATH": str(root)})
+    assert done.returncode == 0, done.stderr[-2000:]
+    runs = json.loads(done.stdout.strip().splitlines()[-1])
+    assert runs["auto"]["exact"] and runs["dense"]["exact"]
+    assert runs["auto"]["states"] == runs["dense"]["states"] == runs["auto-again"]["states"]
+    assert runs["auto"]["checks"] == runs["auto-again"]["checks"] < runs["dense"]["checks"]
+    assert runs["segments_dense_valid"]
+    assert runs["compiled"]["exact"] and runs["compiled"]["states"] == runs["compiled-again"]["states"]
