@@ -19,6 +19,17 @@ the clearance it must keep:
   cut into an obstacle edge by at most ``r - sqrt(r^2 - d^2 / 4)``; the resolution keeps
   that below ``intrusion`` (0.5 mm by default): ``d = 2 sqrt(2 r delta - delta^2)``.
 
+Advance motion checks (the compiled checker, :class:`~planning.collision.fast.FastChecker`,
+with a sphere cover on an arm or a ball: ``motion_check="auto"``). Each motion gets the dense
+check's verdict at the dense check's states (so the same plans, and the guarantee above), from
+few evaluated states
+(:meth:`~planning.collision.fast.FastChecker.advance_motion_valid`, per-element conservative
+advancement): every cover sphere and self-collision capsule pair carries a lower bound of its
+margin from the states evaluated for it along a bound of its own motion, and a stretch of the
+motion is skipped once every element's margins at its ends cover its motion in between. On the
+Panda corner problems it evaluates about 1 of 13 of the dense states of valid motions (README,
+"Arm planning speed"). ``motion_check="dense"`` evaluates every state.
+
 Certified motion checks and compiled simplification (the compiled checker,
 :class:`~planning.collision.fast.FastChecker`, only). ``motion_check="certified"`` answers
 each motion with :meth:`~planning.collision.fast.FastChecker.certified_motion_valid`: the same
@@ -26,13 +37,14 @@ states as the dense check above (so the same guarantee), each either evaluated o
 free by an evaluated state's clearance and a bound of how far the robot's cover moves in
 between (conservative advancement). It evaluates about a third fewer states on the Panda
 corner problems, but each evaluation needs distances (up to 5 cm) where the dense check only
-needs a contact test that box tests mostly settle, so it is slower there and ``auto`` keeps
-the dense check (README, "Arm planning speed"). ``simplifier="compiled"`` (``auto``'s choice
+needs a contact test that box tests mostly settle, so it is slower there (one margin per
+state for all elements: the advance check keeps one per element instead). ``simplifier="compiled"`` (``auto``'s choice
 on the fast checker) shortens the solution in one compiled call
 (:meth:`~planning.collision.fast.FastChecker.shortcut`: vertex reduction and random shortcuts,
 every new segment checked as the planner checks motions, seeded from OMPL's stream) instead
-of OMPL's ``simplifySolution``, which calls back into Python once per motion. Other checkers
-keep the dense check and OMPL's simplification.
+of OMPL's ``simplifySolution``, which calls back into Python once per motion (its motions
+checked as the planner's: by the advance check under ``auto``). Other checkers keep the dense
+check and OMPL's simplification.
 
 State conversion. OMPL hands the callbacks its states; they are copied into numpy buffers
 with one ``serialize`` call each (:func:`state_reader`) and passed to the checker as they are,
@@ -70,7 +82,7 @@ DEFAULT_INTRUSION = 5e-4
 SIMPLIFY_FRACTION = 0.2
 
 
-MOTION_CHECKS = ("auto", "certified", "dense")
+MOTION_CHECKS = ("auto", "advance", "certified", "dense")
 SIMPLIFIERS = ("auto", "compiled", "ompl")
 # Compiled shortcutting: random shortcut draws, and draws in a row without gain before it stops.
 SHORTCUT_ATTEMPTS = 60
@@ -348,9 +360,10 @@ def plan(robot: RobotLike, checker: Checker, start: Sequence[float], goal: Seque
     intrusion : float, metres
         Tolerated cut into an obstacle edge between checked states (for the default
         resolution).
-    motion_check : {"auto", "certified", "dense"}
-        How motions are checked (module doc): ``auto`` is ``dense``; ``certified`` needs a
-        :class:`~planning.collision.fast.FastChecker`.
+    motion_check : {"auto", "advance", "certified", "dense"}
+        How motions are checked (module doc): ``auto`` is ``advance`` where the checker offers
+        it (the dense check's verdicts from fewer evaluated states), else ``dense``;
+        ``advance`` and ``certified`` need a :class:`~planning.collision.fast.FastChecker`.
     simplifier : {"auto", "compiled", "ompl"}
         ``auto``: compiled shortcutting where the checker offers it, else OMPL's
         ``simplifySolution``.
@@ -412,13 +425,19 @@ def plan(robot: RobotLike, checker: Checker, start: Sequence[float], goal: Seque
     motion_valid = checker.motion_valid
     certified = getattr(checker, "certified_motion_valid", None)
     shortcut = getattr(checker, "shortcut", None)
+    advance = getattr(checker, "advance_motion_valid", None)
     use_certified = motion_check == "certified" and certified is not None and \
         certified(robot, q_start, q_start, res, clearance) is not None
+    use_advance = motion_check in ("auto", "advance") and advance is not None and \
+        advance(robot, q_start, q_start, res, clearance) is not None
     if use_certified:
         def motion_valid(robot, a, b, r, c):  # noqa: F811 - the certified check replaces it
             return certified(robot, a, b, r, c)
-    elif motion_check == "certified":
-        raise InputError(f"checker {getattr(checker, 'name', checker)!r} has no certified motion check for robot "
+    elif use_advance:
+        def motion_valid(robot, a, b, r, c):  # noqa: F811 - the dense verdict, from fewer states
+            return advance(robot, a, b, r, c)
+    elif motion_check in ("certified", "advance"):
+        raise InputError(f"checker {getattr(checker, 'name', checker)!r} has no {motion_check} motion check for robot "
                          f"{robot.name}")
     compiled_simplify = simplifier != "ompl" and shortcut is not None and \
         shortcut(robot, np.stack([q_start, q_start]), res, clearance) is not None
@@ -480,7 +499,7 @@ def plan(robot: RobotLike, checker: Checker, start: Sequence[float], goal: Seque
                 # the shortcut's seed comes from OMPL's stream: reproducible with the plan
                 out, n_motions, n_states = shortcut(robot, raw, res, clearance, seed=ou.RNG().uniformInt(0, 2**30),
                                                     attempts=SHORTCUT_ATTEMPTS, max_failures=SHORTCUT_MAX_FAILURES,
-                                                    certified=use_certified)
+                                                    certified=use_certified, advance=use_advance)
                 counts["motions"] += n_motions
                 counts["states"] += n_states
                 path = og.PathGeometric(si)
@@ -529,7 +548,7 @@ def _plan_compiled(robot: RobotLike, checker: Checker, q_start: np.ndarray, q_go
 
     name = getattr(checker, "name", checker)
     if motion_check == "certified" or simplifier == "ompl":
-        raise InputError("the compiled engine uses dense motion checks and the compiled simplifier")
+        raise InputError("the compiled engine uses the dense check's verdicts and the compiled simplifier")
     if not rrtc.available(robot, checker) or shortcut is None:
         raise InputError(f"checker {name!r} has no compiled planner for robot {robot.name}")
     t0 = time.perf_counter()
@@ -540,7 +559,8 @@ def _plan_compiled(robot: RobotLike, checker: Checker, q_start: np.ndarray, q_go
     if out["solved"] and simplify and len(states) > 2:
         states, n_motions, n_states = shortcut(robot, states, res, clearance, seed=ou.RNG().uniformInt(0, 2**30),
                                                attempts=COMPILED_SHORTCUT_ATTEMPTS,
-                                               max_failures=COMPILED_SHORTCUT_MAX_FAILURES, certified=False)
+                                               max_failures=COMPILED_SHORTCUT_MAX_FAILURES, certified=False,
+                                               advance=True)
         motions += n_motions
         checked += n_states
     t2 = time.perf_counter()
