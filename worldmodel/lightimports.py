@@ -185,6 +185,16 @@ def _real(placeholder: _Deferred) -> types.ModuleType:
     return d["_deferred_real"]
 
 
+def _install_placeholder(name: str, spec) -> _Deferred:
+    """A :class:`_Deferred` for module ``name`` (found as ``spec``), put in ``sys.modules``."""
+    placeholder = _Deferred(name)
+    placeholder.__spec__ = spec
+    placeholder.__file__ = spec.origin
+    placeholder.__package__ = name if spec.submodule_search_locations is not None else name.rpartition(".")[0]
+    sys.modules[name] = placeholder
+    return placeholder
+
+
 def defer_numpy_extras(names: tuple[str, ...] = NUMPY_EXTRAS) -> list[str]:
     """Let ``names`` (numpy subpackages) be imported when first used, not when listed.
 
@@ -216,12 +226,7 @@ def defer_numpy_extras(names: tuple[str, ...] = NUMPY_EXTRAS) -> list[str]:
             continue
         if spec is None:
             continue
-        placeholder = _Deferred(name)
-        placeholder.__spec__ = spec
-        placeholder.__file__ = spec.origin
-        placeholder.__package__ = name if spec.submodule_search_locations is not None else parent
-        sys.modules[name] = placeholder
-        setattr(numpy, child, placeholder)
+        setattr(numpy, child, _install_placeholder(name, spec))
         done.append(name)
     return done
 
@@ -264,11 +269,7 @@ def defer_imports(names: tuple[str, ...] = PLAN_EXTRAS) -> list[str]:
             continue
         if spec is None:
             continue
-        placeholder = _Deferred(name)
-        placeholder.__spec__ = spec
-        placeholder.__file__ = spec.origin
-        placeholder.__package__ = name if spec.submodule_search_locations is not None else parent
-        sys.modules[name] = placeholder
+        placeholder = _install_placeholder(name, spec)
         if parent and parent in sys.modules:
             setattr(sys.modules[parent], child, placeholder)
         done.append(name)
