@@ -9,7 +9,7 @@ consumer answers for the same solids.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 from typing import Any
 
 import numpy as np
@@ -297,7 +297,7 @@ def _interior_point(halfspaces: np.ndarray, centre: np.ndarray, reach: float) ->
     return res.x[:3]
 
 
-def clipped_solid(prim: Primitive) -> tuple[np.ndarray, np.ndarray] | None:
+def _clipped_solid_uncached(prim: Primitive) -> tuple[np.ndarray, np.ndarray] | None:
     """(vertices, outward faces) of a curved primitive's solid cut by its ``clip`` half-spaces.
 
     The solid is first replaced by a circumscribed polytope (:data:`TRIM_SECTIONS`-gon rims
@@ -329,6 +329,48 @@ def clipped_solid(prim: Primitive) -> tuple[np.ndarray, np.ndarray] | None:
     except (QhullError, ValueError):
         return None
     return (v, f) if len(v) >= 4 and len(f) >= 4 else None
+
+
+#: The fit asks for one primitive's clipped solid up to three times (support's trim test,
+#: its support ratio, the coverage test), 5-40 ms each (Qhull's half-space intersection
+#: and hull of up to 800 planes): the last few geometries' solids are kept.
+_CLIPPED_CACHE_SIZE = 64
+_clipped_cache: dict = {}
+
+#: Fields that do not enter a solid: what the fit says about it, not its geometry.
+_NOT_GEOMETRY = frozenset({"id", "inliers", "rms", "max_residual", "quadric_class", "margin", "source"})
+
+
+def _geometry_key(prim: Primitive) -> tuple:
+    """Every geometry field of ``prim`` by its exact bits (arrays by dtype, shape and bytes)."""
+    key: list = [type(prim).__name__]
+    for f in fields(prim):
+        if f.name in _NOT_GEOMETRY:
+            continue
+        v = getattr(prim, f.name)
+        if isinstance(v, np.ndarray):
+            key.append((f.name, v.dtype.str, v.shape, v.tobytes()))
+        elif isinstance(v, float):
+            key.append((f.name, "f", float(v).hex()))
+        else:
+            key.append((f.name, repr(v)))
+    return tuple(key)
+
+
+def clipped_solid(prim: Primitive) -> tuple[np.ndarray, np.ndarray] | None:
+    """(vertices, outward faces) of a curved primitive's solid cut by its ``clip``
+    half-spaces (:func:`_clipped_solid_uncached`), remembered for the last
+    :data:`_CLIPPED_CACHE_SIZE` geometries; every call gets its own copies of the arrays.
+    None when the intersection is empty or flat, or the type has no closed solid."""
+    key = _geometry_key(prim)
+    if key in _clipped_cache:
+        out = _clipped_cache.pop(key)
+    else:
+        out = _clipped_solid_uncached(prim)
+        if len(_clipped_cache) >= _CLIPPED_CACHE_SIZE:
+            _clipped_cache.pop(next(iter(_clipped_cache)))
+    _clipped_cache[key] = out  # most recent last
+    return None if out is None else (out[0].copy(), out[1].copy())
 
 
 def torus_pieces(prim: Torus, m: float = 0.0) -> list[Piece]:
@@ -584,47 +626,3 @@ def pieces_from_arrays(arrays: dict[str, np.ndarray]) -> list[Piece]:
     return [Piece(kind, decode(pid), decode(margin), {name: decode(v) for name, v in params}, source)
             for kind, pid, margin, source, params in json.loads(bytes(arrays["index"]).decode())]
 
-
-# ---- clipped solids, computed once per geometry (issue 16, fit speed) -------------------
-
-#: The fit asks for one primitive's clipped solid up to three times (support's trim test,
-#: its support ratio, the coverage test), 5-40 ms each (Qhull's half-space intersection
-#: and hull of up to 800 planes): the last few geometries' solids are kept.
-_CLIPPED_CACHE_SIZE = 64
-_clipped_cache: dict = {}
-_clipped_solid_uncached = clipped_solid
-
-#: Fields that do not enter a solid: what the fit says about it, not its geometry.
-_NOT_GEOMETRY = frozenset({"id", "inliers", "rms", "max_residual", "quadric_class", "margin", "source"})
-
-
-def _geometry_key(prim: Primitive) -> tuple:
-    """Every geometry field of ``prim`` by its exact bits (arrays by dtype, shape and bytes)."""
-    from dataclasses import fields
-
-    key: list = [type(prim).__name__]
-    for f in fields(prim):
-        if f.name in _NOT_GEOMETRY:
-            continue
-        v = getattr(prim, f.name)
-        if isinstance(v, np.ndarray):
-            key.append((f.name, v.dtype.str, v.shape, v.tobytes()))
-        elif isinstance(v, float):
-            key.append((f.name, "f", float(v).hex()))
-        else:
-            key.append((f.name, repr(v)))
-    return tuple(key)
-
-
-def clipped_solid(prim: Primitive) -> tuple[np.ndarray, np.ndarray] | None:  # noqa: F811
-    """:func:`_clipped_solid_uncached` (the clipped solid above), remembered for the last
-    :data:`_CLIPPED_CACHE_SIZE` geometries; every call gets its own copies of the arrays."""
-    key = _geometry_key(prim)
-    if key in _clipped_cache:
-        out = _clipped_cache.pop(key)
-    else:
-        out = _clipped_solid_uncached(prim)
-        if len(_clipped_cache) >= _CLIPPED_CACHE_SIZE:
-            _clipped_cache.pop(next(iter(_clipped_cache)))
-    _clipped_cache[key] = out  # most recent last
-    return None if out is None else (out[0].copy(), out[1].copy())
