@@ -431,11 +431,9 @@ def plan(robot: RobotLike, checker: Checker, start: Sequence[float], goal: Seque
     use_advance = motion_check in ("auto", "advance") and advance is not None and \
         advance(robot, q_start, q_start, res, clearance) is not None
     if use_certified:
-        def motion_valid(robot, a, b, r, c):  # noqa: F811 - the certified check replaces it
-            return certified(robot, a, b, r, c)
+        motion_valid = certified  # the certified check replaces the dense one
     elif use_advance:
-        def motion_valid(robot, a, b, r, c):  # noqa: F811 - the dense verdict, from fewer states
-            return advance(robot, a, b, r, c)
+        motion_valid = advance  # the dense check's verdict, from fewer states
     elif motion_check in ("certified", "advance"):
         raise InputError(f"checker {getattr(checker, 'name', checker)!r} has no {motion_check} motion check for robot "
                          f"{robot.name}")

@@ -18,7 +18,7 @@ import pytest
 from scipy.spatial import cKDTree
 from seeding import sweep
 
-from worldmodel.cover import _cells, _distinct, residual_boxes, second_neighbour_distance
+from worldmodel.cover import _cells_and_frames, _distinct, residual_boxes, second_neighbour_distance
 from worldmodel.primitives import Box, Plane
 
 # ---- the old implementations, as they were before the speed-ups --------------------------
@@ -41,7 +41,7 @@ def _old_residual_boxes(pts, sp, first_id=0, reach=None):
     sp = np.where(finite, sp, fill)
     rc = sp if reach is None else np.where(np.isfinite(reach), reach, sp)
     boxes = []
-    for idx in _cells(pts, sp):
+    for idx in (c[0] for c in _cells_and_frames(pts, sp)):
         p = pts[idx]
         s = float(np.median(sp[idx]))
         c = p.mean(axis=0)

@@ -247,19 +247,15 @@ def isolated_outliers(points: np.ndarray, candidates: np.ndarray, viewpoint: np.
     return out
 
 
-def _cells(points: np.ndarray, spacing: np.ndarray) -> list[np.ndarray]:
+def _cells_and_frames(points: np.ndarray, spacing: np.ndarray) -> list[tuple]:
     """Split point indices recursively (midpoint of the longest principal extent) until each
     cell meets the acceptance rule of the module doc and is filled: a cell longer than
     :data:`MIN_EXTENT_SPACINGS` must hold at least one point per ``(FILL_SPACINGS s)^2`` of
     its two largest extents, so a sparse streak of points (mixed pixels along a ray) ends up
-    as small boxes around its points, not as one box along it."""
-    return [c[0] for c in _cells_and_frames(points, spacing)]
-
-
-def _cells_and_frames(points: np.ndarray, spacing: np.ndarray) -> list[tuple]:
-    """:func:`_cells` with each cell's median spacing, centroid, principal axes (rows;
-    None below 3 points) and projection on them, as the split test computed them (the
-    boxes are built from the same numbers, not a second SVD per cell)."""
+    as small boxes around its points, not as one box along it. Per cell: its indices, median
+    spacing, centroid, principal axes (rows; None below 3 points) and projection on them, as
+    the split test computed them (the boxes are built from the same numbers, not a second
+    SVD per cell)."""
     stack = [np.arange(len(points))]
     cells = []
     while stack:
